@@ -1,0 +1,59 @@
+"""deform-env: adaptive formation reconfiguration of multi-robot teams in confined 2-D worlds.
+
+A PettingZoo parallel environment on pymunk (``deform_env.parallel_env``), the worlds of the
+DEFORM paper (RA-L 2025) and generated ones, registered three ways:
+
+* ``deform_env.formation_v0.{env, parallel_env, raw_env}``;
+* PettingZoo's registry: ``pettingzoo.make("parallel", "deform/Corridor-v0")`` (and ``"aec"``);
+* Gymnasium: ``gymnasium.make("deform_env/Corridor-v0")`` — joint control of the team
+  (:class:`deform_env.wrappers.JointControlEnv`).
+"""
+
+from __future__ import annotations
+
+from .env import FormationParallelEnv
+from .formation_v0 import env, parallel_env, raw_env
+from .formations import Formation, FormationLibrary
+from .scenarios import SCENARIO_NAMES, Scenario, ScenarioError, load_scenario_file
+from .spec import TeamSpec
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "FormationParallelEnv",
+    "Formation",
+    "FormationLibrary",
+    "Scenario",
+    "ScenarioError",
+    "SCENARIO_NAMES",
+    "TeamSpec",
+    "env",
+    "parallel_env",
+    "raw_env",
+    "load_scenario_file",
+    "registered_ids",
+]
+
+
+def _camel(name: str) -> str:
+    return "".join(part.capitalize() for part in name.split("_"))
+
+
+def registered_ids() -> dict[str, tuple[str, str]]:
+    """Scenario name -> (PettingZoo id, Gymnasium id)."""
+    return {n: (f"deform/{_camel(n)}-v0", f"deform_env/{_camel(n)}-v0") for n in SCENARIO_NAMES}
+
+
+def _register() -> None:
+    import gymnasium
+    import pettingzoo
+
+    for name, (pz_id, gym_id) in registered_ids().items():
+        if pz_id not in pettingzoo.parallel_registry:
+            pettingzoo.register("parallel", pz_id, entry_point="deform_env.formation_v0:parallel_env", kwargs={"scenario": name})
+            pettingzoo.register("aec", pz_id, entry_point="deform_env.formation_v0:env", kwargs={"scenario": name})
+        if gym_id not in gymnasium.registry:
+            gymnasium.register(gym_id, entry_point="deform_env.wrappers:JointControlEnv", kwargs={"scenario": name})
+
+
+_register()

@@ -1,0 +1,434 @@
+"""``FormationParallelEnv``: a team of unicycle robots in a confined 2-D world (PettingZoo parallel).
+
+=====================  ========================================================================
+Agents                 ``robot_0`` ... ``robot_{N-1}``, N from 2 up (15 tested); all end together
+Action (each robot)    ``Box(-1, 1, (2,), float32)``: ``a[0]`` maps affinely to the forward speed
+                       v in [0, v_max] (0.22 m/s), ``a[1]`` to the turn rate w in
+                       [-w_max, w_max] (1.5 rad/s).  Out-of-range values are clipped and counted
+                       (``infos[agent]["action_clipped"]``); NaN, inf, a wrong shape, a missing
+                       or an unknown agent raise ``ValueError`` before anything changes.
+Observation            ``Box(float32)`` of :class:`~deform_env.observations.ObservationLayout`:
+                       own pose and velocity, teammates' poses and velocities (the broadcast),
+                       look-ahead point and goal (world and body frame), lidar and depth ranges.
+State (``state()``)    x, y, heading, v, w of every robot, then the goal and the elapsed fraction
+                       of ``max_cycles``: ``Box(float32, (5N + 3,))``
+Reward                 team-shared progress, formation, collision, goal and time terms
+                       (:mod:`deform_env.rewards`)
+Termination            every robot within ``goal_radius`` of the goal (or, with
+                       ``terminate_on_collision=True``, any collision)
+Truncation             after ``max_cycles`` control steps of 0.1 s (per-scenario default)
+=====================  ========================================================================
+
+The env is a thin orchestration: the scenario (:mod:`.scenarios`) gives the world, pymunk
+(:mod:`.physics`) moves the robots, :mod:`.sensors` casts the rays, :mod:`.guidance` gives the
+known global path, :mod:`.observations` packs the vectors and :mod:`.rewards` scores the step.
+All randomness (generated worlds, sensor noise) comes from the generator seeded by
+``reset(seed=...)``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from .formations import FormationLibrary, label_free_error, label_free_errors
+from .geometry import ObstacleSet
+from .guidance import GuidanceConfig, GuidancePath, OccupancyGrid, plan_path
+from .observations import POSITION_LIMIT, SPEED_LIMIT, TURN_LIMIT, ObservationLayout
+from .physics import PhysicsConfig, RobotConfig, World
+from .rewards import RewardConfig, compute_rewards
+from .scenarios import Scenario, ScenarioError, ScenarioSource, place_team
+from .sensors import DepthCamera, DepthCameraConfig, Lidar, LidarConfig, SensorSuite
+from .spec import TeamSpec
+
+__all__ = ["FormationParallelEnv"]
+
+#: a shape must be the closest for this many steps (2 s) to enter the observed formation sequence
+_FORMATION_HOLD = 20
+#: and fit it this well (label-free RMS error, m)
+_FORMATION_FIT = 0.3
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+class FormationParallelEnv(ParallelEnv):
+    """The DEFORM formation environment.
+
+    Args:
+        scenario: built-in name, generated family, path to a scenario file, dict or ``Scenario``.
+        num_robots: team size (default: the scenario's).
+        max_cycles: episode length in control steps (default: the scenario's).
+        render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
+        robot: robot radius and limits.
+        physics: control period and sub-steps.
+        lidar: lidar configuration.
+        depth: depth-camera configuration.
+        guidance: global-path settings.
+        rewards: reward weights.
+        goal_radius: arrival radius, m (default: circumradius of the widest formation + 0.3).
+        terminate_on_collision: end the episode at the first collision.
+        scenario_kwargs: parameters of a generated family (``min_width``...).
+        library: formation library (default: the authors' generator for N robots).
+        draw_rays: draw sensor rays when rendering.
+    """
+
+    metadata = {
+        "render_modes": ["human", "rgb_array"],
+        "name": "deform_formation_v0",
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        scenario: Any = "corridor",
+        num_robots: int | None = None,
+        max_cycles: int | None = None,
+        render_mode: str | None = None,
+        robot: RobotConfig = RobotConfig(),
+        physics: PhysicsConfig = PhysicsConfig(),
+        lidar: LidarConfig = LidarConfig(),
+        depth: DepthCameraConfig = DepthCameraConfig(),
+        guidance: GuidanceConfig = GuidanceConfig(),
+        rewards: RewardConfig = RewardConfig(),
+        goal_radius: float | None = None,
+        terminate_on_collision: bool = False,
+        scenario_kwargs: dict | None = None,
+        library: FormationLibrary | None = None,
+        draw_rays: bool = False,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.source = ScenarioSource.resolve(scenario, **(scenario_kwargs or {}))
+        default_n = self.source.fixed.team.num_robots if self.source.fixed is not None else 4
+        n = int(num_robots if num_robots is not None else default_n)
+        if n < 2:
+            raise ValueError(f"num_robots must be at least 2, got {num_robots}")
+        if max_cycles is not None and int(max_cycles) < 1:
+            raise ValueError(f"max_cycles must be a positive integer, got {max_cycles}")
+        self.num_robots = n
+        self._max_cycles_arg = None if max_cycles is None else int(max_cycles)
+        self.render_mode = render_mode
+        self.robot, self.physics_config, self.guidance_config = robot, physics, guidance
+        self.reward_config = rewards
+        self.terminate_on_collision = bool(terminate_on_collision)
+        self.draw_rays = draw_rays
+        self.library = library if library is not None else FormationLibrary.generated(n)
+        if self.library.num_robots != n:
+            raise ValueError(f"library has {self.library.num_robots} slots per formation, the team has {n} robots")
+        self.goal_radius = float(goal_radius) if goal_radius is not None else self.library.widest.circumradius() + 0.3
+        self.lidar, self.depth = Lidar(lidar), DepthCamera(depth)
+        self.sensors = SensorSuite(self.lidar if lidar.enabled else None, self.depth if depth.enabled else None)
+        self.layout = ObservationLayout(
+            n,
+            lidar.num_rays if lidar.enabled else 0,
+            depth.num_rays if depth.enabled else 0,
+            (lidar.range_min, lidar.range_max),
+            (depth.range_min, depth.range_max),
+        )
+        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        self.agents: list[str] = []
+        self._obs_space = self.layout.space()
+        self._act_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
+        self.action_spaces = {a: self._act_space for a in self.possible_agents}
+        lim = np.tile(np.array([POSITION_LIMIT, POSITION_LIMIT, np.pi, SPEED_LIMIT, TURN_LIMIT], np.float32), n)
+        self.state_space = gymnasium.spaces.Box(
+            np.concatenate([-lim, [-POSITION_LIMIT, -POSITION_LIMIT, 0.0]]).astype(np.float32),
+            np.concatenate([lim, [POSITION_LIMIT, POSITION_LIMIT, 1.0]]).astype(np.float32),
+            dtype=np.float32,
+        )
+        self._np_random: np.random.Generator | None = None
+        self._guidance_cache: dict = {}
+        self._display_formation: np.ndarray | None = None
+        self._renderer = None
+        self.team_spec: TeamSpec | None = None
+        self.scenario: Scenario | None = None
+
+    # ---------------------------------------------------------------------------- spaces
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self.action_spaces[agent]
+
+    @property
+    def max_cycles(self) -> int:
+        if self._max_cycles_arg is not None:
+            return self._max_cycles_arg
+        return self.scenario.max_cycles if self.scenario is not None else 2000
+
+    # ---------------------------------------------------------------------------- reset
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        if seed is not None or self._np_random is None:
+            self._np_random, _ = seeding.np_random(seed)
+        rng = self._np_random
+        self.scenario = sc = self.source.draw(rng, self.num_robots)
+        self.obstacles = ObstacleSet.from_obstacles(list(sc.obstacles), np.asarray(sc.bounds))
+        positions, self.start_formation = place_team(sc, self.obstacles, self.library, self.robot.radius)
+        headings = np.full(self.num_robots, np.radians(sc.team.heading_deg))
+        self.world = World(list(sc.obstacles), np.asarray(sc.bounds), positions, headings, self.robot, self.physics_config)
+        self.goal = np.asarray(sc.goal, float)
+        self.path = self._guidance_path(sc, positions.mean(axis=0))
+        self._s = self.path.project(positions, None, 0.0, 0.0)
+        self.agents = list(self.possible_agents)
+        self.steps = 0
+        self._velocities = np.zeros((self.num_robots, 2))
+        self._events_obstacle = np.zeros(self.num_robots, np.int64)
+        self._events_robot = np.zeros(self.num_robots, np.int64)
+        self._action_clipped = np.zeros(self.num_robots, np.int64)
+        self._path_length = np.zeros(self.num_robots)
+        self._min_clear_obstacle = np.inf
+        self._min_clear_robot = np.inf
+        self._formation_run = (self.start_formation, _FORMATION_HOLD)
+        self._closest: int | None = None
+        self.observed_formations: list[str] = [self.start_formation]
+        self._display_formation = None
+        self.trajectory: list[np.ndarray] = [np.column_stack([positions, headings])]
+        self.team_spec = TeamSpec(
+            agents=tuple(self.possible_agents),
+            radius=self.robot.radius,
+            v_max=self.robot.v_max,
+            w_max=self.robot.w_max,
+            dt=self.physics_config.dt,
+            lidar=self.lidar.config,
+            lidar_offsets=self.lidar.offsets.copy(),
+            depth=self.depth.config,
+            depth_offsets=self.depth.offsets.copy(),
+            layout=self.layout,
+            library=self.library,
+            start_formation=self.start_formation,
+            goal_radius=self.goal_radius,
+            lookahead=self.guidance_config.lookahead,
+            scenario=sc.name,
+        )
+        self._pose = (positions.copy(), headings.copy())
+        obs, clipped, facts = self._observe(positions, headings)
+        zeros = np.zeros(self.num_robots, np.int64)
+        infos = {a: self._info(i, facts, clipped, zeros, None) for i, a in enumerate(self.agents)}
+        if self.render_mode == "human":
+            self.render()
+        return obs, infos
+
+    def _guidance_path(self, sc: Scenario, start: np.ndarray) -> GuidancePath:
+        key = (sc.name, tuple(np.round(start, 6)), tuple(self.goal)) if self.source.fixed is not None else None
+        if key is not None and key in self._guidance_cache:
+            self.grid = self._guidance_cache[key][0]
+            return self._guidance_cache[key][1]
+        g = self.guidance_config
+        self.grid = OccupancyGrid.build(self.obstacles, self.robot.radius + g.margin, g.resolution)
+        try:
+            path = plan_path(self.grid, start, self.goal, g)
+        except ValueError as e:
+            raise ScenarioError(f"goal: no guidance path for scenario {sc.name!r}: {e}") from None
+        if key is not None:
+            self._guidance_cache[key] = (self.grid, path)
+        return path
+
+    # ---------------------------------------------------------------------------- step
+    def _validate(self, actions: Any) -> np.ndarray:
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+        for a in actions:
+            if a not in self.possible_agents:
+                raise ValueError(f"unknown agent {a!r} in actions; agents are {self.possible_agents}")
+        out = np.zeros((self.num_robots, 2))
+        for i, a in enumerate(self.possible_agents):
+            if a not in self.agents:
+                continue
+            if a not in actions:
+                raise ValueError(f"missing action for agent {a!r}")
+            try:
+                v = np.asarray(actions[a], dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"action for {a!r} is not numeric: {actions[a]!r}") from None
+            if v.shape != (2,):
+                raise ValueError(f"action for {a!r} must have shape (2,), got {v.shape}")
+            if not np.all(np.isfinite(v)):
+                raise ValueError(f"action for {a!r} contains NaN or inf: {v.tolist()}")
+            out[i] = v
+        return out
+
+    def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        act = self._validate(actions)
+        over = (act < -1.0) | (act > 1.0)
+        clipped_now = over.sum(axis=1)
+        self._action_clipped += clipped_now
+        act = np.clip(act, -1.0, 1.0)
+        v = 0.5 * (act[:, 0] + 1.0) * self.robot.v_max
+        w = act[:, 1] * self.robot.w_max
+
+        p0, h0 = self._pose
+        ev_o, ev_r = self.world.step(v, w)
+        self.steps += 1
+        p1, h1 = self.world.positions, self.world.headings
+        self._pose = (p1, h1)
+        dh = _wrap(h1 - h0)
+        mid = h0 + 0.5 * dh
+        dp = p1 - p0
+        dt = self.physics_config.dt
+        self._velocities = np.column_stack([(dp[:, 0] * np.cos(mid) + dp[:, 1] * np.sin(mid)) / dt, dh / dt])
+        self._path_length += np.linalg.norm(dp, axis=1)
+        self._events_obstacle += ev_o
+        self._events_robot += ev_r
+        self.trajectory.append(np.column_stack([p1, h1]))
+
+        s_old = self._s
+        self._s = self.path.project(p1, s_old, self.guidance_config.window_back, self.guidance_config.window_ahead)
+        obs, obs_clipped, facts = self._observe(p1, h1)
+        reached = bool(np.all(facts["goal_dist"] <= self.goal_radius))
+        collided = bool((ev_o + ev_r).sum() > 0)
+        rew, terms = compute_rewards(self.reward_config, self._s - s_old, facts["formation_error"], ev_o + ev_r, reached)
+        terminated = reached or (self.terminate_on_collision and collided)
+        truncated = (not terminated) and self.steps >= self.max_cycles
+        done = terminated or truncated
+        agents = list(self.agents)
+        rewards = {a: float(rew[i]) for i, a in enumerate(agents)}
+        terms_d = {a: terminated for a in agents}
+        truncs_d = {a: truncated for a in agents}
+        episode = self._episode_summary(reached, truncated) if done else None
+        infos = {}
+        for i, a in enumerate(agents):
+            info = self._info(i, facts, obs_clipped, clipped_now, episode)
+            info["collisions"] = {"obstacle": int(ev_o[i]), "robot": int(ev_r[i])}
+            info["reward_terms"] = {k: float(t[i]) for k, t in terms.items()}
+            infos[a] = info
+        if done:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terms_d, truncs_d, infos
+
+    # ---------------------------------------------------------------------------- helpers
+    def _observe(self, p: np.ndarray, h: np.ndarray) -> tuple[dict, np.ndarray, dict]:
+        r = self.robot.radius
+        lidar, depth = self.sensors.scan(self.obstacles, p, h, r, self._np_random)
+        self._last_scans = (lidar, depth)
+        look = self.path.point_at(self._s + self.guidance_config.lookahead)
+        self.lookahead_points = look
+        obs_arr, clipped = self.layout.build(p, h, self._velocities, look, self.goal, lidar, depth)
+        obs = {a: obs_arr[i] for i, a in enumerate(self.agents)}
+        clear, clear_r = self.obstacles.clearances(p, r)
+        self._min_clear_obstacle = min(self._min_clear_obstacle, float(clear.min()))
+        self._min_clear_robot = min(self._min_clear_robot, float(clear_r.min()))
+        heading = float(np.arctan2(np.sin(h).mean(), np.cos(h).mean()))
+        k, err = self._closest_formation(p, heading)
+        name = self.library.formations[k].name
+        self._track_formation(name, err)
+        obst, mate = self.world.in_contact()
+        facts = {
+            "contact": obst | mate,
+            "clearance": clear,
+            "robot_clearance": clear_r,
+            "goal_dist": np.linalg.norm(p - self.goal, axis=1),
+            "formation_error": err,
+            "formation": name,
+        }
+        return obs, clipped, facts
+
+    def _closest_formation(self, p: np.ndarray, heading: float) -> tuple[int, float]:
+        """Index and label-free error of the library formation closest to the team's shape.
+
+        Libraries of up to 8 shapes are scanned in full every step.  Larger ones (N > 8) are
+        scanned in full every 10 steps; in between only the last closest shape and its two
+        neighbours in width order are evaluated (the shape changes slowly), which keeps the
+        O(N^3) assignments affordable for N = 50.
+        """
+        lib = self.library
+        last = self._closest
+        if len(lib) <= 8 or last is None or self.steps % 10 == 0:
+            errors = label_free_errors(p, lib, heading)
+            k = int(np.argmin(errors))
+        else:
+            cand = [j for j in (last - 1, last, last + 1) if 0 <= j < len(lib)]
+            errors = np.array([label_free_error(p, lib.formations[j], heading) for j in cand])
+            k = cand[int(np.argmin(errors))]
+            errors = dict(zip(cand, errors))
+        self._closest = k
+        return k, float(errors[k])
+
+    def _track_formation(self, name: str, error: float) -> None:
+        prev, count = self._formation_run
+        count = count + 1 if name == prev and error <= _FORMATION_FIT else (1 if error <= _FORMATION_FIT else 0)
+        self._formation_run = (name, count)
+        if count >= _FORMATION_HOLD and self.observed_formations[-1] != name:
+            self.observed_formations.append(name)
+
+    def _info(self, i: int, facts: dict, obs_clipped: np.ndarray, act_clipped: np.ndarray, episode: dict | None) -> dict:
+        info = {
+            "collisions": {"obstacle": 0, "robot": 0},
+            "collision_count": int(self._events_obstacle[i] + self._events_robot[i]),
+            "in_contact": bool(facts["contact"][i]),
+            "clearance": float(facts["clearance"][i]),
+            "robot_clearance": float(facts["robot_clearance"][i]),
+            "formation": facts["formation"],
+            "formation_error": facts["formation_error"],
+            "arrived": bool(facts["goal_dist"][i] <= self.goal_radius),
+            "action_clipped": int(act_clipped[i]),
+            "action_clipped_total": int(self._action_clipped[i]),
+            "obs_clipped": int(obs_clipped[i]),
+            "reward_terms": {k: 0.0 for k in ("progress", "formation", "collision", "goal", "time")},
+        }
+        if episode is not None:
+            info["episode"] = episode
+        return info
+
+    def _episode_summary(self, reached: bool, truncated: bool) -> dict:
+        obstacle = int(self._events_obstacle.sum())
+        robot = int(self._events_robot.sum() // 2)
+        return {
+            "scenario": self.scenario.name,
+            "num_robots": self.num_robots,
+            "success": bool(reached and obstacle + robot == 0 and not truncated),
+            "reached_goal": bool(reached),
+            "truncated": bool(truncated),
+            "steps": int(self.steps),
+            "time": round(self.steps * self.physics_config.dt, 6),
+            "collisions": obstacle + robot,
+            "robot_obstacle_collisions": obstacle,
+            "robot_robot_collisions": robot,
+            "min_obstacle_clearance": self._min_clear_obstacle,
+            "min_robot_clearance": self._min_clear_robot,
+            "mean_path_length": float(self._path_length.mean()),
+            "guidance_path_length": self.path.length,
+            "action_clipped": int(self._action_clipped.sum()),
+            "formations": list(self.observed_formations),
+        }
+
+    # ---------------------------------------------------------------------------- extras
+    def state(self) -> np.ndarray:
+        if self.scenario is None:
+            raise RuntimeError("state() before reset()")
+        p, h = self._pose
+        per = np.column_stack([p, h, self._velocities]).ravel()
+        s = np.concatenate([per, self.goal, [min(1.0, self.steps / self.max_cycles)]]).astype(np.float32)
+        return np.clip(s, self.state_space.low, self.state_space.high)
+
+    def set_display_formation(self, points: np.ndarray | None) -> None:
+        """Positions ``(N, 2)`` of a policy's formation target, drawn by ``render()`` (None clears)."""
+        self._display_formation = None if points is None else np.asarray(points, float).reshape(-1, 2)
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self.scenario is None:
+            raise RuntimeError("render() before reset()")
+        from .rendering import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self.render_mode, self.metadata["render_fps"])
+        return self._renderer.render(self)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,303 @@
+"""Formation shapes and the formation library (the DEFORM authors' generator).
+
+A formation is a set of N slot positions in the *formation frame* (x forward — the direction of
+motion once rotated — and y to the left), slot 0 being the leader at the origin.
+
+The library is the one the released DEFORM code generates (reference §1.2): type ``k`` puts
+``k`` robots per row with a gap of 0.8 m; full rows grow forward, a partial front row is
+centred; the leader is the front-row centre robot (or the one just left of centre for an even
+row) and becomes slot 0.  The nominal width is ``(k - 1) * gap`` except ``k = 1`` (0.3 m,
+hard-coded by the authors).  For N = 4 this is the paper's Fig. 5: line-abreast (2.4 m),
+triangle (1.6 m), square (0.8 m), column (0.3 m).
+
+Libraries given as explicit slot lists work too (:meth:`FormationLibrary.from_slots`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numba as nb
+import numpy as np
+
+__all__ = [
+    "DEFAULT_GAP",
+    "Formation",
+    "FormationLibrary",
+    "generate_formation",
+    "rotate",
+    "label_free_error",
+    "label_free_errors",
+]
+
+#: Distance between neighbouring slots (``plan_manager/formation_interval``), metres.
+DEFAULT_GAP = 0.8
+#: Width the authors assign to the single-file column (k = 1), metres.
+COLUMN_WIDTH = 0.3
+
+_N4_NAMES = {4: "line", 3: "triangle", 2: "square", 1: "column"}
+
+
+@dataclass(frozen=True)
+class Formation:
+    """One formation pattern.
+
+    Attributes:
+        name: library key (``"line"``, ``"triangle"``, ``"square"``, ``"column"``, ``"k3"``...).
+        slots: ``(N, 2)`` slot offsets in the formation frame, metres; slot 0 is the leader.
+        width: nominal lateral width used by the width check, metres.
+        k: robots per row for generated shapes (0 for user-given shapes).
+    """
+
+    name: str
+    slots: np.ndarray
+    width: float
+    k: int = 0
+
+    @property
+    def num_robots(self) -> int:
+        return int(self.slots.shape[0])
+
+    def circumradius(self) -> float:
+        """Largest slot distance from the slot centroid, metres."""
+        c = self.slots.mean(axis=0)
+        return float(np.max(np.linalg.norm(self.slots - c, axis=1)))
+
+    def placed(self, center: np.ndarray, heading: float, about: str = "centroid") -> np.ndarray:
+        """World positions ``(N, 2)`` of the slots, rotated by ``heading`` (rad).
+
+        ``about="centroid"`` puts the slot centroid at ``center``; ``"leader"`` puts slot 0 there.
+        """
+        ref = self.slots.mean(axis=0) if about == "centroid" else self.slots[0]
+        return np.asarray(center, float) + rotate(self.slots - ref, heading)
+
+
+def rotate(points: np.ndarray, angle: float) -> np.ndarray:
+    """Rotate ``(..., 2)`` points by ``angle`` radians counter-clockwise."""
+    c, s = np.cos(angle), np.sin(angle)
+    p = np.asarray(points, float)
+    return np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], axis=-1)
+
+
+def generate_formation(num_robots: int, k: int, gap: float = DEFAULT_GAP) -> Formation:
+    """The authors' procedural shape: ``k`` robots per row, leader front-centre in slot 0.
+
+    Args:
+        num_robots: team size N >= 1.
+        k: robots per row, 1 <= k <= N.
+        gap: slot spacing, metres.
+    """
+    if not 1 <= k <= num_robots:
+        raise ValueError(f"formation type k={k} must be between 1 and num_robots={num_robots}")
+    rows, rem = divmod(num_robots, k)
+    pts: list[tuple[float, float]] = []
+    for i in range(rows):
+        for j in range(k):
+            pts.append((i * gap, j * gap))
+    yc = (k - 1) * gap / 2.0
+    if rem > 0:
+        x = rows * gap
+        front: list[float] = []
+        if rem % 2 == 1:
+            front.append(yc)
+            i = 1
+            while len(front) < rem:
+                front.extend([yc + i * gap, yc - i * gap])
+                i += 1
+        else:
+            front.extend([yc + gap / 2, yc - gap / 2])
+            i = 1
+            while len(front) < rem:
+                front.extend([yc + gap / 2 + i * gap, yc - gap / 2 - i * gap])
+                i += 1
+        front = front[:rem]
+        leader_idx = len(pts)
+        pts.extend((x, y) for y in front)
+    else:
+        leader_idx = (rows - 1) * k + k // 2
+    arr = np.asarray(pts, float)
+    arr = arr - arr[leader_idx]
+    arr[[0, leader_idx]] = arr[[leader_idx, 0]]  # the authors swap the leader into slot 0
+    arr = np.round(arr, 12) + 0.0
+    width = COLUMN_WIDTH if k == 1 else round((k - 1) * gap, 12)
+    if num_robots == 4:
+        name = _N4_NAMES[k]
+    else:
+        name = "line" if k == num_robots else "column" if k == 1 else f"k{k}"
+    # the row axis of the generator is y; the formation frame has y to the left, as generated
+    return Formation(name=name, slots=arr, width=float(width), k=k)
+
+
+@dataclass(frozen=True)
+class FormationLibrary:
+    """An ordered set of formations, widest first.
+
+    Attributes:
+        formations: the shapes, sorted by decreasing ``width``.
+    """
+
+    formations: tuple[Formation, ...]
+    gap: float = DEFAULT_GAP
+    _by_name: dict = field(default_factory=dict, repr=False, compare=False)
+    _stacked: np.ndarray = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        ordered = tuple(sorted(self.formations, key=lambda f: -f.width))
+        object.__setattr__(self, "formations", ordered)
+        sizes = {f.num_robots for f in ordered}
+        if len(sizes) != 1:
+            raise ValueError(f"all formations of a library need the same number of slots, got {sizes}")
+        object.__setattr__(self, "_stacked", np.stack([f.slots for f in ordered]).astype(np.float64))
+        self._by_name.update({f.name: f for f in ordered})
+        for f in ordered:
+            if f.k:
+                self._by_name.setdefault(f"k{f.k}", f)
+
+    @staticmethod
+    def generated(num_robots: int, gap: float = DEFAULT_GAP) -> "FormationLibrary":
+        """The authors' library: types k = N, N-1, ..., 1."""
+        if num_robots < 1:
+            raise ValueError(f"num_robots must be >= 1, got {num_robots}")
+        return FormationLibrary(
+            tuple(generate_formation(num_robots, k, gap) for k in range(num_robots, 0, -1)), gap
+        )
+
+    @staticmethod
+    def from_slots(shapes: dict[str, "np.ndarray | list"], widths: dict[str, float] | None = None) -> "FormationLibrary":
+        """A library from explicit slot lists ``{name: [(x, y), ...]}`` (slot 0 = leader).
+
+        The width of a shape defaults to its lateral (y) extent.
+        """
+        forms = []
+        for name, slots in shapes.items():
+            arr = np.asarray(slots, float).reshape(-1, 2)
+            w = (widths or {}).get(name, float(np.ptp(arr[:, 1])))
+            forms.append(Formation(name=name, slots=arr, width=float(w)))
+        return FormationLibrary(tuple(forms))
+
+    @property
+    def num_robots(self) -> int:
+        return self.formations[0].num_robots
+
+    @property
+    def names(self) -> list[str]:
+        return [f.name for f in self.formations]
+
+    @property
+    def widest(self) -> Formation:
+        return self.formations[0]
+
+    def __len__(self) -> int:
+        return len(self.formations)
+
+    def __iter__(self):
+        return iter(self.formations)
+
+    def __getitem__(self, key: "str | int") -> Formation:
+        """By name (``"line"``, ``"k3"``) or by generated type ``k`` (an int)."""
+        if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+            key = f"k{int(key)}"
+        try:
+            return self._by_name[key]
+        except KeyError:
+            raise KeyError(f"no formation {key!r} in the library; known: {sorted(self._by_name)}") from None
+
+    def __contains__(self, key: object) -> bool:
+        if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+            key = f"k{int(key)}"
+        return key in self._by_name
+
+    def widest_fitting(self, free_width: float, clearance: float = 0.0) -> Formation:
+        """The widest formation with ``width + clearance <= free_width`` (else the narrowest)."""
+        for f in self.formations:
+            if f.width + clearance <= free_width:
+                return f
+        return self.formations[-1]
+
+
+@nb.njit(cache=True)
+def _assignment_cost(cost):  # pragma: no cover - compiled
+    """Minimum total of a square cost matrix over permutations (Hungarian, O(n^3))."""
+    n = cost.shape[0]
+    u = np.zeros(n + 1)
+    v = np.zeros(n + 1)
+    p = np.zeros(n + 1, np.int64)
+    way = np.zeros(n + 1, np.int64)
+    for i in range(1, n + 1):
+        p[0] = i
+        j0 = 0
+        minv = np.full(n + 1, np.inf)
+        used = np.zeros(n + 1, np.bool_)
+        while True:
+            used[j0] = True
+            i0 = p[j0]
+            delta = np.inf
+            j1 = 0
+            for j in range(1, n + 1):
+                if not used[j]:
+                    cur = cost[i0 - 1, j - 1] - u[i0] - v[j]
+                    if cur < minv[j]:
+                        minv[j] = cur
+                        way[j] = j0
+                    if minv[j] < delta:
+                        delta = minv[j]
+                        j1 = j
+            for j in range(n + 1):
+                if used[j]:
+                    u[p[j]] += delta
+                    v[j] -= delta
+                else:
+                    minv[j] -= delta
+            j0 = j1
+            if p[j0] == 0:
+                break
+        while True:
+            j1 = way[j0]
+            p[j0] = p[j1]
+            j0 = j1
+            if j0 == 0:
+                break
+    total = 0.0
+    for j in range(1, n + 1):
+        total += cost[p[j] - 1, j - 1]
+    return total
+
+
+@nb.njit(cache=True)
+def _label_free_errors(positions, slots, heading):  # pragma: no cover - compiled
+    n = positions.shape[0]
+    c, s = np.cos(heading), np.sin(heading)
+    px = positions[:, 0] - positions[:, 0].mean()
+    py = positions[:, 1] - positions[:, 1].mean()
+    out = np.empty(slots.shape[0])
+    cost = np.empty((n, n))
+    for f in range(slots.shape[0]):
+        mx = slots[f, :, 0].mean()
+        my = slots[f, :, 1].mean()
+        for j in range(n):
+            sx, sy = slots[f, j, 0] - mx, slots[f, j, 1] - my
+            tx, ty = c * sx - s * sy, s * sx + c * sy
+            for i in range(n):
+                cost[i, j] = (px[i] - tx) ** 2 + (py[i] - ty) ** 2
+        out[f] = np.sqrt(_assignment_cost(cost) / n)
+    return out
+
+
+def label_free_errors(positions: np.ndarray, library: "FormationLibrary", heading: float) -> np.ndarray:
+    """:func:`label_free_error` against every formation of ``library`` at once, ``(F,)`` metres."""
+    return _label_free_errors(np.ascontiguousarray(positions, dtype=np.float64), library._stacked, float(heading))
+
+
+def label_free_error(positions: np.ndarray, formation: Formation, heading: float) -> float:
+    """RMS slot error (m) of a team against a formation, ignoring which robot holds which slot.
+
+    The formation is rotated to ``heading`` (the team's direction of motion) and centred on the
+    team's centroid; robots are matched to slots by an optimal assignment of squared distances.
+
+    Args:
+        positions: ``(N, 2)`` robot positions.
+        formation: the target shape (N slots).
+        heading: formation orientation, radians.
+    """
+    p = np.ascontiguousarray(positions, dtype=np.float64)
+    return float(_label_free_errors(p, formation.slots[None].astype(np.float64), float(heading))[0])

@@ -1,0 +1,285 @@
+"""Static obstacle geometry as numpy arrays: signed distances, ray casts, occupancy grids.
+
+Every obstacle of a scenario is one of three solids (the kinds of the paper's world file):
+
+* ``wall``     — a capsule: the segment ``a``–``b`` swept by a disc of radius ``thickness / 2``
+  (exactly what a pymunk segment shape with that radius is);
+* ``box``      — an oriented rectangle (``center``, ``size``, ``yaw_deg``);
+* ``cylinder`` — a disc (``center``, ``radius``).
+
+The scenario ``bounds`` rectangle is a fence of zero thickness around everything.
+
+For ray casting the solids are split into boundary primitives that are *exact*: a capsule's
+boundary is covered by its two offset side segments and its two end discs, a box's by its four
+edges, a disc's by itself.  The first hit of a ray on the union of these primitives is the first
+hit on the solid, so ranges agree with the analytic geometry to floating-point precision.
+
+All lengths are metres; arrays are float64.  The kernels are numba-compiled and loop over
+robots x rays x primitives in machine code (never a Python loop per ray).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+__all__ = ["ObstacleSet", "cast_rays", "ray_directions"]
+
+
+@dataclass(frozen=True)
+class ObstacleSet:
+    """The static world in array form.
+
+    Attributes:
+        capsules: ``(C, 5)`` rows ``[ax, ay, bx, by, r]`` — walls and (with ``a == b``) cylinders.
+        boxes: ``(B, 6)`` rows ``[cx, cy, half_x, half_y, cos_yaw, sin_yaw]``.
+        bounds: ``(2, 2)`` ``[[xmin, ymin], [xmax, ymax]]``.
+        segments: ``(S, 4)`` zero-thickness boundary segments ``[x0, y0, x1, y1]`` for ray casts
+            (capsule sides, box edges, the bounds fence).
+        discs: ``(D, 3)`` boundary discs ``[cx, cy, r]`` for ray casts (cylinders, capsule caps).
+    """
+
+    capsules: np.ndarray
+    boxes: np.ndarray
+    bounds: np.ndarray
+    segments: np.ndarray
+    discs: np.ndarray
+
+    @staticmethod
+    def from_obstacles(obstacles: list, bounds: np.ndarray) -> "ObstacleSet":
+        """Build from scenario obstacles (objects with ``kind`` and the kind's fields)."""
+        caps, boxes, segs, discs = [], [], [], []
+        for ob in obstacles:
+            if ob.kind == "wall":
+                a, b, r = np.asarray(ob.a, float), np.asarray(ob.b, float), 0.5 * ob.thickness
+                caps.append([a[0], a[1], b[0], b[1], r])
+                d = b - a
+                n = np.array([-d[1], d[0]]) / max(np.hypot(*d), 1e-12)
+                for s in (1.0, -1.0):
+                    p0, p1 = a + s * r * n, b + s * r * n
+                    segs.append([p0[0], p0[1], p1[0], p1[1]])
+                discs.append([a[0], a[1], r])
+                discs.append([b[0], b[1], r])
+            elif ob.kind == "cylinder":
+                c = np.asarray(ob.center, float)
+                caps.append([c[0], c[1], c[0], c[1], ob.radius])
+                discs.append([c[0], c[1], ob.radius])
+            elif ob.kind == "box":
+                c = np.asarray(ob.center, float)
+                hx, hy = 0.5 * ob.size[0], 0.5 * ob.size[1]
+                cy, sy = np.cos(np.radians(ob.yaw_deg)), np.sin(np.radians(ob.yaw_deg))
+                boxes.append([c[0], c[1], hx, hy, cy, sy])
+                corners = box_corners(c, (hx, hy), np.radians(ob.yaw_deg))
+                for k in range(4):
+                    p0, p1 = corners[k], corners[(k + 1) % 4]
+                    segs.append([p0[0], p0[1], p1[0], p1[1]])
+            else:  # pragma: no cover - the scenario loader rejects unknown kinds first
+                raise ValueError(f"unknown obstacle kind {ob.kind!r}")
+        bnd = np.asarray(bounds, float).reshape(2, 2)
+        (x0, y0), (x1, y1) = bnd
+        fence = [(x0, y0, x1, y0), (x1, y0, x1, y1), (x1, y1, x0, y1), (x0, y1, x0, y0)]
+        segs.extend(fence)
+        return ObstacleSet(
+            capsules=np.asarray(caps, float).reshape(-1, 5),
+            boxes=np.asarray(boxes, float).reshape(-1, 6),
+            bounds=bnd,
+            segments=np.asarray(segs, float).reshape(-1, 4),
+            discs=np.asarray(discs, float).reshape(-1, 3),
+        )
+
+    def signed_distance(self, points: np.ndarray, include_bounds: bool = True) -> np.ndarray:
+        """Signed distance (m) from each point to the nearest obstacle solid.
+
+        Args:
+            points: ``(P, 2)`` positions.
+            include_bounds: also count the bounds fence (distance to the nearest side).
+
+        Returns:
+            ``(P,)`` distances, negative inside an obstacle.
+        """
+        pts = np.ascontiguousarray(np.asarray(points, float).reshape(-1, 2))
+        d = _signed_distance(pts, self.capsules, self.boxes)
+        if include_bounds:
+            (x0, y0), (x1, y1) = self.bounds
+            fence = np.minimum.reduce(
+                [pts[:, 0] - x0, x1 - pts[:, 0], pts[:, 1] - y0, y1 - pts[:, 1]]
+            )
+            d = np.minimum(d, fence)
+        return d
+
+    def clearances(self, positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """Gaps (m) of discs of ``radius`` at ``positions (N, 2)``: to the nearest obstacle or the
+        bounds, and to the nearest other disc; negative when overlapping."""
+        p = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 2)
+        return _clearances(p, self.capsules, self.boxes, self.bounds, float(radius))
+
+
+@nb.njit(cache=True)
+def _clearances(p, caps, boxes, bounds, radius):  # pragma: no cover - compiled
+    d = _signed_distance(p, caps, boxes)
+    n = p.shape[0]
+    rr = np.full(n, np.inf)
+    for i in range(n):
+        fence = min(p[i, 0] - bounds[0, 0], bounds[1, 0] - p[i, 0], p[i, 1] - bounds[0, 1], bounds[1, 1] - p[i, 1])
+        d[i] = min(d[i], fence) - radius
+        for j in range(n):
+            if j != i:
+                dij = np.sqrt((p[i, 0] - p[j, 0]) ** 2 + (p[i, 1] - p[j, 1]) ** 2) - 2 * radius
+                if dij < rr[i]:
+                    rr[i] = dij
+    return d, rr
+
+
+def box_corners(center: np.ndarray, half: tuple[float, float], yaw: float) -> np.ndarray:
+    """Corners ``(4, 2)`` of an oriented rectangle, counter-clockwise."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    local = np.array([[-half[0], -half[1]], [half[0], -half[1]], [half[0], half[1]], [-half[0], half[1]]])
+    rot = np.array([[c, -s], [s, c]])
+    return np.asarray(center, float) + local @ rot.T
+
+
+@nb.njit(cache=True)
+def _signed_distance(pts, caps, boxes):  # pragma: no cover - compiled
+    out = np.empty(pts.shape[0])
+    for p in range(pts.shape[0]):
+        px, py = pts[p, 0], pts[p, 1]
+        best = np.inf
+        for k in range(caps.shape[0]):
+            ax, ay, bx, by, r = caps[k, 0], caps[k, 1], caps[k, 2], caps[k, 3], caps[k, 4]
+            ex, ey = bx - ax, by - ay
+            ll = ex * ex + ey * ey
+            t = 0.0
+            if ll > 0.0:
+                t = ((px - ax) * ex + (py - ay) * ey) / ll
+                t = min(1.0, max(0.0, t))
+            dx, dy = px - (ax + t * ex), py - (ay + t * ey)
+            d = np.sqrt(dx * dx + dy * dy) - r
+            if d < best:
+                best = d
+        for k in range(boxes.shape[0]):
+            cx, cy, hx, hy, c, s = boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3], boxes[k, 4], boxes[k, 5]
+            lx = c * (px - cx) + s * (py - cy)
+            ly = -s * (px - cx) + c * (py - cy)
+            qx, qy = abs(lx) - hx, abs(ly) - hy
+            ox, oy = max(qx, 0.0), max(qy, 0.0)
+            d = np.sqrt(ox * ox + oy * oy) + min(max(qx, qy), 0.0)
+            if d < best:
+                best = d
+        out[p] = best
+    return out
+
+
+def ray_directions(headings: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """World-frame ray angles ``(R, K)`` for robots with ``headings (R,)`` and ray ``offsets (K,)``."""
+    return np.asarray(headings, float)[:, None] + np.asarray(offsets, float)[None, :]
+
+
+@nb.njit(cache=True)
+def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragma: no cover
+    n_r, n_k = angles.shape
+    obst = np.full((n_r, n_k), np.inf)
+    mate = np.full((n_r, n_k), np.inf)
+    seg_keep = np.empty(segs.shape[0], np.int64)
+    disc_keep = np.empty(discs.shape[0], np.int64)
+    for i in range(n_r):
+        ox, oy = origins[i, 0], origins[i, 1]
+        # cull primitives whose bounding box lies beyond the range
+        ns = 0
+        for k in range(segs.shape[0]):
+            x0, y0, x1, y1 = segs[k, 0], segs[k, 1], segs[k, 2], segs[k, 3]
+            dx = max(min(x0, x1) - ox, 0.0, ox - max(x0, x1))
+            dy = max(min(y0, y1) - oy, 0.0, oy - max(y0, y1))
+            if dx * dx + dy * dy <= max_range * max_range:
+                seg_keep[ns] = k
+                ns += 1
+        nd = 0
+        for k in range(discs.shape[0]):
+            dx, dy = discs[k, 0] - ox, discs[k, 1] - oy
+            rr = max_range + discs[k, 2]
+            if dx * dx + dy * dy <= rr * rr:
+                disc_keep[nd] = k
+                nd += 1
+        for j in range(n_k):
+            dxr, dyr = np.cos(angles[i, j]), np.sin(angles[i, j])
+            best = np.inf
+            for q in range(ns):
+                k = seg_keep[q]
+                px, py = segs[k, 0] - ox, segs[k, 1] - oy
+                ex, ey = segs[k, 2] - segs[k, 0], segs[k, 3] - segs[k, 1]
+                den = dxr * ey - dyr * ex
+                if den != 0.0:
+                    t = (px * ey - py * ex) / den
+                    s = (px * dyr - py * dxr) / den
+                    if t >= 0.0 and s >= 0.0 and s <= 1.0 and t < best:
+                        best = t
+            for q in range(nd):
+                k = disc_keep[q]
+                t = _ray_disc(ox, oy, dxr, dyr, discs[k, 0], discs[k, 1], discs[k, 2])
+                if t < best:
+                    best = t
+            obst[i, j] = best
+            bm = np.inf
+            for m in range(robots.shape[0]):
+                if m == self_index[i]:
+                    continue
+                t = _ray_disc(ox, oy, dxr, dyr, robots[m, 0], robots[m, 1], robots[m, 2])
+                if t < bm:
+                    bm = t
+            mate[i, j] = bm
+    return obst, mate
+
+
+@nb.njit(cache=True, inline="always")
+def _ray_disc(ox, oy, dx, dy, cx, cy, r):  # pragma: no cover
+    fx, fy = ox - cx, oy - cy
+    b = fx * dx + fy * dy
+    c = fx * fx + fy * fy - r * r
+    disc = b * b - c
+    if disc < 0.0:
+        return np.inf
+    sq = np.sqrt(disc)
+    t_far = -b + sq
+    if t_far < 0.0:
+        return np.inf
+    return max(-b - sq, 0.0)
+
+
+def cast_rays(
+    obstacles: ObstacleSet,
+    origins: np.ndarray,
+    angles: np.ndarray,
+    max_range: float,
+    robots: np.ndarray | None = None,
+    self_index: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cast rays from several robots at once.
+
+    Args:
+        obstacles: the static world.
+        origins: ``(R, 2)`` ray origins (robot centres), metres.
+        angles: ``(R, K)`` world-frame ray angles, radians.
+        max_range: primitives farther than this are culled (hits beyond it may still be reported).
+        robots: ``(M, 3)`` teammate discs ``[x, y, radius]`` (optional).
+        self_index: ``(R,)`` index into ``robots`` of the casting robot itself (skipped), or -1.
+
+    Returns:
+        ``(obstacle_hits, teammate_hits)``, each ``(R, K)`` distances along the ray, ``inf`` for
+        no hit.
+    """
+    origins = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 2)
+    angles = np.ascontiguousarray(angles, dtype=np.float64).reshape(origins.shape[0], -1)
+    if robots is None:
+        robots = np.zeros((0, 3))
+    if self_index is None:
+        self_index = np.full(origins.shape[0], -1, np.int64)
+    return _cast(
+        origins,
+        angles,
+        obstacles.segments,
+        obstacles.discs,
+        np.ascontiguousarray(robots, dtype=np.float64).reshape(-1, 3),
+        np.ascontiguousarray(self_index, dtype=np.int64),
+        float(max_range),
+    )

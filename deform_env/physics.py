@@ -1,0 +1,246 @@
+"""The pymunk world: static obstacles, unicycle robots, contacts and collision events.
+
+* Walls are pymunk segments with ``radius = thickness / 2`` (capsules), boxes are polygons,
+  cylinders are circles, all on the space's static body.  The scenario bounds are a fence of
+  segments whose inner faces lie on the bounds: robots cannot leave them.
+* Each robot is a dynamic circle (TurtleBot3 Burger: radius 0.105 m, 1 kg) driven as a
+  unicycle (Eq. 1) the way Chipmunk's top-down "tank" example drives bodies: a kinematic
+  control body moves with the command — velocity ``v (cos th, sin th)`` along the robot's
+  current heading ``th`` and angular velocity ``w``, refreshed every sub-step — and a pivot
+  joint plus a gear joint (no positional bias, force and torque capped at ``drive_force``,
+  ``drive_torque``) pull the robot's velocity onto it.  The contact solver sees those joints
+  and the contacts together, so walls and teammates really stop a robot, a robot cannot shove
+  a teammate harder than its wheels could, and the wheels' grip keeps it from sliding
+  sideways.  Friction between shapes is zero so contacts do not spin the robots.
+* With ``substeps`` sub-steps per 0.1 s control period a robot moves at most
+  ``v_max * dt / substeps`` per sub-step (4.4 mm at the default 5); with a collision slop of
+  1 mm and a stiff positional correction (``collision_bias``) the deepest penetration of a
+  robot driven into a wall at full speed is about 2 mm, well under 1 cm (tested).
+* A *collision event* is counted when pymunk's ``begin`` handler fires for a robot–obstacle or
+  robot–robot pair that had been apart for at least ``event_gap`` seconds, so a robot grinding
+  along a wall counts once, not at every sub-step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import math
+
+import numpy as np
+import pymunk
+from pymunk._chipmunk import lib as _cp  # direct Chipmunk calls on the hot path (pymunk 7.x)
+
+from .geometry import box_corners
+
+__all__ = ["RobotConfig", "PhysicsConfig", "World"]
+
+_ROBOT, _OBSTACLE = 1, 2
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """A TurtleBot3 Burger as a disc (Table I limits).
+
+    Attributes:
+        radius: collision radius, m.
+        v_max: maximum forward speed, m/s (v in [0, v_max]).
+        w_max: maximum turn rate, rad/s (w in [-w_max, w_max]).
+        mass: kg.
+        drive_force: the most force the wheels exert to follow the command, N.
+        drive_torque: likewise for turning, N m.
+    """
+
+    radius: float = 0.105
+    v_max: float = 0.22
+    w_max: float = 1.5
+    mass: float = 1.0
+    drive_force: float = 20.0
+    drive_torque: float = 2.0
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Integration settings.
+
+    Attributes:
+        dt: control period (the paper's t_k), s.
+        substeps: physics sub-steps per control period.
+        collision_slop: allowed contact overlap before pymunk corrects it, m.
+        collision_bias: fraction of an overlap left uncorrected after one second.
+        event_gap: minimum time apart before a re-touch counts as a new collision event, s.
+        fence: half-thickness of the bounds fence, m.
+    """
+
+    dt: float = 0.1
+    substeps: int = 5
+    collision_slop: float = 0.001
+    collision_bias: float = 1e-6
+    event_gap: float = 0.5
+    fence: float = 0.05
+
+
+class World:
+    """One pymunk space holding the static map and N robots.
+
+    Args:
+        obstacles: scenario obstacles (``Wall``/``Box``/``Cylinder``).
+        bounds: ``((xmin, ymin), (xmax, ymax))``.
+        positions: ``(N, 2)`` start positions, m.
+        headings: ``(N,)`` start headings, rad.
+        robot: robot model.
+        config: integration settings.
+    """
+
+    def __init__(
+        self,
+        obstacles: list,
+        bounds: np.ndarray,
+        positions: np.ndarray,
+        headings: np.ndarray,
+        robot: RobotConfig = RobotConfig(),
+        config: PhysicsConfig = PhysicsConfig(),
+    ) -> None:
+        self.robot = robot
+        self.config = config
+        self.space = pymunk.Space()
+        self.space.gravity = (0.0, 0.0)
+        self.space.collision_slop = config.collision_slop
+        self.space.collision_bias = config.collision_bias
+        self.space.iterations = 20
+        self._add_static(obstacles, np.asarray(bounds, float).reshape(2, 2))
+        n = len(positions)
+        self.num_robots = n
+        self.bodies: list[pymunk.Body] = []
+        self.controls: list[pymunk.Body] = []
+        self._shape_index: dict[int, int] = {}
+        moment = pymunk.moment_for_circle(robot.mass, 0.0, robot.radius)
+        for i in range(n):
+            body = pymunk.Body(robot.mass, moment)
+            body.position = (float(positions[i][0]), float(positions[i][1]))
+            body.angle = float(headings[i])
+            shape = pymunk.Circle(body, robot.radius)
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            shape.collision_type = _ROBOT
+            control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            control.position = body.position
+            pivot = pymunk.PivotJoint(control, body, (0.0, 0.0), (0.0, 0.0))
+            pivot.max_bias, pivot.max_force = 0.0, robot.drive_force
+            gear = pymunk.GearJoint(control, body, 0.0, 1.0)
+            gear.max_bias, gear.max_force = 0.0, robot.drive_torque
+            self.space.add(body, shape, control, pivot, gear)
+            self.bodies.append(body)
+            self.controls.append(control)
+            self._shape_index[id(shape)] = i
+        self.time = 0.0
+        self._last_apart: dict[tuple, float] = {}
+        self._touching: set[tuple] = set()
+        self.obstacle_events = np.zeros(n, np.int64)
+        self.robot_events = np.zeros(n, np.int64)
+        self.space.on_collision(_ROBOT, _OBSTACLE, begin=self._begin, separate=self._separate)
+        self.space.on_collision(_ROBOT, _ROBOT, begin=self._begin, separate=self._separate)
+
+    # -- construction -------------------------------------------------------------------------
+    def _add_static(self, obstacles: list, bounds: np.ndarray) -> None:
+        sb = self.space.static_body
+        shapes: list[pymunk.Shape] = []
+        for ob in obstacles:
+            if ob.kind == "wall":
+                shapes.append(pymunk.Segment(sb, tuple(ob.a), tuple(ob.b), 0.5 * ob.thickness))
+            elif ob.kind == "box":
+                c = box_corners(np.asarray(ob.center), (0.5 * ob.size[0], 0.5 * ob.size[1]), np.radians(ob.yaw_deg))
+                shapes.append(pymunk.Poly(sb, [tuple(p) for p in c]))
+            elif ob.kind == "cylinder":
+                shapes.append(pymunk.Circle(sb, ob.radius, tuple(ob.center)))
+        (x0, y0), (x1, y1) = bounds
+        r = self.config.fence
+        for a, b in (
+            ((x0 - r, y0 - r), (x1 + r, y0 - r)),
+            ((x1 + r, y0 - r), (x1 + r, y1 + r)),
+            ((x1 + r, y1 + r), (x0 - r, y1 + r)),
+            ((x0 - r, y1 + r), (x0 - r, y0 - r)),
+        ):
+            shapes.append(pymunk.Segment(sb, a, b, r))
+        for s in shapes:
+            s.friction = 0.0
+            s.elasticity = 0.0
+            s.collision_type = _OBSTACLE
+        self.space.add(*shapes)
+
+    # -- collision bookkeeping ----------------------------------------------------------------
+    def _key(self, arbiter: pymunk.Arbiter) -> tuple[tuple, list[int], bool]:
+        a, b = arbiter.shapes
+        ia, ib = self._shape_index.get(id(a)), self._shape_index.get(id(b))
+        if ia is not None and ib is not None:
+            return ("r", min(ia, ib), max(ia, ib)), [ia, ib], True
+        robot = ia if ia is not None else ib
+        other = b if ia is not None else a
+        return ("o", robot, id(other)), [robot], False
+
+    def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+        key, robots, rr = self._key(arbiter)
+        self._touching.add(key)
+        if self.time - self._last_apart.get(key, -np.inf) >= self.config.event_gap:
+            counter = self.robot_events if rr else self.obstacle_events
+            for i in robots:
+                counter[i] += 1
+        self._last_apart[key] = np.inf  # touching: no "apart" time until it separates
+
+    def _separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+        key, _, _ = self._key(arbiter)
+        self._touching.discard(key)
+        self._last_apart[key] = self.time
+
+    # -- state --------------------------------------------------------------------------------
+    @property
+    def positions(self) -> np.ndarray:
+        """``(N, 2)`` robot positions, m."""
+        get = _cp.cpBodyGetPosition
+        out = np.empty((self.num_robots, 2))
+        for i, b in enumerate(self.bodies):
+            q = get(b._body)
+            out[i, 0], out[i, 1] = q.x, q.y
+        return out
+
+    @property
+    def headings(self) -> np.ndarray:
+        """``(N,)`` headings wrapped to [-pi, pi), rad."""
+        get = _cp.cpBodyGetAngle
+        a = np.array([get(b._body) for b in self.bodies], dtype=float)
+        return (a + np.pi) % (2 * np.pi) - np.pi
+
+    def in_contact(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per robot: touching an obstacle now, touching a teammate now."""
+        obst = np.zeros(self.num_robots, bool)
+        mate = np.zeros(self.num_robots, bool)
+        for key in self._touching:
+            if key[0] == "r":
+                mate[key[1]] = mate[key[2]] = True
+            else:
+                obst[key[1]] = True
+        return obst, mate
+
+    def step(self, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Drive every robot with its unicycle command for one control period.
+
+        Args:
+            v: ``(N,)`` forward speeds, m/s.
+            w: ``(N,)`` turn rates, rad/s.
+
+        Returns:
+            ``(obstacle_events, robot_events)``: ``(N,)`` new collision events this period.
+        """
+        self.obstacle_events = np.zeros(self.num_robots, np.int64)
+        self.robot_events = np.zeros(self.num_robots, np.int64)
+        h = self.config.dt / self.config.substeps
+        drives = [(b._body, c._body, float(vi), float(wi)) for b, c, vi, wi in zip(self.bodies, self.controls, v, w)]
+        get_angle, set_vel, set_avel = _cp.cpBodyGetAngle, _cp.cpBodySetVelocity, _cp.cpBodySetAngularVelocity
+        for _ in range(self.config.substeps):
+            for body, control, vi, wi in drives:
+                th = get_angle(body)
+                set_vel(control, (vi * math.cos(th), vi * math.sin(th)))
+                set_avel(control, wi)
+            self.space.step(h)
+            self.time += h
+        return self.obstacle_events.copy(), self.robot_events.copy()

@@ -1,0 +1,218 @@
+"""Range sensors: a 360-degree lidar and a forward depth camera, as fans of 2-D rays.
+
+=================  ==========================================  ==========================================
+                   ``Lidar`` (TurtleBot3 LDS)                  ``DepthCamera`` (RealSense D435, 2-D)
+=================  ==========================================  ==========================================
+rays               72, evenly over 360 deg, ray 0 straight     64, evenly over the 85.2 deg horizontal
+                   ahead, counter-clockwise                    FOV, from the right edge to the left edge
+range              0.12 - 3.5 m                                0.2 - 4.5 m
+sees               obstacles, bounds fence and teammates       obstacles and the bounds fence; teammates
+                                                               are *erased* as in the authors' code: a ray
+                                                               whose first hit is a teammate reports no
+                                                               return (``teammates="no_return"``) or looks
+                                                               through it (``"transparent"``)
+=================  ==========================================  ==========================================
+
+Readings are distances from the robot centre along the ray.  No return gives ``range_max``; a hit
+closer than ``range_min`` reads ``range_min``.  Optional Gaussian noise (``noise_std`` metres) is
+drawn from the env's seeded generator and the result is clipped to ``[range_min, range_max]``.
+
+All robots' rays are cast in one numba call (:func:`deform_env.geometry.cast_rays`), exact
+against the analytic shapes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+import numba as nb
+
+from .geometry import ObstacleSet, _cast, cast_rays, ray_directions
+
+__all__ = ["LidarConfig", "DepthCameraConfig", "Lidar", "DepthCamera", "SensorSuite"]
+
+
+@dataclass(frozen=True)
+class LidarConfig:
+    """360-degree lidar.
+
+    Attributes:
+        num_rays: rays per scan.
+        range_min: m.
+        range_max: m.
+        noise_std: Gaussian range noise, m (0 = exact).
+        enabled: include the sensor (its observation block has zero length when off).
+    """
+
+    num_rays: int = 72
+    range_min: float = 0.12
+    range_max: float = 3.5
+    noise_std: float = 0.0
+    enabled: bool = True
+
+    def angles(self) -> np.ndarray:
+        """Ray offsets from the heading, rad, ``(num_rays,)``."""
+        return np.arange(self.num_rays) * (2 * np.pi / max(self.num_rays, 1))
+
+
+@dataclass(frozen=True)
+class DepthCameraConfig:
+    """Forward depth camera reduced to one horizontal row of rays.
+
+    Attributes:
+        num_rays: rays across the field of view.
+        fov_deg: horizontal field of view, degrees.
+        range_min: m.
+        range_max: m.
+        noise_std: Gaussian range noise, m.
+        teammates: ``"no_return"`` or ``"transparent"`` (see module docstring).
+        enabled: include the sensor.
+    """
+
+    num_rays: int = 64
+    fov_deg: float = 85.2
+    range_min: float = 0.2
+    range_max: float = 4.5
+    noise_std: float = 0.0
+    teammates: str = "no_return"
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        if self.teammates not in ("no_return", "transparent"):
+            raise ValueError(f"DepthCameraConfig.teammates must be 'no_return' or 'transparent', got {self.teammates!r}")
+
+    def angles(self) -> np.ndarray:
+        """Ray offsets from the heading, rad, right edge first, ``(num_rays,)``."""
+        half = np.radians(self.fov_deg) / 2
+        if self.num_rays == 1:
+            return np.zeros(1)
+        return np.linspace(-half, half, self.num_rays)
+
+
+def _finish(hits: np.ndarray, lo: float, hi: float, std: float, rng: np.random.Generator | None) -> np.ndarray:
+    r = np.where(np.isfinite(hits), hits, hi)
+    r = np.clip(r, lo, hi)
+    if std > 0.0 and rng is not None:
+        r = np.clip(r + rng.normal(0.0, std, r.shape), lo, hi)
+    return r
+
+
+class Lidar:
+    """Casts the lidar fan of every robot. See :class:`LidarConfig`."""
+
+    def __init__(self, config: LidarConfig = LidarConfig()) -> None:
+        self.config = config
+        self.offsets = config.angles()
+
+    def scan(
+        self,
+        world: ObstacleSet,
+        positions: np.ndarray,
+        headings: np.ndarray,
+        radius: float,
+        rng: np.random.Generator | None = None,
+    ) -> np.ndarray:
+        """Ranges ``(N, num_rays)`` in metres for robots at ``positions (N, 2)``, ``headings (N,)``."""
+        c = self.config
+        n = len(positions)
+        robots = np.column_stack([positions, np.full(n, radius)])
+        obst, mate = cast_rays(world, positions, ray_directions(headings, self.offsets), c.range_max, robots, np.arange(n))
+        return _finish(np.minimum(obst, mate), c.range_min, c.range_max, c.noise_std, rng)
+
+
+class DepthCamera:
+    """Casts the depth-camera fan of every robot. See :class:`DepthCameraConfig`."""
+
+    def __init__(self, config: DepthCameraConfig = DepthCameraConfig()) -> None:
+        self.config = config
+        self.offsets = config.angles()
+
+    def scan(
+        self,
+        world: ObstacleSet,
+        positions: np.ndarray,
+        headings: np.ndarray,
+        radius: float,
+        rng: np.random.Generator | None = None,
+    ) -> np.ndarray:
+        """Ranges ``(N, num_rays)`` in metres; teammates handled per ``config.teammates``."""
+        c = self.config
+        n = len(positions)
+        robots = np.column_stack([positions, np.full(n, radius)])
+        obst, mate = cast_rays(world, positions, ray_directions(headings, self.offsets), c.range_max, robots, np.arange(n))
+        if c.teammates == "no_return":
+            obst = np.where(mate < obst, np.inf, obst)
+        return _finish(obst, c.range_min, c.range_max, c.noise_std, rng)
+
+
+
+class SensorSuite:
+    """Both sensors of every robot in one compiled call (the same readings as their ``scan``).
+
+    Args:
+        lidar: the lidar, or None.
+        depth: the depth camera, or None.
+    """
+
+    def __init__(self, lidar: Lidar | None, depth: DepthCamera | None) -> None:
+        self.lidar, self.depth = lidar, depth
+        fans = [x for x in (lidar, depth) if x is not None]
+        self.offsets = np.concatenate([x.offsets for x in fans]) if fans else np.zeros(0)
+        self.n_lidar = len(lidar.offsets) if lidar is not None else 0
+        self.range_max = max((x.config.range_max for x in fans), default=0.0)
+        lc = lidar.config if lidar is not None else LidarConfig()
+        dc = depth.config if depth is not None else DepthCameraConfig()
+        self._limits = (lc.range_min, lc.range_max, dc.range_min, dc.range_max)
+        self._no_return = dc.teammates == "no_return"
+
+    def scan(
+        self,
+        world: ObstacleSet,
+        positions: np.ndarray,
+        headings: np.ndarray,
+        radius: float,
+        rng: np.random.Generator | None = None,
+    ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """``(lidar ranges (N, L) or None, depth ranges (N, D) or None)``, metres."""
+        if len(self.offsets) == 0:
+            return None, None
+        p = np.ascontiguousarray(positions, dtype=np.float64)
+        h = np.ascontiguousarray(headings, dtype=np.float64)
+        r = _scan(p, h, self.offsets, world.segments, world.discs, float(radius), self.range_max, self.n_lidar, *self._limits, self._no_return)
+        lid = r[:, : self.n_lidar] if self.lidar is not None else None
+        dep = r[:, self.n_lidar :] if self.depth is not None else None
+        if rng is not None:
+            if lid is not None and self.lidar.config.noise_std > 0:
+                c = self.lidar.config
+                lid = np.clip(lid + rng.normal(0.0, c.noise_std, lid.shape), c.range_min, c.range_max)
+            if dep is not None and self.depth.config.noise_std > 0:
+                c = self.depth.config
+                dep = np.clip(dep + rng.normal(0.0, c.noise_std, dep.shape), c.range_min, c.range_max)
+        return lid, dep
+
+
+@nb.njit(cache=True)
+def _scan(p, h, offsets, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return):  # pragma: no cover
+    n = p.shape[0]
+    angles = np.empty((n, offsets.shape[0]))
+    robots = np.empty((n, 3))
+    idx = np.empty(n, np.int64)
+    for i in range(n):
+        robots[i, 0], robots[i, 1], robots[i, 2] = p[i, 0], p[i, 1], radius
+        idx[i] = i
+        for k in range(offsets.shape[0]):
+            angles[i, k] = h[i] + offsets[k]
+    obst, mate = _cast(p, angles, segs, discs, robots, idx, rmax)
+    out = np.empty_like(obst)
+    for i in range(n):
+        for k in range(offsets.shape[0]):
+            if k < n_lidar:
+                d, lo, hi = min(obst[i, k], mate[i, k]), l_lo, l_hi
+            else:
+                d, lo, hi = obst[i, k], d_lo, d_hi
+                if no_return and mate[i, k] < d:
+                    d = np.inf
+            out[i, k] = min(max(d, lo), hi)
+    return out

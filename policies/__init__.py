@@ -1,0 +1,44 @@
+"""Controllers that act through observations only, and the registry that names them.
+
+``make_policy(key)`` accepts a registry key (``path-follower``, ``random``) or
+``"package.module:factory"`` for a user's own policy (any object with ``reset`` and ``act``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Callable
+
+from .base import FormationTarget, Policy
+from .path_follower import PathFollower, PathFollowerConfig
+from .random_policy import RandomPolicy
+
+__all__ = ["Policy", "FormationTarget", "PathFollower", "PathFollowerConfig", "RandomPolicy", "POLICIES", "make_policy"]
+
+#: registry key -> factory
+POLICIES: dict[str, Callable[[], object]] = {
+    "path-follower": PathFollower,
+    "random": RandomPolicy,
+}
+
+
+def make_policy(key: str) -> object:
+    """A new policy for a registry key or ``module:factory``.
+
+    Raises:
+        ValueError: unknown key, or a ``module:factory`` that cannot be imported.
+    """
+    if key in POLICIES:
+        return POLICIES[key]()
+    if ":" in key:
+        mod, _, attr = key.partition(":")
+        try:
+            factory = getattr(importlib.import_module(mod), attr)
+        except (ImportError, AttributeError) as e:
+            raise ValueError(f"policy {key!r}: cannot load {attr!r} from {mod!r}: {e}") from None
+        pol = factory()
+        for m in ("reset", "act"):
+            if not callable(getattr(pol, m, None)):
+                raise ValueError(f"policy {key!r}: the object has no {m}() method")
+        return pol
+    raise ValueError(f"unknown policy {key!r}; known: {', '.join(sorted(POLICIES))} (or 'module:factory')")
