@@ -164,6 +164,12 @@ class FormationParallelEnv(ParallelEnv):
             return self._max_cycles_arg
         return self.scenario.max_cycles if self.scenario is not None else 2000
 
+    @max_cycles.setter
+    def max_cycles(self, value: int | None) -> None:
+        if value is not None and int(value) < 1:
+            raise ValueError(f"max_cycles must be a positive integer, got {value}")
+        self._max_cycles_arg = None if value is None else int(value)
+
     # ---------------------------------------------------------------------------- reset
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         if seed is not None or self._np_random is None:

@@ -155,12 +155,18 @@ class FormationLibrary:
 
     @staticmethod
     def generated(num_robots: int, gap: float = DEFAULT_GAP) -> "FormationLibrary":
-        """The authors' library: types k = N, N-1, ..., 1."""
+        """The authors' library: types k = N, N-1, ..., 1.
+
+        For every N the names ``line`` (k = N) and ``column`` (k = 1) exist, and so do the N = 4
+        names as aliases: ``triangle`` = k = N - 1 (leader in front of one row) and ``square`` =
+        k = round(sqrt(N)) (a compact block), so a scenario written for 4 robots works for any N.
+        """
         if num_robots < 1:
             raise ValueError(f"num_robots must be >= 1, got {num_robots}")
-        return FormationLibrary(
-            tuple(generate_formation(num_robots, k, gap) for k in range(num_robots, 0, -1)), gap
-        )
+        lib = FormationLibrary(tuple(generate_formation(num_robots, k, gap) for k in range(num_robots, 0, -1)), gap)
+        lib._by_name.setdefault("triangle", lib[max(1, num_robots - 1)])
+        lib._by_name.setdefault("square", lib[max(1, int(round(np.sqrt(num_robots))))])
+        return lib
 
     @staticmethod
     def from_slots(shapes: dict[str, "np.ndarray | list"], widths: dict[str, float] | None = None) -> "FormationLibrary":

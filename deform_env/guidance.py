@@ -276,6 +276,7 @@ def plan_path(
             f"for a robot of radius {grid.inflation - config.margin:.3f} m"
         )
     pts = grid.center_of(cells)
+    pts[0], pts[-1] = np.asarray(start, float), np.asarray(goal, float)
     w = config.smoothing
     if w > 1 and len(pts) > w:
         kernel = np.ones(w) / w

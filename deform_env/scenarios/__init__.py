@@ -104,29 +104,39 @@ def place_team(
     """Start positions of the team, laid out in the scenario's starting formation.
 
     The formation's slot centroid sits on ``team.start``, rotated to ``team.heading_deg``; robot
-    i takes slot i.  If a robot of the requested formation would touch an obstacle (less than
-    ``radius + clearance`` from it) or leave the bounds, the next narrower formation of the
-    library is tried.
+    i takes slot i.  Every robot must keep ``radius + clearance`` from obstacles and the bounds.
+    If the requested formation does not fit there (a large team in a small room), the search
+    goes on deterministically: the other library formations (closest in width first), then the
+    centre shifted along and across the heading by up to 3 m in 0.25 m steps (nearest first),
+    then the same with a clearance of 0.02 m.
 
     Returns:
         ``(positions (N, 2), name of the formation used)``.
 
     Raises:
-        ScenarioError: ``team.formation`` unknown, or no formation fits at ``team.start``.
+        ScenarioError: ``team.formation`` unknown, or no formation fits near ``team.start``.
     """
     t = scenario.team
     if t.formation not in library:
         raise ScenarioError(f"team.formation: unknown formation {t.formation!r}; library: {library.names}")
     first = library[t.formation]
     heading = np.radians(t.heading_deg)
-    candidates = [f for f in library if f.width <= first.width]
-    for f in candidates:
-        pos = f.placed(np.asarray(t.start), heading)
-        if np.all(world.signed_distance(pos) >= radius + clearance):
-            return pos, f.name
+    fwd = np.array([np.cos(heading), np.sin(heading)])
+    left = np.array([-fwd[1], fwd[0]])
+    forms = [first] + sorted((f for f in library if f is not first), key=lambda f: (abs(f.width - first.width), f.width))
+    steps = np.arange(-12, 13) * 0.25
+    offsets = sorted(((a, b) for a in steps for b in steps), key=lambda ab: (abs(ab[0]) + abs(ab[1]), ab[0], ab[1]))
+    start = np.asarray(t.start, float)
+    for margin in (clearance, min(clearance, 0.02)):
+        for da, db in offsets:
+            centre = start + da * fwd + db * left
+            for f in forms:
+                pos = f.placed(centre, heading)
+                if np.all(world.signed_distance(pos) >= radius + margin):
+                    return pos, f.name
     raise ScenarioError(
-        f"team.start: cannot place {t.num_robots} robots around {list(t.start)} in formation "
-        f"{t.formation!r} or any narrower one without touching an obstacle or the bounds"
+        f"team.start: cannot place {t.num_robots} robots within 3 m of {list(t.start)} in any formation "
+        "of the library without touching an obstacle or the bounds"
     )
 
 

@@ -1,0 +1,152 @@
+"""The ``deform`` command.
+
+``deform run --scenario S --policy P --seed K [--num-robots N] [--max-cycles M] [--json] [--out DIR]``
+    runs one episode and prints its metrics (``--json``: one JSON object on stdout); with
+    ``--out`` it writes ``DIR/<scenario>.png``, the trajectories with the team outline drawn at
+    intervals.
+
+``deform scenarios [--render DIR]``
+    lists the built-in scenarios (``--render``: a picture of each).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["main", "run_episode"]
+
+
+def run_episode(
+    scenario: str,
+    policy: str,
+    seed: int,
+    num_robots: int | None = None,
+    max_cycles: int | None = None,
+    out: str | None = None,
+) -> dict[str, Any]:
+    """Run one episode of ``policy`` on ``scenario`` and return its metrics.
+
+    ``formations`` is the policy's own formation history when it reports one
+    (``formation_history()``), otherwise the sequence of library shapes the team was seen in.
+    """
+    from deform_env import parallel_env
+    from deform_env.rendering import plot_episode
+    from policies import make_policy
+
+    env = parallel_env(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles)
+    pol = make_policy(policy)
+    obs, _ = env.reset(seed=seed)
+    pol.reset(env.team_spec, seed=seed)
+    infos: dict = {}
+    compute = 0.0
+    while env.agents:
+        t0 = time.perf_counter()
+        actions = pol.act(obs)
+        compute += time.perf_counter() - t0
+        target = getattr(pol, "intended_formation", None)
+        if callable(target):
+            tf = target()
+            env.set_display_formation(None if not tf else tf.get("positions"))
+        obs, _, _, _, infos = env.step(actions)
+    metrics = dict(next(iter(infos.values()))["episode"])
+    history = getattr(pol, "formation_history", None)
+    if callable(history):
+        metrics["observed_formations"] = metrics["formations"]
+        metrics["formations"] = list(history())
+    metrics.update(policy=policy, seed=seed, policy_ms_per_step=1000.0 * compute / max(1, metrics["steps"]))
+    if out is not None:
+        name = Path(str(scenario)).stem if str(scenario).endswith((".json", ".toml", ".yaml", ".yml")) else scenario
+        path = plot_episode(env, Path(out) / f"{name}.png", title=f"{policy} on {scenario}, seed {seed}")
+        metrics["picture"] = str(path)
+    env.close()
+    return metrics
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_clean(v) for v in x]
+    return x
+
+
+def _print_metrics(m: dict[str, Any]) -> None:
+    keys = [
+        "scenario", "policy", "seed", "num_robots", "success", "reached_goal", "time", "collisions",
+        "robot_obstacle_collisions", "robot_robot_collisions", "min_obstacle_clearance", "min_robot_clearance",
+        "mean_path_length", "guidance_path_length", "formations", "policy_ms_per_step", "picture",
+    ]
+    for k in keys:
+        if k in m:
+            v = m[k]
+            if isinstance(v, float):
+                v = f"{v:.3f}"
+            elif isinstance(v, list):
+                v = " -> ".join(map(str, v))
+            print(f"{k:>26}: {v}")
+
+
+def _cmd_run(a: argparse.Namespace) -> int:
+    from deform_env.scenarios import ScenarioError
+
+    try:
+        m = run_episode(a.scenario, a.policy, a.seed, a.num_robots, a.max_cycles, a.out)
+    except (ScenarioError, ValueError) as e:
+        print(f"deform run: error: {e}", file=sys.stderr)
+        return 2
+    if a.json:
+        print(json.dumps(_clean(m)))
+    else:
+        _print_metrics(m)
+    return 0
+
+
+def _cmd_scenarios(a: argparse.Namespace) -> int:
+    from deform_env.scenarios import describe_scenarios
+
+    rows = describe_scenarios()
+    width = max(len(n) for n, _ in rows)
+    for name, desc in rows:
+        print(f"{name:<{width}}  {desc}")
+    if a.render:
+        from deform_env import parallel_env
+        from deform_env.rendering import plot_scenario
+
+        for name, _ in rows:
+            env = parallel_env(scenario=name)
+            env.reset(seed=0)
+            p = plot_scenario(env.scenario, Path(a.render) / f"{name}.png", env.world.positions, env.path.points)
+            print(f"wrote {p}")
+            env.close()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="deform", description="deform-env: formation reconfiguration of robot teams")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run one episode and print its metrics")
+    r.add_argument("--scenario", default="corridor", help="built-in name or a scenario file")
+    r.add_argument("--policy", default="path-follower", help="registry key or module:factory")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--num-robots", type=int, default=None)
+    r.add_argument("--max-cycles", type=int, default=None)
+    r.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    r.add_argument("--out", default=None, help="directory for the trajectory picture")
+    r.set_defaults(func=_cmd_run)
+    s = sub.add_parser("scenarios", help="list the built-in scenarios")
+    s.add_argument("--render", default=None, help="directory to write a picture of each scenario")
+    s.set_defaults(func=_cmd_scenarios)
+    a = p.parse_args(argv)
+    return int(a.func(a))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""The `deform` command and the reward terms."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+import deform_env
+from deform_env.cli import main
+
+
+def test_deform_run_json(capsys, tmp_path):
+    assert main(["run", "--scenario", "open", "--policy", "path-follower", "--seed", "0", "--max-cycles", "60", "--json", "--out", str(tmp_path)]) == 0
+    m = json.loads(capsys.readouterr().out)
+    for k in ("success", "collisions", "time", "formations"):
+        assert k in m
+    assert m["time"] == 6.0 and m["formations"][0] == "line"
+    assert (tmp_path / "open.png").stat().st_size > 1000
+
+
+def test_deform_run_bad_input(capsys):
+    assert main(["run", "--scenario", "nowhere", "--policy", "path-follower"]) == 2
+    assert "unknown scenario" in capsys.readouterr().err
+    assert main(["run", "--scenario", "open", "--policy", "nobody"]) == 2
+
+
+def test_deform_scenarios_console_script():
+    out = subprocess.run([sys.executable, "-m", "deform_env.cli", "scenarios"], capture_output=True, text=True, check=True).stdout
+    for name in deform_env.SCENARIO_NAMES:
+        assert name in out
+
+
+def test_reward_terms_add_up_and_goal_bonus_once():
+    env = deform_env.parallel_env(scenario="open", goal_radius=100.0)
+    env.reset(seed=0)
+    _, rew, term, _, infos = env.step({a: np.zeros(2) for a in env.agents})
+    assert all(term.values())  # everybody already within the (huge) goal radius
+    t = infos["robot_0"]["reward_terms"]
+    assert rew["robot_0"] == sum(t.values())
+    assert t["goal"] == env.reward_config.w_goal and t["time"] == -env.reward_config.w_time
+
+
+def test_progress_reward_is_positive_when_moving_along_the_path():
+    env = deform_env.parallel_env(scenario="open")
+    env.reset(seed=0)
+    total = 0.0
+    for _ in range(20):
+        _, _, _, _, infos = env.step({a: np.array([1.0, 0.0]) for a in env.agents})
+        total += infos["robot_0"]["reward_terms"]["progress"]
+    assert 20 * 0.1 * 0.22 * 0.8 < total < 20 * 0.1 * 0.22 * 1.01
+
+
+def test_per_robot_rewards():
+    from deform_env.rewards import RewardConfig, compute_rewards
+
+    r, terms = compute_rewards(RewardConfig(per_robot=True), np.array([0.1, 0.0]), 0.0, np.array([0, 2]), False)
+    assert terms["progress"][0] > terms["progress"][1] and terms["collision"][1] == -2.0

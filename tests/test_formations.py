@@ -1,0 +1,57 @@
+"""The formation library (the authors' generator) and the label-free shape error."""
+
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+from deform_env.formations import FormationLibrary, _assignment_cost, label_free_error, rotate
+
+
+def test_n4_library_is_the_papers_fig5():
+    lib = FormationLibrary.generated(4)
+    assert lib.names == ["line", "triangle", "square", "column"]
+    assert [f.width for f in lib] == [2.4, 1.6, 0.8, 0.3]
+    assert np.allclose(lib["line"].slots, [(0, 0), (0, -0.8), (0, -1.6), (0, 0.8)])
+    assert np.allclose(lib["triangle"].slots, [(0, 0), (-0.8, 0), (-0.8, 0.8), (-0.8, -0.8)])
+    assert np.allclose(lib["square"].slots, [(0, 0), (-0.8, 0), (0, -0.8), (-0.8, -0.8)])
+    assert np.allclose(lib["column"].slots, [(0, 0), (-1.6, 0), (-0.8, 0), (-2.4, 0)])
+    assert lib[3] is lib["triangle"]
+
+
+def test_n12_matches_the_released_code():
+    lib = FormationLibrary.generated(12)
+    assert np.allclose(lib[6].slots[:4], [(0, 0), (-0.8, -1.6), (-0.8, -0.8), (-0.8, 0)])
+    assert np.allclose(lib[5].slots[:3], [(0, 0), (-1.6, -1.2), (-1.6, -0.4)])
+    assert lib[12].width == pytest.approx(8.8) and lib[1].width == 0.3
+
+
+def test_explicit_library_and_errors():
+    lib = FormationLibrary.from_slots({"v": [(0, 0), (-1, 1), (-1, -1)], "i": [(0, 0), (-1, 0), (-2, 0)]})
+    assert lib.names == ["v", "i"] and lib.widest_fitting(1.0).name == "i"
+    with pytest.raises(KeyError, match="no formation"):
+        lib["hexagon"]
+    with pytest.raises(ValueError, match="same number"):
+        FormationLibrary.from_slots({"a": [(0, 0)], "b": [(0, 0), (1, 0)]})
+
+
+def test_label_free_error_ignores_labels_position_and_is_zero_on_the_shape():
+    lib = FormationLibrary.generated(4)
+    f = lib["triangle"]
+    pts = f.placed(np.array([3.0, -2.0]), 0.7)
+    perm = pts[[2, 0, 3, 1]]
+    assert label_free_error(perm, f, 0.7) < 1e-12
+    assert label_free_error(perm, lib["line"], 0.7) > 0.3
+    # one robot displaced by d: after re-centring the RMS error is d * sqrt((N - 1) / N) / sqrt(N)
+    d = 0.2
+    moved = pts.copy()
+    moved[0] += rotate(np.array([d, 0.0]), 0.7)
+    assert label_free_error(moved, f, 0.7) == pytest.approx(d * np.sqrt(3 / 4) / 2, rel=1e-9)
+
+
+def test_hungarian_agrees_with_scipy():
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 4, 9, 15):
+        for _ in range(20):
+            c = rng.random((n, n))
+            r, k = linear_sum_assignment(c)
+            assert _assignment_cost(c) == pytest.approx(c[r, k].sum(), abs=1e-12)

@@ -1,0 +1,55 @@
+"""Everything a controller needs is recoverable from the observation vector."""
+
+import numpy as np
+import pytest
+
+import deform_env
+
+
+def test_decode_recovers_the_team_and_the_rays():
+    env = deform_env.parallel_env(scenario="obstacle_rich")
+    obs, _ = env.reset(seed=0)
+    for _ in range(30):
+        obs, *_ = env.step({a: np.array([0.5, 0.2]) for a in env.agents})
+    spec = env.team_spec
+    p, h = env.world.positions, env.world.headings
+    for i, a in enumerate(spec.agents):
+        f = spec.layout.decode(obs[a])
+        assert np.allclose(f["pose"][:2], p[i], atol=1e-5) and f["pose"][2] == pytest.approx(h[i], abs=1e-6)
+        mates = f["teammates"]
+        for row, name in zip(mates, spec.teammates_of(a)):
+            j = spec.agents.index(name)
+            assert np.allclose(row[:3], [*p[j], h[j]], atol=1e-5)
+        assert np.allclose(f["goal"], env.goal)
+        assert np.allclose(f["lookahead"], env.lookahead_points[i], atol=1e-5)
+        # lidar hit points in the world frame from the observation alone
+        r = f["lidar"].astype(float)
+        ang = f["pose"][2] + spec.lidar_offsets
+        hits = f["pose"][:2] + r[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1)
+        seen = r < spec.lidar.range_max - 1e-4
+        d = env.obstacles.signed_distance(hits[seen])
+        mate_d = np.min(np.linalg.norm(hits[seen][:, None] - np.delete(p, i, 0)[None], axis=-1), axis=1) - spec.radius
+        assert np.all(np.minimum(np.abs(d), np.abs(mate_d)) < 1e-4)  # every hit lies on an obstacle or a teammate
+
+
+def test_body_frame_fields_and_layout_table():
+    env = deform_env.parallel_env(scenario="corridor")
+    obs, _ = env.reset(seed=0)
+    f = env.team_spec.layout.decode(obs["robot_0"])
+    d = f["goal"] - f["pose"][:2]
+    c, s = np.cos(f["pose"][2]), np.sin(f["pose"][2])
+    assert np.allclose(f["goal_rel"], [c * d[0] + s * d[1], -s * d[0] + c * d[1]], atol=1e-4)
+    batch = np.stack([obs[a] for a in env.agents])
+    assert env.team_spec.layout.decode(batch)["teammates"].shape == (4, 3, 5)
+    assert "`lidar`" in env.team_spec.layout.table()
+    with pytest.raises(ValueError, match="expects"):
+        env.team_spec.layout.decode(np.zeros(5))
+
+
+def test_sensors_can_be_switched_off_and_resized():
+    from deform_env.sensors import DepthCameraConfig, LidarConfig
+
+    env = deform_env.parallel_env(scenario="corridor", lidar=LidarConfig(num_rays=180), depth=DepthCameraConfig(enabled=False))
+    obs, _ = env.reset(seed=0)
+    f = env.team_spec.layout.decode(obs["robot_0"])
+    assert f["lidar"].shape == (180,) and f["depth"].shape == (0,)

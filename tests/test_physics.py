@@ -1,0 +1,92 @@
+"""Contacts stop the robots; collision events are counted from pymunk's handlers."""
+
+import numpy as np
+
+import deform_env
+from deform_env.physics import PhysicsConfig, World
+from deform_env.scenarios import Box, Cylinder, Wall
+
+WALL = Wall((1.0, -2.0), (1.0, 2.0), 0.15)  # inner face at x = 0.925
+R = 0.105
+
+
+def _world(obstacles, positions, headings, **cfg):
+    return World(obstacles, np.array([[-3.0, -3.0], [3.0, 3.0]]), np.array(positions, float), np.array(headings, float), config=PhysicsConfig(**cfg))
+
+
+def test_robot_driven_into_wall_is_stopped_and_counted():
+    w = _world([WALL], [[0.0, 0.0]], [0.0])
+    events, deepest = 0, 0.0
+    for _ in range(100):  # 10 s at full speed: 2.2 m of commanded travel
+        ev, _ = w.step(np.array([0.22]), np.array([0.0]))
+        events += int(ev[0])
+        deepest = max(deepest, w.positions[0, 0] - (0.925 - R))
+    assert events == 1  # one contact, not one per sub-step
+    assert deepest < 0.01  # never more than 1 cm into the wall
+    assert w.positions[0, 0] > 0.925 - R - 0.01  # it really got there
+
+
+def test_push_of_a_teammate_into_a_wall_does_not_penetrate():
+    w = _world([WALL], [[0.0, 0.0], [-0.4, 0.05]], [0.0, 0.0])
+    deepest, rr = 0.0, np.inf
+    rr_events = 0
+    for _ in range(100):
+        _, ev = w.step(np.array([0.22, 0.22]), np.zeros(2))
+        rr_events += int(ev.sum())
+        p = w.positions
+        deepest = max(deepest, p[:, 0].max() - (0.925 - R))
+        rr = min(rr, np.linalg.norm(p[0] - p[1]))
+    assert deepest < 0.01
+    assert rr > 2 * R - 0.01  # they never pass through each other
+    assert rr_events >= 2  # counted for both robots of the pair
+
+
+def test_head_on_robots_do_not_pass_through():
+    w = _world([], [[-1.0, 0.0], [1.0, 0.0]], [0.0, np.pi])
+    for _ in range(150):
+        w.step(np.array([0.22, 0.22]), np.zeros(2))
+        p = w.positions
+        assert p[0, 0] < p[1, 0]
+        assert np.linalg.norm(p[0] - p[1]) > 2 * R - 0.01
+
+
+def test_bounds_are_a_hard_boundary():
+    w = _world([], [[2.5, 0.0]], [0.0])
+    for _ in range(100):
+        w.step(np.array([0.22]), np.zeros(1))
+    assert w.positions[0, 0] <= 3.0 - R + 0.01
+
+
+def test_free_motion_follows_the_unicycle_model():
+    w = _world([], [[0.0, 0.0]], [0.0])
+    for _ in range(50):
+        w.step(np.array([0.2]), np.array([0.5]))
+    r, th = 0.2 / 0.5, 0.5 * 5.0
+    expected = np.array([r * np.sin(th), r * (1 - np.cos(th))])
+    assert np.linalg.norm(w.positions[0] - expected) < 0.02
+    assert abs(((w.headings[0] - th + np.pi) % (2 * np.pi)) - np.pi) < 0.02
+
+
+def test_static_shapes_block_robots():
+    for ob, start in ((Box((1.0, 0.0), (0.5, 0.5), 30.0), [0.0, 0.0]), (Cylinder((1.0, 0.0), 0.3), [0.0, 0.0])):
+        w = _world([ob], [start], [0.0])
+        for _ in range(80):
+            w.step(np.array([0.22]), np.zeros(1))
+        world = __import__("deform_env.geometry", fromlist=["ObstacleSet"]).ObstacleSet.from_obstacles([ob], np.array([[-3, -3], [3, 3]]))
+        assert world.signed_distance(w.positions, include_bounds=False)[0] > R - 0.01
+
+
+def test_env_reports_collisions_in_infos():
+    env = deform_env.parallel_env(scenario="corridor", max_cycles=400)
+    env.reset(seed=0)
+    total = 0
+    for _ in range(400):
+        if not env.agents:
+            break
+        # straight ahead at full speed: the funnel narrows onto the outer robots
+        _, _, _, _, infos = env.step({a: np.array([1.0, 0.0]) for a in env.agents})
+        total += sum(i["collisions"]["obstacle"] + i["collisions"]["robot"] for i in infos.values())
+    ep = infos["robot_0"]["episode"]
+    assert total > 0
+    assert ep["robot_obstacle_collisions"] + 2 * ep["robot_robot_collisions"] == total
+    assert ep["success"] is False
