@@ -35,7 +35,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .formations import FormationLibrary, label_free_error, label_free_errors
+from .formations import FormationLibrary, label_free_error, label_free_errors, mean_heading
 from .geometry import ObstacleSet
 from .guidance import GuidanceConfig, GuidancePath, OccupancyGrid, plan_path
 from .observations import POSITION_LIMIT, SPEED_LIMIT, TURN_LIMIT, ObservationLayout
@@ -239,8 +239,16 @@ class FormationParallelEnv(ParallelEnv):
 
     # ---------------------------------------------------------------------------- step
     def _validate(self, actions: Any) -> np.ndarray:
+        """The live agents' actions as ``(N, 2)`` float64; ValueError naming the agent otherwise."""
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+        if len(actions) == len(self.agents) == self.num_robots:  # fast path: a full, well-formed dict
+            try:
+                out = np.array([actions[a] for a in self.possible_agents], dtype=np.float64)
+                if out.shape == (self.num_robots, 2) and np.isfinite(out).all():
+                    return out
+            except (KeyError, TypeError, ValueError):
+                pass
         for a in actions:
             if a not in self.possible_agents:
                 raise ValueError(f"unknown agent {a!r} in actions; agents are {self.possible_agents}")
@@ -325,7 +333,7 @@ class FormationParallelEnv(ParallelEnv):
         clear, clear_r = self.obstacles.clearances(p, r)
         self._min_clear_obstacle = min(self._min_clear_obstacle, float(clear.min()))
         self._min_clear_robot = min(self._min_clear_robot, float(clear_r.min()))
-        heading = float(np.arctan2(np.sin(h).mean(), np.cos(h).mean()))
+        heading = float(mean_heading(np.ascontiguousarray(h, dtype=np.float64)))
         k, err = self._closest_formation(p, heading)
         name = self.library.formations[k].name
         self._track_formation(name, err)
@@ -334,7 +342,7 @@ class FormationParallelEnv(ParallelEnv):
             "contact": obst | mate,
             "clearance": clear,
             "robot_clearance": clear_r,
-            "goal_dist": np.linalg.norm(p - self.goal, axis=1),
+            "goal_dist": np.sqrt(((p - self.goal) ** 2).sum(axis=1)),
             "formation_error": err,
             "formation": name,
         }

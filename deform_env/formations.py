@@ -28,6 +28,7 @@ __all__ = [
     "rotate",
     "label_free_error",
     "label_free_errors",
+    "mean_heading",
 ]
 
 #: Distance between neighbouring slots (``plan_manager/formation_interval``), metres.
@@ -287,6 +288,16 @@ def _label_free_errors(positions, slots, heading):  # pragma: no cover - compile
                 cost[i, j] = (px[i] - tx) ** 2 + (py[i] - ty) ** 2
         out[f] = np.sqrt(_assignment_cost(cost) / n)
     return out
+
+
+@nb.njit(cache=True)
+def mean_heading(headings):  # pragma: no cover - compiled
+    """Circular mean of headings ``(N,)``, rad."""
+    sx, sy = 0.0, 0.0
+    for t in headings:
+        sx += np.cos(t)
+        sy += np.sin(t)
+    return np.arctan2(sy, sx)
 
 
 def label_free_errors(positions: np.ndarray, library: "FormationLibrary", heading: float) -> np.ndarray:

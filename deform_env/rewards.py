@@ -68,11 +68,14 @@ def compute_rewards(
     else:
         prog = np.full(n, config.w_progress * float(np.mean(progress)))
         coll = np.full(n, -config.w_collision * float(np.sum(events)))
+    form = -config.w_formation * float(formation_error)
+    goal = config.w_goal if reached_goal else 0.0
+    time = -config.w_time
     terms = {
         "progress": prog,
-        "formation": np.full(n, -config.w_formation * float(formation_error)),
+        "formation": np.full(n, form),
         "collision": coll,
-        "goal": np.full(n, config.w_goal if reached_goal else 0.0),
-        "time": np.full(n, -config.w_time),
+        "goal": np.full(n, goal),
+        "time": np.full(n, time),
     }
-    return sum(terms.values()), terms
+    return prog + form + coll + goal + time, terms
