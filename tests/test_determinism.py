@@ -68,3 +68,11 @@ def test_shipped_policies_are_deterministic(policy):
         return np.array(acts)
 
     assert np.array_equal(run(), run())
+
+
+def test_pettingzoo_parallel_seed_test():
+    from pettingzoo.test import parallel_seed_test
+
+    from deform_env import formation_v0
+
+    parallel_seed_test(lambda: formation_v0.parallel_env(scenario="random_forest", max_cycles=100), num_cycles=100)
