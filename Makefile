@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 run: install
-	$(VENV)/bin/deform run --scenario corridor --policy path-follower --seed 0 --out runs
+	$(VENV)/bin/deform run --scenario corridor --policy deform --seed 0 --out runs
 
 test: install
 	$(PY) -m pytest -q

@@ -3,7 +3,7 @@
 ``deform run --scenario S --policy P --seed K [--num-robots N] [--max-cycles M] [--json] [--out DIR]``
     runs one episode and prints its metrics (``--json``: one JSON object on stdout); with
     ``--out`` it writes ``DIR/<scenario>.png``, the trajectories with the team outline drawn at
-    intervals.
+    intervals, and ``DIR/<scenario>.gif``, the episode.
 
 ``deform scenarios [--render DIR]``
     lists the built-in scenarios (``--render``: a picture of each).
@@ -29,32 +29,47 @@ def run_episode(
     num_robots: int | None = None,
     max_cycles: int | None = None,
     out: str | None = None,
+    gif_every: int = 5,
 ) -> dict[str, Any]:
     """Run one episode of ``policy`` on ``scenario`` and return its metrics.
+
+    With ``out`` it also writes ``<scenario>.png`` (trajectories) and ``<scenario>.gif`` (a frame
+    every ``gif_every`` steps).  ``mean_target_shape_error`` is the label-free shape error (m)
+    against the formation the policy reports as its target, when it reports one.
 
     ``formations`` is the policy's own formation history when it reports one
     (``formation_history()``), otherwise the sequence of library shapes the team was seen in.
     """
+    import numpy as np
+
     from deform_env import parallel_env
-    from deform_env.rendering import plot_episode
+    from deform_env.formations import label_free_error
+    from deform_env.rendering import plot_episode, save_gif
     from policies import make_policy
 
-    env = parallel_env(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles)
+    env = parallel_env(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles, render_mode="rgb_array" if out else None)
     pol = make_policy(policy)
     obs, _ = env.reset(seed=seed)
     pol.reset(env.team_spec, seed=seed)
     infos: dict = {}
     compute = 0.0
+    target_errors: list[float] = []
+    frames: list = []
     while env.agents:
         t0 = time.perf_counter()
         actions = pol.act(obs)
         compute += time.perf_counter() - t0
         target = getattr(pol, "intended_formation", None)
-        if callable(target):
-            tf = target()
-            env.set_display_formation(None if not tf else tf.get("positions"))
+        tf = target() if callable(target) else None
+        env.set_display_formation(None if not tf else tf.get("positions"))
         obs, _, _, _, infos = env.step(actions)
+        if tf and "name" in tf and "heading" in tf:
+            target_errors.append(label_free_error(env.world.positions, env.library[tf["name"]], tf["heading"]))
+        if out and (env.steps % gif_every == 1 or not env.agents):
+            frames.append(env.render())
     metrics = dict(next(iter(infos.values()))["episode"])
+    if target_errors:
+        metrics["mean_target_shape_error"] = float(np.mean(target_errors))
     history = getattr(pol, "formation_history", None)
     if callable(history):
         metrics["observed_formations"] = metrics["formations"]
@@ -64,6 +79,7 @@ def run_episode(
         name = Path(str(scenario)).stem if str(scenario).endswith((".json", ".toml", ".yaml", ".yml")) else scenario
         path = plot_episode(env, Path(out) / f"{name}.png", title=f"{policy} on {scenario}, seed {seed}")
         metrics["picture"] = str(path)
+        metrics["animation"] = str(save_gif(frames, Path(out) / f"{name}.gif", fps=10))
     env.close()
     return metrics
 
@@ -82,7 +98,8 @@ def _print_metrics(m: dict[str, Any]) -> None:
     keys = [
         "scenario", "policy", "seed", "num_robots", "success", "reached_goal", "time", "collisions",
         "robot_obstacle_collisions", "robot_robot_collisions", "min_obstacle_clearance", "min_robot_clearance",
-        "mean_path_length", "guidance_path_length", "formations", "policy_ms_per_step", "picture",
+        "mean_path_length", "guidance_path_length", "mean_shape_error", "mean_target_shape_error",
+        "formations", "policy_ms_per_step", "picture", "animation",
     ]
     for k in keys:
         if k in m:

@@ -76,6 +76,10 @@ class FormationParallelEnv(ParallelEnv):
         scenario_kwargs: parameters of a generated family (``min_width``...).
         library: formation library (default: the authors' generator for N robots).
         draw_rays: draw sensor rays when rendering.
+        start_noise: each robot's start position is perturbed uniformly by up to this much in x
+            and y (m), drawn from the reset seed, so seeded runs of a fixed scenario differ as
+            repeated runs of a real experiment do (0 = the exact layout).
+        heading_noise_deg: likewise for the start headings, degrees.
     """
 
     metadata = {
@@ -102,6 +106,8 @@ class FormationParallelEnv(ParallelEnv):
         scenario_kwargs: dict | None = None,
         library: FormationLibrary | None = None,
         draw_rays: bool = False,
+        start_noise: float = 0.05,
+        heading_noise_deg: float = 2.0,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
@@ -119,6 +125,9 @@ class FormationParallelEnv(ParallelEnv):
         self.reward_config = rewards
         self.terminate_on_collision = bool(terminate_on_collision)
         self.draw_rays = draw_rays
+        if start_noise < 0 or heading_noise_deg < 0:
+            raise ValueError(f"start_noise and heading_noise_deg must be >= 0, got {start_noise}, {heading_noise_deg}")
+        self.start_noise, self.heading_noise = float(start_noise), np.radians(heading_noise_deg)
         self.library = library if library is not None else FormationLibrary.generated(n)
         if self.library.num_robots != n:
             raise ValueError(f"library has {self.library.num_robots} slots per formation, the team has {n} robots")
@@ -179,9 +188,11 @@ class FormationParallelEnv(ParallelEnv):
         self.obstacles = ObstacleSet.from_obstacles(list(sc.obstacles), np.asarray(sc.bounds))
         positions, self.start_formation = place_team(sc, self.obstacles, self.library, self.robot.radius)
         headings = np.full(self.num_robots, np.radians(sc.team.heading_deg))
+        nominal_centroid = positions.mean(axis=0)
+        positions, headings = self._perturb(positions, headings, rng)
         self.world = World(list(sc.obstacles), np.asarray(sc.bounds), positions, headings, self.robot, self.physics_config)
         self.goal = np.asarray(sc.goal, float)
-        self.path = self._guidance_path(sc, positions.mean(axis=0))
+        self.path = self._guidance_path(sc, nominal_centroid)
         self._s = self.path.project(positions, None, 0.0, 0.0)
         self.agents = list(self.possible_agents)
         self.steps = 0
@@ -192,6 +203,7 @@ class FormationParallelEnv(ParallelEnv):
         self._path_length = np.zeros(self.num_robots)
         self._min_clear_obstacle = np.inf
         self._min_clear_robot = np.inf
+        self._formation_error_sum = 0.0
         self._formation_run = (self.start_formation, _FORMATION_HOLD)
         self._closest: int | None = None
         self.observed_formations: list[str] = [self.start_formation]
@@ -221,6 +233,17 @@ class FormationParallelEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return obs, infos
+
+    def _perturb(self, positions: np.ndarray, headings: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Seeded start perturbation; a robot whose perturbed start would touch something keeps its own."""
+        n = self.num_robots
+        dp = rng.uniform(-self.start_noise, self.start_noise, (n, 2))
+        dh = rng.uniform(-self.heading_noise, self.heading_noise, n)
+        new = positions + dp
+        ok = self.obstacles.signed_distance(new) >= self.robot.radius + 0.02
+        d = np.linalg.norm(new[:, None] - new[None], axis=-1) + np.eye(n) * 1e9
+        ok &= d.min(axis=1) >= 2 * self.robot.radius + 0.05
+        return np.where(ok[:, None], new, positions), headings + dh
 
     def _guidance_path(self, sc: Scenario, start: np.ndarray) -> GuidancePath:
         key = (sc.name, tuple(np.round(start, 6)), tuple(self.goal)) if self.source.fixed is not None else None
@@ -298,6 +321,7 @@ class FormationParallelEnv(ParallelEnv):
         s_old = self._s
         self._s = self.path.project(p1, s_old, self.guidance_config.window_back, self.guidance_config.window_ahead)
         obs, obs_clipped, facts = self._observe(p1, h1)
+        self._formation_error_sum += facts["formation_error"]
         reached = bool(np.all(facts["goal_dist"] <= self.goal_radius))
         collided = bool((ev_o + ev_r).sum() > 0)
         rew, terms = compute_rewards(self.reward_config, self._s - s_old, facts["formation_error"], ev_o + ev_r, reached)
@@ -414,6 +438,7 @@ class FormationParallelEnv(ParallelEnv):
             "mean_path_length": float(self._path_length.mean()),
             "guidance_path_length": self.path.length,
             "action_clipped": int(self._action_clipped.sum()),
+            "mean_shape_error": self._formation_error_sum / max(1, self.steps),
             "formations": list(self.observed_formations),
         }
 

@@ -22,7 +22,7 @@ from .geometry import box_corners
 if TYPE_CHECKING:  # pragma: no cover
     from .env import FormationParallelEnv
 
-__all__ = ["Renderer", "plot_episode", "plot_scenario"]
+__all__ = ["Renderer", "plot_episode", "plot_scenario", "save_gif"]
 
 _COLORS = [
     (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
@@ -212,4 +212,23 @@ def plot_episode(env: "FormationParallelEnv", out: "str | Path", outline_every: 
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120, bbox_inches="tight")
     plt.close(fig)
+    return out
+
+
+def save_gif(frames: list, out: "str | Path", fps: int = 10, max_side: int = 480) -> Path:
+    """Write ``uint8 (H, W, 3)`` frames as an animated GIF (Pillow), downscaled to ``max_side``."""
+    from PIL import Image
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    imgs = []
+    for f in frames:
+        im = Image.fromarray(np.asarray(f, dtype=np.uint8))
+        scale = max_side / max(im.size)
+        if scale < 1:
+            im = im.resize((max(1, int(im.size[0] * scale)), max(1, int(im.size[1] * scale))), Image.BILINEAR)
+        imgs.append(im.convert("P", palette=Image.ADAPTIVE, colors=64))
+    if not imgs:
+        raise ValueError("save_gif: no frames")
+    imgs[0].save(out, save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0, optimize=True)
     return out

@@ -1,6 +1,7 @@
 """Controllers that act through observations only, and the registry that names them.
 
-``make_policy(key)`` accepts a registry key (``path-follower``, ``random``) or
+``make_policy(key)`` accepts a registry key (``deform``, ``deform-released``, ``path-follower``,
+``random``) or
 ``"package.module:factory"`` for a user's own policy (any object with ``reset`` and ``act``).
 """
 
@@ -10,13 +11,26 @@ import importlib
 from typing import Callable
 
 from .base import FormationTarget, Policy
+from .deform import DeformConfig, DeformPolicy
 from .path_follower import PathFollower, PathFollowerConfig
 from .random_policy import RandomPolicy
 
-__all__ = ["Policy", "FormationTarget", "PathFollower", "PathFollowerConfig", "RandomPolicy", "POLICIES", "make_policy"]
+__all__ = [
+    "Policy",
+    "FormationTarget",
+    "DeformPolicy",
+    "DeformConfig",
+    "PathFollower",
+    "PathFollowerConfig",
+    "RandomPolicy",
+    "POLICIES",
+    "make_policy",
+]
 
 #: registry key -> factory
 POLICIES: dict[str, Callable[[], object]] = {
+    "deform": DeformPolicy,
+    "deform-released": lambda: DeformPolicy(DeformConfig.released_code()),
     "path-follower": PathFollower,
     "random": RandomPolicy,
 }

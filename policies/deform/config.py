@@ -1,0 +1,209 @@
+"""Parameters of the DEFORM expert: one frozen dataclass per stage, Table I defaults.
+
+``DeformConfig()`` is the paper's profile (Table I, and the paper's reading where the code
+differs); ``DeformConfig.released_code()`` the values of the authors' released code
+(``reference/deform_released_code.md`` §11).  Values the paper leaves open are chosen here and
+marked "ours".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+__all__ = [
+    "WidthConfig",
+    "GoalConfig",
+    "SelectionConfig",
+    "AssignmentConfig",
+    "ControlConfig",
+    "MPCConfig",
+    "DeformConfig",
+]
+
+
+@dataclass(frozen=True)
+class WidthConfig:
+    """Width check (Eq. 3) and Algorithm 1.
+
+    Attributes:
+        i_max: most iterations of Algorithm 1 (ours; the paper gives none).
+        w_th: stop iterating when the width changes by less than this, m (ours).
+        theta_th_deg: stop when the shifted goal turns more than this from the path, deg (ours).
+        region_extra: the region width R_m is the widest formation's width plus the selection
+            margin plus this, m, so the widest formation can fit when the space is free (ours;
+            the paper: "the width occupied by the widest pattern").
+        per_side_cap: cap each side at R_m / 2 (code) — the paper's Eq. 3d/3e cap is w_mf.
+        region_from_current: the code's R_m = current formation width + one gap.
+        memory_s: obstacle points not seen again for this long are forgotten, s (ours).
+        cell: resolution of the obstacle memory, m (the authors' map: 0.1).
+    """
+
+    i_max: int = 3
+    w_th: float = 0.05
+    theta_th_deg: float = 30.0
+    region_extra: float = 0.2
+    per_side_cap: bool = True
+    region_from_current: bool = False
+    memory_s: float = 30.0
+    cell: float = 0.1
+
+
+@dataclass(frozen=True)
+class GoalConfig:
+    """Refined local goal (Eq. 4) and obstacle-avoidance goal (Eq. 2), Table I.
+
+    Attributes:
+        refine: run Eq. 4 (the released code does not).
+        w_r1: obstacle weight of Eq. 4.
+        w_r2: goal weight of Eq. 4.
+        d_th_r: obstacle distance considered by Eq. 4, m.
+        w_o1: obstacle weight of Eq. 2.
+        w_o2: current-position weight of Eq. 2.
+        d_th_o: clearance that triggers the avoidance mode, and Eq. 2's threshold, m
+            (measured from the robot centre to the nearest obstacle point).
+        d_exit: clearance at which the avoidance mode ends, m (ours: d_th_o + 0.1).
+        d_clear: Eq. 2's own threshold (ours: 0.35 m; code: 0.4 + its 0.1 m inflation).  With
+            the paper's d_th,o itself as Eq. 2's threshold, Eq. 2's minimiser stays inside the
+            zone that triggers the mode, so the mode could never end.
+        lookahead: how far ahead the local goal is taken along the guidance path, m (code 1.3).
+    """
+
+    refine: bool = True
+    w_r1: float = 5.0
+    w_r2: float = 3.0
+    d_th_r: float = 1.2
+    w_o1: float = 2.0
+    w_o2: float = 8.0
+    d_th_o: float = 0.2
+    d_exit: float = 0.3
+    d_clear: float | None = 0.35
+    lookahead: float = 1.3
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """Choosing the formation from the width.
+
+    Attributes:
+        margin: a formation of width w fits a free band of width w + margin, m (ours: the robot
+            diameter plus 2 cm on each side; the code's rule floor(w / gap) + 1 is margin 0).
+        expand_hold_s: the wider space must persist this long before expanding, s (ours).
+        converged_bias: expand only when the formation error (the code's FRMBias, m) is below (code).
+        avoid_shrink: the code's rule "shrink one type every 2 s while robots are in avoid mode".
+    """
+
+    margin: float = 0.25
+    expand_hold_s: float = 2.0
+    converged_bias: float = 0.4
+    avoid_shrink: bool = False
+
+
+@dataclass(frozen=True)
+class AssignmentConfig:
+    """Task assignment (Eq. 5) and its triggers.
+
+    Attributes:
+        metric: ``"euclidean"`` (paper) or ``"sqeuclidean"`` (code: ``ot.dist`` default).
+        heading_jump_deg: re-assign when the formation heading jumps more than this (code: 72).
+        stuck_bias: stuck if the formation error exceeds this (m) ...
+        stuck_speed: ... and the leader moves slower than this (m/s) ...
+        stuck_turn: ... and turns slower than this (rad/s) ...
+        stuck_s: ... for this long, s (code: 0.6 m, 0.05 m/s, 0.07 rad/s, 2 s).
+    """
+
+    metric: str = "euclidean"
+    heading_jump_deg: float = 72.0
+    stuck_bias: float = 0.6
+    stuck_speed: float = 0.05
+    stuck_turn: float = 0.07
+    stuck_s: float = 2.0
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """Reference input (Eq. 7).
+
+    Attributes:
+        x_th: distance threshold of Eq. 7a, m.
+        v_max: reference speed limit, m/s (paper 0.22; code 0.2).
+        w_max: reference turn-rate limit, rad/s.
+        form: ``"paper"`` (w = w_max / pi * angle, signed) or ``"code"`` (0.75 (1 - cos) signed).
+    """
+
+    x_th: float = 0.5
+    v_max: float = 0.22
+    w_max: float = 1.5
+    form: str = "paper"
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """MPC of Eq. 8 (Table I).
+
+    Attributes:
+        horizon: prediction steps M.
+        dt: model step t_k, s.
+        q: state weights (x, y, heading).
+        r: input weights (v, w).
+        w_eps: slack weight.
+        eps_min: slack lower bound (eps_th).
+        d_safe: inter-robot safe distance, m.
+        v_max, w_max: input bounds, applied on every step.
+        max_neighbours: neighbour slots in the solver; the nearest within reach are used.  A
+            neighbour farther than v_max * M * dt + d_safe cannot bind, so with enough slots this
+            equals "all other robots" (paper).
+        predict_neighbours: predict each neighbour at its broadcast velocity over the horizon
+            (ours; the paper holds them at their current positions, which lets two robots that
+            approach each other both aim at where the other *was*).
+        solver: ``"ipopt"`` (reference) or ``"fatrop"``.
+        tol: IPOPT tolerance.
+        max_iter: IPOPT iteration cap.
+    """
+
+    horizon: int = 40
+    dt: float = 0.1
+    q: tuple[float, float, float] = (0.1, 0.1, 0.0)
+    r: tuple[float, float] = (0.02, 0.02)
+    w_eps: float = 100.0
+    eps_min: float = -0.3
+    d_safe: float = 0.3
+    v_max: float = 0.22
+    w_max: float = 1.5
+    max_neighbours: int = 8
+    predict_neighbours: bool = True
+    solver: str = "ipopt"
+    tol: float = 1e-6
+    max_iter: int = 200
+
+
+@dataclass(frozen=True)
+class DeformConfig:
+    """Every parameter of the expert (see the stage dataclasses)."""
+
+    width: WidthConfig = field(default_factory=WidthConfig)
+    goals: GoalConfig = field(default_factory=GoalConfig)
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
+    assignment: AssignmentConfig = field(default_factory=AssignmentConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    profile: str = "paper"
+
+    @staticmethod
+    def paper() -> "DeformConfig":
+        """Table I and the paper's method (the default)."""
+        return DeformConfig()
+
+    @staticmethod
+    def released_code() -> "DeformConfig":
+        """The authors' released parameter values (reference §11), without their bugs."""
+        base = DeformConfig()
+        return replace(
+            base,
+            profile="released_code",
+            width=replace(base.width, i_max=1, region_from_current=True),
+            goals=replace(base.goals, refine=False, w_o1=1.0, w_o2=2.0, d_th_o=0.25, d_exit=0.45, d_clear=0.5),
+            selection=replace(base.selection, margin=0.0, avoid_shrink=False),
+            assignment=replace(base.assignment, metric="sqeuclidean"),
+            control=replace(base.control, v_max=0.2, form="code"),
+            mpc=replace(base.mpc, q=(1.0, 1.0, 0.0), r=(1.0, 5.0), w_eps=2e4, eps_min=-0.15, d_safe=0.4, max_neighbours=2, predict_neighbours=False),
+        )

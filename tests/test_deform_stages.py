@@ -1,0 +1,170 @@
+"""The DEFORM expert's stages, one by one."""
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+import deform_env
+from deform_env.scenarios import paper_world
+from policies.deform.assignment import assign_slots, leader_of
+from policies.deform.config import DeformConfig, MPCConfig
+from policies.deform.consensus import consensus_reference, formation_bias, reference_input
+from policies.deform.goals import avoidance_goal, refine_local_goal
+from policies.deform.mpc import UnicycleMPC
+from policies.deform.perception import ObstacleMemory, TeamView, ray_points
+from policies.deform.selection import FormationSelector
+from policies.deform.width import find_max_feasible_width, width_check, width_check_casadi
+
+
+def _corridor_view(x: float):
+    """A 2-robot column in the paper's corridor, leader at (x, -0.25) facing +x."""
+    sc = {
+        "name": "probe",
+        "bounds": [[-6, -7], [15, 6.5]],
+        "obstacles": paper_world("corrider.world"),
+        "team": {"num_robots": 2, "start": [x - 0.4, -0.25], "heading_deg": 0.0, "formation": "column"},
+        "goal": [11.6, -0.27],
+    }
+    env = deform_env.parallel_env(scenario=sc)
+    obs, _ = env.reset(seed=0)
+    spec = env.team_spec
+    view = TeamView.decode(spec, obs)
+    mem = ObstacleMemory()
+    mem.add(ray_points(view.pos, view.heading, view.depth, spec.depth_offsets, spec.depth.range_max), 0.0)
+    return env, view, mem
+
+
+def _true_width(env, x: float) -> float:
+    ys = np.linspace(-3, 3, 6001)
+    free = env.obstacles.signed_distance(np.column_stack([np.full_like(ys, x), ys]), include_bounds=False) > 0
+    c = int(np.argmin(np.abs(ys + 0.25)))
+    lo, hi = c, c
+    while free[lo - 1]:
+        lo -= 1
+    while free[hi + 1]:
+        hi += 1
+    return float(ys[hi] - ys[lo])
+
+
+@pytest.mark.parametrize("x", [4.0, 6.0, 7.5])
+def test_width_check_matches_the_corridor(x):
+    env, view, mem = _corridor_view(x)
+    lead = int(np.argmax(view.pos[:, 0]))
+    p_c = view.pos[lead]
+    p_g = p_c + np.array([1.3, 0.0])
+    res = width_check(p_c, p_g, mem.points(), region_width=6.0, cap=3.0)
+    # the funnel narrows, so the binding width is at the far end of the region; the walls are
+    # slanted by ~9 degrees, so the width across the middle line is the vertical one x cos(9 deg)
+    expected = _true_width(env, p_c[0] + 1.3) * np.cos(np.radians(9.0))
+    assert res.width == pytest.approx(expected, abs=0.05)
+    assert abs(res.shifted_goal[1] - (-0.25)) < 0.1  # the middle of the free band
+
+
+def test_closed_form_equals_the_casadi_problem():
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        pts = rng.uniform([-0.5, -2.0], [2.0, 2.0], (40, 2))
+        p_c, p_g = np.zeros(2), np.array([1.3, 0.2])
+        closed = width_check(p_c, p_g, pts, 3.0, 1.5).width
+        assert width_check_casadi(p_c, p_g, pts, 3.0, 1.5) == pytest.approx(closed, abs=1e-5)
+    assert width_check(np.zeros(2), np.array([1.0, 0.0]), np.zeros((0, 2)), 3.0, 1.5).width == 3.0
+
+
+def test_algorithm_1_shifts_towards_the_free_side():
+    pts = np.column_stack([np.linspace(0, 2, 21), np.full(21, 0.5)])  # a wall 0.5 m to the left
+    det = find_max_feasible_width(np.zeros(2), np.array([1.3, 0.0]), pts, 3.0, 1.5, 3, 0.05, np.radians(30))
+    assert det.shifted_goal[1] < 0  # moved right, away from the wall
+    assert det.width >= 2.0 - 1e-9 and 1 <= det.iterations <= 3  # never worse than the unshifted 0.5 + 1.5
+
+
+def test_potential_goals_move_away_from_obstacles_and_stay_put_otherwise():
+    wall = np.column_stack([np.linspace(-1, 1, 41), np.full(41, 0.3)])
+    g = refine_local_goal(np.zeros(2), wall)
+    assert g[1] < -0.3  # pushed well away (d_th,r = 1.2 m)
+    a = avoidance_goal(np.zeros(2), wall, d_th_o=0.35)
+    assert -0.1 < a[1] < 0.0  # a small step away from the wall
+    far = wall + [0, 5.0]
+    assert np.array_equal(refine_local_goal(np.array([0.2, 0.1]), far), [0.2, 0.1])
+    assert np.array_equal(avoidance_goal(np.array([0.2, 0.1]), far), [0.2, 0.1])
+
+
+@pytest.mark.parametrize("metric", ["euclidean", "sqeuclidean"])
+def test_assignment_minimises_the_total_cost(metric):
+    rng = np.random.default_rng(0)
+    for n in (2, 3, 4, 5, 6):
+        for _ in range(10):
+            p, t = rng.uniform(-3, 3, (n, 2)), rng.uniform(-3, 3, (n, 2))
+            c = np.linalg.norm(p[:, None] - t[None], axis=-1)
+            c = c**2 if metric == "sqeuclidean" else c
+            perm = assign_slots(p, t, metric)
+            best = min(sum(c[i, s[i]] for i in range(n)) for s in itertools.permutations(range(n)))
+            assert sum(c[i, perm[i]] for i in range(n)) == pytest.approx(best, abs=1e-9)
+    for n in (10, 15):
+        p, t = rng.uniform(-3, 3, (n, 2)), rng.uniform(-3, 3, (n, 2))
+        c = np.linalg.norm(p[:, None] - t[None], axis=-1) ** (2 if metric == "sqeuclidean" else 1)
+        r, k = linear_sum_assignment(c)
+        perm = assign_slots(p, t, metric)
+        assert c[np.arange(n), perm].sum() == pytest.approx(c[r, k].sum(), abs=1e-9)
+    assert leader_of(np.array([2, 0, 1])) == 1
+
+
+def test_consensus_and_reference_input():
+    off = np.array([[0.0, 0.0], [-0.8, 0.0], [-0.8, 0.8]])
+    pos = np.array([[1.0, 1.0], [0.2, 1.0], [0.2, 1.8]])  # exactly in formation
+    assert formation_bias(pos, off) == pytest.approx(0.0, abs=1e-12)
+    ref = consensus_reference(0, pos, off, local_goal=np.array([4.0, 1.0]))
+    assert np.allclose(ref, [(1.0 + 1.0 + 4.0) / 3, 1.0])  # pulled 1/3 of the way to its goal
+    v, w = reference_input(np.array([0, 0, 0.0]), np.array([0.25, 0.0]), 0.5, 0.22, 1.5)
+    assert v == pytest.approx(0.11) and w == 0.0
+    v, w = reference_input(np.array([0, 0, 0.0]), np.array([0.0, 2.0]), 0.5, 0.22, 1.5)
+    assert v == pytest.approx(0.22) and w == pytest.approx(0.75)
+    _, w_code = reference_input(np.array([0, 0, 0.0]), np.array([0.0, -2.0]), 0.5, 0.2, 1.5, "code")
+    assert w_code == pytest.approx(-0.75)
+
+
+def test_mpc_respects_bounds_and_the_safe_distance():
+    cfg = MPCConfig()
+    mpc = UnicycleMPC(cfg, 3)
+    x = np.array([0.0, 0.0, 0.0])
+    nbrs = np.array([[0.8, 0.05], [1.6, -0.3], [9.0, 9.0]])
+    for _ in range(30):
+        sol = mpc.solve(x, np.array([3.0, 0.0, 0.0]), np.array([0.22, 0.0]), nbrs)
+        assert sol.ok
+        assert np.all(sol.u[:, 0] >= -1e-7) and np.all(sol.u[:, 0] <= cfg.v_max + 1e-7)
+        assert np.all(np.abs(sol.u[:, 1]) <= cfg.w_max + 1e-7)
+        assert cfg.eps_min - 1e-7 <= sol.eps <= 1e-7
+        d = np.linalg.norm(sol.x[1:, None, :2] - nbrs[None], axis=-1)
+        assert d.min() >= cfg.d_safe + sol.eps - 1e-4
+        u = sol.u[0]
+        x = x + cfg.dt * np.array([u[0] * np.cos(x[2]), u[0] * np.sin(x[2]), u[1]])
+
+
+def test_selection_shrinks_at_once_and_expands_with_hysteresis():
+    lib = deform_env.FormationLibrary.generated(4)
+    sel = FormationSelector(lib, "line", margin=0.25, expand_hold_s=2.0, converged_bias=0.4)
+    assert sel.update(1.2, 0.0, 0.1) and sel.current == "square"  # skips the triangle
+    for _ in range(19):
+        assert not sel.update(3.0, 0.0, 0.1)
+    assert sel.update(3.0, 0.0, 0.1) and sel.current == "triangle"  # after 2 s, one step
+    for _ in range(40):
+        sel.update(3.0, 1.0, 0.1)  # not converged: stays
+    assert sel.current == "triangle"
+
+
+def test_obstacle_memory_forgets_after_its_horizon():
+    mem = ObstacleMemory(cell=0.1, memory_s=1.0)
+    mem.add(np.array([[1.02, 2.03], [1.04, 2.01], [3.0, 3.0]]), t=0.0)
+    assert len(mem) == 2  # one point per cell
+    mem.add(np.array([[3.0, 3.0]]), t=0.9)
+    mem.forget(1.5)
+    assert np.allclose(mem.points(), [[3.0, 3.0]])
+
+
+def test_released_profile_differs_where_the_code_does():
+    paper, code = DeformConfig(), DeformConfig.released_code()
+    assert paper.mpc.q == (0.1, 0.1, 0.0) and code.mpc.q == (1.0, 1.0, 0.0)
+    assert paper.assignment.metric == "euclidean" and code.assignment.metric == "sqeuclidean"
+    assert paper.goals.refine and not code.goals.refine
+    assert code.control.form == "code" and code.mpc.d_safe == 0.4
