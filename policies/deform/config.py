@@ -155,6 +155,11 @@ class MPCConfig:
         predict_neighbours: predict each neighbour at its broadcast velocity over the horizon
             (ours; the paper holds them at their current positions, which lets two robots that
             approach each other both aim at where the other *was*).
+        guard: a contact guard after the MPC (ours): a command whose next step would bring the
+            robot within ``guard_margin`` of touching a teammate or a seen obstacle, and closer
+            than it is now, has its forward speed set to zero (turning is kept).  Table I allows
+            ``d_safe + eps_th = 0``, i.e. the MPC alone may let robots touch.
+        guard_margin: m.
         solver: ``"ipopt"`` (reference) or ``"fatrop"``.
         tol: IPOPT tolerance.
         max_iter: IPOPT iteration cap.
@@ -171,6 +176,8 @@ class MPCConfig:
     w_max: float = 1.5
     max_neighbours: int = 8
     predict_neighbours: bool = True
+    guard: bool = True
+    guard_margin: float = 0.03
     solver: str = "ipopt"
     tol: float = 1e-6
     max_iter: int = 200

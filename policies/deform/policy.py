@@ -89,7 +89,7 @@ class DeformPolicy:
         self.history: list[str] = [self.selector.current]
         self.assign_log: list[tuple[float, str]] = []
         self.width_log: list[float] = []
-        self.diagnostics = {"mpc_failures": 0, "mpc_solves": 0, "assignments": 0, "avoid_steps": 0}
+        self.diagnostics = {"mpc_failures": 0, "mpc_solves": 0, "assignments": 0, "avoid_steps": 0, "guard_stops": 0}
         self.timing: dict[str, list[float]] = defaultdict(list)
         self._target: dict | None = None
         self._goals = np.zeros((n, 2))
@@ -118,6 +118,25 @@ class DeformPolicy:
             if len(pts):
                 out[i] = float(np.min(np.linalg.norm(pts - view.pos[i], axis=1)))
         return out, pts_all
+
+    def _blocked(self, i: int, view: TeamView, obstacle_pts: np.ndarray, v: float, w: float) -> bool:
+        """The contact guard: would (v, w) for one step bring robot i within the margin of contact?"""
+        spec, m = self.spec, self.config.mpc.guard_margin
+        p, th = view.pos[i], view.heading[i]
+        step = v * spec.dt * np.array([np.cos(th + 0.5 * w * spec.dt), np.sin(th + 0.5 * w * spec.dt)])
+        nxt = p + step
+        others = np.delete(view.pos, i, axis=0)
+        if len(others):
+            d_now = np.linalg.norm(others - p, axis=1)
+            d_next = np.linalg.norm(others - nxt, axis=1)
+            if np.any((d_next < 2 * spec.radius + m) & (d_next < d_now)):
+                return True
+        if len(obstacle_pts):
+            d_now = np.linalg.norm(obstacle_pts - p, axis=1)
+            d_next = np.linalg.norm(obstacle_pts - nxt, axis=1)
+            if np.any((d_next < spec.radius + m) & (d_next < d_now)):
+                return True
+        return False
 
     # ------------------------------------------------------------------------------ act
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -231,6 +250,9 @@ class DeformPolicy:
             else:
                 self.diagnostics["mpc_failures"] += 1
                 v, w = v_r, w_r
+            if c.mpc.guard and v > 0 and self._blocked(i, view, local_pts[i], v, w):
+                v = 0.0
+                self.diagnostics["guard_stops"] += 1
             out[agent] = spec.action_from_command(v, w)
         self.timing["mpc"].append(time.perf_counter() - t3)
         self.timing["total"].append(time.perf_counter() - t0)
