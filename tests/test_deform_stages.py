@@ -168,3 +168,24 @@ def test_released_profile_differs_where_the_code_does():
     assert paper.assignment.metric == "euclidean" and code.assignment.metric == "sqeuclidean"
     assert paper.goals.refine and not code.goals.refine
     assert code.control.form == "code" and code.mpc.d_safe == 0.4
+
+
+def test_fatrop_and_ipopt_agree_on_the_stagewise_problem():
+    from dataclasses import replace
+
+    base = MPCConfig()
+    fat = UnicycleMPC(replace(base, solver="fatrop"), 3)
+    ipo = UnicycleMPC(replace(base, solver="ipopt_stagewise"), 3)
+    ref = UnicycleMPC(base, 3)
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        x0 = np.array([0.0, 0.0, rng.uniform(-0.5, 0.5)])
+        nbrs = np.array([[0.8, rng.uniform(-0.2, 0.2)], [1.6, -0.4], [9.0, 9.0]])
+        args = (x0, np.array([3.0, rng.uniform(-1, 1), 0.0]), np.array([0.22, 0.0]), nbrs)
+        fat.reset(), ipo.reset(), ref.reset()
+        a, b, c = fat.solve(*args), ipo.solve(*args), ref.solve(*args)
+        assert a.ok and b.ok and c.ok
+        assert np.allclose(a.u[0], b.u[0], atol=2e-3)  # same problem, same solution
+        # the paper's single-slack problem is a different (nonconvex) NLP: it may pass the
+        # neighbour on the other side, so only its feasibility is compared
+        assert c.eps >= base.eps_min - 1e-7 and np.all(c.u[:, 0] <= base.v_max + 1e-7)

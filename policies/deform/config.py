@@ -160,7 +160,9 @@ class MPCConfig:
             than it is now, has its forward speed set to zero (turning is kept).  Table I allows
             ``d_safe + eps_th = 0``, i.e. the MPC alone may let robots touch.
         guard_margin: m.
-        solver: ``"ipopt"`` (reference) or ``"fatrop"``.
+        solver: ``"ipopt"`` (the reference: the paper's problem, one slack), ``"fatrop"`` (one
+            slack per stage, which fatrop's structure detection needs — a slightly different
+            problem) or ``"ipopt_stagewise"`` (IPOPT on fatrop's problem, to compare the two).
         tol: IPOPT tolerance.
         max_iter: IPOPT iteration cap.
     """

@@ -58,6 +58,52 @@ class MPCSolution:
 
 
 @lru_cache(maxsize=8)
+def _build_stagewise(cfg: MPCConfig, k: int, solver: str) -> ca.Function:
+    """Eq. 8 with one slack per stage, variables in stage order (what fatrop needs).
+
+    w = [x_0, u_0, x_1, u_1, ..., x_M] with u_m = (v, w, eps_m); constraints in stage order
+    [gap_0, initial condition and 8f of stage 0, gap_1, 8f of stage 1, ...], 8f written on the
+    next state f(x_m, u_m) so it touches only stage m.  The slack is per stage (a single global
+    slack breaks fatrop's structure detection), so this is a slightly different problem from the
+    paper's; ``solver`` may be ``"fatrop"`` or ``"ipopt"`` (to compare the two on the same NLP).
+    """
+    m = cfg.horizon
+    xs = [ca.SX.sym(f"x{i}", 3) for i in range(m + 1)]
+    us = [ca.SX.sym(f"u{i}", 3) for i in range(m)]
+    x0 = ca.SX.sym("x0", 3)
+    xr = ca.SX.sym("xr", 3)
+    ur = ca.SX.sym("ur", 2)
+    nb = ca.SX.sym("nb", 4, k)
+    q = ca.diag(ca.DM(cfg.q))
+    r = ca.diag(ca.DM(cfg.r))
+    cost = 0
+    g, eq = [], []
+    for i in range(m):
+        xi, ui = xs[i], us[i]
+        nxt = xi + cfg.dt * ca.vertcat(ui[0] * ca.cos(xi[2]), ui[0] * ca.sin(xi[2]), ui[1])
+        g.append(xs[i + 1] - nxt)
+        eq += [True] * 3
+        if i == 0:
+            g.append(xi - x0)
+            eq += [True] * 3
+        for j in range(k):
+            d = nxt[:2] - (nb[:2, j] + (i + 1) * cfg.dt * nb[2:, j])
+            g.append(ca.dot(d, d) - (cfg.d_safe + ui[2]) ** 2)
+            eq.append(False)
+        ex = nxt - xr
+        eu = ui[:2] - ur
+        cost += ca.mtimes([ex.T, q, ex]) + ca.mtimes([eu.T, r, eu]) + cfg.w_eps * ui[2] ** 2
+    w = ca.vertcat(*[v for pair in zip(xs[:-1], us) for v in pair], xs[-1])
+    p = ca.vertcat(x0, xr, ur, ca.reshape(nb, -1, 1))
+    nlp = {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}
+    if solver == "fatrop":
+        opts = {"print_time": False, "expand": True, "structure_detection": "auto", "equality": eq, "fatrop": {"print_level": 0, "tol": cfg.tol, "max_iter": cfg.max_iter}}
+        return ca.nlpsol("deform_mpc_fatrop", "fatrop", nlp, opts)
+    opts = {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": cfg.tol, "max_iter": cfg.max_iter, "mu_strategy": "adaptive"}}
+    return ca.nlpsol("deform_mpc_stagewise", "ipopt", nlp, opts)
+
+
+@lru_cache(maxsize=8)
 def _build(cfg: MPCConfig, k: int) -> ca.Function:
     m = cfg.horizon
     x = ca.SX.sym("x", 3, m + 1)
@@ -107,29 +153,56 @@ class UnicycleMPC:
     """Eq. 8 for one robot, with its own warm start.
 
     Args:
-        config: weights, bounds and horizon.
+        config: weights, bounds, horizon and solver (``"ipopt"``: the paper's problem with one
+            slack; ``"fatrop"`` or ``"ipopt_stagewise"``: one slack per stage, stage-ordered).
         num_neighbours: neighbour slots K in the solver.
     """
 
     def __init__(self, config: MPCConfig, num_neighbours: int) -> None:
         self.config = config
         self.k = max(0, int(num_neighbours))
-        self.solver = _build(config, self.k)
         m = config.horizon
-        self.nx, self.nu = 3 * (m + 1), 2 * m
-        n = self.nx + self.nu + 1
         inf = np.inf
-        self.lbx = np.concatenate([np.full(self.nx, -inf), np.tile([0.0, -config.w_max], m), [config.eps_min]])
-        self.ubx = np.concatenate([np.full(self.nx, inf), np.tile([config.v_max, config.w_max], m), [0.0]])
-        ng = 3 * (m + 1) + self.k * m
-        self.lbg = np.concatenate([np.zeros(3 * (m + 1)), np.zeros(self.k * m)])
-        self.ubg = np.concatenate([np.zeros(3 * (m + 1)), np.full(self.k * m, inf)])
+        self.stagewise = config.solver in ("fatrop", "ipopt_stagewise")
+        if config.solver == "ipopt":
+            self.solver = _build(config, self.k)
+            nw = 3 * (m + 1) + 2 * m + 1
+            self.ix = np.arange(3 * (m + 1)).reshape(m + 1, 3)
+            self.iu = 3 * (m + 1) + np.arange(2 * m).reshape(m, 2)
+            self.ie = np.array([nw - 1])
+            ng = 3 * (m + 1) + self.k * m
+            eq = np.r_[np.ones(3 * (m + 1), bool), np.zeros(self.k * m, bool)]
+        elif self.stagewise:
+            self.solver = _build_stagewise(config, self.k, "fatrop" if config.solver == "fatrop" else "ipopt")
+            nw = 3 * (m + 1) + 3 * m
+            base = np.arange(m) * 6
+            self.ix = np.vstack([base[:, None] + np.arange(3), [[6 * m, 6 * m + 1, 6 * m + 2]]])
+            self.iu = base[:, None] + 3 + np.arange(2)
+            self.ie = base + 5
+            eq = np.concatenate([np.r_[np.ones(3 + (3 if i == 0 else 0), bool), np.zeros(self.k, bool)] for i in range(m)])
+            ng = len(eq)
+        else:
+            raise ValueError(f"MPCConfig.solver must be 'ipopt', 'fatrop' or 'ipopt_stagewise', got {config.solver!r}")
+        self.nw = nw
+        self.lbx, self.ubx = np.full(nw, -inf), np.full(nw, inf)
+        self.lbx[self.iu[:, 0]], self.ubx[self.iu[:, 0]] = 0.0, config.v_max
+        self.lbx[self.iu[:, 1]], self.ubx[self.iu[:, 1]] = -config.w_max, config.w_max
+        self.lbx[self.ie], self.ubx[self.ie] = config.eps_min, 0.0
+        self.lbg = np.zeros(ng)
+        self.ubg = np.where(eq, 0.0, inf)
         self._w0: np.ndarray | None = None
-        self._lam_x = np.zeros(n)
+        self._lam_x = np.zeros(nw)
         self._lam_g = np.zeros(ng)
 
     def reset(self) -> None:
         self._w0 = None
+
+    def _pack(self, xs: np.ndarray, us: np.ndarray, eps: np.ndarray) -> np.ndarray:
+        w = np.zeros(self.nw)
+        w[self.ix] = xs
+        w[self.iu] = us
+        w[self.ie] = eps
+        return w
 
     def _initial_guess(self, x0: np.ndarray, u_ref: np.ndarray) -> np.ndarray:
         m = self.config.horizon
@@ -138,8 +211,7 @@ class UnicycleMPC:
         for i in range(m):  # roll out the reference input
             th = xs[i, 2]
             xs[i + 1] = xs[i] + self.config.dt * np.array([u_ref[0] * np.cos(th), u_ref[0] * np.sin(th), u_ref[1]])
-        us = np.tile(u_ref, (m, 1))
-        return np.concatenate([xs.ravel(), us.ravel(), [0.0]])
+        return self._pack(xs, np.tile(u_ref, (m, 1)), np.zeros(len(self.ie)))
 
     def solve(self, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray, neighbours: np.ndarray) -> MPCSolution:
         """Solve Eq. 8 from state ``x0 (3,)`` towards ``x_ref (3,)`` with ``u_ref (2,)``.
@@ -150,19 +222,20 @@ class UnicycleMPC:
         """
         cfg = self.config
         m = cfg.horizon
+        x0 = np.asarray(x0, float)
         nb = np.zeros((self.k, 4))
-        nb[:, :2] = np.asarray(x0[:2]) + _PARK
+        nb[:, :2] = x0[:2] + _PARK
         nbs = np.asarray(neighbours, float)
         nbs = nbs.reshape(len(nbs), -1)[: self.k] if nbs.size else np.zeros((0, 4))
         nb[: len(nbs), : nbs.shape[1]] = nbs
         u_ref = np.clip(np.asarray(u_ref, float), [0.0, -cfg.w_max], [cfg.v_max, cfg.w_max])
         p = np.concatenate([x0, x_ref, u_ref, nb.ravel()])
+        fallback = MPCSolution(np.tile(u_ref, (m, 1)), np.tile(x0, (m + 1, 1)), 0.0, False, -1)
         cold = self._w0 is None
-        w0 = self._initial_guess(np.asarray(x0, float), u_ref) if cold else self._w0.copy()
-        if not cold:
-            w0[:3] = x0
+        w0 = self._initial_guess(x0, u_ref) if cold else self._w0.copy()
+        w0[self.ix[0]] = x0
         args = dict(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
-        if not cold:
+        if not cold and cfg.solver == "ipopt":
             args.update(lam_x0=self._lam_x, lam_g0=self._lam_g)
         try:
             sol = self.solver(**args)
@@ -171,23 +244,17 @@ class UnicycleMPC:
             iters = int(stats.get("iter_count", -1))
         except RuntimeError:
             self._w0 = None
-            return MPCSolution(np.tile(u_ref, (m, 1)), np.tile(x0, (m + 1, 1)), 0.0, False, -1)
+            return fallback
         w = np.asarray(sol["x"]).ravel()
-        xs = w[: self.nx].reshape(m + 1, 3)
-        us = w[self.nx : self.nx + self.nu].reshape(m, 2)
-        eps = float(w[-1])
         if not np.all(np.isfinite(w)):
             self._w0 = None
-            return MPCSolution(np.tile(u_ref, (m, 1)), np.tile(x0, (m + 1, 1)), 0.0, False, iters)
+            return fallback
+        xs, us, eps = w[self.ix], w[self.iu], w[self.ie]
         # shift by one step for the next warm start
-        xs_s = np.vstack([xs[1:], xs[-1:]])
-        us_s = np.vstack([us[1:], us[-1:]])
-        self._w0 = np.concatenate([xs_s.ravel(), us_s.ravel(), [eps]])
-        lam_x = np.asarray(sol["lam_x"]).ravel()
-        lam_g = np.asarray(sol["lam_g"]).ravel()
-        self._lam_x = lam_x
-        self._lam_g = lam_g
+        self._w0 = self._pack(np.vstack([xs[1:], xs[-1:]]), np.vstack([us[1:], us[-1:]]), np.r_[eps[1:], eps[-1:]])
+        self._lam_x = np.asarray(sol["lam_x"]).ravel()
+        self._lam_g = np.asarray(sol["lam_g"]).ravel()
         if not ok:
             self._w0 = None
         us = np.clip(us, [0.0, -cfg.w_max], [cfg.v_max, cfg.w_max])
-        return MPCSolution(us, xs, eps, ok, iters)
+        return MPCSolution(us, xs, float(eps.min()), ok, iters)

@@ -119,24 +119,35 @@ class DeformPolicy:
                 out[i] = float(np.min(np.linalg.norm(pts - view.pos[i], axis=1)))
         return out, pts_all
 
-    def _blocked(self, i: int, view: TeamView, obstacle_pts: np.ndarray, v: float, w: float) -> bool:
-        """The contact guard: would (v, w) for one step bring robot i within the margin of contact?"""
+    def _guard(self, i: int, view: TeamView, obstacle_pts: np.ndarray, v: float, w: float) -> tuple[float, float, bool]:
+        """The contact guard (``MPCConfig.guard``).
+
+        If one step of (v, w) would bring robot i within ``guard_margin`` of touching a teammate or
+        a seen obstacle, and closer than it is now, its forward speed becomes zero.  Facing a
+        teammate, the robot in the higher slot yields: it also turns away from the teammate, so
+        two robots never wait for each other (the lower slot keeps its turn command and goes on
+        once the way is clear).  Returns ``(v, w, blocked)``.
+        """
         spec, m = self.spec, self.config.mpc.guard_margin
         p, th = view.pos[i], view.heading[i]
-        step = v * spec.dt * np.array([np.cos(th + 0.5 * w * spec.dt), np.sin(th + 0.5 * w * spec.dt)])
-        nxt = p + step
-        others = np.delete(view.pos, i, axis=0)
-        if len(others):
-            d_now = np.linalg.norm(others - p, axis=1)
-            d_next = np.linalg.norm(others - nxt, axis=1)
-            if np.any((d_next < 2 * spec.radius + m) & (d_next < d_now)):
-                return True
+        nxt = p + v * spec.dt * np.array([np.cos(th + 0.5 * w * spec.dt), np.sin(th + 0.5 * w * spec.dt)])
+        d_now = np.linalg.norm(view.pos - p, axis=1)
+        d_next = np.linalg.norm(view.pos - nxt, axis=1)
+        d_now[i] = d_next[i] = np.inf
+        hit = np.flatnonzero((d_next < 2 * spec.radius + m) & (d_next < d_now))
+        if len(hit):
+            j = int(hit[np.argmin(d_next[hit])])
+            if self.perm[i] > self.perm[j]:
+                away = np.arctan2(*(p - view.pos[j])[::-1])
+                err = _wrap(away - th)
+                return 0.0, float(np.clip(2.0 * err, -spec.w_max, spec.w_max)), True
+            return 0.0, w, True
         if len(obstacle_pts):
-            d_now = np.linalg.norm(obstacle_pts - p, axis=1)
-            d_next = np.linalg.norm(obstacle_pts - nxt, axis=1)
-            if np.any((d_next < spec.radius + m) & (d_next < d_now)):
-                return True
-        return False
+            o_now = np.linalg.norm(obstacle_pts - p, axis=1)
+            o_next = np.linalg.norm(obstacle_pts - nxt, axis=1)
+            if np.any((o_next < spec.radius + m) & (o_next < o_now)):
+                return 0.0, w, True
+        return v, w, False
 
     # ------------------------------------------------------------------------------ act
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -250,9 +261,9 @@ class DeformPolicy:
             else:
                 self.diagnostics["mpc_failures"] += 1
                 v, w = v_r, w_r
-            if c.mpc.guard and v > 0 and self._blocked(i, view, local_pts[i], v, w):
-                v = 0.0
-                self.diagnostics["guard_stops"] += 1
+            if c.mpc.guard and v > 0:
+                v, w, blocked = self._guard(i, view, local_pts[i], v, w)
+                self.diagnostics["guard_stops"] += int(blocked)
             out[agent] = spec.action_from_command(v, w)
         self.timing["mpc"].append(time.perf_counter() - t3)
         self.timing["total"].append(time.perf_counter() - t0)

@@ -1,0 +1,121 @@
+"""DEFORM expert compute time per control step, and MPC solve time per robot.
+
+Runs the expert on ``obstacle_rich`` for N = 4, 12 and 15 robots (``--steps`` control steps
+each, after a short warm-up) and prints the team's compute time per step (median, p95) with the
+per-stage medians, beside the budget: N = 4 under 10 ms (10x real time at the paper's 0.1 s
+period), N = 15 under 100 ms (real time).  Then it replays the MPC of one robot from a recorded
+N = 4 episode with each available CasADi plugin and prints the solve time per robot.
+
+Usage::
+
+    python benchmarks/expert_step.py [--steps 300] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+import numpy as np  # noqa: E402
+
+
+def team_step_times(n: int, steps: int, scenario: str = "obstacle_rich") -> dict:
+    import deform_env
+    from policies.deform import DeformPolicy
+
+    env = deform_env.parallel_env(scenario=scenario, num_robots=n)
+    pol = DeformPolicy()
+    obs, _ = env.reset(seed=0)
+    pol.reset(env.team_spec, seed=0)
+    times = []
+    for k in range(steps + 20):
+        if not env.agents:
+            break
+        t0 = time.perf_counter()
+        a = pol.act(obs)
+        dt = time.perf_counter() - t0
+        if k >= 20:
+            times.append(dt)
+        obs, *_ = env.step(a)
+    t = 1000.0 * np.asarray(times)
+    return {
+        "num_robots": n,
+        "steps": len(t),
+        "median_ms": float(np.median(t)),
+        "p95_ms": float(np.percentile(t, 95)),
+        "stages_ms": pol.stage_times(),
+        "mpc_failures": pol.diagnostics["mpc_failures"],
+    }
+
+
+def mpc_plugin_times(steps: int) -> dict:
+    """Solve time per robot: replay robot 0's MPC problems of a recorded N = 4 corridor episode."""
+    import deform_env
+    from policies.deform import DeformPolicy
+    from policies.deform.config import MPCConfig
+    from policies.deform.mpc import UnicycleMPC
+
+    env = deform_env.parallel_env(scenario="corridor", num_robots=4)
+    pol = DeformPolicy()
+    obs, _ = env.reset(seed=0)
+    pol.reset(env.team_spec, seed=0)
+    recorded = []
+    orig = pol.mpcs[0].solve
+
+    def spy(x0, x_ref, u_ref, nbrs):
+        recorded.append((x0.copy(), x_ref.copy(), u_ref.copy(), np.array(nbrs, float).copy()))
+        return orig(x0, x_ref, u_ref, nbrs)
+
+    pol.mpcs[0].solve = spy
+    for _ in range(steps):
+        if not env.agents:
+            break
+        obs, *_ = env.step(pol.act(obs))
+    out = {}
+    for solver in ("ipopt", "fatrop"):
+        try:
+            mpc = UnicycleMPC(MPCConfig(solver=solver), 3)
+        except Exception as e:  # plugin missing or not applicable
+            out[solver] = {"error": str(e)[:200]}
+            continue
+        ts, ok = [], 0
+        for x0, xr, ur, nb in recorded:
+            t0 = time.perf_counter()
+            sol = mpc.solve(x0, xr, ur, nb)
+            ts.append(time.perf_counter() - t0)
+            ok += sol.ok
+        t = 1000.0 * np.asarray(ts)
+        out[solver] = {"solves": len(t), "median_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95)), "success": ok}
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    teams = [team_step_times(n, args.steps) for n in (4, 12, 15)]
+    plugins = mpc_plugin_times(args.steps)
+    if args.json:
+        print(json.dumps({"team": teams, "mpc": plugins}))
+        return
+    budget = {4: 10.0, 12: 100.0, 15: 100.0}
+    print("expert compute per control step on obstacle_rich (0.1 s period)")
+    print(f"{'N':>3} {'median ms':>10} {'p95 ms':>9} {'budget':>7}  stages (median ms)")
+    for r in teams:
+        st = ", ".join(f"{k} {v:.2f}" for k, v in r["stages_ms"].items() if k != "total")
+        print(f"{r['num_robots']:>3} {r['median_ms']:>10.1f} {r['p95_ms']:>9.1f} {budget[r['num_robots']]:>7.0f}  {st}")
+    print("\nMPC solve time per robot (robot 0's problems from an N = 4 corridor episode)")
+    for name, r in plugins.items():
+        if "error" in r:
+            print(f"  {name:<7} not available: {r['error']}")
+        else:
+            print(f"  {name:<7} median {r['median_ms']:.2f} ms, p95 {r['p95_ms']:.2f} ms, success {r['success']}/{r['solves']}")
+
+
+if __name__ == "__main__":
+    main()
