@@ -46,6 +46,8 @@ def _converge(seed):
     while env.agents and env.steps < 600:
         obs, _, _, _, infos = env.step(pol.act(obs))
         errors.append(label_free_error(env.world.positions, env.library["triangle"], pol.heading))
+        if len(errors) > 50 and max(errors[-50:]) < 0.1:
+            break  # converged and held for 5 s
     return seed, errors, infos["robot_0"]["collision_count"]
 
 
@@ -76,7 +78,7 @@ def test_confined_scenarios_reach_the_goal_without_collisions(episodes, scenario
 def test_open_space_converges_from_line_to_triangle(episodes, seed):
     errors, collisions = episodes[1][seed]
     assert errors[0] > 0.3  # it starts far from the triangle
-    assert min(errors) < 0.1 and np.mean(errors[-20:]) < 0.1, f"seed {seed}: final error {errors[-1]:.3f}"
+    assert max(errors[-50:]) < 0.1, f"seed {seed}: did not converge, final error {errors[-1]:.3f}"
     assert collisions == 0
 
 

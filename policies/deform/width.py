@@ -3,7 +3,10 @@
 Geometry.  The middle line runs from the robot's position ``p_c`` towards its local goal
 ``p_g`` (unit direction ``u``, left normal ``n``).  The local region is the rectangle of length
 ``R_n = |p_g - p_c|`` ahead of the robot and width ``R_m`` centred on the line; the local
-obstacles are the remembered obstacle points (seen by the depth cameras) inside it.  Eq. 3
+obstacles are the remembered obstacle points inside it.  The memory is filled only by the depth
+cameras, so "region intersected with the camera's field of view" holds over time: a point is
+used if some camera has seen it recently (:mod:`.perception`), not only if it is in the leader's
+field of view at this very step, which would forget the walls beside a robot.  Eq. 3
 places one line on each side, parallel to the middle line, as far out as possible without
 crossing an obstacle point, each at most ``cap`` from the middle line:
 
