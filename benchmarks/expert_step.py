@@ -64,13 +64,15 @@ def mpc_plugin_times(steps: int) -> dict:
     obs, _ = env.reset(seed=0)
     pol.reset(env.team_spec, seed=0)
     recorded = []
-    orig = pol.mpcs[0].solve
+    big = max(pol.mpcs[0])
+    orig = pol.mpcs[0][big].solve
 
     def spy(x0, x_ref, u_ref, nbrs):
         recorded.append((x0.copy(), x_ref.copy(), u_ref.copy(), np.array(nbrs, float).copy()))
         return orig(x0, x_ref, u_ref, nbrs)
 
-    pol.mpcs[0].solve = spy
+    for kk in pol.mpcs[0]:  # record robot 0's problems whatever solver size it picks
+        pol.mpcs[0][kk].solve = spy
     for _ in range(steps):
         if not env.agents:
             break

@@ -197,6 +197,13 @@ class UnicycleMPC:
     def reset(self) -> None:
         self._w0 = None
 
+    def take_warm_start(self, other: "UnicycleMPC") -> None:
+        """Continue from another solver's last solution (same horizon; its duals are not reused)."""
+        if other._w0 is not None and other.nw == self.nw:
+            self._w0 = other._w0.copy()
+            self._lam_x = other._lam_x.copy()
+            self._lam_g = np.zeros_like(self._lam_g)
+
     def _pack(self, xs: np.ndarray, us: np.ndarray, eps: np.ndarray) -> np.ndarray:
         w = np.zeros(self.nw)
         w[self.ix] = xs

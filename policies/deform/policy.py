@@ -77,7 +77,11 @@ class DeformPolicy:
         reach = c.mpc.v_max * c.mpc.horizon * c.mpc.dt + c.mpc.d_safe
         self._reach = reach
         k = min(n - 1, c.mpc.max_neighbours)
-        self.mpcs = [UnicycleMPC(c.mpc, k) for _ in range(n)]
+        # solvers with K = 0, 1, 2, 3, 4, 6, 8 ... neighbour slots: each robot uses the smallest
+        # that holds every teammate within reach (the others cannot bind within the horizon)
+        self._k_ladder = sorted({kk for kk in (0, 1, 2, 3, 4, 6, 8) if kk < k} | {k})
+        self.mpcs = [{kk: UnicycleMPC(c.mpc, kk) for kk in self._k_ladder} for _ in range(n)]
+        self._last_k = [self._k_ladder[-1]] * n
         self.perm = np.arange(n)  # robot i holds slot perm[i]
         self.leader = 0
         self.heading: float | None = None
@@ -248,13 +252,18 @@ class DeformPolicy:
             v_r, w_r = reference_input(state, target, c.control.x_th, c.control.v_max, c.control.w_max, c.control.form)
             d = np.linalg.norm(view.pos - view.pos[i], axis=1)
             order = [j for j in np.argsort(d, kind="stable") if j != i and d[j] <= self._reach]
-            sel = order[: self.mpcs[i].k]
+            kk = next((x for x in self._k_ladder if x >= len(order)), self._k_ladder[-1])
+            mpc = self.mpcs[i][kk]
+            if self._last_k[i] != kk:
+                mpc.take_warm_start(self.mpcs[i][self._last_k[i]])
+                self._last_k[i] = kk
+            sel = order[:kk]
             nbrs = view.pos[sel]
             if c.mpc.predict_neighbours:
                 vj = view.vel[sel, 0]
                 nbrs = np.column_stack([nbrs, vj * np.cos(view.heading[sel]), vj * np.sin(view.heading[sel])])
             x_ref = np.array([target[0], target[1], np.arctan2(target[1] - state[1], target[0] - state[0])])
-            sol = self.mpcs[i].solve(state, x_ref, np.array([v_r, w_r]), nbrs)
+            sol = mpc.solve(state, x_ref, np.array([v_r, w_r]), nbrs)
             self.diagnostics["mpc_solves"] += 1
             if sol.ok:
                 v, w = sol.u[0]
