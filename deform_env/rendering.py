@@ -89,18 +89,15 @@ class Renderer:
         pg.draw.circle(surf, (40, 170, 60), g, max(2, env.goal_radius * s), 2)
         pg.draw.circle(surf, (40, 170, 60), g, 4)
         p, h = env.world.positions, env.world.headings
-        if env.draw_rays and env._last_scans[0] is not None:
-            ang = h[:, None] + env.lidar.offsets[None]
-            ends = p[:, None, :] + env._last_scans[0][..., None] * np.stack([np.cos(ang), np.sin(ang)], -1)
-            for i in range(len(p)):
-                for e in self.px(ends[i]):
-                    pg.draw.line(surf, (255, 200, 200), self.px(p[i]), e, 1)
-        if env.draw_rays and env._last_scans[1] is not None:
-            ang = h[:, None] + env.depth.offsets[None]
-            ends = p[:, None, :] + env._last_scans[1][..., None] * np.stack([np.cos(ang), np.sin(ang)], -1)
-            for i in range(len(p)):
-                for e in self.px(ends[i]):
-                    pg.draw.line(surf, (200, 200, 255), self.px(p[i]), e, 1)
+        if env.draw_rays:
+            for ranges, offsets, col in ((env._last_scans[0], env.lidar.offsets, (255, 200, 200)), (env._last_scans[1], env.depth.offsets, (200, 200, 255))):
+                if ranges is None:
+                    continue
+                ang = h[:, None] + offsets[None]
+                ends = p[:, None, :] + ranges[..., None] * np.stack([np.cos(ang), np.sin(ang)], -1)
+                for i in range(len(p)):
+                    for e in self.px(ends[i]):
+                        pg.draw.line(surf, col, self.px(p[i]), e, 1)
         if env._display_formation is not None:
             for q in self.px(env._display_formation):
                 r = max(3, int(env.robot.radius * s))

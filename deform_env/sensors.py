@@ -29,7 +29,7 @@ import numpy as np
 
 import numba as nb
 
-from .geometry import ObstacleSet, _cast, cast_rays, ray_directions
+from .geometry import ObstacleSet, _cast
 
 __all__ = ["LidarConfig", "DepthCameraConfig", "Lidar", "DepthCamera", "SensorSuite"]
 
@@ -91,14 +91,6 @@ class DepthCameraConfig:
         return np.linspace(-half, half, self.num_rays)
 
 
-def _finish(hits: np.ndarray, lo: float, hi: float, std: float, rng: np.random.Generator | None) -> np.ndarray:
-    r = np.where(np.isfinite(hits), hits, hi)
-    r = np.clip(r, lo, hi)
-    if std > 0.0 and rng is not None:
-        r = np.clip(r + rng.normal(0.0, std, r.shape), lo, hi)
-    return r
-
-
 class Lidar:
     """Casts the lidar fan of every robot. See :class:`LidarConfig`."""
 
@@ -115,11 +107,7 @@ class Lidar:
         rng: np.random.Generator | None = None,
     ) -> np.ndarray:
         """Ranges ``(N, num_rays)`` in metres for robots at ``positions (N, 2)``, ``headings (N,)``."""
-        c = self.config
-        n = len(positions)
-        robots = np.column_stack([positions, np.full(n, radius)])
-        obst, mate = cast_rays(world, positions, ray_directions(headings, self.offsets), c.range_max, robots, np.arange(n))
-        return _finish(np.minimum(obst, mate), c.range_min, c.range_max, c.noise_std, rng)
+        return SensorSuite(self, None).scan(world, positions, headings, radius, rng)[0]
 
 
 class DepthCamera:
@@ -138,18 +126,11 @@ class DepthCamera:
         rng: np.random.Generator | None = None,
     ) -> np.ndarray:
         """Ranges ``(N, num_rays)`` in metres; teammates handled per ``config.teammates``."""
-        c = self.config
-        n = len(positions)
-        robots = np.column_stack([positions, np.full(n, radius)])
-        obst, mate = cast_rays(world, positions, ray_directions(headings, self.offsets), c.range_max, robots, np.arange(n))
-        if c.teammates == "no_return":
-            obst = np.where(mate < obst, np.inf, obst)
-        return _finish(obst, c.range_min, c.range_max, c.noise_std, rng)
-
+        return SensorSuite(None, self).scan(world, positions, headings, radius, rng)[1]
 
 
 class SensorSuite:
-    """Both sensors of every robot in one compiled call (the same readings as their ``scan``).
+    """Both sensors of every robot in one compiled ray-casting call.
 
     Args:
         lidar: the lidar, or None.
