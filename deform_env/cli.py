@@ -5,6 +5,10 @@
     ``--out`` it writes ``DIR/<scenario>.png``, the trajectories with the team outline drawn at
     intervals, and ``DIR/<scenario>.gif``, the episode.
 
+``deform eval --policy P [--policy Q ...] --scenario S [...] --episodes 20 [--out DIR] [--workers W]``
+    runs every (policy, scenario, seed) episode in worker processes, prints the table and, with
+    ``--out``, writes the rows as ``rows.csv`` and ``rows.json`` and the table as ``table.md``.
+
 ``deform scenarios [--render DIR]``
     lists the built-in scenarios (``--render``: a picture of each).
 """
@@ -146,6 +150,33 @@ def _cmd_scenarios(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_eval(a: argparse.Namespace) -> int:
+    import csv
+
+    from deform_env.evaluation import aggregate, evaluate, format_table
+
+    seeds = range(a.seed_start, a.seed_start + a.episodes)
+    rows = evaluate(a.policy, a.scenario, seeds, num_robots=a.num_robots, workers=a.workers, max_cycles=a.max_cycles)
+    table = format_table(aggregate(rows))
+    print(table)
+    failed = [r for r in rows if not r["ok"]]
+    for r in failed:
+        print(f"failed: {r['policy']} on {r['scenario']} seed {r['seed']}: {r['error']}", file=sys.stderr)
+    if a.out:
+        out = Path(a.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "rows.json").write_text(json.dumps(_clean(rows), indent=1))
+        keys = sorted({k for r in rows for k in r if k != "traceback"})
+        with open(out / "rows.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys)
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: r.get(k, "") for k in keys})
+        (out / "table.md").write_text(table + "\n")
+        print(f"wrote {out / 'rows.csv'}, {out / 'rows.json'}, {out / 'table.md'}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="deform", description="deform-env: formation reconfiguration of robot teams")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -158,6 +189,16 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     r.add_argument("--out", default=None, help="directory for the trajectory picture")
     r.set_defaults(func=_cmd_run)
+    e = sub.add_parser("eval", help="evaluate policies over scenarios and seeds")
+    e.add_argument("--policy", action="append", required=True, help="registry key or module:factory (repeatable)")
+    e.add_argument("--scenario", action="append", required=True, help="scenario name or file (repeatable)")
+    e.add_argument("--episodes", type=int, default=20, help="seeds per (policy, scenario)")
+    e.add_argument("--seed-start", type=int, default=0)
+    e.add_argument("--num-robots", type=int, default=4)
+    e.add_argument("--max-cycles", type=int, default=None)
+    e.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    e.add_argument("--out", default=None, help="directory for rows.csv, rows.json and table.md")
+    e.set_defaults(func=_cmd_eval)
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.add_argument("--render", default=None, help="directory to write a picture of each scenario")
     s.set_defaults(func=_cmd_scenarios)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from deform_env.metrics import formation_distance_error
+
 __all__ = ["consensus_reference", "reference_input", "formation_bias"]
 
 
@@ -55,14 +57,7 @@ def reference_input(state: np.ndarray, target: np.ndarray, x_th: float, v_max: f
 def formation_bias(positions: np.ndarray, offsets: np.ndarray) -> float:
     """The released code's FRMBias (m): ``sum_i |mean_{j != i}(p_j + p_f,i - p_f,j) - p_i|``.
 
-    Zero when the team holds the formation exactly (at any position); it is the summand of the
-    paper's e_dist (Eq. 9-10).
+    Zero when the team holds the formation exactly (at any position).  It is the per-sample
+    e_dist of Eq. 9-10, so it is computed by :func:`deform_env.metrics.formation_distance_error`.
     """
-    p = np.asarray(positions, float)
-    n = len(p)
-    total = 0.0
-    for i in range(n):
-        others = [j for j in range(n) if j != i]
-        want = (p[others] + offsets[i] - offsets[others]).mean(axis=0)
-        total += float(np.hypot(*(want - p[i])))
-    return total
+    return formation_distance_error(positions, offsets)

@@ -1,0 +1,150 @@
+"""Run policies over scenarios x seeds in worker processes; one row of metrics per episode.
+
+``evaluate(policies, scenarios, seeds)`` runs every (policy, scenario, seed) episode — in
+``workers`` processes (default: every core), with a progress bar — and returns the rows sorted
+by (policy, scenario, seed), so the result does not depend on the number of workers.  A row
+holds the env's episode summary (success, time, collisions, clearances, path length, ...), the
+time-averaged formation errors of :class:`deform_env.metrics.EpisodeMetrics` against the
+policy's own target (``*_own``, when it reports ``intended_formation()``) and against the
+nominal starting formation (``*_nominal``), and the policy's compute time per step.  An
+episode that raises becomes a row with ``ok = False`` and the error; the sweep goes on.
+
+:func:`aggregate` turns rows into a table: mean ± std per (policy, scenario) and the success
+rate with its Wilson 95 % interval.  A policy is named by a registry key (see
+:func:`policies.make_policy`) or ``module:factory``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, Iterable
+
+import numpy as np
+
+from .formations import rotate
+from .metrics import EpisodeMetrics, wilson_interval
+
+__all__ = ["run_episode_row", "evaluate", "aggregate", "format_table"]
+
+
+def run_episode_row(policy: str, scenario: str, seed: int, num_robots: int = 4, max_cycles: int | None = None) -> dict[str, Any]:
+    """One episode -> one row (never raises: a failure is a row with ``ok=False``)."""
+    row: dict[str, Any] = {"policy": policy, "scenario": scenario, "seed": int(seed), "num_robots": int(num_robots)}
+    try:
+        from deform_env import parallel_env
+        from policies import make_policy
+
+        env = parallel_env(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles)
+        pol = make_policy(policy)
+        obs, _ = env.reset(seed=seed)
+        pol.reset(env.team_spec, seed=seed)
+        nominal = env.library[env.start_formation].slots  # robot i started in slot i
+        acc = EpisodeMetrics()
+        compute = []
+        infos: dict = {}
+        while env.agents:
+            t0 = time.perf_counter()
+            actions = pol.act(obs)
+            compute.append(time.perf_counter() - t0)
+            target = pol.intended_formation() if callable(getattr(pol, "intended_formation", None)) else None
+            obs, _, _, _, infos = env.step(actions)
+            p, h = env.world.positions, env.world.headings
+            heading = float(np.arctan2(np.sin(h).mean(), np.cos(h).mean()))
+            own = None if not target else np.asarray(target["positions"], float)
+            acc.record(env.steps * env.physics_config.dt, p, own, rotate(nominal, heading))
+        ep = next(iter(infos.values()))["episode"]
+        row.update({k: v for k, v in ep.items() if not isinstance(v, list)})
+        row["formations"] = "->".join(pol.formation_history() if callable(getattr(pol, "formation_history", None)) else ep["formations"])
+        row.update(acc.summary())
+        row["policy_ms_mean"] = 1000.0 * float(np.mean(compute))
+        row["policy_ms_p95"] = 1000.0 * float(np.percentile(compute, 95))
+        row["ok"], row["error"] = True, ""
+    except Exception as e:  # recorded, never raised: one bad episode must not stop a sweep
+        row["ok"], row["success"] = False, False
+        row["error"] = f"{type(e).__name__}: {e}"
+        row["traceback"] = traceback.format_exc(limit=5)
+    return row
+
+
+def _job(args: tuple) -> dict[str, Any]:
+    return run_episode_row(*args)
+
+
+def evaluate(
+    policies: Iterable[str],
+    scenarios: Iterable[str],
+    seeds: Iterable[int],
+    num_robots: int = 4,
+    workers: int | None = None,
+    max_cycles: int | None = None,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Every (policy, scenario, seed) episode; rows sorted by (policy, scenario, seed).
+
+    Args:
+        workers: processes (default: ``os.cpu_count()``); 1 runs in this process.
+    """
+    jobs = [(p, s, int(k), num_robots, max_cycles) for p in policies for s in scenarios for k in seeds]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        tqdm = None
+    bar = tqdm(total=len(jobs), desc="episodes", disable=not progress or tqdm is None) if tqdm else None
+    rows = []
+    if workers == 1:
+        for j in jobs:
+            rows.append(_job(j))
+            if bar:
+                bar.update()
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for r in pool.map(_job, jobs):
+                rows.append(r)
+                if bar:
+                    bar.update()
+    if bar:
+        bar.close()
+    return sorted(rows, key=lambda r: (r["policy"], r["scenario"], r["seed"]))
+
+
+_TABLE_METRICS = ("time", "collisions", "e_dist_own", "e_sim_own", "e_dist_nominal", "e_sim_nominal", "min_obstacle_clearance", "policy_ms_mean")
+
+
+def aggregate(rows: list[dict[str, Any]], metrics: Iterable[str] = _TABLE_METRICS) -> list[dict[str, Any]]:
+    """Per (policy, scenario): episodes, success rate with its Wilson 95 % interval, mean and
+    std of each metric.  Time is averaged over successful episodes only (as the paper)."""
+    groups: dict[tuple, list] = {}
+    for r in rows:
+        groups.setdefault((r["policy"], r["scenario"]), []).append(r)
+    out = []
+    for (pol, sc), rs in sorted(groups.items()):
+        n = len(rs)
+        k = sum(bool(r.get("success")) for r in rs)
+        lo, hi = wilson_interval(k, n)
+        agg: dict[str, Any] = {"policy": pol, "scenario": sc, "episodes": n, "failed_runs": sum(not r.get("ok", True) for r in rs),
+                               "success_rate": k / n if n else float("nan"), "sr_ci_low": lo, "sr_ci_high": hi}
+        for m in metrics:
+            src = [r for r in rs if r.get("success")] if m == "time" else rs
+            vals = np.array([r[m] for r in src if isinstance(r.get(m), (int, float)) and np.isfinite(r[m])], float)
+            agg[f"{m}_mean"] = float(vals.mean()) if vals.size else float("nan")
+            agg[f"{m}_std"] = float(vals.std()) if vals.size else float("nan")
+        out.append(agg)
+    return out
+
+
+def format_table(table: list[dict[str, Any]], metrics: Iterable[str] = _TABLE_METRICS) -> str:
+    """A Markdown table of :func:`aggregate`'s output."""
+    metrics = list(metrics)
+    head = ["policy", "scenario", "n", "SR % [95 % CI]"] + metrics
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for a in table:
+        cells = [a["policy"], a["scenario"], str(a["episodes"]), f"{100 * a['success_rate']:.0f} [{100 * a['sr_ci_low']:.0f}, {100 * a['sr_ci_high']:.0f}]"]
+        for m in metrics:
+            mu, sd = a[f"{m}_mean"], a[f"{m}_std"]
+            cells.append("–" if not np.isfinite(mu) else f"{mu:.3g} ± {sd:.2g}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
