@@ -9,6 +9,9 @@
     runs every (policy, scenario, seed) episode in worker processes, prints the table and, with
     ``--out``, writes the rows as ``rows.csv`` and ``rows.json`` and the table as ``table.md``.
 
+``deform bench table2|table3 [--out DIR]``
+    reproduces the paper's Table II / III (:mod:`deform_env.paper_tables`).
+
 ``deform scenarios [--render DIR]``
     lists the built-in scenarios (``--render``: a picture of each).
 """
@@ -177,6 +180,21 @@ def _cmd_eval(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench(a: argparse.Namespace) -> int:
+    from deform_env import paper_tables
+
+    if a.which == "table2":
+        text = paper_tables.table2(repeats=a.repeats, workers=a.workers, out=a.out)
+    else:
+        text = paper_tables.table3(episodes=a.episodes, workers=a.workers, out=a.out)
+    print(text)
+    if a.out:
+        path = Path(a.out) / f"{a.which}_measured.md"
+        path.write_text(text + "\n")
+        print(f"wrote {path}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="deform", description="deform-env: formation reconfiguration of robot teams")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -199,6 +217,13 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     e.add_argument("--out", default=None, help="directory for rows.csv, rows.json and table.md")
     e.set_defaults(func=_cmd_eval)
+    b = sub.add_parser("bench", help="reproduce the paper's tables")
+    b.add_argument("which", choices=["table2", "table3"])
+    b.add_argument("--repeats", type=int, default=5, help="table2: runs per transition")
+    b.add_argument("--episodes", type=int, default=20, help="table3: seeds per scenario and method")
+    b.add_argument("--workers", type=int, default=None)
+    b.add_argument("--out", default=None, help="directory for the rows and the measured table")
+    b.set_defaults(func=_cmd_bench)
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.add_argument("--render", default=None, help="directory to write a picture of each scenario")
     s.set_defaults(func=_cmd_scenarios)

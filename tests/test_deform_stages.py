@@ -173,7 +173,7 @@ def test_released_profile_differs_where_the_code_does():
 def test_fatrop_and_ipopt_agree_on_the_stagewise_problem():
     from dataclasses import replace
 
-    base = MPCConfig()
+    base = MPCConfig(tol=1e-8)  # compare converged solutions, not the default early stop
     fat = UnicycleMPC(replace(base, solver="fatrop"), 3)
     ipo = UnicycleMPC(replace(base, solver="ipopt_stagewise"), 3)
     ref = UnicycleMPC(base, 3)

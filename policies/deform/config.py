@@ -163,7 +163,8 @@ class MPCConfig:
         solver: ``"ipopt"`` (the reference: the paper's problem, one slack), ``"fatrop"`` (one
             slack per stage, which fatrop's structure detection needs — a slightly different
             problem) or ``"ipopt_stagewise"`` (IPOPT on fatrop's problem, to compare the two).
-        tol: IPOPT tolerance.
+        tol: IPOPT tolerance (1e-4: the applied input then differs from a 1e-8 solve by 1e-5
+            in the median, and the solve is 30 % faster than at 1e-6; benchmarks/expert_step.py).
         max_iter: IPOPT iteration cap.
     """
 
@@ -181,7 +182,7 @@ class MPCConfig:
     guard: bool = True
     guard_margin: float = 0.03
     solver: str = "ipopt"
-    tol: float = 1e-6
+    tol: float = 1e-4
     max_iter: int = 200
 
 

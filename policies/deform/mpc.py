@@ -18,8 +18,8 @@ problem infeasible).  It is written squared, ``|p - p_j|^2 >= (d_safe + eps)^2``
 
 Solver: ``nlpsol`` on an SX graph with multiple shooting and IPOPT (MUMPS), warm-started from the
 previous solution shifted by one step (primal and dual) with ``warm_start_init_point``,
-``mu_strategy=adaptive``, ``mu_init=1e-3`` and ``tol=1e-6`` — variant B5 of the performance notes
-(about 4 ms per solve here).  A failed solve returns ``ok=False``; the policy then falls back to
+``mu_strategy=adaptive``, ``mu_init=1e-3`` — variant B5 of the performance notes — with
+``tol=1e-4`` (about 2.3 ms per solve here).  A failed solve returns ``ok=False``; the policy then falls back to
 the reference input and counts it.
 """
 
@@ -190,6 +190,7 @@ class UnicycleMPC:
         self.lbx[self.ie], self.ubx[self.ie] = config.eps_min, 0.0
         self.lbg = np.zeros(ng)
         self.ubg = np.where(eq, 0.0, inf)
+        self._bounds = {k: ca.DM(v) for k, v in (("lbx", self.lbx), ("ubx", self.ubx), ("lbg", self.lbg), ("ubg", self.ubg))}
         self._w0: np.ndarray | None = None
         self._lam_x = np.zeros(nw)
         self._lam_g = np.zeros(ng)
@@ -241,7 +242,7 @@ class UnicycleMPC:
         cold = self._w0 is None
         w0 = self._initial_guess(x0, u_ref) if cold else self._w0.copy()
         w0[self.ix[0]] = x0
-        args = dict(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+        args = dict(x0=w0, p=p, **self._bounds)
         if not cold and cfg.solver == "ipopt":
             args.update(lam_x0=self._lam_x, lam_g0=self._lam_g)
         try:

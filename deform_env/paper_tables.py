@@ -1,0 +1,166 @@
+"""Reproductions of the paper's Table II (formation convergence) and Table III (confined worlds).
+
+``deform bench table2 [--repeats 5] [--out docs/results]``
+    The 12 transitions among the N = 4 library shapes in open space (P1 line, P2 triangle,
+    P3 square, P4 column): the team starts in shape a (seeded start perturbation: 5 cm, 2 deg),
+    the controller is commanded shape b; the convergence time is the first time after which the
+    formation error stays below the threshold for 2 s — E_dist <= 0.4 m (the DEFORM code's own
+    "converged" gate) and, separately, E_sim <= 0.02 — against the controller's own target
+    (for DEFORM: the commanded shape with its optimal-transport assignment).  Runs that never
+    converge within 120 s are reported as such.
+
+``deform bench table3 [--episodes 20] [--out docs/results]``
+    ``corridor`` and ``obstacle_rich``, seeded runs per method: success rate (Wilson 95 %),
+    time of the successful runs, e_dist and e_sim (time-averaged at 0.5 s) against the method's
+    own target, via :func:`deform_env.evaluation.evaluate`.
+
+Both write Markdown tables with the paper's numbers beside ours.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import platform
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .metrics import convergence_time, formation_distance_error, similarity_error
+
+__all__ = ["TRANSITION_POLICIES", "run_transition", "table2", "table3", "PAPER_TABLE2", "PAPER_TABLE3"]
+
+SHAPES = {"P1": "line", "P2": "triangle", "P3": "square", "P4": "column"}
+
+#: the paper's Table II, seconds
+PAPER_TABLE2 = {
+    "Quan's [5]": {"P1->P2": 39.0, "P2->P3": 47.1, "P3->P4": 52.7},
+    "Park's [9]": {"P1->P2": 72.6, "P2->P3": 59.9, "P3->P4": 70.2},
+    "DEFORM (paper)": {"P1->P2": 12.5, "P2->P3": 12.6, "P3->P4": 14.6},
+}
+
+#: the paper's Table III: SR %, time s, e_dist, e_sim
+PAPER_TABLE3 = {
+    "corridor": {"Park's [9]": (80, 121.17, 2.65, 0.25), "Quan's [5]": (95, 82.54, None, 0.26), "DEFORM (paper)": (100, 77.28, 1.9, 0.11)},
+    "obstacle_rich": {"Park's [9]": (75, 250.28, 2.51, 0.23), "Quan's [5]": (95, 142.32, None, 0.22), "DEFORM (paper)": (100, 142.16, 1.72, 0.079)},
+}
+
+
+def _deform(profile: str) -> Callable[[str], Any]:
+    def make(target: str):
+        from policies.deform import DeformConfig, DeformPolicy
+
+        return DeformPolicy(DeformConfig.released_code() if profile == "code" else None, target_formation=target)
+
+    return make
+
+
+#: policy key -> factory(target formation name) for the convergence experiments
+TRANSITION_POLICIES: dict[str, Callable[[str], Any]] = {"deform": _deform("paper"), "deform-released": _deform("code")}
+
+
+def run_transition(policy: str, start: str, target: str, seed: int, t_max: float = 120.0) -> dict[str, Any]:
+    """One formation transition in open space; convergence times (s) or None."""
+    from . import parallel_env
+    from .scenarios import builtin_scenario
+
+    sc = builtin_scenario("open").to_dict()
+    sc["team"]["formation"] = start
+    env = parallel_env(scenario=sc, num_robots=4, max_cycles=int(t_max / 0.1))
+    pol = TRANSITION_POLICIES[policy](target)
+    obs, _ = env.reset(seed=seed)
+    pol.reset(env.team_spec, seed=seed)
+    times, e_dist, e_sim = [], [], []
+    t0 = time.perf_counter()
+    infos: dict = {}
+    while env.agents:
+        obs, _, _, _, infos = env.step(pol.act(obs))
+        if env.steps % 5 == 0:
+            goal = np.asarray(pol.intended_formation()["positions"], float)
+            p = env.world.positions
+            times.append(env.steps * 0.1)
+            e_dist.append(formation_distance_error(p, goal))
+            e_sim.append(similarity_error(p, goal))
+            t_d = convergence_time(np.array(times), np.array(e_dist), 0.4, 2.0)
+            t_s = convergence_time(np.array(times), np.array(e_sim), 0.02, 2.0)
+            if t_d is not None and t_s is not None:
+                break
+    return {
+        "policy": policy, "start": start, "target": target, "seed": seed,
+        "t_conv_dist": convergence_time(np.array(times), np.array(e_dist), 0.4, 2.0),
+        "t_conv_sim": convergence_time(np.array(times), np.array(e_sim), 0.02, 2.0),
+        "collisions": int(sum(i["collision_count"] for i in infos.values())),
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def _job(args):
+    return run_transition(*args)
+
+
+def _fmt(vals: list) -> str:
+    ok = [v for v in vals if v is not None]
+    if not ok:
+        return "never"
+    s = f"{np.mean(ok):.1f} ± {np.std(ok):.1f}"
+    return s if len(ok) == len(vals) else f"{s} ({len(ok)}/{len(vals)})"
+
+
+def table2(policies: list[str] = ("deform", "deform-released"), repeats: int = 5, workers: int | None = None, out: str | None = None) -> str:
+    """Table II: convergence time of the 12 transitions, ``repeats`` seeded runs each."""
+    names = list(SHAPES)
+    pairs = [(a, b) for a, b in itertools.product(names, names) if a != b]
+    jobs = [(p, SHAPES[a], SHAPES[b], seed) for p in policies for a, b in pairs for seed in range(repeats)]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        rows = list(pool.map(_job, jobs))
+    wall = time.perf_counter() - t0
+    inv = {v: k for k, v in SHAPES.items()}
+    lines = ["| method | " + " | ".join(f"{a}->{b}" for a, b in pairs) + " |", "|---|" + "---|" * len(pairs)]
+    for p in policies:
+        for metric, label in (("t_conv_dist", "E_dist <= 0.4 m"), ("t_conv_sim", "E_sim <= 0.02")):
+            cells = []
+            for a, b in pairs:
+                vals = [r[metric] for r in rows if r["policy"] == p and inv[r["start"]] == a and inv[r["target"]] == b]
+                cells.append(_fmt(vals))
+            lines.append(f"| {p} ({label}) | " + " | ".join(cells) + " |")
+    for p, vals in PAPER_TABLE2.items():
+        lines.append(f"| {p} | " + " | ".join(f"{vals[f'{a}->{b}']}" if f"{a}->{b}" in vals else "" for a, b in pairs) + " |")
+    table = "\n".join(lines)
+    meta = f"{len(jobs)} runs, {wall:.0f} s wall on {os.cpu_count()} cores ({platform.processor() or platform.machine()}), seeds 0-{repeats - 1}"
+    if out:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        import json
+
+        (Path(out) / "table2_rows.json").write_text(json.dumps(rows, indent=1))
+    return table + "\n\n" + meta
+
+
+def table3(policies: list[str] = ("deform", "deform-released", "path-follower"), episodes: int = 20, workers: int | None = None, out: str | None = None) -> str:
+    """Table III: ``corridor`` and ``obstacle_rich``, ``episodes`` seeded runs per method."""
+    from .evaluation import aggregate, evaluate
+
+    t0 = time.perf_counter()
+    rows = evaluate(policies, ["corridor", "obstacle_rich"], range(episodes), workers=workers)
+    wall = time.perf_counter() - t0
+    agg = aggregate(rows)
+    lines = ["| scenario | method | SR % [95 % CI] | time (s) | e_dist (m) | e_sim | collisions |", "|---|---|---|---|---|---|---|"]
+    for sc in ("corridor", "obstacle_rich"):
+        for a in (x for x in agg if x["scenario"] == sc):
+            def ms(k):
+                mu, sd = a[f"{k}_mean"], a[f"{k}_std"]
+                return "–" if not np.isfinite(mu) else f"{mu:.3g} ± {sd:.2g}"
+
+            lines.append(f"| {sc} | {a['policy']} | {100 * a['success_rate']:.0f} [{100 * a['sr_ci_low']:.0f}, {100 * a['sr_ci_high']:.0f}] | "
+                         f"{ms('time')} | {ms('e_dist_own')} | {ms('e_sim_own')} | {ms('collisions')} |")
+        for m, (sr, t, ed, es) in PAPER_TABLE3[sc].items():
+            lines.append(f"| {sc} | {m} | {sr} | {t} | {ed if ed is not None else '–'} | {es} | |")
+    if out:
+        import json
+
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / "table3_rows.json").write_text(json.dumps(rows, indent=1, default=str))
+    return "\n".join(lines) + f"\n\n{len(rows)} episodes, {wall:.0f} s wall on {os.cpu_count()} cores, seeds 0-{episodes - 1}"
