@@ -9,8 +9,8 @@
     runs every (policy, scenario, seed) episode in worker processes, prints the table and, with
     ``--out``, writes the rows as ``rows.csv`` and ``rows.json`` and the table as ``table.md``.
 
-``deform bench table2|table3 [--out DIR]``
-    reproduces the paper's Table II / III (:mod:`deform_env.paper_tables`).
+``deform bench table2|table3|figures [--out DIR]``
+    reproduces the paper's Table II / III and Figs. 6, 8, 9b (:mod:`deform_env.paper_tables`).
 
 ``deform scenarios [--render DIR]``
     lists the built-in scenarios (``--render``: a picture of each).
@@ -183,6 +183,10 @@ def _cmd_eval(a: argparse.Namespace) -> int:
 def _cmd_bench(a: argparse.Namespace) -> int:
     from deform_env import paper_tables
 
+    if a.which == "figures":
+        for p in paper_tables.figures(a.out or "docs/results"):
+            print(f"wrote {p}")
+        return 0
     if a.which == "table2":
         text = paper_tables.table2(repeats=a.repeats, workers=a.workers, out=a.out)
     else:
@@ -218,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--out", default=None, help="directory for rows.csv, rows.json and table.md")
     e.set_defaults(func=_cmd_eval)
     b = sub.add_parser("bench", help="reproduce the paper's tables")
-    b.add_argument("which", choices=["table2", "table3"])
+    b.add_argument("which", choices=["table2", "table3", "figures"])
     b.add_argument("--repeats", type=int, default=5, help="table2: runs per transition")
     b.add_argument("--episodes", type=int, default=20, help="table3: seeds per scenario and method")
     b.add_argument("--workers", type=int, default=None)

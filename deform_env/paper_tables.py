@@ -31,7 +31,7 @@ import numpy as np
 
 from .metrics import convergence_time, formation_distance_error, similarity_error
 
-__all__ = ["TRANSITION_POLICIES", "run_transition", "table2", "table3", "PAPER_TABLE2", "PAPER_TABLE3"]
+__all__ = ["TRANSITION_POLICIES", "run_transition", "table2", "table3", "figures", "PAPER_TABLE2", "PAPER_TABLE3"]
 
 SHAPES = {"P1": "line", "P2": "triangle", "P3": "square", "P4": "column"}
 
@@ -164,3 +164,74 @@ def table3(policies: list[str] = ("deform", "deform-released", "path-follower"),
         Path(out).mkdir(parents=True, exist_ok=True)
         (Path(out) / "table3_rows.json").write_text(json.dumps(rows, indent=1, default=str))
     return "\n".join(lines) + f"\n\n{len(rows)} episodes, {wall:.0f} s wall on {os.cpu_count()} cores, seeds 0-{episodes - 1}"
+
+
+def _record(policy_obj, scenario: Any, seed: int, max_cycles: int | None = None):
+    """Run one episode, sampling every 0.5 s: times, E_dist and E_sim against the own target, formation names."""
+    from . import parallel_env
+
+    env = parallel_env(scenario=scenario, num_robots=4, max_cycles=max_cycles)
+    obs, _ = env.reset(seed=seed)
+    policy_obj.reset(env.team_spec, seed=seed)
+    rec = {"t": [], "e_dist": [], "e_sim": [], "formation": []}
+    while env.agents:
+        obs, *_ = env.step(policy_obj.act(obs))
+        if env.steps % 5 == 0:
+            tgt = policy_obj.intended_formation()
+            goal = np.asarray(tgt["positions"], float)
+            p = env.world.positions
+            rec["t"].append(env.steps * 0.1)
+            rec["e_dist"].append(formation_distance_error(p, goal))
+            rec["e_sim"].append(similarity_error(p, goal))
+            rec["formation"].append(tgt["name"])
+    return env, rec
+
+
+def figures(out: str = "docs/results") -> list[Path]:
+    """Fig. 6 (e_sim during P1 -> P2), Fig. 8 (trajectories in obstacle_rich), Fig. 9b (e_dist in
+    the corridor with the formation switches marked)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .rendering import plot_episode
+    from .scenarios import builtin_scenario
+
+    outdir = Path(out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    sc = builtin_scenario("open").to_dict()
+    sc["team"]["formation"] = "line"
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    for key in TRANSITION_POLICIES:
+        _, rec = _record(TRANSITION_POLICIES[key]("triangle"), sc, 0, max_cycles=300)
+        ax.plot(rec["t"], rec["e_sim"], label=key)
+    ax.axhline(0.02, color="0.5", ls=":", lw=1, label="threshold 0.02")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("e_sim (squared weights)")
+    ax.set_title("Fig. 6: formation similarity error during P1 -> P2", fontsize=9)
+    ax.legend(fontsize=8)
+    paths.append(outdir / "fig6_esim_p1_p2.png")
+    fig.savefig(paths[-1], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+    from policies.deform import DeformPolicy
+
+    env, _ = _record(DeformPolicy(), "obstacle_rich", 0)
+    paths.append(plot_episode(env, outdir / "fig8_obstacle_rich.png", title="Fig. 8: DEFORM in obstacle_rich, seed 0"))
+
+    env, rec = _record(DeformPolicy(), "corridor", 0)
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    ax.plot(rec["t"], rec["e_dist"], color="tab:blue")
+    for k in range(1, len(rec["t"])):
+        if rec["formation"][k] != rec["formation"][k - 1]:
+            ax.axvline(rec["t"][k], color="tab:red", ls="--", lw=0.8)
+            ax.text(rec["t"][k], ax.get_ylim()[1] * 0.92, rec["formation"][k], fontsize=7, rotation=90, va="top")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("e_dist (m)")
+    ax.set_title("Fig. 9b: formation distance error in the corridor (switches dashed)", fontsize=9)
+    paths.append(outdir / "fig9b_edist_corridor.png")
+    fig.savefig(paths[-1], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return paths

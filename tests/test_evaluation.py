@@ -50,3 +50,11 @@ def test_cli_writes_csv_and_json(tmp_path, capsys):
         recs = list(csv.DictReader(f))
     assert len(recs) == 2 and recs[0]["policy"] == "path-follower"
     assert (tmp_path / "table.md").read_text().startswith("| policy")
+
+
+def test_table2_transition_converges_and_reports_times():
+    from deform_env.paper_tables import run_transition
+
+    r = run_transition("deform", "line", "triangle", seed=0, t_max=40.0)
+    assert r["t_conv_dist"] is not None and 0.5 <= r["t_conv_dist"] < 40.0
+    assert r["t_conv_sim"] is not None and r["collisions"] == 0

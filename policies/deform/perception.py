@@ -68,7 +68,10 @@ def ray_points(pos: np.ndarray, heading: np.ndarray, ranges: np.ndarray, offsets
 
 
 class ObstacleMemory:
-    """Obstacle cells seen by the team, with the time each was last seen.
+    """Obstacle cells seen by the team: the latest hit point in each cell and when it was seen.
+
+    Points are kept in numpy arrays in the order their cells were first seen (deterministic for
+    a deterministic episode), so queries cost no sorting.
 
     Args:
         cell: grid resolution, m.
@@ -77,48 +80,55 @@ class ObstacleMemory:
 
     def __init__(self, cell: float = 0.1, memory_s: float = 30.0) -> None:
         self.cell, self.memory_s = cell, memory_s
-        self._seen: dict[tuple[int, int], tuple[float, float, float]] = {}
-        self._cache: tuple[float, np.ndarray] | None = None
+        self.clear()
 
     def clear(self) -> None:
-        self._seen.clear()
-        self._cache = None
+        self._index: dict[tuple[int, int], int] = {}
+        self._pts = np.zeros((0, 2))
+        self._t = np.zeros(0)
 
     def add(self, points: np.ndarray, t: float) -> None:
         """Record hit points ``(K, 2)`` seen at time ``t`` (s)."""
-        if len(points) == 0:
+        pts = np.asarray(points, float).reshape(-1, 2)
+        if len(pts) == 0:
             return
-        pts = np.asarray(points, float)
         keys = np.floor(pts / self.cell).astype(np.int64)
-        for k, p in zip(map(tuple, keys), pts):
-            self._seen[k] = (float(p[0]), float(p[1]), t)
-        self._cache = None
+        new_pts = []
+        idx = np.empty(len(pts), np.int64)
+        n0 = len(self._t)
+        for m, k in enumerate(map(tuple, keys)):
+            i = self._index.get(k)
+            if i is None:
+                i = n0 + len(new_pts)
+                self._index[k] = i
+                new_pts.append(pts[m])
+            idx[m] = i
+        if new_pts:
+            self._pts = np.vstack([self._pts, np.asarray(new_pts)])
+            self._t = np.concatenate([self._t, np.full(len(new_pts), t)])
+        self._pts[idx] = pts  # the latest hit in each cell
+        self._t[idx] = t
 
     def forget(self, t: float) -> None:
         """Drop cells last seen more than ``memory_s`` before ``t``."""
-        old = [k for k, v in self._seen.items() if t - v[2] > self.memory_s]
-        for k in old:
-            del self._seen[k]
-        if old:
-            self._cache = None
+        if len(self._t) == 0 or t - self._t.min() <= self.memory_s:
+            return
+        keep = t - self._t <= self.memory_s
+        old_keys = sorted(self._index, key=self._index.get)
+        self._pts, self._t = self._pts[keep], self._t[keep]
+        self._index = {k: i for i, k in enumerate(k for k, kp in zip(old_keys, keep) if kp)}
 
     def points(self) -> np.ndarray:
-        """The remembered points ``(K, 2)``, in cell order (so the order is deterministic)."""
-        if self._cache is None:
-            if self._seen:
-                pts = np.array([self._seen[k][:2] for k in sorted(self._seen)], dtype=np.float64)
-            else:
-                pts = np.zeros((0, 2))
-            self._cache = (0.0, pts)
-        return self._cache[1]
+        """The remembered points ``(K, 2)``."""
+        return self._pts
 
     def near(self, center: np.ndarray, radius: float) -> np.ndarray:
         """Remembered points within ``radius`` of ``center``."""
-        pts = self.points()
+        pts = self._pts
         if len(pts) == 0:
             return pts
         d2 = ((pts - np.asarray(center)) ** 2).sum(1)
         return pts[d2 <= radius * radius]
 
     def __len__(self) -> int:
-        return len(self._seen)
+        return len(self._t)
