@@ -68,7 +68,7 @@ def run_episode(
         compute += time.perf_counter() - t0
         target = getattr(pol, "intended_formation", None)
         tf = target() if callable(target) else None
-        env.set_display_formation(None if not tf else tf.get("positions"))
+        env.set_intended_formation(None if not tf else tf.get("positions"))
         obs, _, _, _, infos = env.step(actions)
         if tf and "name" in tf and "heading" in tf:
             target_errors.append(label_free_error(env.world.positions, env.library[tf["name"]], tf["heading"]))

@@ -3,10 +3,11 @@
 ``evaluate(policies, scenarios, seeds)`` runs every (policy, scenario, seed) episode — in
 ``workers`` processes (default: every core), with a progress bar — and returns the rows sorted
 by (policy, scenario, seed), so the result does not depend on the number of workers.  A row
-holds the env's episode summary (success, time, collisions, clearances, path length, ...), the
-time-averaged formation errors of :class:`deform_env.metrics.EpisodeMetrics` against the
-policy's own target (``*_own``, when it reports ``intended_formation()``) and against the
-nominal starting formation (``*_nominal``), and the policy's compute time per step.  An
+holds the env's episode summary (success, time, collisions, clearances, path length, effort,
+...) with the time-averaged formation errors of :class:`deform_env.metrics.EpisodeMetrics`
+against the policy's own target (``*_own``, when it reports ``intended_formation()``), the
+nominal starting formation (``*_nominal``) and the oracle formation for the true free width
+(``*_oracle``), and the policy's compute time per step.  An
 episode that raises becomes a row with ``ok = False`` and the error; the sweep goes on.
 
 :func:`aggregate` turns rows into a table: mean ± std per (policy, scenario) and the success
@@ -24,8 +25,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from .formations import rotate
-from .metrics import EpisodeMetrics, wilson_interval
+from .metrics import wilson_interval
 
 __all__ = ["run_episode_row", "evaluate", "aggregate", "format_table"]
 
@@ -41,8 +41,6 @@ def run_episode_row(policy: str, scenario: str, seed: int, num_robots: int = 4, 
         pol = make_policy(policy)
         obs, _ = env.reset(seed=seed)
         pol.reset(env.team_spec, seed=seed)
-        nominal = env.library[env.start_formation].slots  # robot i started in slot i
-        acc = EpisodeMetrics()
         compute = []
         infos: dict = {}
         while env.agents:
@@ -50,15 +48,12 @@ def run_episode_row(policy: str, scenario: str, seed: int, num_robots: int = 4, 
             actions = pol.act(obs)
             compute.append(time.perf_counter() - t0)
             target = pol.intended_formation() if callable(getattr(pol, "intended_formation", None)) else None
+            env.set_intended_formation(None if not target else target["positions"])
             obs, _, _, _, infos = env.step(actions)
-            p, h = env.world.positions, env.world.headings
-            heading = float(np.arctan2(np.sin(h).mean(), np.cos(h).mean()))
-            own = None if not target else np.asarray(target["positions"], float)
-            acc.record(env.steps * env.physics_config.dt, p, own, rotate(nominal, heading))
         ep = next(iter(infos.values()))["episode"]
         row.update({k: v for k, v in ep.items() if not isinstance(v, list)})
         row["formations"] = "->".join(pol.formation_history() if callable(getattr(pol, "formation_history", None)) else ep["formations"])
-        row.update(acc.summary())
+        row["oracle_formations"] = "->".join(ep["oracle_formations"])
         row["policy_ms_mean"] = 1000.0 * float(np.mean(compute))
         row["policy_ms_p95"] = 1000.0 * float(np.percentile(compute, 95))
         row["ok"], row["error"] = True, ""

@@ -40,6 +40,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import numba as nb
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -55,7 +56,15 @@ __all__ = [
     "convergence_time",
     "wilson_interval",
     "EpisodeMetrics",
+    "rotate_to",
 ]
+
+
+def rotate_to(slots: np.ndarray, heading: float) -> np.ndarray:
+    """Formation-frame slots ``(N, 2)`` rotated to ``heading`` (rad), as world-frame offsets."""
+    c, s = np.cos(heading), np.sin(heading)
+    p = np.asarray(slots, float)
+    return np.column_stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1]])
 
 
 def _pair(positions: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -210,6 +219,51 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+@nb.njit(cache=True)
+def _sample_errors(p, t, squared):  # pragma: no cover - compiled
+    """(E_dist, E_sim, e_T, e_SE2, e_Sim) of one sample, as the pure functions compute them."""
+    n = p.shape[0]
+    ex, ey = p[:, 0] - t[:, 0], p[:, 1] - t[:, 1]
+    mx, my = ex.mean(), ey.mean()
+    e_dist, e_t = 0.0, 0.0
+    for i in range(n):
+        d2 = (ex[i] - mx) ** 2 + (ey[i] - my) ** 2
+        e_dist += np.sqrt(d2)
+        e_t += d2
+    e_dist = e_dist * n / (n - 1) if n > 1 else 0.0
+    e_t = np.sqrt(e_t / n)
+    # normalised Laplacians of both point sets
+    lp = np.empty((n, n))
+    lt = np.empty((n, n))
+    for which in range(2):
+        q = p if which == 0 else t
+        a = np.empty((n, n))
+        for i in range(n):
+            for j in range(n):
+                d = (q[i, 0] - q[j, 0]) ** 2 + (q[i, 1] - q[j, 1]) ** 2
+                a[i, j] = d if squared else np.sqrt(d)
+        deg = a.sum(axis=1)
+        out = lp if which == 0 else lt
+        for i in range(n):
+            for j in range(n):
+                inv = 1.0 / np.sqrt(deg[i] * deg[j]) if deg[i] > 0 and deg[j] > 0 else 0.0
+                out[i, j] = (1.0 if i == j else 0.0) - a[i, j] * inv
+    e_sim = ((lp - lt) ** 2).sum()
+    # closed-form 2-D Procrustes (rotation, and rotation + scale), no reflection
+    pcx, pcy = p[:, 0] - p[:, 0].mean(), p[:, 1] - p[:, 1].mean()
+    tcx, tcy = t[:, 0] - t[:, 0].mean(), t[:, 1] - t[:, 1].mean()
+    sa = (tcx * pcx + tcy * pcy).sum()
+    sb = (tcx * pcy - tcy * pcx).sum()
+    pp = (pcx**2 + pcy**2).sum()
+    tt = (tcx**2 + tcy**2).sum()
+    r = np.sqrt(sa * sa + sb * sb)
+    e_se2 = np.sqrt(max(0.0, pp + tt - 2.0 * r) / n)
+    e_s = 0.0
+    if pp > 1e-24:
+        e_s = np.sqrt(max(0.0, pp - (r * r / tt if tt > 1e-24 else 0.0))) / np.sqrt(pp)
+    return e_dist, e_sim, e_t, e_se2, e_s
+
+
 class EpisodeMetrics:
     """Accumulates the paper's formation errors over an episode, sampled every ``sample_dt``.
 
@@ -222,7 +276,7 @@ class EpisodeMetrics:
         weights: edge weights of e_sim (``"sq"`` or ``"dist"``).
     """
 
-    TARGETS = ("own", "nominal")
+    TARGETS = ("own", "nominal", "oracle")
 
     def __init__(self, sample_dt: float = 0.5, weights: str = "sq") -> None:
         self.sample_dt, self.weights = sample_dt, weights
@@ -230,21 +284,18 @@ class EpisodeMetrics:
         self.samples: dict[str, dict[str, list[float]]] = {k: {} for k in self.TARGETS}
         self._next = 0.0
 
-    def record(self, t: float, positions: np.ndarray, own: np.ndarray | None, nominal: np.ndarray | None) -> None:
+    def record(self, t: float, positions: np.ndarray, own: np.ndarray | None, nominal: np.ndarray | None, oracle: np.ndarray | None = None) -> None:
         if t + 1e-9 < self._next:
             return
         self._next = t + self.sample_dt
         self.times.append(t)
-        for name, target in (("own", own), ("nominal", nominal)):
+        for name, target in (("own", own), ("nominal", nominal), ("oracle", oracle)):
             if target is None:
                 continue
             s = self.samples[name]
-            s.setdefault("e_dist", []).append(formation_distance_error(positions, target))
-            s.setdefault("e_sim", []).append(similarity_error(positions, target, self.weights))
-            s.setdefault("e_T", []).append(translation_rms_error(positions, target))
-            s.setdefault("e_SE2", []).append(procrustes_se2_error(positions, target))
-            s.setdefault("e_Sim", []).append(procrustes_sim_error(positions, target))
-            s.setdefault("e_SE2_label_free", []).append(label_free(procrustes_se2_error, positions, target))
+            p, q = _pair(positions, target)
+            for key, val in zip(("e_dist", "e_sim", "e_T", "e_SE2", "e_Sim"), _sample_errors(p, q, self.weights == "sq")):
+                s.setdefault(key, []).append(float(val))
 
     def summary(self) -> dict[str, float]:
         """Time averages ``{"<metric>_<target>": value}`` (metres, e_sim and e_Sim dimensionless)."""

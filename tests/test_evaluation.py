@@ -58,3 +58,21 @@ def test_table2_transition_converges_and_reports_times():
     r = run_transition("deform", "line", "triangle", seed=0, t_max=40.0)
     assert r["t_conv_dist"] is not None and 0.5 <= r["t_conv_dist"] < 40.0
     assert r["t_conv_sim"] is not None and r["collisions"] == 0
+
+
+def test_episode_metrics_from_the_env_include_every_target_and_effort():
+    import deform_env
+    from policies import make_policy
+
+    env = deform_env.parallel_env(scenario="corridor", max_cycles=200)
+    pol = make_policy("deform")
+    obs, _ = env.reset(seed=0)
+    pol.reset(env.team_spec, seed=0)
+    while env.agents:
+        env.set_intended_formation(pol.intended_formation()["positions"] if pol.intended_formation() else None)
+        obs, _, _, _, infos = env.step(pol.act(obs))
+    ep = infos["robot_0"]["episode"]
+    for k in ("e_dist_own", "e_sim_own", "e_dist_nominal", "e_dist_oracle", "control_effort", "rms_dw", "path_length_ratio"):
+        assert k in ep and ep[k] >= 0, k
+    assert ep["oracle_formations"][0] == "line"  # 3.47 m at the mouth: the line fits
+    assert 0.2 < ep["path_length_ratio"] < 0.6  # truncated after 20 s, about a third of the way

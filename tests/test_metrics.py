@@ -104,3 +104,15 @@ def test_wilson_interval_for_19_of_20():
     lo, hi = wilson_interval(19, 20)
     assert lo == pytest.approx(0.764, abs=1e-3) and hi == pytest.approx(0.991, abs=1e-3)
     assert wilson_interval(20, 20)[1] == 1.0
+
+
+def test_compiled_sample_equals_the_pure_functions():
+    from deform_env.metrics import _sample_errors
+
+    rng = np.random.default_rng(7)
+    for n in (2, 4, 9):
+        p, t = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+        got = _sample_errors(p, t, True)
+        want = (formation_distance_error(p, t), similarity_error(p, t), translation_rms_error(p, t), procrustes_se2_error(p, t), procrustes_sim_error(p, t))
+        assert np.allclose(got, want, atol=1e-6)
+        assert _sample_errors(p, t, False)[1] == pytest.approx(similarity_error(p, t, "dist"))
