@@ -36,9 +36,9 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from .formations import FormationLibrary, label_free_error, label_free_errors, mean_heading
-from .geometry import ObstacleSet, cast_rays
+from .episode import EpisodeLog
+from .geometry import ObstacleSet
 from .guidance import GuidanceConfig, GuidancePath, OccupancyGrid, plan_path
-from .metrics import EpisodeMetrics, formation_distance_error, rotate_to
 from .observations import POSITION_LIMIT, SPEED_LIMIT, TURN_LIMIT, ObservationLayout
 from .physics import PhysicsConfig, RobotConfig, World
 from .rewards import RewardConfig, compute_rewards
@@ -195,6 +195,7 @@ class FormationParallelEnv(ParallelEnv):
         self.goal = np.asarray(sc.goal, float)
         self.path = self._guidance_path(sc, nominal_centroid)
         self._s = self.path.project(positions, None, 0.0, 0.0)
+        self.log = EpisodeLog(self.library, self.start_formation, self.goal_radius, self.robot.radius, self.physics_config.dt, self.obstacles, self.path)
         self.agents = list(self.possible_agents)
         self.steps = 0
         self._velocities = np.zeros((self.num_robots, 2))
@@ -205,13 +206,6 @@ class FormationParallelEnv(ParallelEnv):
         self._min_clear_obstacle = np.inf
         self._min_clear_robot = np.inf
         self._formation_error_sum = 0.0
-        self._metrics = EpisodeMetrics()
-        self._nominal_slots = self.library[self.start_formation].slots
-        self._effort = np.zeros(4)  # integral of v^2 + w^2, integral of |w|, sum dv^2, sum dw^2
-        self._last_cmd: np.ndarray | None = None
-        self._arrival = np.full(self.num_robots, np.nan)
-        self._below_safe = 0
-        self.oracle_formations: list[str] = []
         self._formation_run = (self.start_formation, _FORMATION_HOLD)
         self._closest: int | None = None
         self.observed_formations: list[str] = [self.start_formation]
@@ -330,7 +324,7 @@ class FormationParallelEnv(ParallelEnv):
         self._s = self.path.project(p1, s_old, self.guidance_config.window_back, self.guidance_config.window_ahead)
         obs, obs_clipped, facts = self._observe(p1, h1)
         self._formation_error_sum += facts["formation_error"]
-        self._account(v, w, p1, h1, facts)
+        self.log.record(self.steps, v, w, p1, h1, facts, self._display_formation)
         reached = bool(np.all(facts["goal_dist"] <= self.goal_radius))
         collided = bool((ev_o + ev_r).sum() > 0)
         rew, terms = compute_rewards(self.reward_config, self._s - s_old, facts["formation_error"], ev_o + ev_r, reached)
@@ -402,52 +396,6 @@ class FormationParallelEnv(ParallelEnv):
         self._closest = k
         return k, float(errors[k])
 
-    def _account(self, v: np.ndarray, w: np.ndarray, p: np.ndarray, h: np.ndarray, facts: dict) -> None:
-        """Effort, arrivals, safety time and the formation errors (own, nominal, oracle targets)."""
-        dt = self.physics_config.dt
-        self._effort[0] += float(np.mean(v**2 + w**2)) * dt
-        self._effort[1] += float(np.mean(np.abs(w))) * dt
-        cmd = np.column_stack([v, w])
-        if self._last_cmd is not None:
-            d = (cmd - self._last_cmd) / dt
-            self._effort[2] += float(np.mean(d[:, 0] ** 2))
-            self._effort[3] += float(np.mean(d[:, 1] ** 2))
-        self._last_cmd = cmd
-        t = self.steps * dt
-        new = np.isnan(self._arrival) & (facts["goal_dist"] <= self.goal_radius)
-        self._arrival[new] = t
-        self._below_safe += int(facts["robot_clearance"].min() + 2 * self.robot.radius < 0.3)
-        if t + 1e-9 < self._metrics._next:
-            return
-        heading = float(mean_heading(np.ascontiguousarray(h, dtype=np.float64)))
-        nominal = rotate_to(self._nominal_slots, heading)
-        own = self._display_formation if self._display_formation is not None and len(self._display_formation) == len(p) else None
-        self._metrics.record(t, p, own, nominal, self._oracle_target(p))
-
-    def _oracle_target(self, p: np.ndarray) -> np.ndarray:
-        """The widest library formation that fits the true free width at the team's centroid.
-
-        The free width is measured on the ground-truth map across the guidance path at the
-        centroid's closest path point (two rays, left and right of the path direction); the
-        shape is oriented along the path and labelled by an optimal assignment.
-        """
-        c = p.mean(axis=0)
-        s = float(self.path.project(c[None], None, 0.0, 0.0)[0])
-        a, b = self.path.point_at(max(0.0, s - 0.2)), self.path.point_at(min(self.path.length, s + 0.2))
-        tangent = float(np.arctan2(*(b - a)[::-1])) if np.hypot(*(b - a)) > 1e-9 else 0.0
-        q = self.path.point_at(s)
-        hits, _ = cast_rays(self.obstacles, q[None], np.array([[tangent + np.pi / 2, tangent - np.pi / 2]]), 20.0)
-        width = float(np.minimum(hits[0], 20.0).sum())
-        form = self.library.widest_fitting(width, clearance=2 * self.robot.radius + 0.04)
-        if not self.oracle_formations or self.oracle_formations[-1] != form.name:
-            self.oracle_formations.append(form.name)
-        slots = rotate_to(form.slots, tangent)
-        from scipy.optimize import linear_sum_assignment
-
-        cent = slots - slots.mean(axis=0) + c
-        _, cols = linear_sum_assignment(((p[:, None] - cent[None]) ** 2).sum(-1))
-        return cent[cols]
-
     def _track_formation(self, name: str, error: float) -> None:
         prev, count = self._formation_run
         count = count + 1 if name == prev and error <= _FORMATION_FIT else (1 if error <= _FORMATION_FIT else 0)
@@ -494,17 +442,8 @@ class FormationParallelEnv(ParallelEnv):
             "guidance_path_length": self.path.length,
             "action_clipped": int(self._action_clipped.sum()),
             "mean_shape_error": self._formation_error_sum / max(1, self.steps),
-            "path_length_ratio": float(self._path_length.mean() / max(self.path.length, 1e-9)),
-            "makespan": float(np.nanmax(self._arrival)) if reached else None,
-            "flowtime": float(np.nansum(self._arrival)) if reached else None,
-            "control_effort": float(self._effort[0]),
-            "total_turning": float(self._effort[1]),
-            "rms_dv": float(np.sqrt(self._effort[2] / max(1, self.steps - 1))),
-            "rms_dw": float(np.sqrt(self._effort[3] / max(1, self.steps - 1))),
-            "time_below_d_safe": self._below_safe * self.physics_config.dt,
             "formation_switches": max(0, len(self.observed_formations) - 1),
-            "oracle_formations": list(self.oracle_formations),
-            **self._metrics.summary(),
+            **self.log.summary(reached, float(self._path_length.mean())),
             "formations": list(self.observed_formations),
         }
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-__all__ = ["ObstacleSet", "cast_rays", "ray_directions"]
+__all__ = ["ObstacleSet", "cast_rays"]
 
 
 @dataclass(frozen=True)
@@ -169,11 +169,6 @@ def _signed_distance(pts, caps, boxes):  # pragma: no cover - compiled
                 best = d
         out[p] = best
     return out
-
-
-def ray_directions(headings: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """World-frame ray angles ``(R, K)`` for robots with ``headings (R,)`` and ray ``offsets (K,)``."""
-    return np.asarray(headings, float)[:, None] + np.asarray(offsets, float)[None, :]
 
 
 @nb.njit(cache=True)
