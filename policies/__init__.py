@@ -27,10 +27,27 @@ __all__ = [
     "make_policy",
 ]
 
+def _baseline(module: str, cls: str) -> Callable[[], object]:
+    """A lazy factory for a class of :mod:`baselines` (imported on first use)."""
+
+    def make() -> object:
+        return getattr(importlib.import_module(f"baselines.{module}"), cls)()
+
+    make.__doc__ = f"baselines.{module}.{cls}()"
+    return make
+
+
 #: registry key -> factory
 POLICIES: dict[str, Callable[[], object]] = {
     "deform": DeformPolicy,
     "deform-released": lambda: DeformPolicy(DeformConfig.released_code()),
+    "deform-no-reconfig": lambda: DeformPolicy(DeformConfig.no_reconfiguration()),
+    "deform-no-assign": lambda: DeformPolicy(DeformConfig.no_assignment()),
+    "deform-no-refine": lambda: DeformPolicy(DeformConfig.no_refinement()),
+    "park": _baseline("park", "ParkPolicy"),
+    "quan": _baseline("quan", "QuanPolicy"),
+    "convex-region": _baseline("convex_region", "ConvexRegionPolicy"),
+    "orca": _baseline("orca", "OrcaPolicy"),
     "path-follower": PathFollower,
     "random": RandomPolicy,
 }

@@ -90,12 +90,15 @@ class SelectionConfig:
         expand_hold_s: the wider space must persist this long before expanding, s (ours).
         converged_bias: expand only when the formation error (the code's FRMBias, m) is below (code).
         avoid_shrink: the code's rule "shrink one type every 2 s while robots are in avoid mode".
+        reconfigure: change formation with the width (False: the ablation "no reconfiguration",
+            the team keeps its starting formation).
     """
 
     margin: float = 0.25
     expand_hold_s: float = 2.0
     converged_bias: float = 0.4
     avoid_shrink: bool = False
+    reconfigure: bool = True
 
 
 @dataclass(frozen=True)
@@ -109,6 +112,8 @@ class AssignmentConfig:
         stuck_speed: ... and the leader moves slower than this (m/s) ...
         stuck_turn: ... and turns slower than this (rad/s) ...
         stuck_s: ... for this long, s (code: 0.6 m, 0.05 m/s, 0.07 rad/s, 2 s).
+        enabled: assign slots by Eq. 5 (False: the ablation "no task assignment", robot i keeps
+            slot i of every formation and robot 0 leads).
     """
 
     metric: str = "euclidean"
@@ -117,6 +122,7 @@ class AssignmentConfig:
     stuck_speed: float = 0.05
     stuck_turn: float = 0.07
     stuck_s: float = 2.0
+    enabled: bool = True
 
 
 @dataclass(frozen=True)
@@ -217,3 +223,22 @@ class DeformConfig:
             control=replace(base.control, v_max=0.2, form="code"),
             mpc=replace(base.mpc, q=(1.0, 1.0, 0.0), r=(1.0, 5.0), w_eps=2e4, eps_min=-0.15, d_safe=0.4, max_neighbours=2, predict_neighbours=False),
         )
+
+    # ------------------------------------------------------------------ ablations (issue 5)
+    @staticmethod
+    def no_reconfiguration() -> "DeformConfig":
+        """Ablation: the team keeps its starting formation (no width-driven switching)."""
+        base = DeformConfig()
+        return replace(base, profile="no_reconfiguration", selection=replace(base.selection, reconfigure=False))
+
+    @staticmethod
+    def no_assignment() -> "DeformConfig":
+        """Ablation: fixed slots, no optimal-transport assignment or leader remapping."""
+        base = DeformConfig()
+        return replace(base, profile="no_assignment", assignment=replace(base.assignment, enabled=False))
+
+    @staticmethod
+    def no_refinement() -> "DeformConfig":
+        """Ablation: the local goal is not refined (Eq. 4 off)."""
+        base = DeformConfig()
+        return replace(base, profile="no_refinement", goals=replace(base.goals, refine=False))

@@ -17,7 +17,7 @@ import numpy as np
 
 from deform_env.spec import TeamSpec
 
-__all__ = ["TeamView", "ObstacleMemory", "ray_points"]
+__all__ = ["TeamView", "ObstacleMemory", "ray_points", "local_obstacles"]
 
 
 @dataclass
@@ -132,3 +132,30 @@ class ObstacleMemory:
 
     def __len__(self) -> int:
         return len(self._t)
+
+
+def local_obstacles(spec: TeamSpec, view: TeamView, memory: ObstacleMemory, radius: float = 1.5) -> tuple[np.ndarray, list[np.ndarray]]:
+    """What each robot knows of the obstacles near it.
+
+    Robot i's points are its own lidar hits (minus the hits on teammates, recognised from the
+    broadcast positions) plus the shared memory's points within ``radius`` m.
+
+    Returns:
+        ``(clearance (N,), points)``: the distance from each robot's centre to its nearest point
+        (inf if none), m, and the list of each robot's ``(K_i, 2)`` points.
+    """
+    n = len(view.agents)
+    out = np.full(n, np.inf)
+    pts_all = []
+    for i in range(n):
+        pts = ray_points(view.pos[i : i + 1], view.heading[i : i + 1], view.lidar[i : i + 1], spec.lidar_offsets, spec.lidar.range_max)
+        others = np.delete(view.pos, i, axis=0)
+        if len(pts) and len(others):
+            d = np.min(np.linalg.norm(pts[:, None] - others[None], axis=-1), axis=1)
+            pts = pts[d > spec.radius + 0.05]
+        mem = memory.near(view.pos[i], radius)
+        pts = np.vstack([pts, mem]) if len(mem) else pts
+        pts_all.append(pts)
+        if len(pts):
+            out[i] = float(np.min(np.linalg.norm(pts - view.pos[i], axis=1)))
+    return out, pts_all

@@ -39,7 +39,7 @@ from .config import DeformConfig
 from .consensus import consensus_reference, formation_bias, reference_input
 from .goals import avoidance_goal, refine_local_goal
 from .mpc import UnicycleMPC
-from .perception import ObstacleMemory, TeamView, ray_points
+from .perception import ObstacleMemory, TeamView, local_obstacles, ray_points
 from .selection import FormationSelector
 from .width import find_max_feasible_width
 
@@ -105,23 +105,8 @@ class DeformPolicy:
         return rotate(slots - slots.mean(axis=0), heading)
 
     def _clearances(self, view: TeamView) -> tuple[np.ndarray, list[np.ndarray]]:
-        """Each robot's distance to the nearest obstacle point (lidar hits minus teammates, plus memory)."""
-        spec = self.spec
-        n = len(view.agents)
-        out = np.full(n, np.inf)
-        pts_all = []
-        for i in range(n):
-            pts = ray_points(view.pos[i : i + 1], view.heading[i : i + 1], view.lidar[i : i + 1], spec.lidar_offsets, spec.lidar.range_max)
-            others = np.delete(view.pos, i, axis=0)
-            if len(pts) and len(others):
-                d = np.min(np.linalg.norm(pts[:, None] - others[None], axis=-1), axis=1)
-                pts = pts[d > spec.radius + 0.05]
-            mem = self.memory.near(view.pos[i], 1.5)
-            pts = np.vstack([pts, mem]) if len(mem) else pts
-            pts_all.append(pts)
-            if len(pts):
-                out[i] = float(np.min(np.linalg.norm(pts - view.pos[i], axis=1)))
-        return out, pts_all
+        """Each robot's distance to the nearest obstacle point, and the points (see :func:`local_obstacles`)."""
+        return local_obstacles(self.spec, view, self.memory, 1.5)
 
     def _guard(self, i: int, view: TeamView, obstacle_pts: np.ndarray, v: float, w: float) -> tuple[float, float, bool]:
         """The contact guard (``MPCConfig.guard``).
@@ -153,26 +138,15 @@ class DeformPolicy:
                 return 0.0, w, True
         return v, w, False
 
-    # ------------------------------------------------------------------------------ act
-    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        if self.spec is None:
-            raise RuntimeError("DeformPolicy.act() before reset(spec)")
-        c, spec = self.config, self.spec
-        t0 = time.perf_counter()
-        view = TeamView.decode(spec, observations)
-        n = len(view.agents)
-        dt = spec.dt
-        # 1. perception: the shared obstacle memory from the depth cameras
-        if spec.layout.depth_rays:
-            hits = ray_points(view.pos, view.heading, view.depth, spec.depth_offsets, spec.depth.range_max)
-            self.memory.add(hits, self.t)
-        self.memory.forget(self.t)
-        clear, local_pts = self._clearances(view)
-        t1 = time.perf_counter()
-        self.timing["perception"].append(t1 - t0)
+    def _formation_stage(self, view: TeamView) -> tuple[np.ndarray, float, float]:
+        """Steps 2-3: width detection by the leader and formation selection.
 
-        # 2-3. width detection by the leader and formation selection
-        old_form = self.selector.current
+        Updates ``self.selector`` and returns ``(anchor, heading, bias)``: where the formation's
+        centroid goes (m), its heading (rad) and the current formation error (m).  Subclasses
+        (other shape-selection rules) override this.
+        """
+        c, spec = self.config, self.spec
+        dt = spec.dt
         if self.target_formation is None:
             li = self.leader
             p_c, p_g = view.pos[li], view.lookahead[li]
@@ -195,7 +169,7 @@ class DeformPolicy:
                 heading = det.heading
             offsets_now = self._offsets(self.selector.current, heading)
             bias = formation_bias(view.pos, offsets_now[self.perm])
-            if not any(self.avoid):
+            if c.selection.reconfigure and not any(self.avoid):
                 self.selector.update(det.width, bias, dt)
         else:
             if self.anchor is None:
@@ -203,6 +177,59 @@ class DeformPolicy:
                 self.heading = float(np.arctan2(np.sin(view.heading).mean(), np.cos(view.heading).mean()))
             anchor, heading = self.anchor, self.heading
             bias = formation_bias(view.pos, self._offsets(self.selector.current, heading)[self.perm])
+        return anchor, heading, bias
+
+    def _control(
+        self, i: int, view: TeamView, state: np.ndarray, target: np.ndarray, v_r: float, w_r: float, obstacle_pts: np.ndarray
+    ) -> tuple[float, float]:
+        """Step 6: the MPC of Eq. 8 for robot i towards ``target`` (m) with reference input
+        ``(v_r, w_r)`` (m/s, rad/s); ``obstacle_pts (K, 2)`` are the obstacle points robot i
+        knows near it (the MPC does not use them: Eq. 8 has no obstacle term).  Falls back to the reference input if the solve fails.
+        Returns ``(v, w)``.  Subclasses (other controllers) override this."""
+        c = self.config
+        d = np.linalg.norm(view.pos - view.pos[i], axis=1)
+        order = [j for j in np.argsort(d, kind="stable") if j != i and d[j] <= self._reach]
+        kk = next((x for x in self._k_ladder if x >= len(order)), self._k_ladder[-1])
+        mpc = self.mpcs[i][kk]
+        if self._last_k[i] != kk:
+            mpc.take_warm_start(self.mpcs[i][self._last_k[i]])
+            self._last_k[i] = kk
+        sel = order[:kk]
+        nbrs = view.pos[sel]
+        if c.mpc.predict_neighbours:
+            vj = view.vel[sel, 0]
+            nbrs = np.column_stack([nbrs, vj * np.cos(view.heading[sel]), vj * np.sin(view.heading[sel])])
+        x_ref = np.array([target[0], target[1], np.arctan2(target[1] - state[1], target[0] - state[0])])
+        sol = mpc.solve(state, x_ref, np.array([v_r, w_r]), nbrs)
+        self.diagnostics["mpc_solves"] += 1
+        if sol.ok:
+            v, w = sol.u[0]
+        else:
+            self.diagnostics["mpc_failures"] += 1
+            v, w = v_r, w_r
+        return float(v), float(w)
+
+    # ------------------------------------------------------------------------------ act
+    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        if self.spec is None:
+            raise RuntimeError("DeformPolicy.act() before reset(spec)")
+        c, spec = self.config, self.spec
+        t0 = time.perf_counter()
+        view = TeamView.decode(spec, observations)
+        n = len(view.agents)
+        dt = spec.dt
+        # 1. perception: the shared obstacle memory from the depth cameras
+        if spec.layout.depth_rays:
+            hits = ray_points(view.pos, view.heading, view.depth, spec.depth_offsets, spec.depth.range_max)
+            self.memory.add(hits, self.t)
+        self.memory.forget(self.t)
+        clear, local_pts = self._clearances(view)
+        t1 = time.perf_counter()
+        self.timing["perception"].append(t1 - t0)
+
+        # 2-3. width detection by the leader and formation selection
+        old_form = self.selector.current
+        anchor, heading, bias = self._formation_stage(view)
         t2 = time.perf_counter()
         self.timing["width"].append(t2 - t1)
 
@@ -223,6 +250,8 @@ class DeformPolicy:
         self.heading = heading
         offsets = self._offsets(self.selector.current, heading)  # per slot
         slot_goals = anchor + offsets
+        if self._need_assign and not c.assignment.enabled:
+            self._need_assign = False  # fixed slots: robot i keeps slot i
         if self._need_assign:
             self.perm = assign_slots(view.pos, slot_goals, c.assignment.metric)
             self.leader = leader_of(self.perm)
@@ -250,26 +279,7 @@ class DeformPolicy:
             else:
                 target = consensus_reference(i, view.pos, off_r, goals_r[i])
             v_r, w_r = reference_input(state, target, c.control.x_th, c.control.v_max, c.control.w_max, c.control.form)
-            d = np.linalg.norm(view.pos - view.pos[i], axis=1)
-            order = [j for j in np.argsort(d, kind="stable") if j != i and d[j] <= self._reach]
-            kk = next((x for x in self._k_ladder if x >= len(order)), self._k_ladder[-1])
-            mpc = self.mpcs[i][kk]
-            if self._last_k[i] != kk:
-                mpc.take_warm_start(self.mpcs[i][self._last_k[i]])
-                self._last_k[i] = kk
-            sel = order[:kk]
-            nbrs = view.pos[sel]
-            if c.mpc.predict_neighbours:
-                vj = view.vel[sel, 0]
-                nbrs = np.column_stack([nbrs, vj * np.cos(view.heading[sel]), vj * np.sin(view.heading[sel])])
-            x_ref = np.array([target[0], target[1], np.arctan2(target[1] - state[1], target[0] - state[0])])
-            sol = mpc.solve(state, x_ref, np.array([v_r, w_r]), nbrs)
-            self.diagnostics["mpc_solves"] += 1
-            if sol.ok:
-                v, w = sol.u[0]
-            else:
-                self.diagnostics["mpc_failures"] += 1
-                v, w = v_r, w_r
+            v, w = self._control(i, view, state, target, v_r, w_r, local_pts[i])
             if c.mpc.guard and v > 0:
                 v, w, blocked = self._guard(i, view, local_pts[i], v, w)
                 self.diagnostics["guard_stops"] += int(blocked)
