@@ -90,16 +90,25 @@ def orca_velocities(
 
 
 class OrcaPolicy:
-    """Virtual structure + ORCA (see the module docstring)."""
+    """Virtual structure + ORCA (see the module docstring).
 
-    def __init__(self, config: OrcaConfig = OrcaConfig()) -> None:
+    Args:
+        config: ORCA and tracking parameters.
+        target_formation: form and hold this formation around the starting centroid instead of
+            navigating (the convergence experiments of Table II).
+    """
+
+    def __init__(self, config: OrcaConfig = OrcaConfig(), target_formation: str | None = None) -> None:
         self.config = config
+        self.target_formation = target_formation
         self.spec: TeamSpec | None = None
 
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
         self.spec = spec
-        slots = spec.library[spec.start_formation].slots
+        self.shape = spec.library[self.target_formation or spec.start_formation].name
+        slots = spec.library[self.shape].slots
         self.nominal = slots - slots.mean(axis=0)
+        self._hold: np.ndarray | None = None  # Table II mode: the starting centroid
         self.memory = ObstacleMemory(0.1, 30.0)
         self.heading: float | None = None
         self.t = 0.0
@@ -118,8 +127,13 @@ class OrcaPolicy:
         obstacles = np.unique(np.round(np.vstack(known) / 0.1).astype(int), axis=0) * 0.1 if known and sum(map(len, known)) else np.zeros((0, 2))
         centre, ahead = view.pos.mean(axis=0), view.lookahead.mean(axis=0)
         near_goal = np.linalg.norm(view.goal - ahead) < 1e-3 and np.linalg.norm(view.goal - centre) < spec.lookahead
+        if self.target_formation is not None:  # Table II: hold the shape where the team started
+            if self._hold is None:
+                self._hold = centre.copy()
+                self.heading = float(np.arctan2(np.sin(view.heading).mean(), np.cos(view.heading).mean()))
+            ahead, near_goal = self._hold, False
         d = ahead - centre
-        if self.heading is None or (not near_goal and np.hypot(*d) > 0.2):
+        if self.target_formation is None and (self.heading is None or (not near_goal and np.hypot(*d) > 0.2)):
             self.heading = float(np.arctan2(d[1], d[0]))
         slots = (view.goal if near_goal else ahead) + rotate(self.nominal, self.heading)
         err = slots - view.pos
@@ -137,7 +151,7 @@ class OrcaPolicy:
             e = float((np.arctan2(v_orca[i, 1], v_orca[i, 0]) - view.heading[i] + np.pi) % (2 * np.pi) - np.pi)
             out[agent] = spec.action_from_command(min(spec.v_max, s * max(0.0, np.cos(e))), float(np.clip(c.k_turn * e, -spec.w_max, spec.w_max)))
         self.t += spec.dt
-        self._target = {"name": spec.start_formation, "heading": self.heading, "positions": slots.copy()}
+        self._target = {"name": self.shape, "heading": self.heading, "positions": slots.copy()}
         return out
 
     def intended_formation(self) -> dict | None:
@@ -145,4 +159,4 @@ class OrcaPolicy:
         return self._target
 
     def formation_history(self) -> list[str]:
-        return [] if self.spec is None else [self.spec.start_formation]
+        return [] if self.spec is None else [self.shape]

@@ -221,18 +221,23 @@ class QuanPolicy:
 
     Args:
         config: planner parameters.
+        target_formation: form and hold this formation around the starting centroid instead of
+            navigating (the convergence experiments of Table II).
     """
 
-    def __init__(self, config: QuanConfig = QuanConfig()) -> None:
+    def __init__(self, config: QuanConfig = QuanConfig(), target_formation: str | None = None) -> None:
         self.config = config
+        self.target_formation = target_formation
         self.spec: TeamSpec | None = None
 
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
         self.spec = spec
         n = spec.num_robots
         self.memory = ObstacleMemory(0.1, 30.0)
-        slots = spec.library[spec.start_formation].slots
+        self.shape = spec.library[self.target_formation or spec.start_formation].name
+        slots = spec.library[self.shape].slots
         self.nominal = slots - slots.mean(axis=0)
+        self._hold: np.ndarray | None = None  # Table II mode: the starting centroid
         self.nominal_laplacian = normalized_laplacian(self.nominal)  # rotation/scale free
         self.plans: list[np.ndarray | None] = [None] * n  # (K + 1, 2) incl. the start point
         self.plan_t = np.zeros(n)
@@ -286,7 +291,12 @@ class QuanPolicy:
         _, pts = local_obstacles(spec, view, self.memory, horizon)
         centre, ahead = view.pos.mean(axis=0), view.lookahead.mean(axis=0)
         near_goal = np.linalg.norm(view.goal - ahead) < 1e-3 and np.linalg.norm(view.goal - centre) < spec.lookahead
-        if self.heading is None or not near_goal:
+        if self.target_formation is not None:  # Table II: hold the shape where the team started
+            if self._hold is None:
+                self._hold = centre.copy()
+                self.heading = float(np.arctan2(np.sin(view.heading).mean(), np.cos(view.heading).mean()))
+            ahead, near_goal = self._hold, False
+        if self.target_formation is None and (self.heading is None or not near_goal):
             d = ahead - centre
             if np.hypot(*d) > 0.2 or self.heading is None:
                 self.heading = float(np.arctan2(d[1], d[0]))
@@ -306,7 +316,7 @@ class QuanPolicy:
             w = float(np.clip(c.k_turn * err, -spec.w_max, spec.w_max)) if dist > 0.02 else 0.0
             out[agent] = spec.action_from_command(v, w)
         self.t += spec.dt
-        self._target = {"name": spec.start_formation, "heading": self.heading, "positions": goals.copy()}
+        self._target = {"name": self.shape, "heading": self.heading, "positions": goals.copy()}
         return out
 
     def intended_formation(self) -> dict | None:
@@ -315,4 +325,4 @@ class QuanPolicy:
         return self._target
 
     def formation_history(self) -> list[str]:
-        return [] if self.spec is None else [self.spec.start_formation]
+        return [] if self.spec is None else [self.shape]

@@ -58,8 +58,36 @@ def _deform(profile: str) -> Callable[[str], Any]:
     return make
 
 
-#: policy key -> factory(target formation name) for the convergence experiments
-TRANSITION_POLICIES: dict[str, Callable[[str], Any]] = {"deform": _deform("paper"), "deform-released": _deform("code")}
+def _baseline(module: str, cls: str, **kwargs: Any) -> Callable[[str], Any]:
+    def make(target: str):
+        import importlib
+
+        return getattr(importlib.import_module(module), cls)(target_formation=target, **kwargs)
+
+    return make
+
+
+def _ablation(name: str) -> Callable[[str], Any]:
+    def make(target: str):
+        from policies.deform import DeformConfig, DeformPolicy
+
+        return DeformPolicy(getattr(DeformConfig, name)(), target_formation=target)
+
+    return make
+
+
+#: policy key -> factory(target formation name) for the convergence experiments.  The
+#: convex-region baseline is left out: with a commanded shape it *is* the expert (its own part,
+#: the template fit, only acts while navigating); "no reconfiguration" and "no refinement" are
+#: likewise the expert here.
+TRANSITION_POLICIES: dict[str, Callable[[str], Any]] = {
+    "deform": _deform("paper"),
+    "deform-released": _deform("code"),
+    "deform-no-assign": _ablation("no_assignment"),
+    "park": _baseline("baselines.park", "ParkPolicy"),
+    "quan": _baseline("baselines.quan", "QuanPolicy"),
+    "orca": _baseline("baselines.orca", "OrcaPolicy"),
+}
 
 
 def run_transition(policy: str, start: str, target: str, seed: int, t_max: float = 120.0) -> dict[str, Any]:

@@ -1,0 +1,178 @@
+"""The baselines: every one runs on every built-in scenario, is deterministic under a seed, reaches
+the goal on ``open`` and ``corridor``; the pieces each rests on (the Laplacian gradient, the PSO
+bounds, the convex region and template fit, ORCA) are checked on their own."""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+
+import deform_env
+from baselines.convex_region import fit_template, grow_convex_region
+from baselines.orca import OrcaConfig, orca_velocities
+from baselines.park import PSOConfig, pso_bounds, pso_command
+from baselines.quan import QuanConfig, similarity_batch, similarity_cost, similarity_gradient, trajectory_cost
+from deform_env.metrics import normalized_laplacian
+from deform_env.scenarios import SCENARIO_NAMES
+from policies import POLICIES, make_policy
+
+BASELINES = ["park", "quan", "convex-region", "orca", "deform-no-reconfig", "deform-no-assign", "deform-no-refine"]
+BUILTIN = [s for s in SCENARIO_NAMES if not s.startswith("random_")]
+
+
+def _run(policy: str, scenario: str, seed: int, steps: int) -> tuple[list[np.ndarray], dict]:
+    env = deform_env.parallel_env(scenario=scenario, num_robots=4)
+    pol = make_policy(policy)
+    obs, _ = env.reset(seed=seed)
+    pol.reset(env.team_spec, seed=seed)
+    actions, infos = [], {}
+    for _ in range(steps):
+        if not env.agents:
+            break
+        act = pol.act(obs)
+        actions.append(np.stack([act[a] for a in sorted(act)]))
+        obs, _, _, _, infos = env.step(act)
+    return actions, infos
+
+
+def test_every_baseline_is_registered():
+    for key in BASELINES:
+        assert key in POLICIES
+
+
+@pytest.mark.parametrize("policy", BASELINES)
+def test_runs_100_steps_on_every_builtin_scenario(policy):
+    for scenario in BUILTIN:
+        actions, infos = _run(policy, scenario, 0, 100)
+        assert len(actions) == 100, f"{policy} on {scenario} ended after {len(actions)} steps"
+        a = np.stack(actions)
+        assert np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1.0), f"{policy} on {scenario}: bad actions"
+        assert a[:, :, 0].max() > 0.2, f"{policy} on {scenario} never drove forward"
+
+
+@pytest.mark.parametrize("policy", BASELINES)
+def test_deterministic_under_a_seed(policy):
+    a1, _ = _run(policy, "obstacle_rich", 3, 60)
+    a2, _ = _run(policy, "obstacle_rich", 3, 60)
+    assert all(np.array_equal(x, y) for x, y in zip(a1, a2)) and len(a1) == len(a2)
+
+
+def _episode(args):
+    policy, scenario, seed = args
+    from deform_env.evaluation import run_episode_row
+
+    return run_episode_row(policy, scenario, seed)
+
+
+def test_every_baseline_reaches_the_goal_on_open_and_corridor():
+    jobs = [(p, s, 0) for p in ("park", "quan", "convex-region", "orca") for s in ("open", "corridor")]
+    with ProcessPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
+        rows = list(pool.map(_episode, jobs))
+    for r in rows:
+        assert r["ok"], r["error"]
+        assert r["success"], f"{r['policy']} on {r['scenario']} seed 0 did not arrive: {r}"
+
+
+# ------------------------------------------------------------------------------------ Quan
+def test_laplacian_gradient_matches_finite_differences():
+    rng = np.random.default_rng(0)
+    for n in (3, 4, 7):
+        p, d = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+        g = similarity_gradient(p, d)
+        fd = np.zeros_like(p)
+        for i in range(n):
+            for k in range(2):
+                e = np.zeros_like(p)
+                e[i, k] = 1e-6
+                fd[i, k] = (similarity_cost(p + e, d) - similarity_cost(p - e, d)) / 2e-6
+        np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-8)
+        f, gb = similarity_batch(np.stack([p, d]), normalized_laplacian(d))
+        assert f[1] == pytest.approx(0.0, abs=1e-12) and np.allclose(gb[1], 0.0, atol=1e-12)
+        assert f[0] == pytest.approx(similarity_cost(p, d))
+
+
+def test_similarity_cost_is_invariant_to_rotation_scale_translation():
+    rng = np.random.default_rng(1)
+    p, d = rng.normal(size=(5, 2)), rng.normal(size=(5, 2))
+    c, s = np.cos(0.7), np.sin(0.7)
+    q = 2.5 * p @ np.array([[c, -s], [s, c]]).T + np.array([3.0, -1.0])
+    assert similarity_cost(q, d) == pytest.approx(similarity_cost(p, d), rel=1e-9)
+
+
+def test_trajectory_cost_gradient_matches_finite_differences_with_the_exact_formation_gradient():
+    rng = np.random.default_rng(2)
+    cfg = QuanConfig(normalized_gradient=False)
+    z = rng.normal(size=2 * cfg.waypoints) * 0.5
+    args = (np.zeros(2), np.array([0.1, 0.0]), np.array([1.0, 0.5]), rng.normal(size=(cfg.waypoints, 4, 2)), normalized_laplacian(rng.normal(size=(4, 2))), 1, rng.normal(size=(40, 2)) * 0.4, cfg)
+    j, g = trajectory_cost(z, *args)
+    fd = np.array([(trajectory_cost(z + e, *args)[0] - trajectory_cost(z - e, *args)[0]) / 2e-6 for e in np.eye(len(z)) * 1e-6])
+    np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-6 * np.abs(fd).max())
+
+
+# ------------------------------------------------------------------------------------ Park
+def test_pso_respects_the_input_bounds_and_the_dynamic_window():
+    cfg = PSOConfig()
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        u_prev = np.array([rng.uniform(0, cfg.v_max), rng.uniform(-cfg.w_max, cfg.w_max)])
+        state = rng.normal(size=3)
+        ref = state[:2] + rng.normal(size=2) * 2.0  # often far: the unconstrained optimum is outside the box
+        hint = np.array([5.0, -9.0])  # an out-of-bounds hint must be clipped, not used
+        u, f = pso_command(state, ref, u_prev, hint, np.zeros((0, 4)), rng.normal(size=(5, 2)), cfg, np.random.default_rng(1))
+        lo, hi = pso_bounds(u_prev, cfg)
+        assert np.all(u >= lo - 1e-12) and np.all(u <= hi + 1e-12)
+        assert 0.0 <= u[0] <= cfg.v_max and abs(u[1]) <= cfg.w_max
+        assert np.all(hi - lo <= [cfg.a_max * cfg.dt * 2 + 1e-12, cfg.alpha_max * cfg.dt * 2 + 1e-12])
+        assert np.isfinite(f)
+
+
+def test_pso_drives_towards_a_reference_ahead():
+    cfg = PSOConfig()
+    u = np.zeros(2)
+    for k in range(20):  # accelerate inside the window, step by step
+        u, _ = pso_command(np.zeros(3), np.array([2.0, 0.0]), u, u, np.zeros((0, 4)), np.zeros((0, 2)), cfg, np.random.default_rng(k))
+    assert u[0] == pytest.approx(cfg.v_max, abs=0.02) and abs(u[1]) < 0.1
+
+
+# ------------------------------------------------------------------------------------ convex region
+def test_convex_region_contains_the_seed_and_no_obstacle_point():
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-3, 3, size=(200, 2))
+    pts = pts[np.linalg.norm(pts, axis=1) > 0.5]
+    a, b = grow_convex_region(np.zeros(2), pts, 0.3)
+    assert np.all(a @ np.zeros(2) <= b)
+    assert not np.any(np.all(pts @ a.T < b - 1e-9, axis=1))
+
+
+def test_template_fit_picks_the_widest_template_the_corridor_allows():
+    # a straight corridor 1.0 m wide along x: walls at y = +-0.5
+    xs = np.arange(-3, 3, 0.1)
+    walls = np.vstack([np.column_stack([xs, np.full_like(xs, 0.5)]), np.column_stack([xs, np.full_like(xs, -0.5)])])
+    a, b = grow_convex_region(np.zeros(2), walls, 0.0)
+    env = deform_env.parallel_env(scenario="open")
+    env.reset(seed=0)
+    lib = env.team_spec.library
+    fits = {f.name: fit_template(a, b, f.slots - f.slots.mean(axis=0), np.zeros(2), 0.2) is not None for f in lib.formations}
+    assert fits == {"line": False, "triangle": False, "square": False, "column": True}
+    offs = lib["column"].slots - lib["column"].slots.mean(axis=0)
+    c = fit_template(a, b, offs, np.array([0.0, 0.4]), 0.2)  # a seed too close to the wall
+    assert c[1] == pytest.approx(0.5 - 0.2 - offs[:, 1].max(), abs=1e-6)  # moved just far enough
+
+
+# ------------------------------------------------------------------------------------ ORCA
+def test_orca_swap_keeps_the_robots_apart():
+    cfg = OrcaConfig()
+    p = np.array([[0.0, 0.0], [2.0, 0.02]])
+    v = np.zeros((2, 2))
+    dmin = np.inf
+    for _ in range(150):
+        pref = np.array([[2.0, 0.0], [0.0, 0.0]]) - p
+        pref = 0.22 * pref / np.maximum(np.linalg.norm(pref, axis=1, keepdims=True), 0.22)
+        v = orca_velocities(p, v, pref, np.array([[1.0, 0.6]]), 0.15, 0.22, 0.1, cfg)
+        p = p + 0.1 * v
+        dmin = min(dmin, float(np.linalg.norm(p[0] - p[1])))
+    assert dmin >= 0.3 - 1e-3
+    assert np.linalg.norm(p[0] - [2.0, 0.0]) < 0.1 and np.linalg.norm(p[1]) < 0.1
