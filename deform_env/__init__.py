@@ -6,7 +6,8 @@ DEFORM paper (RA-L 2025) and generated ones, registered three ways:
 * ``deform_env.formation_v0.{env, parallel_env, raw_env}``;
 * PettingZoo's registry: ``pettingzoo.make("parallel", "deform/Corridor-v0")`` (and ``"aec"``);
 * Gymnasium: ``gymnasium.make("deform_env/Corridor-v0")`` — joint control of the team
-  (:class:`deform_env.wrappers.JointControlEnv`).
+  (:class:`deform_env.wrappers.JointControlEnv`), and ``"deform_env/CorridorSingle-v0"`` — one
+  robot learns among expert teammates (:class:`deform_env.wrappers.SingleLearnerEnv`).
 """
 
 from __future__ import annotations
@@ -54,6 +55,9 @@ def _register() -> None:
             pettingzoo.register("aec", pz_id, entry_point="deform_env.formation_v0:env", kwargs={"scenario": name})
         if gym_id not in gymnasium.registry:
             gymnasium.register(gym_id, entry_point="deform_env.wrappers:JointControlEnv", kwargs={"scenario": name})
+        single = gym_id.replace("-v0", "Single-v0")
+        if single not in gymnasium.registry:
+            gymnasium.register(single, entry_point="deform_env.wrappers:SingleLearnerEnv", kwargs={"scenario": name})
 
 
 _register()

@@ -14,6 +14,10 @@
 
 ``deform scenarios [--render DIR]``
     lists the built-in scenarios (``--render``: a picture of each).
+
+``deform train ppo|bc|dagger --scenario S [--scenario T ...] --seed K --out models/NAME ...``
+    trains a shared-policy network (:mod:`train.ppo`, :mod:`train.imitation`) and writes
+    ``models/NAME.zip`` (evaluate it with ``--policy sb3:models/NAME.zip``) and ``NAME.json``.
 """
 
 from __future__ import annotations
@@ -188,14 +192,41 @@ def _cmd_bench(a: argparse.Namespace) -> int:
             print(f"wrote {p}")
         return 0
     if a.which == "table2":
-        text = paper_tables.table2(repeats=a.repeats, workers=a.workers, out=a.out)
+        pols = a.policy or list(paper_tables.TRANSITION_POLICIES)
+        unknown = [p for p in pols if p not in paper_tables.TRANSITION_POLICIES]
+        if unknown:
+            raise SystemExit(f"deform bench table2: unknown --policy {unknown}; known: {', '.join(paper_tables.TRANSITION_POLICIES)}")
+        text = paper_tables.table2(pols, repeats=a.repeats, workers=a.workers, out=a.out, reuse=a.reuse)
     else:
-        text = paper_tables.table3(episodes=a.episodes, workers=a.workers, out=a.out)
+        text = paper_tables.table3(a.policy or paper_tables.TABLE3_POLICIES, episodes=a.episodes, workers=a.workers, out=a.out, reuse=a.reuse)
     print(text)
     if a.out:
         path = Path(a.out) / f"{a.which}_measured.md"
         path.write_text(text + "\n")
         print(f"wrote {path}")
+    return 0
+
+
+def _cmd_train(a: argparse.Namespace) -> int:
+    scenarios = a.scenario or ["random_corridor"]
+    if a.algo == "ppo":
+        from train.ppo import train_ppo
+
+        if len(scenarios) != 1:
+            raise SystemExit("deform train ppo: give one --scenario (a generated family such as random_corridor varies the world)")
+        path = train_ppo(scenarios[0], int(float(a.timesteps)), a.seed, a.out, copies=a.copies, subprocess=a.subprocess,
+                         tensorboard=a.tensorboard, init_from=a.init_from, checkpoint_every=int(float(a.checkpoint_every)),
+                         progress_bar=not a.no_progress, max_cycles=a.max_cycles)
+    elif a.algo == "bc":
+        from train.imitation import train_bc
+
+        path = train_bc(scenarios, a.episodes, a.seed, a.out, epochs=a.epochs, workers=a.workers, max_cycles=a.max_cycles)
+    else:
+        from train.imitation import train_dagger
+
+        path = train_dagger(scenarios, a.rounds, a.episodes_per_round, a.seed, a.out, init_from=a.init_from, bc_episodes=a.episodes,
+                            workers=a.workers, max_cycles=a.max_cycles)
+    print(f"wrote {path} and {Path(path).with_suffix('.json')}")
     return 0
 
 
@@ -227,7 +258,28 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--episodes", type=int, default=20, help="table3: seeds per scenario and method")
     b.add_argument("--workers", type=int, default=None)
     b.add_argument("--out", default=None, help="directory for the rows and the measured table")
+    b.add_argument("--policy", action="append", default=None, help="table2/table3: only these methods (repeatable; default: all)")
+    b.add_argument("--reuse", default=None, help="table2/table3: rows JSON of an earlier run; runs it holds are not repeated")
     b.set_defaults(func=_cmd_bench)
+    t = sub.add_parser("train", help="train a shared policy: PPO, behaviour cloning or DAgger")
+    t.add_argument("algo", choices=["ppo", "bc", "dagger"])
+    t.add_argument("--scenario", action="append", default=None, help="scenario (repeatable for bc/dagger; default random_corridor)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", required=True, help="model path without .zip, e.g. models/ppo_corridor")
+    t.add_argument("--timesteps", default="1e6", help="ppo: robot-steps to train")
+    t.add_argument("--copies", type=int, default=4, help="ppo: env copies (each gives N slots)")
+    t.add_argument("--subprocess", action="store_true", help="ppo: run each env copy in its own process")
+    t.add_argument("--tensorboard", default=None, help="ppo: TensorBoard log directory")
+    t.add_argument("--checkpoint-every", default="1e5", help="ppo: robot-steps between checkpoints (0: none)")
+    t.add_argument("--init-from", default=None, help="ppo/dagger: start from this model (e.g. a BC model)")
+    t.add_argument("--no-progress", action="store_true", help="ppo: no progress bar")
+    t.add_argument("--episodes", type=int, default=20, help="bc/dagger: expert episodes for behaviour cloning")
+    t.add_argument("--epochs", type=int, default=30, help="bc: passes over the demonstrations")
+    t.add_argument("--rounds", type=int, default=3, help="dagger: rounds")
+    t.add_argument("--episodes-per-round", type=int, default=4, help="dagger: learner episodes per round")
+    t.add_argument("--workers", type=int, default=None, help="bc/dagger: processes for the episodes")
+    t.add_argument("--max-cycles", type=int, default=None, help="episode length cap, steps")
+    t.set_defaults(func=_cmd_train)
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.add_argument("--render", default=None, help="directory to write a picture of each scenario")
     s.set_defaults(func=_cmd_scenarios)

@@ -198,6 +198,7 @@ class FormationParallelEnv(ParallelEnv):
         self.log = EpisodeLog(self.library, self.start_formation, self.goal_radius, self.robot.radius, self.physics_config.dt, self.obstacles, self.path)
         self.agents = list(self.possible_agents)
         self.steps = 0
+        self._returns = np.zeros(self.num_robots)
         self._velocities = np.zeros((self.num_robots, 2))
         self._events_obstacle = np.zeros(self.num_robots, np.int64)
         self._events_robot = np.zeros(self.num_robots, np.int64)
@@ -328,6 +329,7 @@ class FormationParallelEnv(ParallelEnv):
         reached = bool(np.all(facts["goal_dist"] <= self.goal_radius))
         collided = bool((ev_o + ev_r).sum() > 0)
         rew, terms = compute_rewards(self.reward_config, self._s - s_old, facts["formation_error"], ev_o + ev_r, reached)
+        self._returns += rew
         terminated = reached or (self.terminate_on_collision and collided)
         truncated = (not terminated) and self.steps >= self.max_cycles
         done = terminated or truncated
@@ -338,7 +340,9 @@ class FormationParallelEnv(ParallelEnv):
         episode = self._episode_summary(reached, truncated) if done else None
         infos = {}
         for i, a in enumerate(agents):
-            info = self._info(i, facts, obs_clipped, clipped_now, episode)
+            # r, l, t: the episode record of Gymnasium/SB3 monitors (this robot's return, steps, s)
+            ep_i = None if episode is None else {**episode, "r": float(self._returns[i]), "l": int(self.steps), "t": episode["time"]}
+            info = self._info(i, facts, obs_clipped, clipped_now, ep_i)
             info["collisions"] = {"obstacle": int(ev_o[i]), "robot": int(ev_r[i])}
             info["reward_terms"] = {k: float(t[i]) for k, t in terms.items()}
             infos[a] = info

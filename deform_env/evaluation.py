@@ -27,11 +27,26 @@ import numpy as np
 
 from .metrics import wilson_interval
 
-__all__ = ["run_episode_row", "evaluate", "aggregate", "format_table"]
+__all__ = ["run_episode_row", "evaluate", "aggregate", "format_table", "process_pool"]
 
 
-def run_episode_row(policy: str, scenario: str, seed: int, num_robots: int = 4, max_cycles: int | None = None) -> dict[str, Any]:
-    """One episode -> one row (never raises: a failure is a row with ``ok=False``)."""
+def process_pool(workers: int) -> ProcessPoolExecutor:
+    """A worker pool whose processes start clean (``forkserver``, else ``spawn``), never by a
+    bare ``fork``: forking a process that already runs threads (torch's, tqdm's, a pool's)
+    can deadlock the child."""
+    import multiprocessing as mp
+
+    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
+
+
+def run_episode_row(policy: str, scenario: str, seed: int, num_robots: int = 4, max_cycles: int | None = None, record: bool = False) -> dict[str, Any]:
+    """One episode -> one row (never raises: a failure is a row with ``ok=False``).
+
+    With ``record=True`` the row also holds the demonstration: ``row["demo"] = {"obs": (T*N,
+    obs_size) float32, "actions": (T*N, 2) float32, "index": (T*N,) robot index}`` — every
+    robot's observation and the action the policy gave it, step by step (imitation learning).
+    """
     row: dict[str, Any] = {"policy": policy, "scenario": scenario, "seed": int(seed), "num_robots": int(num_robots)}
     try:
         from deform_env import parallel_env
@@ -43,10 +58,17 @@ def run_episode_row(policy: str, scenario: str, seed: int, num_robots: int = 4, 
         pol.reset(env.team_spec, seed=seed)
         compute = []
         infos: dict = {}
+        demo_obs, demo_act, demo_idx = [], [], []
         while env.agents:
             t0 = time.perf_counter()
             actions = pol.act(obs)
             compute.append(time.perf_counter() - t0)
+            if record:
+                for i, a in enumerate(env.possible_agents):
+                    if a in obs and a in actions:
+                        demo_obs.append(obs[a])
+                        demo_act.append(np.clip(np.asarray(actions[a], np.float32), -1.0, 1.0))
+                        demo_idx.append(i)
             target = pol.intended_formation() if callable(getattr(pol, "intended_formation", None)) else None
             env.set_intended_formation(None if not target else target["positions"])
             obs, _, _, _, infos = env.step(actions)
@@ -57,6 +79,8 @@ def run_episode_row(policy: str, scenario: str, seed: int, num_robots: int = 4, 
         row["policy_ms_mean"] = 1000.0 * float(np.mean(compute))
         row["policy_ms_p95"] = 1000.0 * float(np.percentile(compute, 95))
         row["ok"], row["error"] = True, ""
+        if record:
+            row["demo"] = {"obs": np.asarray(demo_obs, np.float32), "actions": np.asarray(demo_act, np.float32), "index": np.asarray(demo_idx, np.int16)}
     except Exception as e:  # recorded, never raised: one bad episode must not stop a sweep
         row["ok"], row["success"] = False, False
         row["error"] = f"{type(e).__name__}: {e}"
@@ -76,13 +100,16 @@ def evaluate(
     workers: int | None = None,
     max_cycles: int | None = None,
     progress: bool = True,
+    record: bool = False,
 ) -> list[dict[str, Any]]:
     """Every (policy, scenario, seed) episode; rows sorted by (policy, scenario, seed).
 
     Args:
         workers: processes (default: ``os.cpu_count()``); 1 runs in this process.
+        record: keep each episode's observations and actions in ``row["demo"]`` (see
+            :func:`run_episode_row`).
     """
-    jobs = [(p, s, int(k), num_robots, max_cycles) for p in policies for s in scenarios for k in seeds]
+    jobs = [(p, s, int(k), num_robots, max_cycles, record) for p in policies for s in scenarios for k in seeds]
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))
     try:
         from tqdm import tqdm
@@ -96,7 +123,7 @@ def evaluate(
             if bar:
                 bar.update()
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with process_pool(workers) as pool:
             for r in pool.map(_job, jobs):
                 rows.append(r)
                 if bar:

@@ -23,7 +23,6 @@ import itertools
 import os
 import platform
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Callable
 
@@ -137,14 +136,35 @@ def _fmt(vals: list) -> str:
     return s if len(ok) == len(vals) else f"{s} ({len(ok)}/{len(vals)})"
 
 
-def table2(policies: list[str] = ("deform", "deform-released"), repeats: int = 5, workers: int | None = None, out: str | None = None) -> str:
-    """Table II: convergence time of the 12 transitions, ``repeats`` seeded runs each."""
+def _reused(path: str | None, policies: list[str], key) -> tuple[list[dict], set]:
+    """Rows of ``policies`` from an earlier run's rows file, and the job keys they cover."""
+    if not path:
+        return [], set()
+    import json
+
+    rows = [r for r in json.loads(Path(path).read_text()) if r["policy"] in policies]
+    return rows, {key(r) for r in rows}
+
+
+def table2(
+    policies: list[str] = tuple(TRANSITION_POLICIES), repeats: int = 5, workers: int | None = None, out: str | None = None, reuse: str | None = None
+) -> str:
+    """Table II: convergence time of the 12 transitions, ``repeats`` seeded runs each.
+
+    ``reuse``: a ``table2_rows.json`` of an earlier run; the runs it holds are not repeated.
+    """
     names = list(SHAPES)
     pairs = [(a, b) for a, b in itertools.product(names, names) if a != b]
+    key = lambda r: (r["policy"], r["start"], r["target"], r["seed"])  # noqa: E731
+    old, done = _reused(reuse, list(policies), key)
     jobs = [(p, SHAPES[a], SHAPES[b], seed) for p in policies for a, b in pairs for seed in range(repeats)]
+    jobs = [j for j in jobs if j not in done]
+    old = [r for r in old if r["seed"] < repeats]
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-        rows = list(pool.map(_job, jobs))
+    from .evaluation import process_pool
+
+    with process_pool(workers or os.cpu_count() or 1) as pool:
+        rows = old + list(pool.map(_job, jobs))
     wall = time.perf_counter() - t0
     inv = {v: k for k, v in SHAPES.items()}
     lines = ["| method | " + " | ".join(f"{a}->{b}" for a, b in pairs) + " |", "|---|" + "---|" * len(pairs)]
@@ -158,7 +178,8 @@ def table2(policies: list[str] = ("deform", "deform-released"), repeats: int = 5
     for p, vals in PAPER_TABLE2.items():
         lines.append(f"| {p} | " + " | ".join(f"{vals[f'{a}->{b}']}" if f"{a}->{b}" in vals else "" for a, b in pairs) + " |")
     table = "\n".join(lines)
-    meta = f"{len(jobs)} runs, {wall:.0f} s wall on {os.cpu_count()} cores ({platform.processor() or platform.machine()}), seeds 0-{repeats - 1}"
+    meta = (f"{len(jobs)} runs, {wall:.0f} s wall on {os.cpu_count()} cores ({platform.processor() or platform.machine()}), seeds 0-{repeats - 1}"
+            + (f"; {len(old)} runs reused from {reuse}" if old else ""))
     if out:
         Path(out).mkdir(parents=True, exist_ok=True)
         import json
@@ -167,31 +188,51 @@ def table2(policies: list[str] = ("deform", "deform-released"), repeats: int = 5
     return table + "\n\n" + meta
 
 
-def table3(policies: list[str] = ("deform", "deform-released", "path-follower"), episodes: int = 20, workers: int | None = None, out: str | None = None) -> str:
-    """Table III: ``corridor`` and ``obstacle_rich``, ``episodes`` seeded runs per method."""
+TABLE3_POLICIES = (
+    "deform", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine",
+    "park", "quan", "convex-region", "orca", "path-follower",
+)
+
+
+def table3(
+    policies: list[str] = TABLE3_POLICIES, episodes: int = 20, workers: int | None = None, out: str | None = None, reuse: str | None = None
+) -> str:
+    """Table III: ``corridor`` and ``obstacle_rich``, ``episodes`` seeded runs per method.
+
+    ``reuse``: a ``table3_rows.json`` of an earlier run; a method found there keeps its rows
+    (and its number of seeds, shown in the ``n`` column) and is not run again.
+    """
     from .evaluation import aggregate, evaluate
 
+    scenarios = ["corridor", "obstacle_rich"]
+    key = lambda r: (r["policy"], r["scenario"], r["seed"])  # noqa: E731
+    old, done = _reused(reuse, list(policies), key)
+    old = [r for r in old if r["scenario"] in scenarios]
+    todo = [p for p in policies if any((p, sc, k) not in done for sc in scenarios for k in range(episodes))]
+    todo = [p for p in todo if not any(r["policy"] == p for r in old)]  # a reused method keeps its own seeds
     t0 = time.perf_counter()
-    rows = evaluate(policies, ["corridor", "obstacle_rich"], range(episodes), workers=workers)
+    new = evaluate(todo, scenarios, range(episodes), workers=workers) if todo else []
     wall = time.perf_counter() - t0
-    agg = aggregate(rows)
-    lines = ["| scenario | method | SR % [95 % CI] | time (s) | e_dist (m) | e_sim | collisions |", "|---|---|---|---|---|---|---|"]
+    rows = sorted(old + new, key=lambda r: (list(policies).index(r["policy"]), r["scenario"], r["seed"]))
+    agg = sorted(aggregate(rows), key=lambda a: list(policies).index(a["policy"]))
+    lines = ["| scenario | method | n | SR % [95 % CI] | time (s) | e_dist (m) | e_sim | collisions |", "|---|---|---|---|---|---|---|---|"]
     for sc in ("corridor", "obstacle_rich"):
         for a in (x for x in agg if x["scenario"] == sc):
             def ms(k):
                 mu, sd = a[f"{k}_mean"], a[f"{k}_std"]
                 return "–" if not np.isfinite(mu) else f"{mu:.3g} ± {sd:.2g}"
 
-            lines.append(f"| {sc} | {a['policy']} | {100 * a['success_rate']:.0f} [{100 * a['sr_ci_low']:.0f}, {100 * a['sr_ci_high']:.0f}] | "
+            lines.append(f"| {sc} | {a['policy']} | {a['episodes']} | {100 * a['success_rate']:.0f} [{100 * a['sr_ci_low']:.0f}, {100 * a['sr_ci_high']:.0f}] | "
                          f"{ms('time')} | {ms('e_dist_own')} | {ms('e_sim_own')} | {ms('collisions')} |")
         for m, (sr, t, ed, es) in PAPER_TABLE3[sc].items():
-            lines.append(f"| {sc} | {m} | {sr} | {t} | {ed if ed is not None else '–'} | {es} | |")
+            lines.append(f"| {sc} | {m} | 20 | {sr} | {t} | {ed if ed is not None else '–'} | {es} | |")
     if out:
         import json
 
         Path(out).mkdir(parents=True, exist_ok=True)
         (Path(out) / "table3_rows.json").write_text(json.dumps(rows, indent=1, default=str))
-    return "\n".join(lines) + f"\n\n{len(rows)} episodes, {wall:.0f} s wall on {os.cpu_count()} cores, seeds 0-{episodes - 1}"
+    note = f"; {len(old)} reused from {reuse}" if old else ""
+    return "\n".join(lines) + f"\n\n{len(rows)} episodes ({len(new)} run now, seeds 0-{episodes - 1}, {wall:.0f} s wall on {os.cpu_count()} cores{note})"
 
 
 def _record(policy_obj, scenario: Any, seed: int, max_cycles: int | None = None):

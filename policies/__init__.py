@@ -1,7 +1,9 @@
 """Controllers that act through observations only, and the registry that names them.
 
-``make_policy(key)`` accepts a registry key (``deform``, ``deform-released``, ``path-follower``,
-``random``) or
+``make_policy(key)`` accepts a registry key (see ``POLICIES``: the expert ``deform``, its
+profiles and ablations, the baselines ``park``, ``quan``, ``convex-region``, ``orca``, and
+``path-follower``, ``random``), ``sb3:PATH.zip`` (a trained stable-baselines3 model),
+``pretrained:NAME`` (a shipped model, e.g. ``pretrained:corridor``) or
 ``"package.module:factory"`` for a user's own policy (any object with ``reset`` and ``act``).
 """
 
@@ -61,6 +63,14 @@ def make_policy(key: str) -> object:
     """
     if key in POLICIES:
         return POLICIES[key]()
+    if key.startswith("sb3:"):
+        from .learned import SB3Policy
+
+        return SB3Policy(key[4:])
+    if key.startswith("pretrained:"):
+        from .learned import SB3Policy, pretrained_path
+
+        return SB3Policy(pretrained_path(key[len("pretrained:") :]))
     if ":" in key:
         mod, _, attr = key.partition(":")
         try:
@@ -72,4 +82,4 @@ def make_policy(key: str) -> object:
             if not callable(getattr(pol, m, None)):
                 raise ValueError(f"policy {key!r}: the object has no {m}() method")
         return pol
-    raise ValueError(f"unknown policy {key!r}; known: {', '.join(sorted(POLICIES))} (or 'module:factory')")
+    raise ValueError(f"unknown policy {key!r}; known: {', '.join(sorted(POLICIES))} (or 'sb3:PATH.zip', 'pretrained:NAME', 'module:factory')")

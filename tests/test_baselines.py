@@ -5,7 +5,7 @@ bounds, the convex region and template fit, ORCA) are checked on their own."""
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor
+from deform_env.evaluation import process_pool
 
 import numpy as np
 import pytest
@@ -69,7 +69,7 @@ def _episode(args):
 
 def test_every_baseline_reaches_the_goal_on_open_and_corridor():
     jobs = [(p, s, 0) for p in ("park", "quan", "convex-region", "orca") for s in ("open", "corridor")]
-    with ProcessPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
+    with process_pool(min(2, os.cpu_count() or 1)) as pool:
         rows = list(pool.map(_episode, jobs))
     for r in rows:
         assert r["ok"], r["error"]

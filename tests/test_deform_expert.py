@@ -7,7 +7,7 @@ metrics; seeds are never dropped.
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor
+from deform_env.evaluation import process_pool
 
 import numpy as np
 import pytest
@@ -54,7 +54,7 @@ def _converge(seed):
 @pytest.fixture(scope="module")
 def episodes():
     jobs = [(s, seed, "paper") for s in NAVIGATION for seed in SEEDS]
-    with ProcessPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
+    with process_pool(min(2, os.cpu_count() or 1)) as pool:
         nav = {(s, seed): ep for s, seed, _, ep in pool.map(_navigate, jobs)}
         conv = {seed: (err, coll) for seed, err, coll in pool.map(_converge, SEEDS)}
     return nav, conv

@@ -1,0 +1,160 @@
+"""Learned policies against the DEFORM expert: trains BC, DAgger, PPO and BC+PPO and writes
+``docs/results/learning.md`` with a learning-curve figure.
+
+    python benchmarks/learning.py [--stage all|train|eval|report] [--models models] [--out docs/results]
+        [--ppo-timesteps 1e6] [--bcppo-timesteps 5e5] [--episodes 10]
+
+Stages (each reads what the previous wrote, so they can be re-run one at a time):
+
+* ``train``: BC on expert episodes of ``corridor`` (seeds 0-3) and ``random_corridor`` (seeds
+  0-7); DAgger (3 rounds x 4 learner episodes) from the BC model; PPO from scratch on
+  ``random_corridor``; PPO from the BC weights (BC+PPO).  Every command, seed and wall time is
+  recorded in ``models/*.json``.
+* ``eval``: every learned model and the expert on ``corridor`` (seeds 0-9), ``random_corridor``
+  on held-out seeds 100-109 (training used seeds below 100) and ``obstacle_rich`` (seeds 0-9),
+  through :func:`deform_env.evaluation.evaluate`; rows in ``docs/results/learning_rows.json``.
+* ``report``: the Markdown table and ``learning_curve.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+SCENARIOS = {"corridor": range(0, 10), "random_corridor": range(100, 110), "obstacle_rich": range(0, 10)}
+MODELS = ("bc_corridor", "dagger_corridor", "ppo_corridor", "bcppo_corridor")
+
+
+def train(models: Path, ppo_timesteps: int, bcppo_timesteps: int) -> None:
+    from train.imitation import train_bc, train_dagger
+    from train.ppo import train_ppo
+
+    models.mkdir(parents=True, exist_ok=True)
+    t = time.perf_counter()
+    if not (models / "bc_corridor.zip").exists():
+        train_bc(["corridor", "random_corridor"], episodes=12, seed=0, out=models / "bc_corridor", epochs=30)
+        print(f"bc done {time.perf_counter() - t:.0f} s", flush=True)
+    if not (models / "dagger_corridor.zip").exists():
+        train_dagger(["corridor", "random_corridor"], rounds=3, episodes_per_round=4, seed=0, out=models / "dagger_corridor",
+                     init_from=str(models / "bc_corridor.zip"), bc_episodes=12, epochs=10)
+        print(f"dagger done {time.perf_counter() - t:.0f} s", flush=True)
+    if not (models / "ppo_corridor.zip").exists():
+        train_ppo("random_corridor", ppo_timesteps, 0, models / "ppo_corridor", copies=4, progress_bar=False, checkpoint_every=0)
+        print(f"ppo done {time.perf_counter() - t:.0f} s", flush=True)
+    if not (models / "bcppo_corridor.zip").exists():
+        train_ppo("random_corridor", bcppo_timesteps, 0, models / "bcppo_corridor", copies=4, progress_bar=False, checkpoint_every=0,
+                  init_from=str(models / "bc_corridor.zip"))
+        print(f"bc+ppo done {time.perf_counter() - t:.0f} s", flush=True)
+
+
+def evaluate_all(models: Path, out: Path, episodes: int, reuse_expert: Path | None) -> None:
+    from deform_env.evaluation import evaluate
+
+    rows = []
+    pols = [f"sb3:{models / m}.zip" for m in MODELS if (models / f"{m}.zip").exists()]
+    expert_rows = []
+    if reuse_expert and reuse_expert.exists():
+        expert_rows = [r for r in json.loads(reuse_expert.read_text()) if r["policy"] == "deform" and r["scenario"] in SCENARIOS and r["seed"] in SCENARIOS[r["scenario"]]]
+    for sc, seeds in SCENARIOS.items():
+        seeds = list(seeds)[:episodes]
+        rows += evaluate(pols, [sc], seeds, progress=False)
+        have = {(r["scenario"], r["seed"]) for r in expert_rows}
+        missing = [k for k in seeds if (sc, k) not in have]
+        if missing:
+            expert_rows += evaluate(["deform"], [sc], missing, progress=False)
+        print(f"eval {sc} done", flush=True)
+    rows += [r for r in expert_rows if r["seed"] in list(SCENARIOS[r["scenario"]])[:episodes]]
+    out.mkdir(parents=True, exist_ok=True)
+    for r in rows:
+        r.pop("demo", None)
+    (out / "learning_rows.json").write_text(json.dumps(rows, indent=1, default=str))
+
+
+def _name(policy: str) -> str:
+    if policy == "deform":
+        return "DEFORM expert"
+    stem = Path(policy.split(":", 1)[1]).stem
+    return {"bc_corridor": "BC", "dagger_corridor": "DAgger", "ppo_corridor": "PPO", "bcppo_corridor": "BC+PPO"}.get(stem, stem)
+
+
+def report(models: Path, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from deform_env.evaluation import aggregate
+
+    rows = json.loads((out / "learning_rows.json").read_text())
+    agg = aggregate(rows)
+    order = ["DEFORM expert", "BC", "DAgger", "PPO", "BC+PPO"]
+    lines = ["| scenario | method | n | SR % [95 % CI] | time (s) | collisions | e_dist (m) | e_sim |", "|---|---|---|---|---|---|---|---|"]
+    for sc in SCENARIOS:
+        for a in sorted((x for x in agg if x["scenario"] == sc), key=lambda x: order.index(_name(x["policy"])) if _name(x["policy"]) in order else 99):
+            def ms(k):
+                mu, sd = a[f"{k}_mean"], a[f"{k}_std"]
+                return "–" if not np.isfinite(mu) else f"{mu:.3g} ± {sd:.2g}"
+
+            lines.append(f"| {sc} | {_name(a['policy'])} | {a['episodes']} | {100 * a['success_rate']:.0f} [{100 * a['sr_ci_low']:.0f}, {100 * a['sr_ci_high']:.0f}] | "
+                         f"{ms('time')} | {ms('collisions')} | {ms('e_dist_own')} | {ms('e_sim_nominal')} |")
+    cost = ["| model | algorithm | training data | robot-steps | wall time (s) | command |", "|---|---|---|---|---|---|"]
+    for m in MODELS:
+        side = models / f"{m}.json"
+        if not side.exists():
+            continue
+        info = json.loads(side.read_text())
+        steps = info.get("timesteps") or info.get("samples")
+        data = (f"{info.get('expert_episodes', info.get('bc_episodes'))} expert episodes" if info["algo"] in ("BC", "DAgger") else f"RL on {info.get('scenario')}")
+        if info["algo"] == "DAgger":
+            data += f" + {sum(1 for _ in info.get('rounds', []))} rounds x learner episodes"
+        cost.append(f"| {m} | {info['algo']} | {data} | {steps} | {info.get('wall_s')} | `{info.get('command', '')}` |")
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
+    for m, label in (("ppo_corridor", "PPO"), ("bcppo_corridor", "BC+PPO")):
+        path = models / f"{m}_curve.csv"
+        if not path.exists():
+            continue
+        data = np.genfromtxt(path, delimiter=",", names=True)
+        ax[0].plot(data["timesteps"], data["return_mean"], label=label)
+        ax[1].plot(data["timesteps"], data["success_rate"], label=label)
+    ax[0].set_xlabel("robot-steps")
+    ax[0].set_ylabel("mean episode return")
+    ax[1].set_xlabel("robot-steps")
+    ax[1].set_ylabel("success rate (training episodes)")
+    for a in ax:
+        a.legend(fontsize=8)
+    fig.suptitle("PPO learning curves on random_corridor", fontsize=9)
+    fig.savefig(out / "learning_curve.png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    meta = f"{len(rows)} episodes; {os.cpu_count()} cores ({platform.machine()})"
+    (out / "learning_measured.md").write_text("\n".join(lines) + "\n\n" + meta + "\n\n" + "\n".join(cost) + "\n")
+    print("\n".join(lines))
+    print("\n".join(cost))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--stage", default="all", choices=["all", "train", "eval", "report"])
+    p.add_argument("--models", default="models")
+    p.add_argument("--out", default="docs/results")
+    p.add_argument("--ppo-timesteps", default="1e6")
+    p.add_argument("--bcppo-timesteps", default="5e5")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--reuse-expert", default="docs/results/table3_rows.json", help="expert rows already measured")
+    a = p.parse_args()
+    models, out = Path(a.models), Path(a.out)
+    if a.stage in ("all", "train"):
+        train(models, int(float(a.ppo_timesteps)), int(float(a.bcppo_timesteps)))
+    if a.stage in ("all", "eval"):
+        evaluate_all(models, out, a.episodes, Path(a.reuse_expert) if a.reuse_expert else None)
+    if a.stage in ("all", "report"):
+        report(models, out)
+
+
+if __name__ == "__main__":
+    main()

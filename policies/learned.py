@@ -1,0 +1,77 @@
+"""Trained stable-baselines3 models as team policies: ``sb3:PATH.zip`` and ``pretrained:NAME``.
+
+One shared network acts for every robot on the robot's ego-centric features
+(:func:`train.features.ego_features`) — the parameter-sharing setting it was trained in.
+Deterministic actions by default (the Gaussian's mean, clipped to [-1, 1]).
+
+``pretrained:corridor`` is the model shipped in ``policies/pretrained/`` (its training command
+and seed are in the ``.json`` beside it).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from deform_env.spec import TeamSpec
+
+__all__ = ["SB3Policy", "PRETRAINED_DIR", "pretrained_path"]
+
+PRETRAINED_DIR = Path(__file__).with_name("pretrained")
+
+
+def pretrained_path(name: str) -> Path:
+    """The shipped model called ``name``; ValueError naming the available ones if unknown."""
+    path = PRETRAINED_DIR / f"{name}.zip"
+    if not path.exists():
+        known = sorted(p.stem for p in PRETRAINED_DIR.glob("*.zip"))
+        raise ValueError(f"no pretrained model {name!r}; shipped: {', '.join(known) or 'none'}")
+    return path
+
+
+class SB3Policy:
+    """A saved SB3 model (PPO, or a behaviour-cloned PPO network) acting for the team.
+
+    Args:
+        path: the model's ``.zip``.
+        deterministic: act with the mean action (default) rather than a sample.
+        seed: seed of the sampling when ``deterministic=False``.
+    """
+
+    def __init__(self, path: str | Path, deterministic: bool = True) -> None:
+        from stable_baselines3 import PPO
+
+        self.path = Path(path)
+        if not self.path.exists():
+            raise ValueError(f"sb3 policy: no model file {str(self.path)!r}")
+        self.model = PPO.load(self.path, device="cpu")
+        side = self.path.with_suffix(".json")
+        self.info = json.loads(side.read_text()) if side.exists() else {}
+        self.deterministic = deterministic
+        self.spec: TeamSpec | None = None
+
+    def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
+        from train.features import feature_size
+
+        f = feature_size(spec)
+        want = int(self.model.observation_space.shape[0])
+        if f != want:
+            raise ValueError(f"sb3 policy {self.path.name}: the model takes {want} features, this team gives {f} "
+                             f"({spec.num_robots} robots, {spec.layout.lidar_rays} lidar and {spec.layout.depth_rays} depth rays); "
+                             f"it was trained for {self.info.get('num_robots', '?')} robots")
+        self.spec = spec
+        if not self.deterministic:
+            self.model.set_random_seed(0 if seed is None else int(seed))
+
+    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        from train.features import ego_features
+
+        spec = self.spec
+        if spec is None:
+            raise RuntimeError("SB3Policy.act() before reset(spec)")
+        agents = [a for a in spec.agents if a in observations]
+        feats = ego_features(spec, np.stack([observations[a] for a in agents]), [spec.agents.index(a) for a in agents])
+        act, _ = self.model.predict(feats, deterministic=self.deterministic)
+        return {a: np.clip(act[i], -1.0, 1.0).astype(np.float32) for i, a in enumerate(agents)}

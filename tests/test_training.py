@@ -1,0 +1,219 @@
+"""Training: the parameter-sharing VecEnv adapter, PPO, behaviour cloning, DAgger, the
+single-learner Gymnasium view and trained models as policies (all real SB3 / torch runs, kept
+to a few thousand steps)."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import deform_env
+from train.features import ego_features, feature_size
+from train.imitation import Demonstrations, action_error, behaviour_clone, collect_demonstrations, dagger
+from train.ppo import PPOSettings, build_ppo, train_ppo
+from train.vec_env import PettingZooVecEnv, make_vec_env
+
+SMALL = PPOSettings(n_steps=128, batch_size=256, n_epochs=2, net_arch=(32, 32))
+
+
+def _rollout(venv: PettingZooVecEnv, steps: int, seed: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    out = [venv.reset()]
+    for _ in range(steps):
+        obs, rew, done, infos = venv.step(rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32))
+        out += [obs, rew, done.astype(float)]
+    return out
+
+
+def test_adapter_slots_spaces_and_auto_reset():
+    venv = make_vec_env("corridor", copies=2, seed=0, max_cycles=20)
+    assert venv.num_envs == 8 and venv.observation_space.shape == (feature_size(venv.team_spec()),)
+    obs = venv.reset()
+    assert obs.shape == (8, venv.observation_space.shape[0]) and obs.dtype == np.float32
+    for k in range(20):
+        obs, rew, done, infos = venv.step(np.zeros((8, 2), np.float32))
+    assert done.all() and all("terminal_observation" in i and i["TimeLimit.truncated"] for i in infos)
+    assert infos[0]["episode"]["l"] == 20
+    with pytest.raises(ValueError, match=r"shape \(8, 2\)"):
+        venv.step(np.zeros((4, 2)))
+    venv.close()
+
+
+def test_seeding_the_adapter_twice_gives_identical_rollouts():
+    a = _rollout(make_vec_env("random_corridor", copies=2, seed=7, max_cycles=30), 70, 1)
+    b = make_vec_env("random_corridor", copies=2, seed=None, max_cycles=30)
+    b.seed(7)
+    b = _rollout(b, 70, 1)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    c = _rollout(make_vec_env("random_corridor", copies=2, seed=8, max_cycles=30), 70, 1)
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_subprocess_copies_match_in_process_copies():
+    a = _rollout(make_vec_env("corridor", copies=2, seed=3, max_cycles=25), 40, 2)
+    venv = make_vec_env("corridor", copies=2, seed=3, max_cycles=25, subprocess=True)
+    try:
+        b = _rollout(venv, 40, 2)
+    finally:
+        venv.close()
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
+def test_features_are_ego_centric_and_scaled():
+    env = deform_env.parallel_env(scenario="open")
+    obs, _ = env.reset(seed=0)
+    spec = env.team_spec
+    f = ego_features(spec, np.stack([obs[a] for a in spec.agents]))
+    assert f.shape == (4, feature_size(spec)) and np.all(np.abs(f) <= 1.5)
+    np.testing.assert_array_equal(f[:, -4:], np.eye(4))
+
+
+def test_a_short_ppo_run_finishes_and_saves(tmp_path):
+    out = tmp_path / "ppo_small"
+    path = train_ppo("corridor", timesteps=2048, seed=0, out=out, copies=1, checkpoint_every=1024, progress_bar=False, settings=SMALL, max_cycles=100)
+    assert path.exists() and path.suffix == ".zip"
+    info = json.loads(out.with_suffix(".json").read_text())
+    assert info["timesteps"] >= 2048 and info["features"] == "ego-v1" and info["seed"] == 0
+    assert (tmp_path / "ppo_small_curve.csv").read_text().count("\n") >= 2
+    assert list((tmp_path / "ppo_small_checkpoints").glob("*.zip"))
+
+
+def test_save_load_gives_identical_deterministic_actions(tmp_path):
+    from stable_baselines3 import PPO
+
+    from policies import make_policy
+
+    venv = make_vec_env("corridor", copies=1, seed=0, max_cycles=50)
+    model = build_ppo(venv, SMALL, seed=1)
+    model.learn(512)
+    model.save(tmp_path / "m.zip")
+    venv.seed(0)
+    obs = venv.reset()
+    a1, _ = model.predict(obs, deterministic=True)
+    a2, _ = PPO.load(tmp_path / "m.zip", device="cpu").predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a1, a2)
+    # the same through the Policy loader, on the env's raw observations
+    env = deform_env.parallel_env(scenario="corridor")
+    raw, _ = env.reset(seed=0)
+    pol = make_policy(f"sb3:{tmp_path / 'm.zip'}")
+    pol.reset(env.team_spec, seed=0)
+    acts = pol.act(raw)
+    np.testing.assert_array_equal(np.stack([acts[a] for a in env.team_spec.agents]), np.clip(a1, -1, 1))
+    with pytest.raises(ValueError, match="no model file"):
+        make_policy(f"sb3:{tmp_path / 'missing.zip'}")
+
+
+def test_sb3_policy_runs_through_evaluate(tmp_path):
+    from deform_env.evaluation import evaluate
+
+    venv = make_vec_env("corridor", copies=1, seed=0)
+    build_ppo(venv, SMALL, seed=0).save(tmp_path / "m.zip")
+    rows = evaluate([f"sb3:{tmp_path / 'm.zip'}"], ["corridor"], [0, 1], workers=1, max_cycles=60, progress=False)
+    assert [r["ok"] for r in rows] == [True, True], rows[0].get("error")
+    assert rows[0]["truncated"] and rows[0]["time"] == pytest.approx(6.0)
+
+
+def test_sb3_policy_rejects_a_team_it_was_not_trained_for(tmp_path):
+    from policies import make_policy
+
+    build_ppo(make_vec_env("corridor", copies=1, seed=0), SMALL, seed=0).save(tmp_path / "m.zip")
+    env = deform_env.parallel_env(scenario="corridor", num_robots=2)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="features"):
+        make_policy(f"sb3:{tmp_path / 'm.zip'}").reset(env.team_spec)
+
+
+@pytest.fixture(scope="module")
+def demos():
+    train = collect_demonstrations(["corridor"], [0, 1], max_cycles=250, workers=2)
+    held_out = collect_demonstrations(["corridor"], [5], max_cycles=250, workers=1)
+    return train, held_out
+
+
+def test_behaviour_cloning_lowers_the_held_out_action_error(demos):
+    train, held_out = demos
+    model = build_ppo(make_vec_env("corridor", copies=1, seed=0), PPOSettings(), seed=0)
+    before = action_error(model, held_out)
+    losses = behaviour_clone(model, train, epochs=15, seed=0)
+    after = action_error(model, held_out)
+    assert losses[-1] < losses[0]
+    assert after < 0.25 * before, (before, after)
+
+
+def test_dagger_adds_expert_labelled_learner_data(demos):
+    train, _ = demos
+    model = build_ppo(make_vec_env("corridor", copies=1, seed=0), SMALL, seed=0)
+    behaviour_clone(model, train, epochs=3, seed=0)
+    model, data, history = dagger(model, train, ["corridor"], rounds=1, episodes_per_round=1, epochs=1, workers=1, max_cycles=40, log=lambda *_: None)
+    assert data.samples == train.samples + 40 * 4
+    assert history[0]["round"] == 1 and 0 < history[0]["beta"] < 1
+    assert np.all(np.abs(data["actions"]) <= 1.0)
+
+
+def test_demonstrations_concat_keeps_episodes_apart():
+    a = Demonstrations(features=np.zeros((3, 2), np.float32), actions=np.zeros((3, 2), np.float32), episode=np.array([0, 0, 1]))
+    c = Demonstrations.concat([a, a])
+    assert c.samples == 6 and list(c["episode"]) == [0, 0, 1, 2, 2, 3]
+
+
+def test_single_learner_view_passes_check_env():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make("deform_env/CorridorSingle-v0", max_cycles=40)
+    check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(gym.make("deform_env/CorridorSingle-v0", max_cycles=40).unwrapped)
+    obs, _ = env.reset(seed=0)
+    obs, r, term, trunc, info = env.step(np.zeros(2, np.float32))
+    assert info["expert_action"].shape == (2,) and np.all(np.abs(info["expert_action"]) <= 1)
+    with pytest.raises(ValueError, match="learner 'robot_9'"):
+        deform_env.wrappers.SingleLearnerEnv(learner="robot_9")
+
+
+def test_single_learner_episode_is_deterministic():
+    def run():
+        env = gym.make("deform_env/CorridorSingle-v0", max_cycles=30, features=True)
+        obs, _ = env.reset(seed=4)
+        out = [obs]
+        for _ in range(30):
+            obs, *_ = env.step(np.full(2, 0.3, np.float32))
+            out.append(obs)
+        return np.stack(out)
+
+    np.testing.assert_array_equal(run(), run())
+
+
+def test_supersuit_route_trains_a_few_hundred_steps():
+    import supersuit as ss
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import set_random_seed
+
+    set_random_seed(0)
+    env = deform_env.parallel_env(scenario="corridor", max_cycles=100)
+    env.reset(seed=0)  # SuperSuit's vector env has no seed(): seed the env itself first
+    venv = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(env), 1, num_cpus=0, base_class="stable_baselines3")
+    assert venv.num_envs == 4
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=128, n_epochs=1, device="cpu")
+    model.learn(384)
+    assert model.num_timesteps >= 384
+
+
+def test_pretrained_corridor_model_ships_and_runs():
+    from policies import make_policy
+    from policies.learned import pretrained_path
+
+    path = pretrained_path("corridor")
+    assert path.stat().st_size < 5 * 1024 * 1024
+    info = json.loads(path.with_suffix(".json").read_text())
+    assert info["command"] and "seed" in info
+    env = deform_env.parallel_env(scenario="corridor", max_cycles=30)
+    obs, _ = env.reset(seed=0)
+    pol = make_policy("pretrained:corridor")
+    pol.reset(env.team_spec, seed=0)
+    while env.agents:
+        obs, *_ = env.step(pol.act(obs))
+    with pytest.raises(ValueError, match="no pretrained model 'nope'"):
+        make_policy("pretrained:nope")

@@ -1,0 +1,234 @@
+"""Imitation of the DEFORM expert: behaviour cloning and DAgger — ``deform train bc|dagger``.
+
+The ``imitation`` library is not used: its current release (1.0.1) pins ``gymnasium~=0.29`` and
+``stable-baselines3~=2.2.1``, which conflict with this project's Gymnasium 1.x and SB3 2.x.  The
+loop here is small:
+
+* :func:`collect_demonstrations` runs the expert through the evaluation harness
+  (:func:`deform_env.evaluation.evaluate` with ``record=True``, worker processes) and returns
+  every robot's features (:func:`train.features.ego_features`) with the expert's action.
+* :func:`behaviour_clone` fits the PPO ``MlpPolicy`` network — the very network PPO trains, so
+  PPO can start from it — by maximising the log-likelihood of the expert's actions under the
+  policy's Gaussian (mini-batch Adam).
+* :func:`dagger` (Ross et al. 2011): each round the learner drives (its deterministic action,
+  or the expert's with probability ``beta``), the expert — fed the same observations, so its
+  own state follows the episode — labels every visited observation, the labels join the
+  data set, and the network is trained again on all of it.
+
+Everything is seeded: the same seed gives the same data and the same weights.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import torch as th
+from stable_baselines3 import PPO
+from stable_baselines3.common.utils import set_random_seed
+
+from deform_env.env import FormationParallelEnv
+from deform_env.evaluation import process_pool
+
+from .features import ego_features
+from .ppo import FEATURES, PPOSettings, build_ppo, write_sidecar
+from .vec_env import PettingZooVecEnv
+
+__all__ = ["Demonstrations", "collect_demonstrations", "behaviour_clone", "action_error", "dagger_rollout", "dagger", "train_bc", "train_dagger"]
+
+
+class Demonstrations(dict):
+    """``{"features": (M, F) float32, "actions": (M, 2) float32, "episode": (M,) int}``."""
+
+    @staticmethod
+    def concat(parts: Iterable["Demonstrations"]) -> "Demonstrations":
+        parts = list(parts)
+        off, eps = 0, []
+        for p in parts:
+            eps.append(p["episode"] + off)
+            off += int(p["episode"].max()) + 1 if len(p["episode"]) else 0
+        return Demonstrations(features=np.concatenate([p["features"] for p in parts]), actions=np.concatenate([p["actions"] for p in parts]), episode=np.concatenate(eps))
+
+    @property
+    def samples(self) -> int:
+        return len(self["actions"])
+
+
+def _spec(scenario: str, num_robots: int):
+    env = FormationParallelEnv(scenario=scenario, num_robots=num_robots)
+    env.reset(seed=0)
+    return env.team_spec
+
+
+def collect_demonstrations(scenarios: list[str], seeds: Iterable[int], expert: str = "deform", num_robots: int = 4, workers: int | None = None, max_cycles: int | None = None) -> Demonstrations:
+    """The expert's (features, action) pairs on every (scenario, seed) episode."""
+    from deform_env.evaluation import evaluate
+
+    rows = evaluate([expert], scenarios, list(seeds), num_robots=num_robots, workers=workers, max_cycles=max_cycles, record=True, progress=False)
+    parts = []
+    for k, r in enumerate(rows):
+        if not r["ok"]:
+            raise RuntimeError(f"demonstration {r['scenario']} seed {r['seed']} failed: {r['error']}")
+        d = r["demo"]
+        spec = _spec(r["scenario"], num_robots)
+        parts.append(Demonstrations(features=ego_features(spec, d["obs"], d["index"]), actions=d["actions"], episode=np.full(len(d["actions"]), k)))
+    return Demonstrations.concat(parts)
+
+
+def action_error(model: PPO, demos: Demonstrations) -> float:
+    """Mean squared error between the model's deterministic actions (clipped to [-1, 1]) and the
+    demonstrated ones."""
+    act, _ = model.predict(demos["features"], deterministic=True)
+    return float(np.mean((np.clip(act, -1, 1) - demos["actions"]) ** 2))
+
+
+def behaviour_clone(model: PPO, demos: Demonstrations, epochs: int = 20, batch_size: int = 512, lr: float = 1e-3, seed: int = 0, ent_coef: float = 1e-3) -> list[float]:
+    """Fit ``model.policy`` to the demonstrations (negative log-likelihood); returns the loss per epoch."""
+    policy = model.policy
+    policy.set_training_mode(True)
+    gen = th.Generator().manual_seed(seed)
+    x = th.as_tensor(demos["features"], dtype=th.float32)
+    y = th.as_tensor(np.clip(demos["actions"], -1.0, 1.0), dtype=th.float32)
+    opt = th.optim.Adam(policy.parameters(), lr=lr)
+    losses = []
+    for _ in range(epochs):
+        perm = th.randperm(len(x), generator=gen)
+        total = 0.0
+        for k in range(0, len(x), batch_size):
+            idx = perm[k : k + batch_size]
+            _, logp, ent = policy.evaluate_actions(x[idx], y[idx])
+            loss = -logp.mean() - ent_coef * (ent.mean() if ent is not None else 0.0)
+            opt.zero_grad()
+            loss.backward()
+            th.nn.utils.clip_grad_norm_(policy.parameters(), 1.0)
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        losses.append(total / len(x))
+    policy.set_training_mode(False)
+    return losses
+
+
+def dagger_rollout(model_path: str, scenario: str, seed: int, beta: float, expert: str = "deform", num_robots: int = 4, max_cycles: int | None = None) -> dict[str, Any]:
+    """One DAgger episode: the learner (``model_path``) drives, the expert labels; a mixture step
+    uses the expert's actions with probability ``beta`` (seeded).  Returns features, expert
+    labels and the episode's outcome."""
+    from policies import make_policy
+
+    model = PPO.load(model_path, device="cpu")
+    kw: dict[str, Any] = {"scenario": scenario, "num_robots": num_robots}
+    if max_cycles is not None:
+        kw["max_cycles"] = max_cycles
+    env = FormationParallelEnv(**kw)
+    obs, _ = env.reset(seed=seed)
+    spec = env.team_spec
+    pol = make_policy(expert)
+    pol.reset(spec, seed=seed)
+    rng = np.random.default_rng([seed, 0xDA])
+    feats, labels = [], []
+    infos: dict = {}
+    while env.agents:
+        agents = [a for a in spec.agents if a in obs]
+        f = ego_features(spec, np.stack([obs[a] for a in agents]), [spec.agents.index(a) for a in agents])
+        label = pol.act(obs)
+        feats.append(f)
+        labels.append(np.stack([np.clip(label[a], -1, 1) for a in agents]))
+        if rng.random() < beta:
+            acts = label
+        else:
+            a, _ = model.predict(f, deterministic=True)
+            acts = {ag: np.clip(a[i], -1, 1) for i, ag in enumerate(agents)}
+        obs, _, _, _, infos = env.step(acts)
+    ep = next(iter(infos.values())).get("episode", {})
+    return {"features": np.concatenate(feats), "actions": np.concatenate(labels).astype(np.float32), "success": bool(ep.get("success")), "time": ep.get("time")}
+
+
+def dagger(
+    model: PPO, demos: Demonstrations, scenarios: list[str], rounds: int = 3, episodes_per_round: int = 4, seed: int = 0, beta0: float = 0.5,
+    epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print,
+) -> tuple[PPO, Demonstrations, list[dict]]:
+    """DAgger rounds starting from ``model`` (usually behaviour-cloned on ``demos``).
+
+    Round r (1-based) uses ``beta = beta0 ** r`` and seeds ``seed * 1000 + 100 r + k`` (disjoint
+    from the demonstration seeds below 100).  Returns the model, the aggregated data and one
+    summary per round.
+    """
+    history = []
+    for r in range(1, rounds + 1):
+        beta = beta0**r
+        with tempfile.TemporaryDirectory() as tmp:
+            path = os.path.join(tmp, "learner.zip")
+            model.save(path)
+            jobs = [(path, scenarios[k % len(scenarios)], seed * 1000 + 100 * r + k, beta, "deform", 4, max_cycles) for k in range(episodes_per_round)]
+            with process_pool(max(1, min(workers or os.cpu_count() or 1, len(jobs)))) as pool:
+                outs = list(pool.map(_dagger_job, jobs))
+        new = Demonstrations.concat([Demonstrations(features=o["features"], actions=o["actions"], episode=np.zeros(len(o["actions"]), int)) for o in outs])
+        demos = Demonstrations.concat([demos, new])
+        losses = behaviour_clone(model, demos, epochs=epochs, seed=seed + r)
+        summary = {"round": r, "beta": beta, "samples": demos.samples, "learner_success": float(np.mean([o["success"] for o in outs])), "loss": losses[-1]}
+        history.append(summary)
+        log(f"dagger round {r}: beta {beta:.3f}, {summary['samples']} samples, learner success in its rollouts {summary['learner_success']:.2f}, loss {summary['loss']:.3f}")
+    return model, demos, history
+
+
+def _dagger_job(args):
+    return dagger_rollout(*args)
+
+
+def _model_for(scenario: str, num_robots: int, seed: int, settings: PPOSettings) -> PPO:
+    venv = PettingZooVecEnv({"scenario": scenario, "num_robots": num_robots}, copies=1, seed=seed)
+    return build_ppo(venv, settings, seed)
+
+
+def train_bc(
+    scenarios: list[str], episodes: int = 20, seed: int = 0, out: str | Path = "models/bc_corridor", epochs: int = 30, workers: int | None = None,
+    settings: PPOSettings = PPOSettings(), max_cycles: int | None = None, log=print,
+) -> Path:
+    """Collect ``episodes`` expert episodes (seeds ``seed .. seed + episodes - 1``, spread over
+    ``scenarios``) and behaviour-clone; writes ``OUT.zip`` (a PPO model) and ``OUT.json``."""
+    out = Path(out).with_suffix("")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    set_random_seed(seed)
+    t0 = time.perf_counter()
+    demos = Demonstrations.concat(collect_demonstrations([sc], range(seed + k, seed + episodes, len(scenarios)), workers=workers, max_cycles=max_cycles)
+                                  for k, sc in enumerate(scenarios))
+    t_collect = time.perf_counter() - t0
+    model = _model_for(scenarios[0], 4, seed, settings)
+    losses = behaviour_clone(model, demos, epochs=epochs, seed=seed)
+    wall = time.perf_counter() - t0
+    log(f"bc: {demos.samples} samples from {episodes} expert episodes ({t_collect:.0f} s), {epochs} epochs, final loss {losses[-1]:.3f}, action MSE {action_error(model, demos):.4f}")
+    path = out.with_suffix(".zip")
+    model.save(path)
+    write_sidecar(out, {"algo": "BC", "features": FEATURES, "scenarios": scenarios, "num_robots": 4, "seed": seed, "expert_episodes": episodes,
+                        "samples": demos.samples, "epochs": epochs, "wall_s": round(wall, 1), "collect_s": round(t_collect, 1), "losses": losses, "command": " ".join(sys.argv)})
+    return path
+
+
+def train_dagger(
+    scenarios: list[str], rounds: int = 3, episodes_per_round: int = 4, seed: int = 0, out: str | Path = "models/dagger_corridor", init_from: str | None = None,
+    bc_episodes: int = 8, epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print,
+) -> Path:
+    """DAgger from a BC model (``init_from``, or a fresh BC on ``bc_episodes`` expert episodes)."""
+    out = Path(out).with_suffix("")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    set_random_seed(seed)
+    t0 = time.perf_counter()
+    demos = Demonstrations.concat(collect_demonstrations([sc], range(seed + k, seed + bc_episodes, len(scenarios)), workers=workers, max_cycles=max_cycles)
+                                  for k, sc in enumerate(scenarios))
+    if init_from:
+        model = PPO.load(init_from, device="cpu")
+    else:
+        model = _model_for(scenarios[0], 4, seed, PPOSettings())
+        behaviour_clone(model, demos, epochs=30, seed=seed)
+    model, demos, history = dagger(model, demos, scenarios, rounds, episodes_per_round, seed, epochs=epochs, workers=workers, max_cycles=max_cycles, log=log)
+    wall = time.perf_counter() - t0
+    path = out.with_suffix(".zip")
+    model.save(path)
+    write_sidecar(out, {"algo": "DAgger", "features": FEATURES, "scenarios": scenarios, "num_robots": 4, "seed": seed, "rounds": history, "bc_episodes": bc_episodes,
+                        "samples": demos.samples, "init_from": init_from, "wall_s": round(wall, 1), "command": " ".join(sys.argv)})
+    return path
+

@@ -1,0 +1,164 @@
+"""Multi-agent PPO with one shared policy (stable-baselines3) — ``deform train ppo``.
+
+Every robot of every env copy is one slot of :class:`train.vec_env.PettingZooVecEnv`, and one
+``MlpPolicy`` acts for all of them (parameter sharing).  ``train_ppo`` writes::
+
+    OUT.zip                 the final model (SB3 format; ``deform eval --policy sb3:OUT.zip``)
+    OUT.json                how it was made: scenario, robots, features, seed, timesteps, wall time
+    OUT_curve.csv           the learning curve: timesteps, wall s, mean episode return, success
+                            rate, mean episode length (over the episodes ended since the last row)
+    OUT_checkpoints/        intermediate models every ``checkpoint_every`` timesteps
+    TENSORBOARD_DIR/        optional TensorBoard logs
+
+A "timestep" is one robot-step (SB3 counts slots), so 1e6 timesteps with 4 robots is 250 000
+team steps.  PPO can start from a behaviour-cloned model (``init_from``): the same network.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from stable_baselines3.common.utils import set_random_seed
+
+from .vec_env import PettingZooVecEnv
+
+__all__ = ["PPOSettings", "build_ppo", "train_ppo", "CurveCallback", "FEATURES"]
+
+#: name of the feature map the models are trained on (checked by the loader)
+FEATURES = "ego-v1"
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """PPO hyper-parameters (SB3 names).  ``n_steps`` is per slot, so one rollout is
+    ``n_steps x copies x N`` robot-steps."""
+
+    n_steps: int = 256
+    batch_size: int = 1024
+    n_epochs: int = 5
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    net_arch: tuple[int, ...] = (128, 128)
+    log_std_init: float = -0.5
+
+    def policy_kwargs(self) -> dict[str, Any]:
+        return {"net_arch": {"pi": list(self.net_arch), "vf": list(self.net_arch)}, "log_std_init": self.log_std_init}
+
+
+def build_ppo(venv: PettingZooVecEnv, settings: PPOSettings = PPOSettings(), seed: int = 0, tensorboard_log: str | None = None, verbose: int = 0) -> PPO:
+    """A fresh PPO model on ``venv`` (CPU)."""
+    s = settings
+    return PPO(
+        "MlpPolicy", venv, n_steps=s.n_steps, batch_size=s.batch_size, n_epochs=s.n_epochs, learning_rate=s.learning_rate,
+        gamma=s.gamma, gae_lambda=s.gae_lambda, clip_range=s.clip_range, ent_coef=s.ent_coef, vf_coef=s.vf_coef,
+        max_grad_norm=s.max_grad_norm, policy_kwargs=s.policy_kwargs(), seed=seed, device="cpu",
+        tensorboard_log=tensorboard_log, verbose=verbose,
+    )
+
+
+class CurveCallback(BaseCallback):
+    """Writes one learning-curve row per rollout (see the module docstring)."""
+
+    def __init__(self, path: Path, num_robots: int) -> None:
+        super().__init__()
+        self.path = path
+        self.num_robots = num_robots
+        self.t0 = time.perf_counter()
+        self._eps: list[dict] = []
+        self.rows: list[dict] = []
+
+    def _on_step(self) -> bool:
+        for k, (done, info) in enumerate(zip(self.locals["dones"], self.locals["infos"])):
+            if done and k % self.num_robots == 0 and "episode" in info:
+                self._eps.append(info["episode"])
+        return True
+
+    def _on_rollout_end(self) -> None:
+        eps, self._eps = self._eps, []
+        row = {
+            "timesteps": int(self.num_timesteps),
+            "wall_s": round(time.perf_counter() - self.t0, 1),
+            "episodes": len(eps),
+            "return_mean": float(np.mean([e["r"] for e in eps])) if eps else float("nan"),
+            "success_rate": float(np.mean([bool(e.get("success", False)) for e in eps])) if eps else float("nan"),
+            "length_mean": float(np.mean([e["l"] for e in eps])) if eps else float("nan"),
+        }
+        self.rows.append(row)
+        new = not self.path.exists()
+        with self.path.open("a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(row))
+            if new:
+                w.writeheader()
+            w.writerow(row)
+
+
+def write_sidecar(out: Path, info: dict[str, Any]) -> Path:
+    """``OUT.json`` next to ``OUT.zip``."""
+    path = out.with_suffix(".json")
+    path.write_text(json.dumps(info, indent=1, default=str))
+    return path
+
+
+def train_ppo(
+    scenario: str = "random_corridor",
+    timesteps: int = 1_000_000,
+    seed: int = 0,
+    out: str | Path = "models/ppo_corridor",
+    copies: int = 4,
+    num_robots: int = 4,
+    subprocess: bool = False,
+    tensorboard: str | None = None,
+    init_from: str | None = None,
+    checkpoint_every: int = 100_000,
+    progress_bar: bool = True,
+    settings: PPOSettings = PPOSettings(),
+    max_cycles: int | None = None,
+) -> Path:
+    """Train PPO with a shared policy; returns the path of the final model (``OUT.zip``)."""
+    out = Path(out)
+    if out.suffix == ".zip":
+        out = out.with_suffix("")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    set_random_seed(seed)
+    kw: dict[str, Any] = {"scenario": scenario, "num_robots": num_robots}
+    if max_cycles is not None:
+        kw["max_cycles"] = max_cycles
+    venv = PettingZooVecEnv(kw, copies=copies, seed=seed, subprocess=subprocess)
+    if init_from:
+        model = PPO.load(init_from, env=venv, device="cpu", tensorboard_log=tensorboard)
+        model.set_random_seed(seed)
+    else:
+        model = build_ppo(venv, settings, seed, tensorboard)
+    curve = out.parent / f"{out.name}_curve.csv"
+    if curve.exists():
+        curve.unlink()
+    cbs = [CurveCallback(curve, venv.num_robots)]
+    if checkpoint_every:
+        cbs.append(CheckpointCallback(max(1, checkpoint_every // venv.num_envs), str(out.parent / f"{out.name}_checkpoints"), name_prefix=out.name))
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=int(timesteps), callback=CallbackList(cbs), progress_bar=progress_bar, tb_log_name=out.name)
+    wall = time.perf_counter() - t0
+    path = out.with_suffix(".zip")
+    model.save(path)
+    venv.close()
+    write_sidecar(out, {
+        "algo": "PPO", "features": FEATURES, "scenario": scenario, "num_robots": num_robots, "seed": seed,
+        "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "copies": copies, "init_from": init_from,
+        "settings": asdict(settings) if not init_from else None, "command": " ".join(sys.argv),
+    })
+    return path
+

@@ -1,0 +1,242 @@
+"""An SB3 ``VecEnv`` over copies of the PettingZoo parallel env: one slot per robot.
+
+Parameter sharing, the standard recipe: every robot of every env copy is one slot of the vector
+env, so one network acts for all of them and learns from all their experience.
+``num_envs = copies x N``; slot ``k * N + i`` is robot i of copy k.
+
+===============  ==========================================================================
+Observation      ``Box(float32, (F,))``: :func:`train.features.ego_features` of the robot's
+                 observation (ego-centric, scaled, with a one-hot robot index)
+Action           ``Box(-1, 1, (2,), float32)``: the env's normalised (speed, turn rate)
+Reward           the env's reward for that robot (team-shared by default)
+Done             a copy's episode ended (all its robots end together); the copy resets at
+                 once and ``infos[slot]["terminal_observation"]`` holds the last features
+Info             ``TimeLimit.truncated``, and ``episode`` (the env's metrics) plus SB3's
+                 ``{"r", "l"}`` episode record on the last step
+===============  ==========================================================================
+
+Seeding: ``PettingZooVecEnv(..., seed=s)`` or SB3's ``venv.seed(s)`` (``PPO(seed=s)`` calls it)
+gives copy k the seed ``s + k`` at the next reset; later episodes continue each copy's own
+random stream, so a seeded adapter replays bit for bit.  ``subprocess=True`` runs each copy in
+its own process (``multiprocessing`` pipes), the same results as in-process.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from typing import Any, Sequence
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+
+from deform_env.env import FormationParallelEnv
+
+from .features import ego_features, feature_size
+
+__all__ = ["TeamCopy", "PettingZooVecEnv", "make_vec_env"]
+
+
+class TeamCopy:
+    """One env copy: steps the team with an ``(N, 2)`` action array, returns features.
+
+    Args:
+        env_kwargs: arguments of :class:`FormationParallelEnv` (``scenario``, ``num_robots``...).
+    """
+
+    def __init__(self, env_kwargs: dict[str, Any]) -> None:
+        self.env = FormationParallelEnv(**env_kwargs)
+        self.agents = list(self.env.possible_agents)
+        self.ret = 0.0
+        self.length = 0
+
+    def spaces(self) -> tuple[int, int]:
+        self.env.reset(seed=0)
+        return self.env.num_robots, feature_size(self.env.team_spec)
+
+    def _features(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        return ego_features(self.env.team_spec, np.stack([obs[a] for a in self.agents]))
+
+    def reset(self, seed: int | None) -> np.ndarray:
+        obs, _ = self.env.reset(seed=seed)
+        self.ret, self.length = 0.0, 0
+        return self._features(obs)
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool, list[dict]]:
+        acts = {a: actions[i] for i, a in enumerate(self.agents)}
+        obs, rew, term, trunc, infos = self.env.step(acts)
+        r = np.array([rew[a] for a in self.agents], np.float32)
+        self.ret += float(r.mean())
+        self.length += 1
+        done = bool(any(term.values()) or any(trunc.values()))
+        truncated = bool(any(trunc.values()) and not any(term.values()))
+        out = [{"TimeLimit.truncated": truncated} for _ in self.agents]
+        feats = self._features(obs)
+        if done:
+            ep = infos[self.agents[0]].get("episode", {})
+            for i, info in enumerate(out):
+                info["terminal_observation"] = feats[i]
+                info["episode"] = {"r": self.ret, "l": self.length, **{k: v for k, v in ep.items() if not isinstance(v, list)}}
+            feats = self.reset(None)
+        return feats, r, done, out
+
+
+def _worker(remote, env_kwargs: dict[str, Any]) -> None:  # pragma: no cover - runs in a child process
+    copy = TeamCopy(env_kwargs)
+    while True:
+        cmd, arg = remote.recv()
+        if cmd == "spaces":
+            remote.send(copy.spaces())
+        elif cmd == "reset":
+            remote.send(copy.reset(arg))
+        elif cmd == "step":
+            remote.send(copy.step(arg))
+        elif cmd == "get_attr":
+            remote.send(getattr(copy.env, arg))
+        elif cmd == "close":
+            copy.env.close()
+            remote.close()
+            return
+
+
+class _Remote:
+    """A :class:`TeamCopy` in a child process (same interface)."""
+
+    def __init__(self, env_kwargs: dict[str, Any], ctx) -> None:
+        self.remote, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_worker, args=(child, env_kwargs), daemon=True)
+        self.proc.start()
+        child.close()
+
+    def call(self, cmd: str, arg: Any = None) -> Any:
+        self.remote.send((cmd, arg))
+        return self.remote.recv()
+
+    def send(self, cmd: str, arg: Any = None) -> None:
+        self.remote.send((cmd, arg))
+
+    def recv(self) -> Any:
+        return self.remote.recv()
+
+
+class PettingZooVecEnv(VecEnv):
+    """The parameter-sharing vector env (see the module docstring).
+
+    Args:
+        env_kwargs: arguments of :class:`FormationParallelEnv` for every copy.
+        copies: number of env copies.
+        seed: seed of copy 0 at the first reset (copy k gets ``seed + k``); None: unseeded.
+        subprocess: run each copy in a child process.
+        start_method: ``multiprocessing`` start method for the children (default: ``forkserver``
+            where available, else ``spawn``).
+    """
+
+    def __init__(self, env_kwargs: dict[str, Any] | None = None, copies: int = 1, seed: int | None = None, subprocess: bool = False, start_method: str | None = None) -> None:
+        if copies < 1:
+            raise ValueError(f"copies must be >= 1, got {copies}")
+        self.env_kwargs = dict(env_kwargs or {})
+        self.copies = copies
+        if subprocess:
+            ctx = mp.get_context(start_method or ("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"))
+            self._remotes = [_Remote(self.env_kwargs, ctx) for _ in range(copies)]
+            self._local: list[TeamCopy] = []
+            n, f = self._remotes[0].call("spaces")
+            for r in self._remotes[1:]:
+                r.call("spaces")
+        else:
+            self._remotes = []
+            self._local = [TeamCopy(self.env_kwargs) for _ in range(copies)]
+            n, f = self._local[0].spaces()
+            for c in self._local[1:]:
+                c.spaces()
+        self.num_robots = n
+        obs_space = gym.spaces.Box(-np.inf, np.inf, (f,), np.float32)
+        act_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        super().__init__(copies * n, obs_space, act_space)
+        if seed is not None:
+            self.seed(seed)
+        self._actions: np.ndarray | None = None
+
+    # -------------------------------------------------------------------------- VecEnv API
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seeds for the next reset: copy k gets ``seed + k`` (all its slots report it)."""
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+        self._seeds = [seed + k for k in range(self.copies) for _ in range(self.num_robots)]
+        return self._seeds
+
+    def reset(self) -> np.ndarray:
+        seeds = [self._seeds[k * self.num_robots] for k in range(self.copies)]
+        if self._remotes:
+            for r, s in zip(self._remotes, seeds):
+                r.send("reset", s)
+            feats = [r.recv() for r in self._remotes]
+        else:
+            feats = [c.reset(s) for c, s in zip(self._local, seeds)]
+        self._reset_seeds()
+        self._reset_options()
+        return np.concatenate(feats)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        a = np.asarray(actions, np.float32)
+        if a.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
+        self._actions = a.reshape(self.copies, self.num_robots, 2)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._actions is None:
+            raise RuntimeError("step_wait() without step_async()")
+        if self._remotes:
+            for r, a in zip(self._remotes, self._actions):
+                r.send("step", a)
+            results = [r.recv() for r in self._remotes]
+        else:
+            results = [c.step(a) for c, a in zip(self._local, self._actions)]
+        self._actions = None
+        obs = np.concatenate([r[0] for r in results])
+        rew = np.concatenate([r[1] for r in results])
+        dones = np.repeat([r[2] for r in results], self.num_robots)
+        infos = [info for r in results for info in r[3]]
+        return obs, rew, dones, infos
+
+    def close(self) -> None:
+        for r in self._remotes:
+            r.send("close")
+            r.proc.join(timeout=5)
+        for c in self._local:
+            c.env.close()
+
+    def _copy_of(self, indices: VecEnvIndices) -> list[int]:
+        idx = range(self.num_envs) if indices is None else ([indices] if isinstance(indices, int) else indices)
+        return [i // self.num_robots for i in idx]
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        if attr_name == "render_mode":
+            return [None] * len(self._copy_of(indices))
+        if self._remotes:
+            return [self._remotes[k].call("get_attr", attr_name) for k in self._copy_of(indices)]
+        return [getattr(self._local[k].env, attr_name) for k in self._copy_of(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise NotImplementedError("PettingZooVecEnv copies are configured through env_kwargs")
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        raise NotImplementedError("PettingZooVecEnv does not forward method calls")
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False] * len(self._copy_of(indices))
+
+    def team_spec(self):
+        """The :class:`TeamSpec` of the copies (from a fresh env, since copies may be remote)."""
+        env = FormationParallelEnv(**self.env_kwargs)
+        env.reset(seed=0)
+        return env.team_spec
+
+
+def make_vec_env(scenario: Any = "random_corridor", num_robots: int | None = None, copies: int = 4, seed: int | None = 0, subprocess: bool = False, **env_kwargs: Any) -> PettingZooVecEnv:
+    """The adapter for ``scenario`` (a built-in name, generated family or file)."""
+    kw: dict[str, Any] = {"scenario": scenario, **env_kwargs}
+    if num_robots is not None:
+        kw["num_robots"] = num_robots
+    return PettingZooVecEnv(kw, copies=copies, seed=seed, subprocess=subprocess)
+
