@@ -28,9 +28,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deform_env.formations import rotate
 from deform_env.spec import TeamSpec
 from policies.deform.perception import ObstacleMemory, TeamView, local_obstacles, ray_points
+
+from .structure import VirtualStructure
 
 __all__ = ["OrcaConfig", "orca_velocities", "OrcaPolicy"]
 
@@ -105,12 +106,8 @@ class OrcaPolicy:
 
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
         self.spec = spec
-        self.shape = spec.library[self.target_formation or spec.start_formation].name
-        slots = spec.library[self.shape].slots
-        self.nominal = slots - slots.mean(axis=0)
-        self._hold: np.ndarray | None = None  # Table II mode: the starting centroid
+        self.structure = VirtualStructure(spec, self.target_formation or spec.start_formation, hold=self.target_formation is not None)
         self.memory = ObstacleMemory(0.1, 30.0)
-        self.heading: float | None = None
         self.t = 0.0
         self._target: dict | None = None
 
@@ -125,17 +122,7 @@ class OrcaPolicy:
         _, pts = local_obstacles(spec, view, self.memory, c.obstacle_range)
         known = [p[np.linalg.norm(p - view.pos[i], axis=1) <= c.obstacle_range] for i, p in enumerate(pts) if len(p)]
         obstacles = np.unique(np.round(np.vstack(known) / 0.1).astype(int), axis=0) * 0.1 if known and sum(map(len, known)) else np.zeros((0, 2))
-        centre, ahead = view.pos.mean(axis=0), view.lookahead.mean(axis=0)
-        near_goal = np.linalg.norm(view.goal - ahead) < 1e-3 and np.linalg.norm(view.goal - centre) < spec.lookahead
-        if self.target_formation is not None:  # Table II: hold the shape where the team started
-            if self._hold is None:
-                self._hold = centre.copy()
-                self.heading = float(np.arctan2(np.sin(view.heading).mean(), np.cos(view.heading).mean()))
-            ahead, near_goal = self._hold, False
-        d = ahead - centre
-        if self.target_formation is None and (self.heading is None or (not near_goal and np.hypot(*d) > 0.2)):
-            self.heading = float(np.arctan2(d[1], d[0]))
-        slots = (view.goal if near_goal else ahead) + rotate(self.nominal, self.heading)
+        slots = self.structure.slots(view)
         err = slots - view.pos
         dist = np.linalg.norm(err, axis=1)
         speed = np.minimum(spec.v_max, c.k_slot * dist)
@@ -151,7 +138,7 @@ class OrcaPolicy:
             e = float((np.arctan2(v_orca[i, 1], v_orca[i, 0]) - view.heading[i] + np.pi) % (2 * np.pi) - np.pi)
             out[agent] = spec.action_from_command(min(spec.v_max, s * max(0.0, np.cos(e))), float(np.clip(c.k_turn * e, -spec.w_max, spec.w_max)))
         self.t += spec.dt
-        self._target = {"name": self.shape, "heading": self.heading, "positions": slots.copy()}
+        self._target = self.structure.target(slots)
         return out
 
     def intended_formation(self) -> dict | None:
@@ -159,4 +146,4 @@ class OrcaPolicy:
         return self._target
 
     def formation_history(self) -> list[str]:
-        return [] if self.spec is None else [self.shape]
+        return [] if self.spec is None else [self.structure.shape]

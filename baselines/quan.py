@@ -41,10 +41,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from deform_env.formations import rotate
 from deform_env.metrics import normalized_laplacian
 from deform_env.spec import TeamSpec
 from policies.deform.perception import ObstacleMemory, TeamView, local_obstacles, ray_points
+
+from .structure import VirtualStructure
 
 __all__ = ["QuanConfig", "similarity_cost", "similarity_gradient", "similarity_batch", "trajectory_cost", "QuanPolicy"]
 
@@ -234,15 +235,11 @@ class QuanPolicy:
         self.spec = spec
         n = spec.num_robots
         self.memory = ObstacleMemory(0.1, 30.0)
-        self.shape = spec.library[self.target_formation or spec.start_formation].name
-        slots = spec.library[self.shape].slots
-        self.nominal = slots - slots.mean(axis=0)
-        self._hold: np.ndarray | None = None  # Table II mode: the starting centroid
-        self.nominal_laplacian = normalized_laplacian(self.nominal)  # rotation/scale free
+        self.structure = VirtualStructure(spec, self.target_formation or spec.start_formation, hold=self.target_formation is not None)
+        self.nominal_laplacian = normalized_laplacian(self.structure.nominal)  # rotation/scale free
         self.plans: list[np.ndarray | None] = [None] * n  # (K + 1, 2) incl. the start point
         self.plan_t = np.zeros(n)
         self.t = 0.0
-        self.heading: float | None = None
         self._target: dict | None = None
         self.diagnostics = {"plans": 0, "plan_iterations": 0}
 
@@ -289,18 +286,7 @@ class QuanPolicy:
         self.memory.forget(self.t)
         horizon = c.v_max * c.waypoints * c.spacing_s + c.c_obstacle + 0.5
         _, pts = local_obstacles(spec, view, self.memory, horizon)
-        centre, ahead = view.pos.mean(axis=0), view.lookahead.mean(axis=0)
-        near_goal = np.linalg.norm(view.goal - ahead) < 1e-3 and np.linalg.norm(view.goal - centre) < spec.lookahead
-        if self.target_formation is not None:  # Table II: hold the shape where the team started
-            if self._hold is None:
-                self._hold = centre.copy()
-                self.heading = float(np.arctan2(np.sin(view.heading).mean(), np.cos(view.heading).mean()))
-            ahead, near_goal = self._hold, False
-        if self.target_formation is None and (self.heading is None or not near_goal):
-            d = ahead - centre
-            if np.hypot(*d) > 0.2 or self.heading is None:
-                self.heading = float(np.arctan2(d[1], d[0]))
-        goals = (view.goal if near_goal else ahead) + rotate(self.nominal, self.heading)
+        goals = self.structure.slots(view)
         out = {}
         for i, agent in enumerate(view.agents):
             plan = self.plans[i]
@@ -316,7 +302,7 @@ class QuanPolicy:
             w = float(np.clip(c.k_turn * err, -spec.w_max, spec.w_max)) if dist > 0.02 else 0.0
             out[agent] = spec.action_from_command(v, w)
         self.t += spec.dt
-        self._target = {"name": self.shape, "heading": self.heading, "positions": goals.copy()}
+        self._target = self.structure.target(goals)
         return out
 
     def intended_formation(self) -> dict | None:
@@ -325,4 +311,4 @@ class QuanPolicy:
         return self._target
 
     def formation_history(self) -> list[str]:
-        return [] if self.spec is None else [self.shape]
+        return [] if self.spec is None else [self.structure.shape]

@@ -256,9 +256,13 @@ def _record(policy_obj, scenario: Any, seed: int, max_cycles: int | None = None)
     return env, rec
 
 
-def figures(out: str = "docs/results") -> list[Path]:
-    """Fig. 6 (e_sim during P1 -> P2), Fig. 8 (trajectories in obstacle_rich), Fig. 9b (e_dist in
-    the corridor with the formation switches marked)."""
+BASELINE_FIGURE_POLICIES = ("park", "quan", "convex-region", "orca", "deform-no-reconfig", "deform-no-assign", "deform-no-refine")
+
+
+def figures(out: str = "docs/results", baselines: bool = True) -> list[Path]:
+    """Fig. 6 (e_sim during P1 -> P2, every method of Table II), Fig. 8 (trajectories in
+    obstacle_rich), Fig. 9b (e_dist in the corridor with the formation switches marked) and,
+    with ``baselines``, each baseline's corridor run (seed 0) in ``baselines/corridor_<key>.png``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -303,4 +307,11 @@ def figures(out: str = "docs/results") -> list[Path]:
     paths.append(outdir / "fig9b_edist_corridor.png")
     fig.savefig(paths[-1], dpi=120, bbox_inches="tight")
     plt.close(fig)
+    if baselines:
+        from policies import make_policy
+
+        (outdir / "baselines").mkdir(exist_ok=True)
+        for key in BASELINE_FIGURE_POLICIES:
+            env, _ = _record(make_policy(key), "corridor", 0)
+            paths.append(plot_episode(env, outdir / "baselines" / f"corridor_{key}.png", title=f"{key} in the corridor, seed 0 ({env.steps * 0.1:.0f} s)"))
     return paths

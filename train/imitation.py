@@ -179,6 +179,13 @@ def _dagger_job(args):
     return dagger_rollout(*args)
 
 
+def _expert_data(scenarios: list[str], episodes: int, seed: int, workers: int | None, max_cycles: int | None) -> Demonstrations:
+    """``episodes`` expert episodes, seeds ``seed .. seed + episodes - 1`` dealt round-robin
+    over ``scenarios`` (with two scenarios: even seeds on the first, odd on the second)."""
+    return Demonstrations.concat(collect_demonstrations([sc], range(seed + k, seed + episodes, len(scenarios)), workers=workers, max_cycles=max_cycles)
+                                 for k, sc in enumerate(scenarios))
+
+
 def _model_for(scenario: str, num_robots: int, seed: int, settings: PPOSettings) -> PPO:
     venv = PettingZooVecEnv({"scenario": scenario, "num_robots": num_robots}, copies=1, seed=seed)
     return build_ppo(venv, settings, seed)
@@ -188,14 +195,13 @@ def train_bc(
     scenarios: list[str], episodes: int = 20, seed: int = 0, out: str | Path = "models/bc_corridor", epochs: int = 30, workers: int | None = None,
     settings: PPOSettings = PPOSettings(), max_cycles: int | None = None, log=print,
 ) -> Path:
-    """Collect ``episodes`` expert episodes (seeds ``seed .. seed + episodes - 1``, spread over
-    ``scenarios``) and behaviour-clone; writes ``OUT.zip`` (a PPO model) and ``OUT.json``."""
+    """Collect ``episodes`` expert episodes (see :func:`_expert_data`) and behaviour-clone;
+    writes ``OUT.zip`` (a PPO model) and ``OUT.json``."""
     out = Path(out).with_suffix("")
     out.parent.mkdir(parents=True, exist_ok=True)
     set_random_seed(seed)
     t0 = time.perf_counter()
-    demos = Demonstrations.concat(collect_demonstrations([sc], range(seed + k, seed + episodes, len(scenarios)), workers=workers, max_cycles=max_cycles)
-                                  for k, sc in enumerate(scenarios))
+    demos = _expert_data(scenarios, episodes, seed, workers, max_cycles)
     t_collect = time.perf_counter() - t0
     model = _model_for(scenarios[0], 4, seed, settings)
     losses = behaviour_clone(model, demos, epochs=epochs, seed=seed)
@@ -217,8 +223,7 @@ def train_dagger(
     out.parent.mkdir(parents=True, exist_ok=True)
     set_random_seed(seed)
     t0 = time.perf_counter()
-    demos = Demonstrations.concat(collect_demonstrations([sc], range(seed + k, seed + bc_episodes, len(scenarios)), workers=workers, max_cycles=max_cycles)
-                                  for k, sc in enumerate(scenarios))
+    demos = _expert_data(scenarios, bc_episodes, seed, workers, max_cycles)
     if init_from:
         model = PPO.load(init_from, device="cpu")
     else:
