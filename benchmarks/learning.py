@@ -6,9 +6,10 @@
 
 Stages (each reads what the previous wrote, so they can be re-run one at a time):
 
-* ``train``: BC on expert episodes of ``corridor`` (seeds 0-3) and ``random_corridor`` (seeds
-  0-7); DAgger (3 rounds x 4 learner episodes) from the BC model; PPO from scratch on
-  ``random_corridor``; PPO from the BC weights (BC+PPO).  Every command, seed and wall time is
+* ``train``: BC on 12 expert episodes (``corridor`` on the even seeds 0-10, ``random_corridor``
+  on the odd seeds 1-11); DAgger (3 rounds x 4 learner episodes) from the BC model; PPO from
+  scratch on ``random_corridor``; PPO from the BC weights (BC+PPO), with the team-shared reward
+  and, separately for twice the steps, with per-robot rewards and a collision weight of 5.  Every command, seed and wall time is
   recorded in ``models/*.json``.
 * ``eval``: every learned model and the expert on ``corridor`` (seeds 0-9), ``random_corridor``
   on held-out seeds 100-109 (training used seeds below 100) and ``obstacle_rich`` (seeds 0-9),
@@ -28,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 SCENARIOS = {"corridor": range(0, 10), "random_corridor": range(100, 110), "obstacle_rich": range(0, 10)}
-MODELS = ("bc_corridor", "dagger_corridor", "ppo_corridor", "bcppo_corridor")
+MODELS = ("bc_corridor", "dagger_corridor", "ppo_corridor", "bcppo_corridor", "bcppo_safe_corridor")
 
 
 def train(models: Path, ppo_timesteps: int, bcppo_timesteps: int) -> None:
@@ -51,13 +52,22 @@ def train(models: Path, ppo_timesteps: int, bcppo_timesteps: int) -> None:
         train_ppo("random_corridor", bcppo_timesteps, 0, models / "bcppo_corridor", copies=4, progress_bar=False, checkpoint_every=0,
                   init_from=str(models / "bc_corridor.zip"))
         print(f"bc+ppo done {time.perf_counter() - t:.0f} s", flush=True)
+    if not (models / "bcppo_safe_corridor.zip").exists():
+        from deform_env.rewards import RewardConfig
+
+        train_ppo("random_corridor", 2 * bcppo_timesteps, 0, models / "bcppo_safe_corridor", copies=4, progress_bar=False, checkpoint_every=0,
+                  init_from=str(models / "bc_corridor.zip"), rewards=RewardConfig(per_robot=True, w_collision=5.0))
+        print(f"bc+ppo (per-robot reward) done {time.perf_counter() - t:.0f} s", flush=True)
 
 
 def evaluate_all(models: Path, out: Path, episodes: int, reuse_expert: Path | None) -> None:
     from deform_env.evaluation import evaluate
 
-    rows = []
-    pols = [f"sb3:{models / m}.zip" for m in MODELS if (models / f"{m}.zip").exists()]
+    rows_path = out / "learning_rows.json"
+    rows = json.loads(rows_path.read_text()) if rows_path.exists() else []  # models evaluated before keep their rows
+    rows = [r for r in rows if r["policy"] != "deform"]
+    done = {r["policy"] for r in rows}
+    pols = [f"sb3:{models / m}.zip" for m in MODELS if (models / f"{m}.zip").exists() and f"sb3:{models / m}.zip" not in done]
     expert_rows = []
     if reuse_expert and reuse_expert.exists():
         expert_rows = [r for r in json.loads(reuse_expert.read_text()) if r["policy"] == "deform" and r["scenario"] in SCENARIOS and r["seed"] in SCENARIOS[r["scenario"]]]
@@ -80,7 +90,8 @@ def _name(policy: str) -> str:
     if policy == "deform":
         return "DEFORM expert"
     stem = Path(policy.split(":", 1)[1]).stem
-    return {"bc_corridor": "BC", "dagger_corridor": "DAgger", "ppo_corridor": "PPO", "bcppo_corridor": "BC+PPO"}.get(stem, stem)
+    return {"bc_corridor": "BC", "dagger_corridor": "DAgger", "ppo_corridor": "PPO", "bcppo_corridor": "BC+PPO",
+            "bcppo_safe_corridor": "BC+PPO, per-robot reward"}.get(stem, stem)
 
 
 def report(models: Path, out: Path) -> None:
@@ -93,7 +104,7 @@ def report(models: Path, out: Path) -> None:
 
     rows = json.loads((out / "learning_rows.json").read_text())
     agg = aggregate(rows)
-    order = ["DEFORM expert", "BC", "DAgger", "PPO", "BC+PPO"]
+    order = ["DEFORM expert", "BC", "DAgger", "PPO", "BC+PPO", "BC+PPO, per-robot reward"]
     lines = ["| scenario | method | n | SR % [95 % CI] | time (s) | collisions | e_dist (m) | e_sim |", "|---|---|---|---|---|---|---|---|"]
     for sc in SCENARIOS:
         for a in sorted((x for x in agg if x["scenario"] == sc), key=lambda x: order.index(_name(x["policy"])) if _name(x["policy"]) in order else 99):
@@ -115,20 +126,31 @@ def report(models: Path, out: Path) -> None:
             data += f" + {sum(1 for _ in info.get('rounds', []))} rounds x learner episodes"
         cost.append(f"| {m} | {info['algo']} | {data} | {steps} | {info.get('wall_s')} | `{info.get('command', '')}` |")
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
-    for m, label in (("ppo_corridor", "PPO"), ("bcppo_corridor", "BC+PPO")):
+    for m, label in (("ppo_corridor", "PPO"), ("bcppo_corridor", "BC+PPO"), ("bcppo_safe_corridor", "BC+PPO, per-robot reward")):
         path = models / f"{m}_curve.csv"
         if not path.exists():
             continue
         data = np.genfromtxt(path, delimiter=",", names=True)
-        ax[0].plot(data["timesteps"], data["return_mean"], label=label)
-        ax[1].plot(data["timesteps"], data["success_rate"], label=label)
+        # episode-weighted means over 100 000-step bins (few episodes end in one rollout)
+        bins = (data["timesteps"] // 100_000).astype(int)
+        xs, ret, suc = [], [], []
+        for b in np.unique(bins):
+            m = (bins == b) & (data["episodes"] > 0)
+            if not m.any():
+                continue
+            w = data["episodes"][m]
+            xs.append((b + 0.5) * 100_000)
+            ret.append(float(np.sum(w * data["return_mean"][m]) / w.sum()))
+            suc.append(float(np.sum(w * data["success_rate"][m]) / w.sum()))
+        ax[0].plot(xs, ret, marker="o", ms=3, label=label)
+        ax[1].plot(xs, suc, marker="o", ms=3, label=label)
     ax[0].set_xlabel("robot-steps")
     ax[0].set_ylabel("mean episode return")
     ax[1].set_xlabel("robot-steps")
     ax[1].set_ylabel("success rate (training episodes)")
     for a in ax:
         a.legend(fontsize=8)
-    fig.suptitle("PPO learning curves on random_corridor", fontsize=9)
+    fig.suptitle("PPO learning curves on random_corridor (episode-weighted means per 100k robot-steps)", fontsize=9)
     fig.savefig(out / "learning_curve.png", dpi=120, bbox_inches="tight")
     plt.close(fig)
     meta = f"{len(rows)} episodes; {os.cpu_count()} cores ({platform.machine()})"

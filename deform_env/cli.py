@@ -210,13 +210,15 @@ def _cmd_bench(a: argparse.Namespace) -> int:
 def _cmd_train(a: argparse.Namespace) -> int:
     scenarios = a.scenario or ["random_corridor"]
     if a.algo == "ppo":
+        from deform_env.rewards import RewardConfig
         from train.ppo import train_ppo
 
         if len(scenarios) != 1:
             raise SystemExit("deform train ppo: give one --scenario (a generated family such as random_corridor varies the world)")
         path = train_ppo(scenarios[0], int(float(a.timesteps)), a.seed, a.out, copies=a.copies, subprocess=a.subprocess,
                          tensorboard=a.tensorboard, init_from=a.init_from, checkpoint_every=int(float(a.checkpoint_every)),
-                         progress_bar=not a.no_progress, max_cycles=a.max_cycles)
+                         progress_bar=not a.no_progress, max_cycles=a.max_cycles,
+                         rewards=RewardConfig(per_robot=a.per_robot_reward, w_collision=a.collision_penalty))
     elif a.algo == "bc":
         from train.imitation import train_bc
 
@@ -273,6 +275,8 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--checkpoint-every", default="1e5", help="ppo: robot-steps between checkpoints (0: none)")
     t.add_argument("--init-from", default=None, help="ppo/dagger: start from this model (e.g. a BC model)")
     t.add_argument("--no-progress", action="store_true", help="ppo: no progress bar")
+    t.add_argument("--collision-penalty", type=float, default=1.0, help="ppo: reward weight of a collision event")
+    t.add_argument("--per-robot-reward", action="store_true", help="ppo: each robot its own progress and collision terms")
     t.add_argument("--episodes", type=int, default=20, help="bc/dagger: expert episodes for behaviour cloning")
     t.add_argument("--epochs", type=int, default=30, help="bc: passes over the demonstrations")
     t.add_argument("--rounds", type=int, default=3, help="dagger: rounds")

@@ -75,16 +75,19 @@ def _ablation(name: str) -> Callable[[str], Any]:
     return make
 
 
-#: policy key -> factory(target formation name) for the convergence experiments.  The
-#: convex-region baseline is left out: with a commanded shape it *is* the expert (its own part,
-#: the template fit, only acts while navigating); "no reconfiguration" and "no refinement" are
-#: likewise the expert here.
+#: policy key -> factory(target formation name) for the convergence experiments.  With a
+#: commanded shape, ``convex-region``, ``deform-no-reconfig`` and ``deform-no-refine`` are the
+#: expert by construction (what they change acts only while navigating); they are run anyway,
+#: and their rows must equal the expert's.
 TRANSITION_POLICIES: dict[str, Callable[[str], Any]] = {
     "deform": _deform("paper"),
     "deform-released": _deform("code"),
+    "deform-no-reconfig": _ablation("no_reconfiguration"),
     "deform-no-assign": _ablation("no_assignment"),
+    "deform-no-refine": _ablation("no_refinement"),
     "park": _baseline("baselines.park", "ParkPolicy"),
     "quan": _baseline("baselines.quan", "QuanPolicy"),
+    "convex-region": _baseline("baselines.convex_region", "ConvexRegionPolicy"),
     "orca": _baseline("baselines.orca", "OrcaPolicy"),
 }
 
@@ -277,7 +280,7 @@ def figures(out: str = "docs/results", baselines: bool = True) -> list[Path]:
     sc = builtin_scenario("open").to_dict()
     sc["team"]["formation"] = "line"
     fig, ax = plt.subplots(figsize=(6, 3.2))
-    for key in TRANSITION_POLICIES:
+    for key in ("deform", "deform-released", "deform-no-assign", "park", "quan", "orca"):  # the others equal the expert here
         _, rec = _record(TRANSITION_POLICIES[key]("triangle"), sc, 0, max_cycles=300)
         ax.plot(rec["t"], rec["e_sim"], label=key)
     ax.axhline(0.02, color="0.5", ls=":", lw=1, label="threshold 0.02")

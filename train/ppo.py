@@ -29,6 +29,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from stable_baselines3.common.utils import set_random_seed
 
+from deform_env.rewards import RewardConfig
+
 from .vec_env import PettingZooVecEnv
 
 __all__ = ["PPOSettings", "build_ppo", "train_ppo", "CurveCallback", "FEATURES"]
@@ -127,8 +129,14 @@ def train_ppo(
     progress_bar: bool = True,
     settings: PPOSettings = PPOSettings(),
     max_cycles: int | None = None,
+    rewards: RewardConfig | None = None,
 ) -> Path:
-    """Train PPO with a shared policy; returns the path of the final model (``OUT.zip``)."""
+    """Train PPO with a shared policy; returns the path of the final model (``OUT.zip``).
+
+    ``rewards``: the env's reward weights (default :class:`deform_env.rewards.RewardConfig()`,
+    team-shared); e.g. ``RewardConfig(per_robot=True, w_collision=5.0)`` gives each robot its
+    own progress and a heavier collision term.
+    """
     out = Path(out)
     if out.suffix == ".zip":
         out = out.with_suffix("")
@@ -137,6 +145,8 @@ def train_ppo(
     kw: dict[str, Any] = {"scenario": scenario, "num_robots": num_robots}
     if max_cycles is not None:
         kw["max_cycles"] = max_cycles
+    if rewards is not None:
+        kw["rewards"] = rewards
     venv = PettingZooVecEnv(kw, copies=copies, seed=seed, subprocess=subprocess)
     if init_from:
         model = PPO.load(init_from, env=venv, device="cpu", tensorboard_log=tensorboard)
@@ -158,7 +168,7 @@ def train_ppo(
     write_sidecar(out, {
         "algo": "PPO", "features": FEATURES, "scenario": scenario, "num_robots": num_robots, "seed": seed,
         "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "copies": copies, "init_from": init_from,
-        "settings": asdict(settings) if not init_from else None, "command": " ".join(sys.argv),
+        "settings": asdict(settings) if not init_from else None, "rewards": asdict(rewards) if rewards else None, "command": " ".join(sys.argv),
     })
     return path
 
