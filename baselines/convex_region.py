@@ -131,8 +131,8 @@ class ConvexRegionPolicy(DeformPolicy):
 
     def _choose(self, view: TeamView, seed: np.ndarray, heading: float) -> tuple[str, np.ndarray]:
         spec, r = self.spec, self.region
-        _, pts = local_obstacles(spec, view, self.memory, r.box * 1.5)
-        pts = np.vstack([p for p in pts if len(p)] + [self.memory.near(seed, r.box * 1.5)]) if any(len(p) for p in pts) else self.memory.near(seed, r.box * 1.5)
+        _, per_robot = local_obstacles(spec, view, self.memory, r.box * 1.5)
+        pts = np.vstack([p.reshape(-1, 2) for p in per_robot] + [self.memory.near(seed, r.box * 1.5).reshape(-1, 2)])
         a, b = grow_convex_region(seed, pts, heading, r.box, r.stretch)
         self.diagnostics["region_planes"] = len(a)
         for f in self.lib.formations:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from deform_env.spec import TeamSpec
-from policies.deform.perception import ObstacleMemory, TeamView, local_obstacles, ray_points
+from policies.deform.perception import ObstacleMemory, TeamView, local_obstacles
 
 from .structure import VirtualStructure
 
@@ -116,9 +116,7 @@ class OrcaPolicy:
         if spec is None:
             raise RuntimeError("OrcaPolicy.act() before reset(spec)")
         view = TeamView.decode(spec, observations)
-        if spec.layout.depth_rays:
-            self.memory.add(ray_points(view.pos, view.heading, view.depth, spec.depth_offsets, spec.depth.range_max), self.t)
-        self.memory.forget(self.t)
+        self.memory.observe(spec, view, self.t)
         _, pts = local_obstacles(spec, view, self.memory, c.obstacle_range)
         known = [p[np.linalg.norm(p - view.pos[i], axis=1) <= c.obstacle_range] for i, p in enumerate(pts) if len(p)]
         obstacles = np.unique(np.round(np.vstack(known) / 0.1).astype(int), axis=0) * 0.1 if known and sum(map(len, known)) else np.zeros((0, 2))

@@ -189,21 +189,23 @@ class ParkPolicy(DeformPolicy):
         self.pso = pso
 
     def reset(self, spec, seed: int | None = None) -> None:
+        self._seed = 0 if seed is None else int(seed)
         super().reset(spec, seed)
-        self.mpcs = []  # not used: PSO replaces the MPC
-        base = 0 if seed is None else int(seed)
-        self._rngs = [np.random.default_rng([base, i, 0x5A]) for i in range(spec.num_robots)]
+
+    def _make_controllers(self, n: int) -> None:
+        """PSO replaces the MPC: one seeded generator per robot, no solvers."""
+        self._rngs = [np.random.default_rng([self._seed, i, 0x5A]) for i in range(n)]
 
     def _control(self, i: int, view: TeamView, state, target, v_r: float, w_r: float, obstacle_pts: np.ndarray) -> tuple[float, float]:
         cfg = self.pso
-        reach = cfg.v_max * cfg.horizon * cfg.dt + cfg.d_safe
+        travel = cfg.v_max * cfg.horizon * cfg.dt  # how far a robot can go within the horizon, m
         d = np.linalg.norm(view.pos - view.pos[i], axis=1)
-        sel = [j for j in range(len(d)) if j != i and d[j] <= reach + cfg.v_max * cfg.horizon * cfg.dt]
+        sel = [j for j in range(len(d)) if j != i and d[j] <= 2 * travel + cfg.d_safe]  # both may move
         vj = view.vel[sel, 0]
         nbrs = np.column_stack([view.pos[sel], vj * np.cos(view.heading[sel]), vj * np.sin(view.heading[sel])]) if sel else np.zeros((0, 4))
         obs = obstacle_pts
         if len(obs):
-            obs = obs[np.linalg.norm(obs - view.pos[i], axis=1) <= cfg.v_max * cfg.horizon * cfg.dt + cfg.d_obstacle]
+            obs = obs[np.linalg.norm(obs - view.pos[i], axis=1) <= travel + cfg.d_obstacle]
         # the window is centred on the measured (v, w), clipped into the bounds
         u_prev = np.clip(view.vel[i], [0.0, -cfg.w_max], [cfg.v_max, cfg.w_max])
         u, _ = pso_command(state, np.asarray(target, float), u_prev, np.array([v_r, w_r]), nbrs, obs, cfg, self._rngs[i])

@@ -43,7 +43,7 @@ from scipy.optimize import minimize
 
 from deform_env.metrics import normalized_laplacian
 from deform_env.spec import TeamSpec
-from policies.deform.perception import ObstacleMemory, TeamView, local_obstacles, ray_points
+from policies.deform.perception import ObstacleMemory, TeamView, local_obstacles
 
 from .structure import VirtualStructure
 
@@ -281,9 +281,7 @@ class QuanPolicy:
         if spec is None:
             raise RuntimeError("QuanPolicy.act() before reset(spec)")
         view = TeamView.decode(spec, observations)
-        if spec.layout.depth_rays:
-            self.memory.add(ray_points(view.pos, view.heading, view.depth, spec.depth_offsets, spec.depth.range_max), self.t)
-        self.memory.forget(self.t)
+        self.memory.observe(spec, view, self.t)
         horizon = c.v_max * c.waypoints * c.spacing_s + c.c_obstacle + 0.5
         _, pts = local_obstacles(spec, view, self.memory, horizon)
         goals = self.structure.slots(view)

@@ -209,10 +209,9 @@ def table3(
 
     scenarios = ["corridor", "obstacle_rich"]
     key = lambda r: (r["policy"], r["scenario"], r["seed"])  # noqa: E731
-    old, done = _reused(reuse, list(policies), key)
+    old, _ = _reused(reuse, list(policies), key)
     old = [r for r in old if r["scenario"] in scenarios]
-    todo = [p for p in policies if any((p, sc, k) not in done for sc in scenarios for k in range(episodes))]
-    todo = [p for p in todo if not any(r["policy"] == p for r in old)]  # a reused method keeps its own seeds
+    todo = [p for p in policies if not any(r["policy"] == p for r in old)]  # a reused method keeps its own seeds
     t0 = time.perf_counter()
     new = evaluate(todo, scenarios, range(episodes), workers=workers) if todo else []
     wall = time.perf_counter() - t0

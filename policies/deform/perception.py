@@ -118,6 +118,13 @@ class ObstacleMemory:
         self._pts, self._t = self._pts[keep], self._t[keep]
         self._index = {k: i for i, k in enumerate(k for k, kp in zip(old_keys, keep) if kp)}
 
+    def observe(self, spec: TeamSpec, view: "TeamView", t: float) -> None:
+        """One step: add the team's depth-camera hits (if the team has cameras), then forget
+        what has not been seen again for ``memory_s``."""
+        if spec.layout.depth_rays:
+            self.add(ray_points(view.pos, view.heading, view.depth, spec.depth_offsets, spec.depth.range_max), t)
+        self.forget(t)
+
     def points(self) -> np.ndarray:
         """The remembered points ``(K, 2)``."""
         return self._pts

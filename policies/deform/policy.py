@@ -39,7 +39,7 @@ from .config import DeformConfig
 from .consensus import consensus_reference, formation_bias, reference_input
 from .goals import avoidance_goal, refine_local_goal
 from .mpc import UnicycleMPC
-from .perception import ObstacleMemory, TeamView, local_obstacles, ray_points
+from .perception import ObstacleMemory, TeamView, local_obstacles
 from .selection import FormationSelector
 from .width import find_max_feasible_width
 
@@ -74,14 +74,7 @@ class DeformPolicy:
         self.selector = FormationSelector(
             self.lib, self.lib[start].name, c.selection.margin, c.selection.expand_hold_s, c.selection.converged_bias
         )
-        reach = c.mpc.v_max * c.mpc.horizon * c.mpc.dt + c.mpc.d_safe
-        self._reach = reach
-        k = min(n - 1, c.mpc.max_neighbours)
-        # solvers with K = 0, 1, 2, 3, 4, 6, 8 ... neighbour slots: each robot uses the smallest
-        # that holds every teammate within reach (the others cannot bind within the horizon)
-        self._k_ladder = sorted({kk for kk in (0, 1, 2, 3, 4, 6, 8) if kk < k} | {k})
-        self.mpcs = [{kk: UnicycleMPC(c.mpc, kk) for kk in self._k_ladder} for _ in range(n)]
-        self._last_k = [self._k_ladder[-1]] * n
+        self._make_controllers(n)
         self.perm = np.arange(n)  # robot i holds slot perm[i]
         self.leader = 0
         self.heading: float | None = None
@@ -98,15 +91,23 @@ class DeformPolicy:
         self._target: dict | None = None
         self._goals = np.zeros((n, 2))
 
+    def _make_controllers(self, n: int) -> None:
+        """The per-robot MPC solvers used by :meth:`_control` (subclasses with another controller
+        override both).  Solvers with K = 0, 1, 2, 3, 4, 6, 8 ... neighbour slots: each robot
+        uses the smallest that holds every teammate within reach (the others cannot bind within
+        the horizon)."""
+        c = self.config
+        self._reach = c.mpc.v_max * c.mpc.horizon * c.mpc.dt + c.mpc.d_safe
+        k = min(n - 1, c.mpc.max_neighbours)
+        self._k_ladder = sorted({kk for kk in (0, 1, 2, 3, 4, 6, 8) if kk < k} | {k})
+        self.mpcs = [{kk: UnicycleMPC(c.mpc, kk) for kk in self._k_ladder} for _ in range(n)]
+        self._last_k = [self._k_ladder[-1]] * n
+
     # ------------------------------------------------------------------------------ helpers
     def _offsets(self, name: str, heading: float) -> np.ndarray:
         """Slot offsets of each slot, relative to the slot centroid, in the world frame."""
         slots = self.lib[name].slots
         return rotate(slots - slots.mean(axis=0), heading)
-
-    def _clearances(self, view: TeamView) -> tuple[np.ndarray, list[np.ndarray]]:
-        """Each robot's distance to the nearest obstacle point, and the points (see :func:`local_obstacles`)."""
-        return local_obstacles(self.spec, view, self.memory, 1.5)
 
     def _guard(self, i: int, view: TeamView, obstacle_pts: np.ndarray, v: float, w: float) -> tuple[float, float, bool]:
         """The contact guard (``MPCConfig.guard``).
@@ -216,14 +217,10 @@ class DeformPolicy:
         c, spec = self.config, self.spec
         t0 = time.perf_counter()
         view = TeamView.decode(spec, observations)
-        n = len(view.agents)
         dt = spec.dt
         # 1. perception: the shared obstacle memory from the depth cameras
-        if spec.layout.depth_rays:
-            hits = ray_points(view.pos, view.heading, view.depth, spec.depth_offsets, spec.depth.range_max)
-            self.memory.add(hits, self.t)
-        self.memory.forget(self.t)
-        clear, local_pts = self._clearances(view)
+        self.memory.observe(spec, view, self.t)
+        clear, local_pts = local_obstacles(spec, view, self.memory, 1.5)
         t1 = time.perf_counter()
         self.timing["perception"].append(t1 - t0)
 
