@@ -1,0 +1,106 @@
+"""Fingerprints of every shipped policy's actions: ``python tests/action_fingerprints.py``.
+
+For each shipped policy and each built-in scenario (seed 0, 4 robots) the script runs 200
+control steps and hashes the actions the policy gave (float32, agent order, step by step)
+with SHA-256; the Table II mode (``target_formation="triangle"`` on ``open``) is fingerprinted
+too for the policies that have it.  ``--write FILE`` stores the fingerprints, ``--check FILE``
+compares against stored ones and exits non-zero on any difference, naming each case.  A
+restructuring that must not change behaviour is checked with it before and after.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+
+STEPS = 200
+POLICIES = ("deform", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "park", "quan",
+            "convex-region", "orca", "path-follower", "random", "pretrained:corridor")
+TABLE2 = ("deform", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "park", "quan", "convex-region", "orca")
+
+
+def _make(key: str, target: str | None):
+    try:
+        from deform_lab.registry import make_policy  # after the layering change
+    except ImportError:  # pragma: no cover - the layout before it
+        from policies import make_policy
+    if target is None:
+        return make_policy(key)
+    try:
+        return make_policy(key, target_formation=target)
+    except TypeError:  # pragma: no cover - the layout before it
+        from deform_env.paper_tables import TRANSITION_POLICIES
+
+        return TRANSITION_POLICIES[key](target)
+
+
+def fingerprint(case: tuple[str, str, str | None]) -> tuple[str, str]:
+    key, scenario, target = case
+    import numpy as np
+
+    import deform_env
+
+    sc = scenario
+    if target is not None:
+        from deform_env.scenarios import builtin_scenario
+
+        sc = builtin_scenario("open").to_dict()
+        sc["team"]["formation"] = "line"
+    env = deform_env.parallel_env(scenario=sc, num_robots=4)
+    pol = _make(key, target)
+    obs, _ = env.reset(seed=0)
+    pol.reset(env.team_spec, seed=0)
+    h = hashlib.sha256()
+    for _ in range(STEPS):
+        if not env.agents:
+            break
+        act = pol.act(obs)
+        h.update(np.stack([np.asarray(act[a], np.float32) for a in env.agents]).tobytes())
+        obs, *_ = env.step(act)
+    name = f"{key}|{scenario}" + (f"|target={target}" if target else "")
+    return name, h.hexdigest()
+
+
+def cases() -> list[tuple[str, str, str | None]]:
+    from deform_env.scenarios import SCENARIO_NAMES
+
+    out = [(p, s, None) for p in POLICIES for s in SCENARIO_NAMES]
+    out += [(p, "open", "triangle") for p in TABLE2]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--write", default=None)
+    ap.add_argument("--check", default=None)
+    ap.add_argument("--workers", type=int, default=os.cpu_count())
+    ap.add_argument("--only", default=None, help="only cases whose name contains this")
+    a = ap.parse_args(argv)
+    todo = cases()
+    if a.only:
+        todo = [c for c in todo if a.only in f"{c[0]}|{c[1]}"]
+    import multiprocessing as mp
+
+    with ProcessPoolExecutor(a.workers, mp_context=mp.get_context("forkserver")) as pool:
+        got = dict(pool.map(fingerprint, todo))
+    if a.write:
+        with open(a.write, "w") as f:
+            json.dump(got, f, indent=1, sort_keys=True)
+        print(f"wrote {len(got)} fingerprints to {a.write}")
+    if a.check:
+        with open(a.check) as f:
+            want = json.load(f)
+        bad = [k for k in got if want.get(k) != got[k]]
+        for k in bad:
+            print(f"DIFFERENT: {k}")
+        print(f"{len(got) - len(bad)} of {len(got)} cases identical bit for bit")
+        return 1 if bad else 0
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
