@@ -1,7 +1,7 @@
 """Alonso-Mora-style template selection in a convex obstacle-free region (registry key
 ``convex-region``).
 
-After Alonso-Mora, Baker and Rus (IJRR 2017; ``reference/baselines_and_metrics.md`` §3), in 2-D
+After Alonso-Mora, Baker and Rus (IJRR 2017; our reading in ``docs/baselines.md``), in 2-D
 with the formation's heading fixed to the path direction:
 
 1. **Convex region** (:func:`grow_convex_region`): around a seed point — the team's mean
@@ -18,8 +18,9 @@ with the formation's heading fixed to the path direction:
    template has fitted for ``expand_hold_s`` (the same hysteresis as the expert, so the two
    selection rules are compared on equal terms).
 3. The chosen template at the LP's centre is handed to the expert's later stages, reused, not
-   copied (this class subclasses :class:`policies.deform.DeformPolicy`): optimal-transport
-   assignment, consensus reference, the same MPC, and the same avoidance mode near obstacles.
+   copied: :class:`ConvexRegionPolicy` is :class:`deform_policies.deform.DeformPolicy` with its
+   shape stage replaced by :class:`ConvexRegionStage` (a public constructor argument), so the
+   optimal-transport assignment, consensus reference, MPC and avoidance mode are the expert's.
 
 Tuning (ours): replanning every 0.5 s, a 3 m box, stretch 2, margin 0.1 m.  If no template fits
 (the region is too small), the narrowest one is placed at the seed and the miss is counted in
@@ -33,12 +34,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linprog
 
-from deform_env.formations import rotate
-from policies.deform import DeformConfig, DeformPolicy
-from policies.deform.consensus import formation_bias
-from policies.deform.perception import TeamView, local_obstacles
+from deform_env.geometry import rotate
+from deform_env.spec import TeamSpec
+from deform_policies.common import TeamView, local_obstacles
+from deform_policies.deform import DeformConfig, DeformPolicy, ExpertState, ShapeDecision, slot_offsets
+from deform_policies.deform.consensus import formation_bias
 
-__all__ = ["ConvexRegionConfig", "grow_convex_region", "fit_template", "ConvexRegionPolicy"]
+__all__ = ["ConvexRegionConfig", "grow_convex_region", "fit_template", "ConvexRegionStage", "ConvexRegionPolicy"]
 
 
 @dataclass(frozen=True)
@@ -108,8 +110,85 @@ def fit_template(a: np.ndarray, b: np.ndarray, offsets: np.ndarray, seed: np.nda
     return res.x[:2] if res.status == 0 else None
 
 
+class ConvexRegionStage:
+    """The expert's shape stage replaced by the convex-region template fit (see the module
+    docstring), with its own expansion hysteresis.
+
+    Args:
+        region: the convex-region parameters.
+
+    Attributes:
+        formation: the current template's name.
+        diagnostics: ``no_fit`` (replans where no template fitted), ``region_planes`` (the last
+            region's half-planes).
+    """
+
+    def __init__(self, region: ConvexRegionConfig = ConvexRegionConfig()) -> None:
+        self.region = region
+        self.diagnostics = {"no_fit": 0, "region_planes": 0}
+
+    def reset(self, spec: TeamSpec, state: ExpertState) -> None:
+        self.spec = spec
+        self.formation = state.formation
+        self._fit_t = -np.inf
+        self._anchor: np.ndarray | None = None
+        self._wider_for = 0.0
+        self.diagnostics = {"no_fit": 0, "region_planes": 0}
+
+    def _choose(self, view: TeamView, state: ExpertState, seed: np.ndarray, heading: float) -> tuple[str, np.ndarray]:
+        spec, r = self.spec, self.region
+        _, per_robot = local_obstacles(spec, view, state.memory, r.box * 1.5)
+        pts = np.vstack([p.reshape(-1, 2) for p in per_robot] + [state.memory.near(seed, r.box * 1.5).reshape(-1, 2)])
+        a, b = grow_convex_region(seed, pts, heading, r.box, r.stretch)
+        self.diagnostics["region_planes"] = len(a)
+        for f in spec.library.formations:
+            offs = rotate(f.slots - f.slots.mean(axis=0), heading)
+            c = fit_template(a, b, offs, seed, spec.radius + r.margin, r.max_shift)
+            if c is not None:
+                return f.name, c
+        self.diagnostics["no_fit"] += 1
+        return spec.library.formations[-1].name, seed.copy()
+
+    def decide(self, view: TeamView, state: ExpertState) -> ShapeDecision:
+        spec, r = self.spec, self.region
+        lib = spec.library
+        centre = view.pos.mean(axis=0)
+        ahead = view.lookahead.mean(axis=0)
+        near_goal = np.linalg.norm(view.goal - ahead) < 1e-3 and np.linalg.norm(view.goal - centre) < spec.lookahead
+        d = ahead - centre
+        if state.heading is None or (not near_goal and np.hypot(*d) > 0.2):
+            heading = float(np.arctan2(d[1], d[0]))
+        else:
+            heading = state.heading
+        if state.t - self._fit_t >= r.replan_s - 1e-9 or self._anchor is None:
+            self._fit_t = state.t
+            name, c = self._choose(view, state, view.goal if near_goal else ahead, heading)
+            order = [f.name for f in lib.formations]
+            cur = order.index(self.formation)
+            new = order.index(name)
+            if new > cur:  # narrower: at once
+                self.formation, self._wider_for = name, 0.0
+            elif new < cur:  # wider: after it has fitted for expand_hold_s, one shape at a time
+                self._wider_for += r.replan_s
+                if self._wider_for >= r.expand_hold_s - 1e-9:
+                    self.formation, self._wider_for = order[cur - 1], 0.0
+            else:
+                self._wider_for = 0.0
+            if self.formation != name:  # re-fit the kept template for its centre
+                f = lib[self.formation]
+                a, b = grow_convex_region(view.goal if near_goal else ahead, state.memory.near(ahead, r.box * 1.5), heading, r.box, r.stretch)
+                c = fit_template(a, b, rotate(f.slots - f.slots.mean(axis=0), heading), view.goal if near_goal else ahead, spec.radius + r.margin, r.max_shift)
+                c = ahead.copy() if c is None else c
+            self._anchor = c
+        bias = formation_bias(view.pos, slot_offsets(spec, self.formation, heading)[state.perm])
+        return ShapeDecision(self.formation, self._anchor, heading, bias)
+
+
 class ConvexRegionPolicy(DeformPolicy):
     """Template selection by convex-region fit, tracked by the expert's assignment, consensus and MPC.
+
+    The expert with its shape stage replaced by :class:`ConvexRegionStage`; nothing of the
+    expert is overridden.
 
     Args:
         region: the convex-region parameters.
@@ -118,62 +197,5 @@ class ConvexRegionPolicy(DeformPolicy):
     """
 
     def __init__(self, region: ConvexRegionConfig = ConvexRegionConfig(), config: DeformConfig | None = None, target_formation: str | None = None) -> None:
-        super().__init__(config, target_formation)
+        super().__init__(config, target_formation, shape_stage=ConvexRegionStage(region))
         self.region = region
-
-    def reset(self, spec, seed: int | None = None) -> None:
-        super().reset(spec, seed)
-        self._fit_t = -np.inf
-        self._anchor: np.ndarray | None = None
-        self._wider_for = 0.0
-        self.diagnostics["no_fit"] = 0
-        self.diagnostics["region_planes"] = 0
-
-    def _choose(self, view: TeamView, seed: np.ndarray, heading: float) -> tuple[str, np.ndarray]:
-        spec, r = self.spec, self.region
-        _, per_robot = local_obstacles(spec, view, self.memory, r.box * 1.5)
-        pts = np.vstack([p.reshape(-1, 2) for p in per_robot] + [self.memory.near(seed, r.box * 1.5).reshape(-1, 2)])
-        a, b = grow_convex_region(seed, pts, heading, r.box, r.stretch)
-        self.diagnostics["region_planes"] = len(a)
-        for f in self.lib.formations:
-            offs = rotate(f.slots - f.slots.mean(axis=0), heading)
-            c = fit_template(a, b, offs, seed, spec.radius + r.margin, r.max_shift)
-            if c is not None:
-                return f.name, c
-        self.diagnostics["no_fit"] += 1
-        return self.lib.formations[-1].name, seed.copy()
-
-    def _formation_stage(self, view: TeamView) -> tuple[np.ndarray, float, float]:
-        if self.target_formation is not None:
-            return super()._formation_stage(view)
-        spec, r = self.spec, self.region
-        centre = view.pos.mean(axis=0)
-        ahead = view.lookahead.mean(axis=0)
-        near_goal = np.linalg.norm(view.goal - ahead) < 1e-3 and np.linalg.norm(view.goal - centre) < spec.lookahead
-        d = ahead - centre
-        if self.heading is None or (not near_goal and np.hypot(*d) > 0.2):
-            heading = float(np.arctan2(d[1], d[0]))
-        else:
-            heading = self.heading
-        if self.t - self._fit_t >= r.replan_s - 1e-9 or self._anchor is None:
-            self._fit_t = self.t
-            name, c = self._choose(view, view.goal if near_goal else ahead, heading)
-            order = [f.name for f in self.lib.formations]
-            cur = order.index(self.selector.current)
-            new = order.index(name)
-            if new > cur:  # narrower: at once
-                self.selector.current, self._wider_for = name, 0.0
-            elif new < cur:  # wider: after it has fitted for expand_hold_s, one shape at a time
-                self._wider_for += r.replan_s
-                if self._wider_for >= r.expand_hold_s - 1e-9:
-                    self.selector.current, self._wider_for = order[cur - 1], 0.0
-            else:
-                self._wider_for = 0.0
-            if self.selector.current != name:  # re-fit the kept template for its centre
-                f = self.lib[self.selector.current]
-                a, b = grow_convex_region(view.goal if near_goal else ahead, self.memory.near(ahead, r.box * 1.5), heading, r.box, r.stretch)
-                c = fit_template(a, b, rotate(f.slots - f.slots.mean(axis=0), heading), view.goal if near_goal else ahead, spec.radius + r.margin, r.max_shift)
-                c = ahead.copy() if c is None else c
-            self._anchor = c
-        bias = formation_bias(view.pos, self._offsets(self.selector.current, heading)[self.perm])
-        return self._anchor, heading, bias

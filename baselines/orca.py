@@ -28,10 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from deform_env.policy import Policy
 from deform_env.spec import TeamSpec
-from policies.deform.perception import ObstacleMemory, TeamView, local_obstacles
-
-from .structure import VirtualStructure
+from deform_policies.common import ObstacleMemory, TeamView, VirtualStructure, heading_error, local_obstacles, turn_rate
 
 __all__ = ["OrcaConfig", "orca_velocities", "OrcaPolicy"]
 
@@ -90,7 +89,7 @@ def orca_velocities(
     return out
 
 
-class OrcaPolicy:
+class OrcaPolicy(Policy):
     """Virtual structure + ORCA (see the module docstring).
 
     Args:
@@ -107,7 +106,7 @@ class OrcaPolicy:
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
         self.spec = spec
         self.structure = VirtualStructure(spec, self.target_formation or spec.start_formation, hold=self.target_formation is not None)
-        self.memory = ObstacleMemory(0.1, 30.0)
+        self.memory = ObstacleMemory()
         self.t = 0.0
         self._target: dict | None = None
 
@@ -133,8 +132,8 @@ class OrcaPolicy:
             if s < 1e-3:
                 out[agent] = spec.action_from_command(0.0, 0.0)
                 continue
-            e = float((np.arctan2(v_orca[i, 1], v_orca[i, 0]) - view.heading[i] + np.pi) % (2 * np.pi) - np.pi)
-            out[agent] = spec.action_from_command(min(spec.v_max, s * max(0.0, np.cos(e))), float(np.clip(c.k_turn * e, -spec.w_max, spec.w_max)))
+            e = heading_error(v_orca[i], view.heading[i])
+            out[agent] = spec.action_from_command(min(spec.v_max, s * max(0.0, np.cos(e))), turn_rate(e, c.k_turn, spec.w_max))
         self.t += spec.dt
         self._target = self.structure.target(slots)
         return out

@@ -3,11 +3,13 @@
 
 What the DEFORM paper compares against as "Park's [9]" is a distributed PSO-based formation
 controller with formation reconfiguration, to which the DEFORM authors added their own
-FindMaxFeasibleWidth and potential-field avoidance (``reference/baselines_and_metrics.md``
-§2.2).  We rebuild it as §2.3 proposes, reusing the expert's stages rather than copying them:
+FindMaxFeasibleWidth and potential-field avoidance (the paper's Section VII; our reading of the
+comparison is in ``docs/baselines.md``).  We rebuild it by composition, reusing the expert's
+pipeline with one stage replaced:
 
 * shape selection, width check (Algorithm 1) and the avoidance mode (Eq. 2) are
-  :class:`policies.deform.DeformPolicy`'s own (this class subclasses it);
+  :class:`deform_policies.deform.DeformPolicy`'s own: this class is the expert with its
+  controller stage replaced by :class:`PSOController` (a public constructor argument);
 * **no task assignment**: slot labels stay fixed (robot i holds slot i of every formation, robot
   0 leads) — ``AssignmentConfig(enabled=False)``;
 * the reference is the consensus of Eq. 6 (the paper's Eq. 9 structure with the local goal as
@@ -16,7 +18,7 @@ FindMaxFeasibleWidth and potential-field avoidance (``reference/baselines_and_me
   one command ``(v, w)`` held for ``horizon`` steps (the "reduced search space"), searched inside
   the dynamic window around the previous command intersected with the input bounds; the
   fitness rolls the unicycle out and adds reference tracking, heading, inter-robot and
-  obstacle penalties and a command-change cost (the fitness of §2.3).
+  obstacle penalties and a command-change cost (see ``docs/baselines.md``).
 
 PSO parameters: Park publishes none, so the standard constriction-equivalent values are used
 (swarm 30, 30 iterations, inertia 0.7298, c1 = c2 = 1.49618, particle-velocity clamp 20 % of the
@@ -33,10 +35,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from policies.deform import DeformConfig, DeformPolicy
-from policies.deform.perception import TeamView
+from deform_env.geometry import wrap_angle
+from deform_env.spec import TeamSpec
+from deform_policies.common import TeamView
+from deform_policies.deform import DeformConfig, DeformPolicy
 
-__all__ = ["PSOConfig", "pso_command", "ParkPolicy"]
+__all__ = ["PSOConfig", "pso_fitness", "pso_bounds", "pso_command", "PSOController", "ParkPolicy"]
 
 
 @dataclass(frozen=True)
@@ -83,14 +87,10 @@ class PSOConfig:
     d_obstacle: float = 0.2
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
 def pso_fitness(
     u: np.ndarray, state: np.ndarray, ref: np.ndarray, u_prev: np.ndarray, neighbours: np.ndarray, obstacles: np.ndarray, cfg: PSOConfig
 ) -> np.ndarray:
-    """The §2.3 fitness of ``u (P, 2)`` candidate commands held over the horizon.
+    """The PSO fitness of ``u (P, 2)`` candidate commands held over the horizon.
 
     Args:
         state: ``(3,)`` x, y, heading.
@@ -112,7 +112,7 @@ def pso_fitness(
     cost = (ex**2 + ey**2).sum(axis=1)
     dist = np.hypot(ex, ey)
     bearing = np.arctan2(-ey, -ex)
-    cost += cfg.w_heading * (np.minimum(dist, 1.0) * _wrap(th - bearing) ** 2).sum(axis=1)
+    cost += cfg.w_heading * (np.minimum(dist, 1.0) * wrap_angle(th - bearing) ** 2).sum(axis=1)
     if len(neighbours):
         nx = neighbours[:, 0, None] + neighbours[:, 2, None] * k * cfg.dt  # (K, H)
         ny = neighbours[:, 1, None] + neighbours[:, 3, None] * k * cfg.dt
@@ -173,30 +173,28 @@ def pso_command(
     return gbest, gbest_f
 
 
-class ParkPolicy(DeformPolicy):
-    """Park-style: DEFORM's width check, shape selection and avoidance, fixed slots, PSO control.
+class PSOController:
+    """The expert's controller stage replaced by one PSO search per robot and step
+    (:func:`pso_command`), seeded per episode and robot.
 
     Args:
-        pso: the PSO controller's parameters.
-        config: the DEFORM stages reused (default: Table I with assignment switched off).
-        target_formation: form and hold this formation (Table II mode).
+        pso: the PSO parameters.
+
+    Attributes:
+        diagnostics: ``pso_solves``, the searches run.
     """
 
-    def __init__(self, pso: PSOConfig = PSOConfig(), config: DeformConfig | None = None, target_formation: str | None = None) -> None:
-        base = config if config is not None else DeformConfig()
-        base = replace(base, profile="park", assignment=replace(base.assignment, enabled=False))
-        super().__init__(base, target_formation)
+    def __init__(self, pso: PSOConfig = PSOConfig()) -> None:
         self.pso = pso
+        self.diagnostics = {"pso_solves": 0}
 
-    def reset(self, spec, seed: int | None = None) -> None:
-        self._seed = 0 if seed is None else int(seed)
-        super().reset(spec, seed)
+    def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
+        seed = 0 if seed is None else int(seed)
+        self._rngs = [np.random.default_rng([seed, i, 0x5A]) for i in range(spec.num_robots)]
+        self.diagnostics = {"pso_solves": 0}
 
-    def _make_controllers(self, n: int) -> None:
-        """PSO replaces the MPC: one seeded generator per robot, no solvers."""
-        self._rngs = [np.random.default_rng([self._seed, i, 0x5A]) for i in range(n)]
-
-    def _control(self, i: int, view: TeamView, state, target, v_r: float, w_r: float, obstacle_pts: np.ndarray) -> tuple[float, float]:
+    def command(self, i: int, view: TeamView, state: np.ndarray, target: np.ndarray, v_r: float, w_r: float, obstacle_pts: np.ndarray) -> tuple[float, float]:
+        """Robot i's command ``(v, w)`` towards ``target`` (m); ``(v_r, w_r)`` seeds the swarm."""
         cfg = self.pso
         travel = cfg.v_max * cfg.horizon * cfg.dt  # how far a robot can go within the horizon, m
         d = np.linalg.norm(view.pos - view.pos[i], axis=1)
@@ -209,5 +207,24 @@ class ParkPolicy(DeformPolicy):
         # the window is centred on the measured (v, w), clipped into the bounds
         u_prev = np.clip(view.vel[i], [0.0, -cfg.w_max], [cfg.v_max, cfg.w_max])
         u, _ = pso_command(state, np.asarray(target, float), u_prev, np.array([v_r, w_r]), nbrs, obs, cfg, self._rngs[i])
-        self.diagnostics["mpc_solves"] += 1
+        self.diagnostics["pso_solves"] += 1
         return float(u[0]), float(u[1])
+
+
+class ParkPolicy(DeformPolicy):
+    """Park-style: DEFORM's width check, shape selection and avoidance, fixed slots, PSO control.
+
+    The expert with its controller stage replaced by :class:`PSOController` and task assignment
+    switched off; nothing of the expert is overridden.
+
+    Args:
+        pso: the PSO controller's parameters.
+        config: the DEFORM stages reused (default: Table I with assignment switched off).
+        target_formation: form and hold this formation (Table II mode).
+    """
+
+    def __init__(self, pso: PSOConfig = PSOConfig(), config: DeformConfig | None = None, target_formation: str | None = None) -> None:
+        base = config if config is not None else DeformConfig()
+        base = replace(base, profile="park", assignment=replace(base.assignment, enabled=False))
+        super().__init__(base, target_formation, controller=PSOController(pso))
+        self.pso = pso

@@ -1,8 +1,8 @@
 """Quan-style baseline: per-robot trajectory optimisation with the graph-Laplacian formation
 similarity cost (registry key ``quan``).
 
-After Quan et al. (ICRA 2022, the code DEFORM's "Quan's [5]" rests on;
-``reference/baselines_and_metrics.md`` §1), in 2-D for unicycles, as §1.4 proposes:
+After Quan et al. (ICRA 2022, the code DEFORM's "Quan's [5]" rests on; our reading in
+``docs/baselines.md``), in 2-D for unicycles:
 
 * every robot plans its own short trajectory — ``waypoints`` points ``q_1..q_K`` spaced
   ``spacing_s`` apart after its current position ``q_0`` — by minimising, with L-BFGS
@@ -23,7 +23,7 @@ After Quan et al. (ICRA 2022, the code DEFORM's "Quan's [5]" rests on;
 
 The local goal of robot i is its slot of the nominal formation placed at the team's mean
 look-ahead point, oriented along the path; the robot's obstacle knowledge is its lidar plus
-the team's depth-camera memory (as the expert's, :func:`policies.deform.perception.local_obstacles`).
+the team's depth-camera memory (as the expert's, :func:`deform_policies.common.local_obstacles`).
 
 Tuning (ours, on ``open`` and ``corridor`` seeds 0-2): Quan's weights are for drones at
 1.5 m/s; the feasibility penalties here are written on the dimensionless ``|v|^2 / v_max^2 - 1``
@@ -42,10 +42,9 @@ import numpy as np
 from scipy.optimize import minimize
 
 from deform_env.metrics import normalized_laplacian
+from deform_env.policy import Policy
 from deform_env.spec import TeamSpec
-from policies.deform.perception import ObstacleMemory, TeamView, local_obstacles
-
-from .structure import VirtualStructure
+from deform_policies.common import ObstacleMemory, TeamView, VirtualStructure, heading_error, local_obstacles, turn_rate
 
 __all__ = ["QuanConfig", "similarity_cost", "similarity_gradient", "similarity_batch", "trajectory_cost", "QuanPolicy"]
 
@@ -97,7 +96,7 @@ class QuanConfig:
 # ---------------------------------------------------------------------------------- the metric
 def similarity_cost(points: np.ndarray, desired: np.ndarray) -> float:
     """Quan's formation similarity ``f = |L^(P) - L^(P*)|_F^2`` (squared-distance weights, complete
-    graph, rows in robot order; reference §1.2).  ``points``, ``desired``: ``(N, 2)``."""
+    graph, rows in robot order; the paper's Eqs. 11-13).  ``points``, ``desired``: ``(N, 2)``."""
     return float(((normalized_laplacian(points) - normalized_laplacian(desired)) ** 2).sum())
 
 
@@ -126,8 +125,8 @@ def similarity_batch(points: np.ndarray, desired_laplacian: np.ndarray) -> tuple
 
 
 def similarity_gradient(points: np.ndarray, desired: np.ndarray) -> np.ndarray:
-    """``df/dp (N, 2)`` of :func:`similarity_cost` (reference §1.2, with the factor 2 the
-    reference code drops).
+    """``df/dp (N, 2)`` of :func:`similarity_cost` (with the factor 2 that Quan's released code
+    drops).
 
     With ``Delta = L^ - L^*``, degrees ``d`` and weights ``w_ij = |p_i - p_j|^2``::
 
@@ -217,7 +216,7 @@ def trajectory_cost(
     return j, g.ravel()
 
 
-class QuanPolicy:
+class QuanPolicy(Policy):
     """The Quan-style team policy (see the module docstring).
 
     Args:
@@ -234,7 +233,7 @@ class QuanPolicy:
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
         self.spec = spec
         n = spec.num_robots
-        self.memory = ObstacleMemory(0.1, 30.0)
+        self.memory = ObstacleMemory()
         self.structure = VirtualStructure(spec, self.target_formation or spec.start_formation, hold=self.target_formation is not None)
         self.nominal_laplacian = normalized_laplacian(self.structure.nominal)  # rotation/scale free
         self.plans: list[np.ndarray | None] = [None] * n  # (K + 1, 2) incl. the start point
@@ -295,9 +294,9 @@ class QuanPolicy:
                 self._plan(i, view, goals[i], pts[i])
             aim = self._predict(i, np.array([self.t + c.track_ahead_s]), view)[0] - view.pos[i]
             dist = float(np.hypot(*aim))
-            err = float((np.arctan2(aim[1], aim[0]) - view.heading[i] + np.pi) % (2 * np.pi) - np.pi)
+            err = heading_error(aim, view.heading[i])
             v = min(spec.v_max, dist / c.track_ahead_s) * max(0.0, np.cos(err)) if dist > 0.02 else 0.0
-            w = float(np.clip(c.k_turn * err, -spec.w_max, spec.w_max)) if dist > 0.02 else 0.0
+            w = turn_rate(err, c.k_turn, spec.w_max) if dist > 0.02 else 0.0
             out[agent] = spec.action_from_command(v, w)
         self.t += spec.dt
         self._target = self.structure.target(goals)

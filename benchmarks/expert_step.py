@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 
 def team_step_times(n: int, steps: int, scenario: str = "obstacle_rich") -> dict:
     import deform_env
-    from policies.deform import DeformPolicy
+    from deform_policies.deform import DeformPolicy
 
     env = deform_env.parallel_env(scenario=scenario, num_robots=n)
     pol = DeformPolicy()
@@ -55,24 +55,24 @@ def team_step_times(n: int, steps: int, scenario: str = "obstacle_rich") -> dict
 def mpc_plugin_times(steps: int) -> dict:
     """Solve time per robot: replay robot 0's MPC problems of a recorded N = 4 corridor episode."""
     import deform_env
-    from policies.deform import DeformPolicy
-    from policies.deform.config import MPCConfig
-    from policies.deform.mpc import UnicycleMPC
+    from deform_policies.deform import DeformPolicy
+    from deform_policies.deform.config import MPCConfig
+    from deform_policies.deform.mpc import UnicycleMPC
 
     env = deform_env.parallel_env(scenario="corridor", num_robots=4)
     pol = DeformPolicy()
     obs, _ = env.reset(seed=0)
     pol.reset(env.team_spec, seed=0)
     recorded = []
-    big = max(pol.mpcs[0])
-    orig = pol.mpcs[0][big].solve
+    big = max(pol.controller.mpcs[0])
+    orig = pol.controller.mpcs[0][big].solve
 
     def spy(x0, x_ref, u_ref, nbrs):
         recorded.append((x0.copy(), x_ref.copy(), u_ref.copy(), np.array(nbrs, float).copy()))
         return orig(x0, x_ref, u_ref, nbrs)
 
-    for kk in pol.mpcs[0]:  # record robot 0's problems whatever solver size it picks
-        pol.mpcs[0][kk].solve = spy
+    for kk in pol.controller.mpcs[0]:  # record robot 0's problems whatever solver size it picks
+        pol.controller.mpcs[0][kk].solve = spy
     for _ in range(steps):
         if not env.agents:
             break

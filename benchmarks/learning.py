@@ -13,7 +13,7 @@ Stages (each reads what the previous wrote, so they can be re-run one at a time)
   recorded in ``models/*.json``.
 * ``eval``: every learned model and the expert on ``corridor`` (seeds 0-9), ``random_corridor``
   on held-out seeds 100-109 (training used seeds below 100) and ``obstacle_rich`` (seeds 0-9),
-  through :func:`deform_env.evaluation.evaluate`; rows in ``docs/results/learning_rows.json``.
+  through :func:`deform_lab.evaluation.evaluate`; rows in ``docs/results/learning_rows.json``.
 * ``report``: the Markdown table and ``learning_curve.png``.
 """
 
@@ -33,8 +33,8 @@ MODELS = ("bc_corridor", "dagger_corridor", "ppo_corridor", "bcppo_corridor", "b
 
 
 def train(models: Path, ppo_timesteps: int, bcppo_timesteps: int) -> None:
-    from train.imitation import train_bc, train_dagger
-    from train.ppo import train_ppo
+    from deform_train.imitation import train_bc, train_dagger
+    from deform_train.ppo import train_ppo
 
     models.mkdir(parents=True, exist_ok=True)
     t = time.perf_counter()
@@ -61,7 +61,7 @@ def train(models: Path, ppo_timesteps: int, bcppo_timesteps: int) -> None:
 
 
 def evaluate_all(models: Path, out: Path, episodes: int, reuse_expert: Path | None) -> None:
-    from deform_env.evaluation import evaluate
+    from deform_lab.evaluation import evaluate
 
     rows_path = out / "learning_rows.json"
     rows = json.loads(rows_path.read_text()) if rows_path.exists() else []  # models evaluated before keep their rows
@@ -100,7 +100,7 @@ def report(models: Path, out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from deform_env.evaluation import aggregate
+    from deform_lab.evaluation import aggregate
 
     rows = json.loads((out / "learning_rows.json").read_text())
     agg = aggregate(rows)

@@ -4,9 +4,10 @@
 Agents                 ``robot_0`` ... ``robot_{N-1}``, N from 2 up (15 tested); all end together
 Action (each robot)    ``Box(-1, 1, (2,), float32)``: ``a[0]`` maps affinely to the forward speed
                        v in [0, v_max] (0.22 m/s), ``a[1]`` to the turn rate w in
-                       [-w_max, w_max] (1.5 rad/s).  Out-of-range values are clipped and counted
-                       (``infos[agent]["action_clipped"]``); NaN, inf, a wrong shape, a missing
-                       or an unknown agent raise ``ValueError`` before anything changes.
+                       [-w_max, w_max] (1.5 rad/s) (:mod:`deform_env.actions`).  Out-of-range
+                       values are clipped and counted (``infos[agent]["action_clipped"]``); NaN,
+                       inf, a wrong shape, a missing or an unknown agent raise ``ValueError``
+                       before anything changes.
 Observation            ``Box(float32)`` of :class:`~deform_env.observations.ObservationLayout`:
                        own pose and velocity, teammates' poses and velocities (the broadcast),
                        look-ahead point and goal (world and body frame), lidar and depth ranges.
@@ -14,16 +15,15 @@ State (``state()``)    x, y, heading, v, w of every robot, then the goal and the
                        of ``max_cycles``: ``Box(float32, (5N + 3,))``
 Reward                 team-shared progress, formation, collision, goal and time terms
                        (:mod:`deform_env.rewards`)
-Termination            every robot within ``goal_radius`` of the goal (or, with
-                       ``terminate_on_collision=True``, any collision)
-Truncation             after ``max_cycles`` control steps of 0.1 s (per-scenario default)
+Import                 ``deform_env.parallel_env(scenario=..., num_robots=...)``,
+                       ``pettingzoo.make("parallel", "deform/Corridor-v0")``
 =====================  ========================================================================
 
 The env is a thin orchestration: the scenario (:mod:`.scenarios`) gives the world, pymunk
 (:mod:`.physics`) moves the robots, :mod:`.sensors` casts the rays, :mod:`.guidance` gives the
-known global path, :mod:`.observations` packs the vectors and :mod:`.rewards` scores the step.
-All randomness (generated worlds, sensor noise) comes from the generator seeded by
-``reset(seed=...)``.
+known global path, :mod:`.observations` packs the vectors, :mod:`.rewards` scores the step and
+:mod:`.episode` keeps the episode's books.  All randomness (generated worlds, start
+perturbation, sensor noise) comes from the generator seeded by ``reset(seed=...)``.
 """
 
 from __future__ import annotations
@@ -35,9 +35,10 @@ import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .formations import FormationLibrary, label_free_error, label_free_errors, mean_heading
+from .actions import action_to_command
 from .episode import EpisodeLog
-from .geometry import ObstacleSet
+from .formations import FormationLibrary, mean_heading
+from .geometry import ObstacleSet, wrap_angle
 from .guidance import GuidanceConfig, GuidancePath, OccupancyGrid, plan_path
 from .observations import POSITION_LIMIT, SPEED_LIMIT, TURN_LIMIT, ObservationLayout
 from .physics import PhysicsConfig, RobotConfig, World
@@ -48,18 +49,26 @@ from .spec import TeamSpec
 
 __all__ = ["FormationParallelEnv"]
 
-#: a shape must be the closest for this many steps (2 s) to enter the observed formation sequence
-_FORMATION_HOLD = 20
-#: and fit it this well (label-free RMS error, m)
-_FORMATION_FIT = 0.3
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+_REWARD_TERMS = ("progress", "formation", "collision", "goal", "time")
 
 
 class FormationParallelEnv(ParallelEnv):
     """The DEFORM formation environment.
+
+    **Starting state.**  The scenario's team formation (``team.formation``, default the widest
+    library shape) is placed at its start pose, each robot then perturbed uniformly by up to
+    ``start_noise`` m in x and y and ``heading_noise_deg`` in heading, drawn from the reset
+    seed (a robot whose perturbed start would touch something keeps its nominal one).  Every
+    robot starts at rest.  A generated family (``random_corridor``, ``random_forest``) draws a
+    new world from the same seed.
+
+    **Episode end.**  Termination when every robot is within ``goal_radius`` of the goal (or,
+    with ``terminate_on_collision=True``, at the first collision event); truncation after
+    ``max_cycles`` control steps of 0.1 s (per-scenario default).  All robots end together, and
+    on the last step every ``infos[agent]`` carries ``"episode"``, the metrics of
+    :mod:`deform_env.episode` (with SB3's ``r``, ``l``, ``t`` record).
+
+    **Arguments.**
 
     Args:
         scenario: built-in name, generated family, path to a scenario file, dict or ``Scenario``.
@@ -81,6 +90,14 @@ class FormationParallelEnv(ParallelEnv):
             and y (m), drawn from the reset seed, so seeded runs of a fixed scenario differ as
             repeated runs of a real experiment do (0 = the exact layout).
         heading_noise_deg: likewise for the start headings, degrees.
+
+    **Version history.**
+
+    * ``v0`` (``deform/<Scenario>-v0``, ``deform_env/<Scenario>-v0``): the initial release:
+      pymunk unicycles, 72-ray lidar and 64-ray depth camera, A* guidance, team-shared reward,
+      episode metrics with own / nominal / oracle formation errors.  Later internal changes
+      (the episode bookkeeping in one place, the frame snapshot for the renderer) leave every
+      observation, reward and metric value unchanged, bit for bit.
     """
 
     metadata = {
@@ -144,10 +161,12 @@ class FormationParallelEnv(ParallelEnv):
         )
         self.possible_agents = [f"robot_{i}" for i in range(n)]
         self.agents: list[str] = []
+        # spaces: one Box per robot for its observation vector and its normalised (speed, turn)
         self._obs_space = self.layout.space()
         self._act_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
         self.action_spaces = {a: self._act_space for a in self.possible_agents}
+        # the global state: x, y, heading, v, w per robot, then the goal and the elapsed fraction
         lim = np.tile(np.array([POSITION_LIMIT, POSITION_LIMIT, np.pi, SPEED_LIMIT, TURN_LIMIT], np.float32), n)
         self.state_space = gymnasium.spaces.Box(
             np.concatenate([-lim, [-POSITION_LIMIT, -POSITION_LIMIT, 0.0]]).astype(np.float32),
@@ -156,7 +175,8 @@ class FormationParallelEnv(ParallelEnv):
         )
         self._np_random: np.random.Generator | None = None
         self._guidance_cache: dict = {}
-        self._display_formation: np.ndarray | None = None
+        self._intended: np.ndarray | None = None
+        self._scans: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
         self._renderer = None
         self.team_spec: TeamSpec | None = None
         self.scenario: Scenario | None = None
@@ -180,6 +200,21 @@ class FormationParallelEnv(ParallelEnv):
             raise ValueError(f"max_cycles must be a positive integer, got {value}")
         self._max_cycles_arg = None if value is None else int(value)
 
+    @property
+    def is_seeded(self) -> bool:
+        """Whether the env has a random generator yet (a first ``reset`` without a seed makes one)."""
+        return self._np_random is not None
+
+    @property
+    def trajectory(self) -> list[np.ndarray]:
+        """Poses ``(N, 3)`` (x, y, heading) of every step of the current episode, the start included."""
+        return self.log.trajectory
+
+    @property
+    def observed_formations(self) -> list[str]:
+        """The library shapes the team was seen holding for 2 s, in order."""
+        return self.log.shapes.sequence
+
     # ---------------------------------------------------------------------------- reset
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         if seed is not None or self._np_random is None:
@@ -195,23 +230,12 @@ class FormationParallelEnv(ParallelEnv):
         self.goal = np.asarray(sc.goal, float)
         self.path = self._guidance_path(sc, nominal_centroid)
         self._s = self.path.project(positions, None, 0.0, 0.0)
-        self.log = EpisodeLog(self.library, self.start_formation, self.goal_radius, self.robot.radius, self.physics_config.dt, self.obstacles, self.path)
+        self.log = EpisodeLog(self.library, self.start_formation, self.goal_radius, self.robot.radius, self.physics_config.dt,
+                              self.obstacles, self.path, positions, headings)
         self.agents = list(self.possible_agents)
         self.steps = 0
-        self._returns = np.zeros(self.num_robots)
         self._velocities = np.zeros((self.num_robots, 2))
-        self._events_obstacle = np.zeros(self.num_robots, np.int64)
-        self._events_robot = np.zeros(self.num_robots, np.int64)
-        self._action_clipped = np.zeros(self.num_robots, np.int64)
-        self._path_length = np.zeros(self.num_robots)
-        self._min_clear_obstacle = np.inf
-        self._min_clear_robot = np.inf
-        self._formation_error_sum = 0.0
-        self._formation_run = (self.start_formation, _FORMATION_HOLD)
-        self._closest: int | None = None
-        self.observed_formations: list[str] = [self.start_formation]
-        self._display_formation = None
-        self.trajectory: list[np.ndarray] = [np.column_stack([positions, headings])]
+        self._intended = None
         self.team_spec = TeamSpec(
             agents=tuple(self.possible_agents),
             radius=self.robot.radius,
@@ -299,37 +323,29 @@ class FormationParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         act = self._validate(actions)
-        over = (act < -1.0) | (act > 1.0)
-        clipped_now = over.sum(axis=1)
-        self._action_clipped += clipped_now
-        act = np.clip(act, -1.0, 1.0)
-        v = 0.5 * (act[:, 0] + 1.0) * self.robot.v_max
-        w = act[:, 1] * self.robot.w_max
+        clipped_now = ((act < -1.0) | (act > 1.0)).sum(axis=1)
+        v, w = action_to_command(act, self.robot.v_max, self.robot.w_max)
 
         p0, h0 = self._pose
         ev_o, ev_r = self.world.step(v, w)
         self.steps += 1
         p1, h1 = self.world.positions, self.world.headings
         self._pose = (p1, h1)
-        dh = _wrap(h1 - h0)
+        dh = wrap_angle(h1 - h0)
         mid = h0 + 0.5 * dh
         dp = p1 - p0
         dt = self.physics_config.dt
         self._velocities = np.column_stack([(dp[:, 0] * np.cos(mid) + dp[:, 1] * np.sin(mid)) / dt, dh / dt])
-        self._path_length += np.linalg.norm(dp, axis=1)
-        self._events_obstacle += ev_o
-        self._events_robot += ev_r
-        self.trajectory.append(np.column_stack([p1, h1]))
 
         s_old = self._s
         self._s = self.path.project(p1, s_old, self.guidance_config.window_back, self.guidance_config.window_ahead)
         obs, obs_clipped, facts = self._observe(p1, h1)
-        self._formation_error_sum += facts["formation_error"]
-        self.log.record(self.steps, v, w, p1, h1, facts, self._display_formation)
+        log = self.log
+        log.record(v, w, p1, h1, dp, (ev_o, ev_r), clipped_now, facts, self._intended)
         reached = bool(np.all(facts["goal_dist"] <= self.goal_radius))
         collided = bool((ev_o + ev_r).sum() > 0)
         rew, terms = compute_rewards(self.reward_config, self._s - s_old, facts["formation_error"], ev_o + ev_r, reached)
-        self._returns += rew
+        log.returns += rew
         terminated = reached or (self.terminate_on_collision and collided)
         truncated = (not terminated) and self.steps >= self.max_cycles
         done = terminated or truncated
@@ -337,11 +353,11 @@ class FormationParallelEnv(ParallelEnv):
         rewards = {a: float(rew[i]) for i, a in enumerate(agents)}
         terms_d = {a: terminated for a in agents}
         truncs_d = {a: truncated for a in agents}
-        episode = self._episode_summary(reached, truncated) if done else None
+        episode = log.summary(self.scenario.name, reached, truncated) if done else None
         infos = {}
         for i, a in enumerate(agents):
             # r, l, t: the episode record of Gymnasium/SB3 monitors (this robot's return, steps, s)
-            ep_i = None if episode is None else {**episode, "r": float(self._returns[i]), "l": int(self.steps), "t": episode["time"]}
+            ep_i = None if episode is None else {**episode, "r": float(log.returns[i]), "l": int(self.steps), "t": episode["time"]}
             info = self._info(i, facts, obs_clipped, clipped_now, ep_i)
             info["collisions"] = {"obstacle": int(ev_o[i]), "robot": int(ev_r[i])}
             info["reward_terms"] = {k: float(t[i]) for k, t in terms.items()}
@@ -356,18 +372,15 @@ class FormationParallelEnv(ParallelEnv):
     def _observe(self, p: np.ndarray, h: np.ndarray) -> tuple[dict, np.ndarray, dict]:
         r = self.robot.radius
         lidar, depth = self.sensors.scan(self.obstacles, p, h, r, self._np_random)
-        self._last_scans = (lidar, depth)
+        self._scans = (lidar, depth)
         look = self.path.point_at(self._s + self.guidance_config.lookahead)
         self.lookahead_points = look
         obs_arr, clipped = self.layout.build(p, h, self._velocities, look, self.goal, lidar, depth)
         obs = {a: obs_arr[i] for i, a in enumerate(self.agents)}
         clear, clear_r = self.obstacles.clearances(p, r)
-        self._min_clear_obstacle = min(self._min_clear_obstacle, float(clear.min()))
-        self._min_clear_robot = min(self._min_clear_robot, float(clear_r.min()))
+        self.log.clearances(clear, clear_r)
         heading = float(mean_heading(np.ascontiguousarray(h, dtype=np.float64)))
-        k, err = self._closest_formation(p, heading)
-        name = self.library.formations[k].name
-        self._track_formation(name, err)
+        name, err = self.log.shapes.observe(p, heading, self.steps)
         obst, mate = self.world.in_contact()
         facts = {
             "contact": obst | mate,
@@ -379,38 +392,10 @@ class FormationParallelEnv(ParallelEnv):
         }
         return obs, clipped, facts
 
-    def _closest_formation(self, p: np.ndarray, heading: float) -> tuple[int, float]:
-        """Index and label-free error of the library formation closest to the team's shape.
-
-        Libraries of up to 8 shapes are scanned in full every step.  Larger ones (N > 8) are
-        scanned in full every 10 steps; in between only the last closest shape and its two
-        neighbours in width order are evaluated (the shape changes slowly), which keeps the
-        O(N^3) assignments affordable for N = 50.
-        """
-        lib = self.library
-        last = self._closest
-        if len(lib) <= 8 or last is None or self.steps % 10 == 0:
-            errors = label_free_errors(p, lib, heading)
-            k = int(np.argmin(errors))
-        else:
-            cand = [j for j in (last - 1, last, last + 1) if 0 <= j < len(lib)]
-            errors = np.array([label_free_error(p, lib.formations[j], heading) for j in cand])
-            k = cand[int(np.argmin(errors))]
-            errors = dict(zip(cand, errors))
-        self._closest = k
-        return k, float(errors[k])
-
-    def _track_formation(self, name: str, error: float) -> None:
-        prev, count = self._formation_run
-        count = count + 1 if name == prev and error <= _FORMATION_FIT else (1 if error <= _FORMATION_FIT else 0)
-        self._formation_run = (name, count)
-        if count >= _FORMATION_HOLD and self.observed_formations[-1] != name:
-            self.observed_formations.append(name)
-
     def _info(self, i: int, facts: dict, obs_clipped: np.ndarray, act_clipped: np.ndarray, episode: dict | None) -> dict:
         info = {
             "collisions": {"obstacle": 0, "robot": 0},
-            "collision_count": int(self._events_obstacle[i] + self._events_robot[i]),
+            "collision_count": self.log.collision_count(i),
             "in_contact": bool(facts["contact"][i]),
             "clearance": float(facts["clearance"][i]),
             "robot_clearance": float(facts["robot_clearance"][i]),
@@ -418,38 +403,13 @@ class FormationParallelEnv(ParallelEnv):
             "formation_error": facts["formation_error"],
             "arrived": bool(facts["goal_dist"][i] <= self.goal_radius),
             "action_clipped": int(act_clipped[i]),
-            "action_clipped_total": int(self._action_clipped[i]),
+            "action_clipped_total": int(self.log.action_clipped[i]),
             "obs_clipped": int(obs_clipped[i]),
-            "reward_terms": {k: 0.0 for k in ("progress", "formation", "collision", "goal", "time")},
+            "reward_terms": dict.fromkeys(_REWARD_TERMS, 0.0),
         }
         if episode is not None:
             info["episode"] = episode
         return info
-
-    def _episode_summary(self, reached: bool, truncated: bool) -> dict:
-        obstacle = int(self._events_obstacle.sum())
-        robot = int(self._events_robot.sum() // 2)
-        return {
-            "scenario": self.scenario.name,
-            "num_robots": self.num_robots,
-            "success": bool(reached and obstacle + robot == 0 and not truncated),
-            "reached_goal": bool(reached),
-            "truncated": bool(truncated),
-            "steps": int(self.steps),
-            "time": round(self.steps * self.physics_config.dt, 6),
-            "collisions": obstacle + robot,
-            "robot_obstacle_collisions": obstacle,
-            "robot_robot_collisions": robot,
-            "min_obstacle_clearance": self._min_clear_obstacle,
-            "min_robot_clearance": self._min_clear_robot,
-            "mean_path_length": float(self._path_length.mean()),
-            "guidance_path_length": self.path.length,
-            "action_clipped": int(self._action_clipped.sum()),
-            "mean_shape_error": self._formation_error_sum / max(1, self.steps),
-            "formation_switches": max(0, len(self.observed_formations) - 1),
-            **self.log.summary(reached, float(self._path_length.mean())),
-            "formations": list(self.observed_formations),
-        }
 
     # ---------------------------------------------------------------------------- extras
     def state(self) -> np.ndarray:
@@ -461,16 +421,39 @@ class FormationParallelEnv(ParallelEnv):
         return np.clip(s, self.state_space.low, self.state_space.high)
 
     def set_intended_formation(self, points: np.ndarray | None) -> None:
-        """Alias of :meth:`set_display_formation`."""
-        self.set_display_formation(points)
-
-    def set_display_formation(self, points: np.ndarray | None) -> None:
         """Positions ``(N, 2)`` of a policy's formation target, robot order (None clears).
 
         ``render()`` draws it, and the episode metrics measure the formation errors against it
         (the ``*_own`` entries of ``infos[agent]["episode"]``).
         """
-        self._display_formation = None if points is None else np.asarray(points, float).reshape(-1, 2)
+        self._intended = None if points is None else np.asarray(points, float).reshape(-1, 2)
+
+    #: the former name of :meth:`set_intended_formation`
+    set_display_formation = set_intended_formation
+
+    def snapshot(self):
+        """What a frame shows, as a :class:`~deform_env.rendering.FrameSnapshot` (copies)."""
+        from .rendering import FrameSnapshot
+
+        if self.scenario is None:
+            raise RuntimeError("snapshot() before reset()")
+        lidar, depth = self._scans
+        return FrameSnapshot(
+            scenario=self.scenario,
+            path=self.path.points,
+            goal=self.goal.copy(),
+            goal_radius=self.goal_radius,
+            radius=self.robot.radius,
+            positions=self.world.positions,
+            headings=self.world.headings,
+            lookahead=np.asarray(self.lookahead_points, float).copy(),
+            intended=None if self._intended is None else self._intended.copy(),
+            lidar=None if lidar is None or not self.draw_rays else (lidar.copy(), self.lidar.offsets.copy()),
+            depth=None if depth is None or not self.draw_rays else (depth.copy(), self.depth.offsets.copy()),
+            trajectory=np.asarray(self.log.trajectory),
+            dt=self.physics_config.dt,
+            steps=self.steps,
+        )
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
@@ -482,7 +465,7 @@ class FormationParallelEnv(ParallelEnv):
 
         if self._renderer is None:
             self._renderer = Renderer(self.render_mode, self.metadata["render_fps"])
-        return self._renderer.render(self)
+        return self._renderer.render(self.snapshot())
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -1,20 +1,31 @@
-"""Per-episode bookkeeping of the env: effort, arrivals, safety time and the formation errors.
+"""Everything the env keeps about the running episode, in one place.
 
-:class:`EpisodeLog` is fed once per control step by the env and adds its part of
-``infos[agent]["episode"]`` on the last step:
+:class:`EpisodeLog` is started by ``env.reset`` and fed once per control step by ``env.step``;
+it holds the per-robot counters the infos report (collision events, clipped actions, returns),
+the trajectory, the observed formation sequence and the time-sampled formation errors, and it
+writes ``infos[agent]["episode"]`` on the last step (:meth:`EpisodeLog.summary`):
 
+* outcome: ``success`` (every robot within the goal radius, no collision, not truncated),
+  ``reached_goal``, ``truncated``, ``steps``, ``time`` (s), collision events by kind;
+* safety: ``min_obstacle_clearance`` / ``min_robot_clearance`` (gaps, m), ``time_below_d_safe``
+  (time some pair of robots was closer than d_safe = 0.3 m, centre to centre; Table I);
 * ``makespan`` / ``flowtime`` — the last / the sum of the robots' first arrivals within the goal
   radius (s; successful arrivals only);
-* ``control_effort`` = mean over robots of the integral of v^2 + w^2; ``total_turning`` = of
-  |w|; ``rms_dv``, ``rms_dw`` — RMS rates of change of the commands (smoothness);
-* ``time_below_d_safe`` — time some pair of robots was closer than 0.3 m (centres);
-* ``path_length_ratio`` — mean robot path length over the guidance path length;
+* effort: ``control_effort`` = mean over robots of the integral of v^2 + w^2; ``total_turning``
+  = of |w|; ``rms_dv``, ``rms_dw`` — RMS rates of change of the commands (smoothness);
+* paths: ``mean_path_length``, ``guidance_path_length`` and their ratio;
+* shape: ``mean_shape_error`` (label-free error to the closest library shape, m),
+  ``formations`` (the library shapes the team was seen holding for 2 s) and
+  ``formation_switches``;
 * the time-averaged errors of :class:`~deform_env.metrics.EpisodeMetrics` (sampled every 0.5 s)
   against three targets: the policy's own (``env.set_intended_formation``), the nominal
   starting formation (robot i in slot i, turned to the team's heading), and the *oracle*: the
   widest library formation that fits the true free width at the team's position, measured on
   the ground-truth map across the guidance path, oriented along it, labelled by an optimal
   assignment; ``oracle_formations`` is the sequence of oracle shapes.
+
+:class:`ShapeObserver` names the library shape closest to the team each step (a fact of the
+observation step, used by the reward) and keeps the sequence of shapes held for 2 s.
 """
 
 from __future__ import annotations
@@ -22,19 +33,72 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .formations import FormationLibrary, mean_heading
-from .geometry import ObstacleSet, cast_rays
+from .formations import FormationLibrary, label_free_error, label_free_errors, mean_heading
+from .geometry import ObstacleSet, cast_rays, rotate
 from .guidance import GuidancePath
-from .metrics import EpisodeMetrics, rotate_to
+from .metrics import EpisodeMetrics
 
-__all__ = ["EpisodeLog"]
+__all__ = ["EpisodeLog", "ShapeObserver", "D_SAFE"]
 
 #: the centre distance below which a pair counts as closer than d_safe, m (Table I)
 D_SAFE = 0.3
+#: a shape must be the closest for this many steps (2 s) to enter the observed formation sequence
+FORMATION_HOLD = 20
+#: and fit it this well (label-free RMS error, m)
+FORMATION_FIT = 0.3
+
+
+class ShapeObserver:
+    """The library shape closest to the team, step by step, and the sequence of shapes held.
+
+    Libraries of up to 8 shapes are scanned in full every step.  Larger ones (N > 8) are
+    scanned in full every 10 steps; in between only the last closest shape and its two
+    neighbours in width order are evaluated (the shape changes slowly), which keeps the
+    O(N^3) assignments affordable for N = 50.
+    """
+
+    def __init__(self, library: FormationLibrary, start_formation: str) -> None:
+        self.library = library
+        self.closest: int | None = None
+        self.run = (start_formation, FORMATION_HOLD)
+        self.sequence: list[str] = [start_formation]
+
+    def observe(self, positions: np.ndarray, heading: float, step: int) -> tuple[str, float]:
+        """Name and label-free error (m) of the closest shape at ``step``; updates the sequence."""
+        lib = self.library
+        last = self.closest
+        if len(lib) <= 8 or last is None or step % 10 == 0:
+            errors = label_free_errors(positions, lib, heading)
+            k = int(np.argmin(errors))
+        else:
+            cand = [j for j in (last - 1, last, last + 1) if 0 <= j < len(lib)]
+            errs = np.array([label_free_error(positions, lib.formations[j], heading) for j in cand])
+            k = cand[int(np.argmin(errs))]
+            errors = dict(zip(cand, errs))
+        self.closest = k
+        err = float(errors[k])
+        name = lib.formations[k].name
+        prev, count = self.run
+        count = count + 1 if name == prev and err <= FORMATION_FIT else (1 if err <= FORMATION_FIT else 0)
+        self.run = (name, count)
+        if count >= FORMATION_HOLD and self.sequence[-1] != name:
+            self.sequence.append(name)
+        return name, err
 
 
 class EpisodeLog:
-    """Accumulates one episode (see module docstring)."""
+    """The running episode's bookkeeping (see the module docstring).
+
+    Args:
+        library: the team's formation library.
+        start_formation: the formation the team starts in.
+        goal_radius: arrival radius, m.
+        radius: robot radius, m.
+        dt: control period, s.
+        obstacles: the ground-truth map (for the oracle target only).
+        path: the guidance path.
+        positions: ``(N, 2)`` start positions, m; headings: ``(N,)`` start headings, rad.
+    """
 
     def __init__(
         self,
@@ -45,22 +109,60 @@ class EpisodeLog:
         dt: float,
         obstacles: ObstacleSet,
         path: GuidancePath,
+        positions: np.ndarray,
+        headings: np.ndarray,
     ) -> None:
+        n = library.num_robots
         self.library, self.goal_radius, self.radius, self.dt = library, goal_radius, radius, dt
         self.obstacles, self.path = obstacles, path
         self.nominal_slots = library[start_formation].slots
+        self.shapes = ShapeObserver(library, start_formation)
         self.metrics = EpisodeMetrics()
+        self.steps = 0
+        self.returns = np.zeros(n)
+        self.events_obstacle = np.zeros(n, np.int64)
+        self.events_robot = np.zeros(n, np.int64)
+        self.action_clipped = np.zeros(n, np.int64)
+        self.path_length = np.zeros(n)
+        self.min_clear_obstacle = np.inf
+        self.min_clear_robot = np.inf
+        self.shape_error_sum = 0.0
         self.effort = np.zeros(4)  # integral of v^2 + w^2, integral of |w|, sum dv^2, sum dw^2
         self.last_cmd: np.ndarray | None = None
-        self.arrival = np.full(library.num_robots, np.nan)
+        self.arrival = np.full(n, np.nan)
         self.below_safe = 0
-        self.steps = 0
         self.oracle_formations: list[str] = []
+        self.trajectory: list[np.ndarray] = [np.column_stack([positions, headings])]
 
-    def record(self, steps: int, v: np.ndarray, w: np.ndarray, p: np.ndarray, h: np.ndarray, facts: dict, own: np.ndarray | None) -> None:
-        """One control step: commands (m/s, rad/s), positions, headings, the env's facts, own target."""
+    # ------------------------------------------------------------------------------ feeding
+    def clearances(self, obstacle: np.ndarray, robot: np.ndarray) -> None:
+        """This step's gaps (m) to obstacles and teammates (the reset's observation included)."""
+        self.min_clear_obstacle = min(self.min_clear_obstacle, float(obstacle.min()))
+        self.min_clear_robot = min(self.min_clear_robot, float(robot.min()))
+
+    def record(
+        self,
+        v: np.ndarray,
+        w: np.ndarray,
+        p: np.ndarray,
+        h: np.ndarray,
+        moved: np.ndarray,
+        events: tuple[np.ndarray, np.ndarray],
+        clipped: np.ndarray,
+        facts: dict,
+        own: np.ndarray | None,
+    ) -> None:
+        """One control step: commands (m/s, rad/s), new positions and headings, displacements
+        ``(N, 2)``, collision events (obstacle, robot) per robot, clipped action components, the
+        env's facts and the policy's own target (or None)."""
         dt = self.dt
-        self.steps = steps
+        self.steps += 1
+        self.action_clipped += clipped
+        self.path_length += np.linalg.norm(moved, axis=1)
+        self.events_obstacle += events[0]
+        self.events_robot += events[1]
+        self.trajectory.append(np.column_stack([p, h]))
+        self.shape_error_sum += facts["formation_error"]
         self.effort[0] += float(np.mean(v**2 + w**2)) * dt
         self.effort[1] += float(np.mean(np.abs(w))) * dt
         cmd = np.column_stack([v, w])
@@ -69,14 +171,14 @@ class EpisodeLog:
             self.effort[2] += float(np.mean(d[:, 0] ** 2))
             self.effort[3] += float(np.mean(d[:, 1] ** 2))
         self.last_cmd = cmd
-        t = steps * dt
+        t = self.steps * dt
         new = np.isnan(self.arrival) & (facts["goal_dist"] <= self.goal_radius)
         self.arrival[new] = t
         self.below_safe += int(facts["robot_clearance"].min() + 2 * self.radius < D_SAFE)
-        if t + 1e-9 < self.metrics._next:
+        if not self.metrics.due(t):
             return
         heading = float(mean_heading(np.ascontiguousarray(h, dtype=np.float64)))
-        nominal = rotate_to(self.nominal_slots, heading)
+        nominal = rotate(self.nominal_slots, heading)
         own = own if own is not None and len(own) == len(p) else None
         self.metrics.record(t, p, own, nominal, self.oracle_target(p))
 
@@ -92,16 +194,41 @@ class EpisodeLog:
         form = self.library.widest_fitting(width, clearance=2 * self.radius + 0.04)
         if not self.oracle_formations or self.oracle_formations[-1] != form.name:
             self.oracle_formations.append(form.name)
-        slots = rotate_to(form.slots, tangent)
+        slots = rotate(form.slots, tangent)
         cent = slots - slots.mean(axis=0) + c
         _, cols = linear_sum_assignment(((p[:, None] - cent[None]) ** 2).sum(-1))
         return cent[cols]
 
-    def summary(self, reached: bool, mean_path_length: float) -> dict:
-        """The episode entries this log contributes."""
+    # ------------------------------------------------------------------------------ reading
+    def collision_count(self, i: int) -> int:
+        """Robot i's collision events so far (obstacle + teammate)."""
+        return int(self.events_obstacle[i] + self.events_robot[i])
+
+    def summary(self, scenario: str, reached: bool, truncated: bool) -> dict:
+        """``infos[agent]["episode"]`` (see the module docstring)."""
+        obstacle = int(self.events_obstacle.sum())
+        robot = int(self.events_robot.sum() // 2)
+        mean_path = float(self.path_length.mean())
         n = max(1, self.steps - 1)
         return {
-            "path_length_ratio": float(mean_path_length / max(self.path.length, 1e-9)),
+            "scenario": scenario,
+            "num_robots": self.library.num_robots,
+            "success": bool(reached and obstacle + robot == 0 and not truncated),
+            "reached_goal": bool(reached),
+            "truncated": bool(truncated),
+            "steps": int(self.steps),
+            "time": round(self.steps * self.dt, 6),
+            "collisions": obstacle + robot,
+            "robot_obstacle_collisions": obstacle,
+            "robot_robot_collisions": robot,
+            "min_obstacle_clearance": self.min_clear_obstacle,
+            "min_robot_clearance": self.min_clear_robot,
+            "mean_path_length": mean_path,
+            "guidance_path_length": self.path.length,
+            "action_clipped": int(self.action_clipped.sum()),
+            "mean_shape_error": self.shape_error_sum / max(1, self.steps),
+            "formation_switches": max(0, len(self.shapes.sequence) - 1),
+            "path_length_ratio": float(mean_path / max(self.path.length, 1e-9)),
             "makespan": float(np.nanmax(self.arrival)) if reached else None,
             "flowtime": float(np.nansum(self.arrival)) if reached else None,
             "control_effort": float(self.effort[0]),
@@ -111,4 +238,5 @@ class EpisodeLog:
             "time_below_d_safe": self.below_safe * self.dt,
             "oracle_formations": list(self.oracle_formations),
             **self.metrics.summary(),
+            "formations": list(self.shapes.sequence),
         }

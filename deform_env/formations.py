@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
+from .geometry import rotate
+
 __all__ = [
     "DEFAULT_GAP",
     "Formation",
@@ -71,13 +73,6 @@ class Formation:
         """
         ref = self.slots.mean(axis=0) if about == "centroid" else self.slots[0]
         return np.asarray(center, float) + rotate(self.slots - ref, heading)
-
-
-def rotate(points: np.ndarray, angle: float) -> np.ndarray:
-    """Rotate ``(..., 2)`` points by ``angle`` radians counter-clockwise."""
-    c, s = np.cos(angle), np.sin(angle)
-    p = np.asarray(points, float)
-    return np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], axis=-1)
 
 
 def generate_formation(num_robots: int, k: int, gap: float = DEFAULT_GAP) -> Formation:

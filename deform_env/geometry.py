@@ -25,7 +25,21 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-__all__ = ["ObstacleSet", "cast_rays"]
+__all__ = ["ObstacleSet", "cast_rays", "wrap_angle", "rotate"]
+
+
+def wrap_angle(a):
+    """Angle(s) wrapped to [-pi, pi), rad: a float for a float, an array for an array."""
+    if isinstance(a, float):
+        return (a + np.pi) % (2 * np.pi) - np.pi
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def rotate(points: np.ndarray, angle: float) -> np.ndarray:
+    """Points ``(..., 2)`` rotated by ``angle`` (rad) counter-clockwise about the origin."""
+    c, s = np.cos(angle), np.sin(angle)
+    p = np.asarray(points, float)
+    return np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], axis=-1)
 
 
 @dataclass(frozen=True)

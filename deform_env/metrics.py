@@ -56,15 +56,7 @@ __all__ = [
     "convergence_time",
     "wilson_interval",
     "EpisodeMetrics",
-    "rotate_to",
 ]
-
-
-def rotate_to(slots: np.ndarray, heading: float) -> np.ndarray:
-    """Formation-frame slots ``(N, 2)`` rotated to ``heading`` (rad), as world-frame offsets."""
-    c, s = np.cos(heading), np.sin(heading)
-    p = np.asarray(slots, float)
-    return np.column_stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1]])
 
 
 def _pair(positions: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -284,8 +276,13 @@ class EpisodeMetrics:
         self.samples: dict[str, dict[str, list[float]]] = {k: {} for k in self.TARGETS}
         self._next = 0.0
 
+    def due(self, t: float) -> bool:
+        """Whether a sample is taken at time ``t`` (s): one ``sample_dt`` after the last."""
+        return t + 1e-9 >= self._next
+
     def record(self, t: float, positions: np.ndarray, own: np.ndarray | None, nominal: np.ndarray | None, oracle: np.ndarray | None = None) -> None:
-        if t + 1e-9 < self._next:
+        """One sample at time ``t`` (s), if one is :meth:`due`."""
+        if not self.due(t):
             return
         self._next = t + self.sample_dt
         self.times.append(t)

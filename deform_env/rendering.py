@@ -1,8 +1,9 @@
 """Frames (pygame-ce) and figures (matplotlib).
 
-:class:`Renderer` draws the env's current state: obstacles, the bounds, the guidance path, the
+:class:`Renderer` draws a :class:`FrameSnapshot` (``env.snapshot()``: copies of what a frame
+shows, so the renderer never reads the env): obstacles, the bounds, the guidance path, the
 goal and its arrival circle, the robots with their headings and look-ahead points, optionally
-the sensor rays, and the formation target a policy reports (``env.set_display_formation``).
+the sensor rays, and the formation target a policy reports (``env.set_intended_formation``).
 ``rgb_array`` returns ``uint8 (H, W, 3)``; ``human`` opens a window on the first call only.
 Headless machines: set ``SDL_VIDEODRIVER=dummy``.
 
@@ -12,17 +13,16 @@ Headless machines: set ``SDL_VIDEODRIVER=dummy``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 
 from .geometry import box_corners
+from .scenarios import Scenario
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .env import FormationParallelEnv
-
-__all__ = ["Renderer", "plot_episode", "plot_scenario", "save_gif"]
+__all__ = ["FrameSnapshot", "Renderer", "plot_episode", "plot_scenario", "save_gif"]
 
 _COLORS = [
     (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
@@ -30,8 +30,46 @@ _COLORS = [
 ]
 
 
+@dataclass(frozen=True)
+class FrameSnapshot:
+    """What one frame (or an episode figure) shows, taken from the env by ``env.snapshot()``.
+
+    Attributes:
+        scenario: the world (obstacles, bounds, name).
+        path: ``(P, 2)`` guidance path points, m.
+        goal: ``(2,)`` the goal, m; goal_radius: the arrival radius, m.
+        radius: robot radius, m.
+        positions: ``(N, 2)`` m; headings: ``(N,)`` rad.
+        lookahead: ``(N, 2)`` each robot's look-ahead point, m.
+        intended: ``(N, 2)`` the policy's formation target in robot order, or None.
+        lidar, depth: ``(ranges (N, R), ray offsets (R,))`` when rays are drawn, else None.
+        trajectory: ``(T + 1, N, 3)`` x, y, heading of every step so far.
+        dt: control period, s; steps: steps taken.
+    """
+
+    scenario: Scenario
+    path: np.ndarray
+    goal: np.ndarray
+    goal_radius: float
+    radius: float
+    positions: np.ndarray
+    headings: np.ndarray
+    lookahead: np.ndarray
+    intended: np.ndarray | None
+    lidar: tuple[np.ndarray, np.ndarray] | None
+    depth: tuple[np.ndarray, np.ndarray] | None
+    trajectory: np.ndarray
+    dt: float
+    steps: int
+
+
+def _snapshot(source: Any) -> FrameSnapshot:
+    """A :class:`FrameSnapshot` itself, or the snapshot of an env."""
+    return source if isinstance(source, FrameSnapshot) else source.snapshot()
+
+
 class Renderer:
-    """Draws a :class:`FormationParallelEnv` with pygame.
+    """Draws :class:`FrameSnapshot` frames with pygame.
 
     Args:
         mode: ``"rgb_array"`` or ``"human"``.
@@ -60,16 +98,16 @@ class Renderer:
         p = np.asarray(p, float)
         return np.stack([(p[..., 0] - self.origin[0]) * self.scale, (self.origin[1] - p[..., 1]) * self.scale], -1)
 
-    def render(self, env: "FormationParallelEnv") -> np.ndarray | None:
+    def render(self, frame: FrameSnapshot) -> np.ndarray | None:
         pg = self.pygame
-        bounds = np.asarray(env.scenario.bounds, float)
+        bounds = np.asarray(frame.scenario.bounds, float)
         if self._key != tuple(bounds.ravel()):
             self._setup(bounds)
             self.window = None if self.mode == "rgb_array" else self.window
         surf = pg.Surface(self.size)
         surf.fill((255, 255, 255))
         s = self.scale
-        for ob in env.scenario.obstacles:
+        for ob in frame.scenario.obstacles:
             if ob.kind == "wall":
                 a, b = self.px(ob.a), self.px(ob.b)
                 wpx = max(1, int(round(ob.thickness * s)))
@@ -82,40 +120,39 @@ class Renderer:
             else:
                 pg.draw.circle(surf, (60, 60, 60), self.px(ob.center), max(1, ob.radius * s))
         pg.draw.rect(surf, (0, 0, 0), pg.Rect(0, 0, *self.size), 2)
-        path = self.px(env.path.points)
+        path = self.px(frame.path)
         if len(path) >= 2:
             pg.draw.lines(surf, (120, 170, 255), False, [tuple(q) for q in path], 2)
-        g = self.px(env.goal)
-        pg.draw.circle(surf, (40, 170, 60), g, max(2, env.goal_radius * s), 2)
+        g = self.px(frame.goal)
+        pg.draw.circle(surf, (40, 170, 60), g, max(2, frame.goal_radius * s), 2)
         pg.draw.circle(surf, (40, 170, 60), g, 4)
-        p, h = env.world.positions, env.world.headings
-        if env.draw_rays:
-            for ranges, offsets, col in ((env._last_scans[0], env.lidar.offsets, (255, 200, 200)), (env._last_scans[1], env.depth.offsets, (200, 200, 255))):
-                if ranges is None:
-                    continue
+        p, h = frame.positions, frame.headings
+        for rays, col in ((frame.lidar, (255, 200, 200)), (frame.depth, (200, 200, 255))):
+            if rays is not None:
+                ranges, offsets = rays
                 ang = h[:, None] + offsets[None]
                 ends = p[:, None, :] + ranges[..., None] * np.stack([np.cos(ang), np.sin(ang)], -1)
                 for i in range(len(p)):
                     for e in self.px(ends[i]):
                         pg.draw.line(surf, col, self.px(p[i]), e, 1)
-        if env._display_formation is not None:
-            for q in self.px(env._display_formation):
-                r = max(3, int(env.robot.radius * s))
+        if frame.intended is not None:
+            for q in self.px(frame.intended):
+                r = max(3, int(frame.radius * s))
                 pg.draw.rect(surf, (200, 0, 0), pg.Rect(q[0] - r, q[1] - r, 2 * r, 2 * r), 1)
         for i in range(len(p)):
             col = _COLORS[i % len(_COLORS)]
             c = self.px(p[i])
-            r = max(3, env.robot.radius * s)
+            r = max(3, frame.radius * s)
             pg.draw.circle(surf, col, c, r)
-            tip = self.px(p[i] + 1.6 * env.robot.radius * np.array([np.cos(h[i]), np.sin(h[i])]))
+            tip = self.px(p[i] + 1.6 * frame.radius * np.array([np.cos(h[i]), np.sin(h[i])]))
             pg.draw.line(surf, (0, 0, 0), c, tip, 2)
-            pg.draw.circle(surf, col, self.px(env.lookahead_points[i]), 2)
+            pg.draw.circle(surf, col, self.px(frame.lookahead[i]), 2)
         if self.mode == "human":
             if self.window is None:
                 pg.init()
                 pg.display.init()
                 self.window = pg.display.set_mode(self.size)
-                pg.display.set_caption(f"deform-env: {env.scenario.name}")
+                pg.display.set_caption(f"deform-env: {frame.scenario.name}")
                 self.clock = pg.time.Clock()
             self.window.blit(surf, (0, 0))
             pg.event.pump()
@@ -172,23 +209,26 @@ def plot_scenario(scenario, out: "str | Path", start: np.ndarray | None = None, 
     return out
 
 
-def plot_episode(env: "FormationParallelEnv", out: "str | Path", outline_every: float = 10.0, title: str = "") -> Path:
-    """Trajectories of the last episode with the team outline every ``outline_every`` seconds."""
+def plot_episode(episode: Any, out: "str | Path", outline_every: float = 10.0, title: str = "") -> Path:
+    """Trajectories of an episode with the team outline every ``outline_every`` seconds.
+
+    ``episode``: a :class:`FrameSnapshot` taken at its end, or the env itself."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    traj = np.asarray(env.trajectory)  # (T, N, 3)
-    sc = env.scenario
+    snap = _snapshot(episode)
+    traj = snap.trajectory  # (T, N, 3)
+    sc = snap.scenario
     (x0, y0), (x1, y1) = sc.bounds
-    lo = np.minimum(traj[..., :2].reshape(-1, 2).min(0), env.path.points.min(0)) - 1.5
-    hi = np.maximum(traj[..., :2].reshape(-1, 2).max(0), env.path.points.max(0)) + 1.5
+    lo = np.minimum(traj[..., :2].reshape(-1, 2).min(0), snap.path.min(0)) - 1.5
+    hi = np.maximum(traj[..., :2].reshape(-1, 2).max(0), snap.path.max(0)) + 1.5
     lo, hi = np.maximum(lo, [x0, y0]), np.minimum(hi, [x1, y1])
     fig, ax = plt.subplots(figsize=(8.0, max(2.5, 8.0 * (hi[1] - lo[1]) / (hi[0] - lo[0]))))
     _draw_obstacles(ax, sc)
-    ax.plot(env.path.points[:, 0], env.path.points[:, 1], color="tab:blue", lw=1, alpha=0.4, ls="--", label="guidance path")
-    every = max(1, int(round(outline_every / env.physics_config.dt)))
+    ax.plot(snap.path[:, 0], snap.path[:, 1], color="tab:blue", lw=1, alpha=0.4, ls="--", label="guidance path")
+    every = max(1, int(round(outline_every / snap.dt)))
     for t in list(range(0, len(traj), every)) + [len(traj) - 1]:
         pts = traj[t, :, :2]
         c = pts.mean(0)
@@ -199,7 +239,7 @@ def plot_episode(env: "FormationParallelEnv", out: "str | Path", outline_every: 
         col = np.array(_COLORS[i % len(_COLORS)]) / 255
         ax.plot(traj[:, i, 0], traj[:, i, 1], color=col, lw=1.2, label=f"robot_{i}" if i < 6 else None)
         ax.plot(traj[-1, i, 0], traj[-1, i, 1], "o", color=col, ms=4)
-    ax.plot(*env.goal, marker="*", color="tab:green", ms=12, ls="")
+    ax.plot(*snap.goal, marker="*", color="tab:green", ms=12, ls="")
     ax.set_aspect("equal")
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])

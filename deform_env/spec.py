@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .actions import action_to_command, command_to_action
 from .formations import FormationLibrary
 from .observations import ObservationLayout
 from .sensors import DepthCameraConfig, LidarConfig
@@ -64,11 +65,8 @@ class TeamSpec:
 
     def action_from_command(self, v: "np.ndarray | float", w: "np.ndarray | float") -> np.ndarray:
         """Normalised action(s) ``(..., 2)`` in [-1, 1] for unicycle commands (m/s, rad/s)."""
-        v = np.clip(np.asarray(v, float), 0.0, self.v_max)
-        w = np.clip(np.asarray(w, float), -self.w_max, self.w_max)
-        return np.stack([2.0 * v / self.v_max - 1.0, w / self.w_max], axis=-1).astype(np.float32)
+        return command_to_action(v, w, self.v_max, self.w_max)
 
     def command_from_action(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Unicycle commands ``(v, w)`` for normalised actions ``(..., 2)`` (clipped to [-1, 1])."""
-        a = np.clip(np.asarray(action, float), -1.0, 1.0)
-        return 0.5 * (a[..., 0] + 1.0) * self.v_max, a[..., 1] * self.w_max
+        return action_to_command(action, self.v_max, self.w_max)

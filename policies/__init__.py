@@ -1,18 +1,23 @@
-"""Controllers that act through observations only, and the registry that names them.
+"""Controllers that act through observations and the team broadcast only (``deform_policies``).
 
-``make_policy(key)`` accepts a registry key (see ``POLICIES``: the expert ``deform``, its
-profiles and ablations, the baselines ``park``, ``quan``, ``convex-region``, ``orca``, and
-``path-follower``, ``random``), ``sb3:PATH.zip`` (a trained stable-baselines3 model),
-``pretrained:NAME`` (a shipped model, e.g. ``pretrained:corridor``) or
-``"package.module:factory"`` for a user's own policy (any object with ``reset`` and ``act``).
+This is the controllers layer, installed as ``deform_policies`` from the ``policies/`` folder.
+It builds on :mod:`deform_env` and nothing above it.
+
+* :class:`DeformPolicy` — the DEFORM expert (:mod:`deform_policies.deform`);
+* :class:`PathFollower`, :class:`RandomPolicy` — reference controllers;
+* :class:`~deform_policies.learned.SB3Policy` — a trained model as a team policy;
+* :mod:`deform_policies.common` — the parts every controller shares;
+* :mod:`deform_policies.features` — the learner's ego-centric input.
+
+Every shipped policy has a registry key (``deform_env.make_policy("deform")``); see
+:mod:`deform_env.registry`.
 """
 
 from __future__ import annotations
 
-import importlib
-from typing import Callable
+from deform_env.policy import FormationTarget, Policy
+from deform_env.registry import make_policy, registered_policies
 
-from .base import FormationTarget, Policy
 from .deform import DeformConfig, DeformPolicy
 from .path_follower import PathFollower, PathFollowerConfig
 from .random_policy import RandomPolicy
@@ -25,61 +30,6 @@ __all__ = [
     "PathFollower",
     "PathFollowerConfig",
     "RandomPolicy",
-    "POLICIES",
     "make_policy",
+    "registered_policies",
 ]
-
-def _baseline(module: str, cls: str) -> Callable[[], object]:
-    """A lazy factory for a class of :mod:`baselines` (imported on first use)."""
-
-    def make() -> object:
-        return getattr(importlib.import_module(f"baselines.{module}"), cls)()
-
-    make.__doc__ = f"baselines.{module}.{cls}()"
-    return make
-
-
-#: registry key -> factory
-POLICIES: dict[str, Callable[[], object]] = {
-    "deform": DeformPolicy,
-    "deform-released": lambda: DeformPolicy(DeformConfig.released_code()),
-    "deform-no-reconfig": lambda: DeformPolicy(DeformConfig.no_reconfiguration()),
-    "deform-no-assign": lambda: DeformPolicy(DeformConfig.no_assignment()),
-    "deform-no-refine": lambda: DeformPolicy(DeformConfig.no_refinement()),
-    "park": _baseline("park", "ParkPolicy"),
-    "quan": _baseline("quan", "QuanPolicy"),
-    "convex-region": _baseline("convex_region", "ConvexRegionPolicy"),
-    "orca": _baseline("orca", "OrcaPolicy"),
-    "path-follower": PathFollower,
-    "random": RandomPolicy,
-}
-
-
-def make_policy(key: str) -> object:
-    """A new policy for a registry key or ``module:factory``.
-
-    Raises:
-        ValueError: unknown key, or a ``module:factory`` that cannot be imported.
-    """
-    if key in POLICIES:
-        return POLICIES[key]()
-    if key.startswith("sb3:"):
-        from .learned import SB3Policy
-
-        return SB3Policy(key[4:])
-    if key.startswith("pretrained:"):
-        from .learned import SB3Policy, pretrained_path
-
-        return SB3Policy(pretrained_path(key[len("pretrained:") :]))
-    if ":" in key:
-        mod, _, attr = key.partition(":")
-        try:
-            factory = getattr(importlib.import_module(mod), attr)
-        except (ImportError, AttributeError) as e:
-            raise ValueError(f"policy {key!r}: cannot load {attr!r} from {mod!r}: {e}") from None
-        pol = factory()
-        for m in ("reset", "act"):
-            if not callable(getattr(pol, m, None)):
-                raise ValueError(f"policy {key!r}: the object has no {m}() method")
-        return pol
-    raise ValueError(f"unknown policy {key!r}; known: {', '.join(sorted(POLICIES))} (or 'sb3:PATH.zip', 'pretrained:NAME', 'module:factory')")

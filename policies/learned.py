@@ -1,11 +1,15 @@
 """Trained stable-baselines3 models as team policies: ``sb3:PATH.zip`` and ``pretrained:NAME``.
 
 One shared network acts for every robot on the robot's ego-centric features
-(:func:`train.features.ego_features`) — the parameter-sharing setting it was trained in.
-Deterministic actions by default (the Gaussian's mean, clipped to [-1, 1]).
+(:func:`deform_policies.features.ego_features`) — the parameter-sharing setting it was trained
+in.  Deterministic actions by default (the Gaussian's mean, clipped to [-1, 1]).
 
-``pretrained:corridor`` is the model shipped in ``policies/pretrained/`` (its training command
-and seed are in the ``.json`` beside it).
+The model's ``.json`` sidecar (written by ``deform train``) names the feature map it was
+trained on; loading refuses a model whose tag is not :data:`~deform_policies.features.FEATURES`,
+or one with no sidecar unless ``features`` is given explicitly.
+
+``pretrained:corridor`` is the model shipped in ``deform_policies/pretrained/`` (its training
+command and seed are in the ``.json`` beside it).
 """
 
 from __future__ import annotations
@@ -15,9 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
+from deform_env.policy import Policy
 from deform_env.spec import TeamSpec
 
-__all__ = ["SB3Policy", "PRETRAINED_DIR", "pretrained_path"]
+from .features import FEATURES, ego_features, feature_size
+
+__all__ = ["SB3Policy", "PRETRAINED_DIR", "pretrained_path", "pretrained_policy"]
 
 PRETRAINED_DIR = Path(__file__).with_name("pretrained")
 
@@ -31,30 +38,39 @@ def pretrained_path(name: str) -> Path:
     return path
 
 
-class SB3Policy:
+class SB3Policy(Policy):
     """A saved SB3 model (PPO, or a behaviour-cloned PPO network) acting for the team.
 
     Args:
         path: the model's ``.zip``.
-        deterministic: act with the mean action (default) rather than a sample.
-        seed: seed of the sampling when ``deterministic=False``.
+        deterministic: act with the mean action (default) rather than a sample; the sample is
+            seeded by ``reset(spec, seed)``.
+        features: the feature map the model takes, when it has no ``.json`` sidecar to say so
+            (default: read from the sidecar).
+
+    Raises:
+        ValueError: no such file, or a model made for another feature map.
     """
 
-    def __init__(self, path: str | Path, deterministic: bool = True) -> None:
-        from stable_baselines3 import PPO
-
+    def __init__(self, path: str | Path, deterministic: bool = True, features: str | None = None) -> None:
         self.path = Path(path)
         if not self.path.exists():
             raise ValueError(f"sb3 policy: no model file {str(self.path)!r}")
-        self.model = PPO.load(self.path, device="cpu")
         side = self.path.with_suffix(".json")
         self.info = json.loads(side.read_text()) if side.exists() else {}
+        tag = self.info.get("features", features)
+        if tag is None:
+            raise ValueError(f"sb3 policy {self.path.name}: no sidecar {side.name} names its feature map; "
+                             f"pass features={FEATURES!r} if it was trained on this project's features")
+        if tag != FEATURES:
+            raise ValueError(f"sb3 policy {self.path.name}: trained on features {tag!r}, this version computes {FEATURES!r}")
+        from stable_baselines3 import PPO
+
+        self.model = PPO.load(self.path, device="cpu")
         self.deterministic = deterministic
         self.spec: TeamSpec | None = None
 
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
-        from train.features import feature_size
-
         f = feature_size(spec)
         want = int(self.model.observation_space.shape[0])
         if f != want:
@@ -66,8 +82,6 @@ class SB3Policy:
             self.model.set_random_seed(0 if seed is None else int(seed))
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        from train.features import ego_features
-
         spec = self.spec
         if spec is None:
             raise RuntimeError("SB3Policy.act() before reset(spec)")
@@ -75,3 +89,8 @@ class SB3Policy:
         feats = ego_features(spec, np.stack([observations[a] for a in agents]), [spec.agents.index(a) for a in agents])
         act, _ = self.model.predict(feats, deterministic=self.deterministic)
         return {a: np.clip(act[i], -1.0, 1.0).astype(np.float32) for i, a in enumerate(agents)}
+
+
+def pretrained_policy(name: str, deterministic: bool = True) -> SB3Policy:
+    """The shipped model ``name`` (``pretrained:NAME``) as a team policy."""
+    return SB3Policy(pretrained_path(name), deterministic=deterministic)

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from deform_env.geometry import wrap_angle
+from deform_env.policy import Policy
 from deform_env.spec import TeamSpec
 
 __all__ = ["PathFollowerConfig", "PathFollower"]
@@ -44,7 +46,7 @@ class PathFollowerConfig:
     arrival_tolerance: float = 0.1
 
 
-class PathFollower:
+class PathFollower(Policy):
     """Pure pursuit of the look-ahead point with broadcast-based spacing (see module docstring)."""
 
     def __init__(self, config: PathFollowerConfig = PathFollowerConfig()) -> None:
@@ -80,15 +82,13 @@ class PathFollower:
             for (mx, my, mth, _, _), name in zip(mates, names):
                 dx, dy = mx - x, my - y
                 d = float(np.hypot(dx, dy))
-                bearing = float(np.arctan2(dy, dx)) - th
-                bearing = (bearing + np.pi) % (2 * np.pi) - np.pi
+                bearing = wrap_angle(float(np.arctan2(dy, dx)) - th)
                 j = spec.agents.index(name)
                 if i > j and d < c.spacing + 0.25 and abs(bearing) < np.radians(100.0):
                     v *= float(np.clip((d - c.spacing) / 0.25, 0.0, 1.0))  # merging side by side
                     continue
                 if d < c.spacing + 0.3 and abs(bearing) < cone:
-                    back = float(np.arctan2(-dy, -dx)) - float(mth)
-                    back = (back + np.pi) % (2 * np.pi) - np.pi
+                    back = wrap_angle(float(np.arctan2(-dy, -dx)) - float(mth))
                     mutual = abs(back) < cone
                     if mutual and i < j:
                         continue  # the lower index goes first

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from deform_env.policy import Policy
 from deform_env.spec import TeamSpec
 
 __all__ = ["RandomPolicy"]
 
 
-class RandomPolicy:
+class RandomPolicy(Policy):
     """Every robot draws its action uniformly from ``[-1, 1]^2`` (seeded by ``reset``)."""
 
     def __init__(self) -> None:

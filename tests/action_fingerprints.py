@@ -25,15 +25,15 @@ TABLE2 = ("deform", "deform-released", "deform-no-reconfig", "deform-no-assign",
 
 def _make(key: str, target: str | None):
     try:
-        from deform_lab.registry import make_policy  # after the layering change
+        from deform_env.registry import make_policy  # after the layering change
     except ImportError:  # pragma: no cover - the layout before it
-        from policies import make_policy
+        from deform_policies import make_policy
     if target is None:
         return make_policy(key)
     try:
         return make_policy(key, target_formation=target)
     except TypeError:  # pragma: no cover - the layout before it
-        from deform_env.paper_tables import TRANSITION_POLICIES
+        from deform_lab.paper_tables import TRANSITION_POLICIES
 
         return TRANSITION_POLICIES[key](target)
 

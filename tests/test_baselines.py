@@ -5,19 +5,19 @@ bounds, the convex region and template fit, ORCA) are checked on their own."""
 from __future__ import annotations
 
 import os
-from deform_env.evaluation import process_pool
+from deform_lab.evaluation import process_pool
 
 import numpy as np
 import pytest
 
 import deform_env
-from baselines.convex_region import fit_template, grow_convex_region
-from baselines.orca import OrcaConfig, orca_velocities
-from baselines.park import PSOConfig, pso_bounds, pso_command
-from baselines.quan import QuanConfig, similarity_batch, similarity_cost, similarity_gradient, trajectory_cost
+from deform_baselines.convex_region import fit_template, grow_convex_region
+from deform_baselines.orca import OrcaConfig, orca_velocities
+from deform_baselines.park import PSOConfig, pso_bounds, pso_command
+from deform_baselines.quan import QuanConfig, similarity_batch, similarity_cost, similarity_gradient, trajectory_cost
 from deform_env.metrics import normalized_laplacian
 from deform_env.scenarios import SCENARIO_NAMES
-from policies import POLICIES, make_policy
+from deform_env.registry import make_policy, registered_policies
 
 BASELINES = ["park", "quan", "convex-region", "orca", "deform-no-reconfig", "deform-no-assign", "deform-no-refine"]
 BUILTIN = [s for s in SCENARIO_NAMES if not s.startswith("random_")]
@@ -40,7 +40,7 @@ def _run(policy: str, scenario: str, seed: int, steps: int) -> tuple[list[np.nda
 
 def test_every_baseline_is_registered():
     for key in BASELINES:
-        assert key in POLICIES
+        assert key in registered_policies()
 
 
 @pytest.mark.parametrize("policy", BASELINES)
@@ -62,7 +62,7 @@ def test_deterministic_under_a_seed(policy):
 
 def _episode(args):
     policy, scenario, seed = args
-    from deform_env.evaluation import run_episode_row
+    from deform_lab.evaluation import run_episode_row
 
     return run_episode_row(policy, scenario, seed)
 

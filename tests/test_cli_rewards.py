@@ -7,7 +7,7 @@ import sys
 import numpy as np
 
 import deform_env
-from deform_env.cli import main
+from deform_lab.cli import main
 
 
 def test_deform_run_json(capsys, tmp_path):
@@ -26,7 +26,7 @@ def test_deform_run_bad_input(capsys):
 
 
 def test_deform_scenarios_console_script():
-    out = subprocess.run([sys.executable, "-m", "deform_env.cli", "scenarios"], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run([sys.executable, "-m", "deform_lab.cli", "scenarios"], capture_output=True, text=True, check=True).stdout
     for name in deform_env.SCENARIO_NAMES:
         assert name in out
 

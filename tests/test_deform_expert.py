@@ -7,7 +7,7 @@ metrics; seeds are never dropped.
 from __future__ import annotations
 
 import os
-from deform_env.evaluation import process_pool
+from deform_lab.evaluation import process_pool
 
 import numpy as np
 import pytest
@@ -19,7 +19,7 @@ NAVIGATION = ["corridor", "obstacle_rich", "narrowing"]
 def _navigate(args):
     scenario, seed, profile = args
     import deform_env
-    from policies.deform import DeformConfig, DeformPolicy
+    from deform_policies.deform import DeformConfig, DeformPolicy
 
     env = deform_env.parallel_env(scenario=scenario, num_robots=4)
     pol = DeformPolicy(DeformConfig.released_code() if profile == "code" else None)
@@ -36,7 +36,7 @@ def _navigate(args):
 def _converge(seed):
     import deform_env
     from deform_env.formations import label_free_error
-    from policies.deform import DeformPolicy
+    from deform_policies.deform import DeformPolicy
 
     env = deform_env.parallel_env(scenario="open", num_robots=4, max_cycles=600)
     pol = DeformPolicy(target_formation="triangle")
@@ -85,7 +85,7 @@ def test_open_space_converges_from_line_to_triangle(episodes, seed):
 @pytest.mark.parametrize("scenario", NAVIGATION + ["open", "maze"])
 def test_released_code_profile_runs(scenario):
     import deform_env
-    from policies.deform import DeformConfig, DeformPolicy
+    from deform_policies.deform import DeformConfig, DeformPolicy
 
     env = deform_env.parallel_env(scenario=scenario, num_robots=4, max_cycles=150)
     pol = DeformPolicy(DeformConfig.released_code())
@@ -99,7 +99,7 @@ def test_released_code_profile_runs(scenario):
 
 def test_expert_is_deterministic_and_reports_its_target():
     import deform_env
-    from policies.deform import DeformPolicy
+    from deform_policies.deform import DeformPolicy
 
     def run():
         env = deform_env.parallel_env(scenario="corridor", max_cycles=120)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import deform_env
-from policies import make_policy
+from deform_policies import make_policy
 
 
 def _rollout(scenario, seed, steps=500, **kw):

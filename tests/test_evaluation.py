@@ -5,8 +5,8 @@ import json
 
 import pytest
 
-from deform_env.cli import main
-from deform_env.evaluation import aggregate, evaluate, format_table
+from deform_lab.cli import main
+from deform_lab.evaluation import aggregate, evaluate, format_table
 
 TIMING = ("policy_ms_mean", "policy_ms_p95")
 
@@ -53,7 +53,7 @@ def test_cli_writes_csv_and_json(tmp_path, capsys):
 
 
 def test_table2_transition_converges_and_reports_times():
-    from deform_env.paper_tables import run_transition
+    from deform_lab.paper_tables import run_transition
 
     r = run_transition("deform", "line", "triangle", seed=0, t_max=40.0)
     assert r["t_conv_dist"] is not None and 0.5 <= r["t_conv_dist"] < 40.0
@@ -62,7 +62,7 @@ def test_table2_transition_converges_and_reports_times():
 
 def test_episode_metrics_from_the_env_include_every_target_and_effort():
     import deform_env
-    from policies import make_policy
+    from deform_policies import make_policy
 
     env = deform_env.parallel_env(scenario="corridor", max_cycles=200)
     pol = make_policy("deform")

@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 import deform_env
-from train.features import ego_features, feature_size
-from train.imitation import Demonstrations, action_error, behaviour_clone, collect_demonstrations, dagger
-from train.ppo import PPOSettings, build_ppo, train_ppo
-from train.vec_env import PettingZooVecEnv, make_vec_env
+from deform_policies.features import ego_features, feature_size
+from deform_train.imitation import Demonstrations, action_error, behaviour_clone, collect_demonstrations, dagger
+from deform_train.ppo import PPOSettings, build_ppo, train_ppo
+from deform_train.vec_env import PettingZooVecEnv, make_vec_env
+from deform_lab.single_learner import SingleLearnerEnv
 
 SMALL = PPOSettings(n_steps=128, batch_size=256, n_epochs=2, net_arch=(32, 32))
 
@@ -84,7 +85,7 @@ def test_a_short_ppo_run_finishes_and_saves(tmp_path):
 def test_save_load_gives_identical_deterministic_actions(tmp_path):
     from stable_baselines3 import PPO
 
-    from policies import make_policy
+    from deform_policies import make_policy
 
     venv = make_vec_env("corridor", copies=1, seed=0, max_cycles=50)
     model = build_ppo(venv, SMALL, seed=1)
@@ -98,6 +99,12 @@ def test_save_load_gives_identical_deterministic_actions(tmp_path):
     # the same through the Policy loader, on the env's raw observations
     env = deform_env.parallel_env(scenario="corridor")
     raw, _ = env.reset(seed=0)
+    with pytest.raises(ValueError, match="no sidecar m.json names its feature map"):
+        make_policy(f"sb3:{tmp_path / 'm.zip'}")
+    (tmp_path / "m.json").write_text(json.dumps({"features": "ego-v0"}))
+    with pytest.raises(ValueError, match="trained on features 'ego-v0'"):
+        make_policy(f"sb3:{tmp_path / 'm.zip'}")
+    (tmp_path / "m.json").write_text(json.dumps({"features": "ego-v1"}))
     pol = make_policy(f"sb3:{tmp_path / 'm.zip'}")
     pol.reset(env.team_spec, seed=0)
     acts = pol.act(raw)
@@ -107,19 +114,21 @@ def test_save_load_gives_identical_deterministic_actions(tmp_path):
 
 
 def test_sb3_policy_runs_through_evaluate(tmp_path):
-    from deform_env.evaluation import evaluate
+    from deform_lab.evaluation import evaluate
 
     venv = make_vec_env("corridor", copies=1, seed=0)
     build_ppo(venv, SMALL, seed=0).save(tmp_path / "m.zip")
+    (tmp_path / "m.json").write_text(json.dumps({"features": "ego-v1"}))
     rows = evaluate([f"sb3:{tmp_path / 'm.zip'}"], ["corridor"], [0, 1], workers=1, max_cycles=60, progress=False)
     assert [r["ok"] for r in rows] == [True, True], rows[0].get("error")
     assert rows[0]["truncated"] and rows[0]["time"] == pytest.approx(6.0)
 
 
 def test_sb3_policy_rejects_a_team_it_was_not_trained_for(tmp_path):
-    from policies import make_policy
+    from deform_policies import make_policy
 
     build_ppo(make_vec_env("corridor", copies=1, seed=0), SMALL, seed=0).save(tmp_path / "m.zip")
+    (tmp_path / "m.json").write_text(json.dumps({"features": "ego-v1"}))
     env = deform_env.parallel_env(scenario="corridor", num_robots=2)
     env.reset(seed=0)
     with pytest.raises(ValueError, match="features"):
@@ -170,7 +179,7 @@ def test_single_learner_view_passes_check_env():
     obs, r, term, trunc, info = env.step(np.zeros(2, np.float32))
     assert info["expert_action"].shape == (2,) and np.all(np.abs(info["expert_action"]) <= 1)
     with pytest.raises(ValueError, match="learner 'robot_9'"):
-        deform_env.wrappers.SingleLearnerEnv(learner="robot_9")
+        SingleLearnerEnv(learner="robot_9")
 
 
 def test_single_learner_episode_is_deterministic():
@@ -202,8 +211,8 @@ def test_supersuit_route_trains_a_few_hundred_steps():
 
 
 def test_pretrained_corridor_model_ships_and_runs():
-    from policies import make_policy
-    from policies.learned import pretrained_path
+    from deform_policies import make_policy
+    from deform_policies.learned import pretrained_path
 
     path = pretrained_path("corridor")
     assert path.stat().st_size < 5 * 1024 * 1024

@@ -4,16 +4,17 @@ The ``imitation`` library is not used: its current release (1.0.1) pins ``gymnas
 ``stable-baselines3~=2.2.1``, which conflict with this project's Gymnasium 1.x and SB3 2.x.  The
 loop here is small:
 
-* :func:`collect_demonstrations` runs the expert through the evaluation harness
-  (:func:`deform_env.evaluation.evaluate` with ``record=True``, worker processes) and returns
-  every robot's features (:func:`train.features.ego_features`) with the expert's action.
+* :func:`collect_demonstrations` runs expert episodes in worker processes
+  (:func:`deform_env.rollout.rollout` with the :class:`~deform_env.rollout.RecordTeam` hook)
+  and returns every robot's features (:func:`deform_policies.features.ego_features`) with the
+  expert's action.
 * :func:`behaviour_clone` fits the PPO ``MlpPolicy`` network — the very network PPO trains, so
   PPO can start from it — by maximising the log-likelihood of the expert's actions under the
   policy's Gaussian (mini-batch Adam).
 * :func:`dagger` (Ross et al. 2011): each round the learner drives (its deterministic action,
-  or the expert's with probability ``beta``), the expert — fed the same observations, so its
-  own state follows the episode — labels every visited observation, the labels join the
-  data set, and the network is trained again on all of it.
+  or the expert's with probability ``beta``: :class:`DAggerMixture`), the expert — fed the
+  same observations, so its own state follows the episode — labels every visited observation,
+  the labels join the data set, and the network is trained again on all of it.
 
 Everything is seeded: the same seed gives the same data and the same weights.
 """
@@ -33,13 +34,17 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.utils import set_random_seed
 
 from deform_env.env import FormationParallelEnv
-from deform_env.evaluation import process_pool
+from deform_env.parallel import parallel_map
+from deform_env.policy import Policy
+from deform_env.registry import make_policy
+from deform_env.rollout import RecordTeam, rollout
+from deform_env.spec import TeamSpec
+from deform_policies.features import FEATURES, ego_features
 
-from .features import ego_features
-from .ppo import FEATURES, PPOSettings, build_ppo, write_sidecar
+from .ppo import PPOSettings, build_ppo, write_sidecar
 from .vec_env import PettingZooVecEnv
 
-__all__ = ["Demonstrations", "collect_demonstrations", "behaviour_clone", "action_error", "dagger_rollout", "dagger", "train_bc", "train_dagger"]
+__all__ = ["Demonstrations", "collect_demonstrations", "behaviour_clone", "action_error", "DAggerMixture", "dagger_rollout", "dagger", "train_bc", "train_dagger"]
 
 
 class Demonstrations(dict):
@@ -59,24 +64,26 @@ class Demonstrations(dict):
         return len(self["actions"])
 
 
-def _spec(scenario: str, num_robots: int):
-    env = FormationParallelEnv(scenario=scenario, num_robots=num_robots)
-    env.reset(seed=0)
-    return env.team_spec
+def _env(scenario: str, num_robots: int, max_cycles: int | None) -> FormationParallelEnv:
+    return FormationParallelEnv(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles)
+
+
+def demonstration(job: tuple[str, str, int, int, int | None]) -> dict[str, np.ndarray]:
+    """One expert episode ``(expert, scenario, seed, num_robots, max_cycles)``: every robot's
+    features and the expert's action, step by step."""
+    expert, scenario, seed, num_robots, max_cycles = job
+    env = _env(scenario, num_robots, max_cycles)
+    rec = RecordTeam()
+    rollout(env, make_policy(expert), seed, hooks=[rec])
+    d = rec.arrays()
+    return {"features": ego_features(env.team_spec, d["obs"], d["index"]), "actions": d["actions"]}
 
 
 def collect_demonstrations(scenarios: list[str], seeds: Iterable[int], expert: str = "deform", num_robots: int = 4, workers: int | None = None, max_cycles: int | None = None) -> Demonstrations:
-    """The expert's (features, action) pairs on every (scenario, seed) episode."""
-    from deform_env.evaluation import evaluate
-
-    rows = evaluate([expert], scenarios, list(seeds), num_robots=num_robots, workers=workers, max_cycles=max_cycles, record=True, progress=False)
-    parts = []
-    for k, r in enumerate(rows):
-        if not r["ok"]:
-            raise RuntimeError(f"demonstration {r['scenario']} seed {r['seed']} failed: {r['error']}")
-        d = r["demo"]
-        spec = _spec(r["scenario"], num_robots)
-        parts.append(Demonstrations(features=ego_features(spec, d["obs"], d["index"]), actions=d["actions"], episode=np.full(len(d["actions"]), k)))
+    """The expert's (features, action) pairs on every (scenario, seed) episode, in that order."""
+    jobs = [(expert, sc, int(k), num_robots, max_cycles) for sc in scenarios for k in seeds]
+    parts = [Demonstrations(features=o["features"], actions=o["actions"], episode=np.full(len(o["actions"]), k))
+             for k, o in enumerate(parallel_map(demonstration, jobs, workers))]
     return Demonstrations.concat(parts)
 
 
@@ -113,38 +120,48 @@ def behaviour_clone(model: PPO, demos: Demonstrations, epochs: int = 20, batch_s
     return losses
 
 
-def dagger_rollout(model_path: str, scenario: str, seed: int, beta: float, expert: str = "deform", num_robots: int = 4, max_cycles: int | None = None) -> dict[str, Any]:
-    """One DAgger episode: the learner (``model_path``) drives, the expert labels; a mixture step
-    uses the expert's actions with probability ``beta`` (seeded).  Returns features, expert
-    labels and the episode's outcome."""
-    from policies import make_policy
+class DAggerMixture(Policy):
+    """The DAgger behaviour policy: each step the expert labels the team's observations; the
+    team then does the expert's actions with probability ``beta`` (seeded by the episode seed),
+    otherwise the learner's deterministic ones.  ``features`` and ``labels`` keep every step's
+    ``(N, F)`` features and ``(N, 2)`` expert labels.
 
-    model = PPO.load(model_path, device="cpu")
-    kw: dict[str, Any] = {"scenario": scenario, "num_robots": num_robots}
-    if max_cycles is not None:
-        kw["max_cycles"] = max_cycles
-    env = FormationParallelEnv(**kw)
-    obs, _ = env.reset(seed=seed)
-    spec = env.team_spec
-    pol = make_policy(expert)
-    pol.reset(spec, seed=seed)
-    rng = np.random.default_rng([seed, 0xDA])
-    feats, labels = [], []
-    infos: dict = {}
-    while env.agents:
-        agents = [a for a in spec.agents if a in obs]
-        f = ego_features(spec, np.stack([obs[a] for a in agents]), [spec.agents.index(a) for a in agents])
-        label = pol.act(obs)
-        feats.append(f)
-        labels.append(np.stack([np.clip(label[a], -1, 1) for a in agents]))
-        if rng.random() < beta:
-            acts = label
-        else:
-            a, _ = model.predict(f, deterministic=True)
-            acts = {ag: np.clip(a[i], -1, 1) for i, ag in enumerate(agents)}
-        obs, _, _, _, infos = env.step(acts)
-    ep = next(iter(infos.values())).get("episode", {})
-    return {"features": np.concatenate(feats), "actions": np.concatenate(labels).astype(np.float32), "success": bool(ep.get("success")), "time": ep.get("time")}
+    Args:
+        model: the learner (an SB3 PPO model on :func:`~deform_policies.features.ego_features`).
+        expert: the labelling policy.
+        beta: the probability of acting with the expert's actions.
+    """
+
+    def __init__(self, model: PPO, expert: Any, beta: float) -> None:
+        self.model, self.expert, self.beta = model, expert, beta
+
+    def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
+        self.spec = spec
+        self.expert.reset(spec, seed=seed)
+        self.rng = np.random.default_rng([0 if seed is None else int(seed), 0xDA])
+        self.features: list[np.ndarray] = []
+        self.labels: list[np.ndarray] = []
+
+    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        spec = self.spec
+        agents = [a for a in spec.agents if a in observations]
+        f = ego_features(spec, np.stack([observations[a] for a in agents]), [spec.agents.index(a) for a in agents])
+        label = self.expert.act(observations)
+        self.features.append(f)
+        self.labels.append(np.stack([np.clip(label[a], -1, 1) for a in agents]))
+        if self.rng.random() < self.beta:
+            return label
+        a, _ = self.model.predict(f, deterministic=True)
+        return {ag: np.clip(a[i], -1, 1) for i, ag in enumerate(agents)}
+
+
+def dagger_rollout(model_path: str, scenario: str, seed: int, beta: float, expert: str = "deform", num_robots: int = 4, max_cycles: int | None = None) -> dict[str, Any]:
+    """One DAgger episode of :class:`DAggerMixture` (the learner ``model_path``, the expert
+    labelling).  Returns features, expert labels and the episode's outcome."""
+    mix = DAggerMixture(PPO.load(model_path, device="cpu"), make_policy(expert), beta)
+    ep = rollout(_env(scenario, num_robots, max_cycles), mix, seed)
+    return {"features": np.concatenate(mix.features), "actions": np.concatenate(mix.labels).astype(np.float32),
+            "success": bool(ep.metrics.get("success")), "time": ep.metrics.get("time")}
 
 
 def dagger(
@@ -164,8 +181,7 @@ def dagger(
             path = os.path.join(tmp, "learner.zip")
             model.save(path)
             jobs = [(path, scenarios[k % len(scenarios)], seed * 1000 + 100 * r + k, beta, "deform", 4, max_cycles) for k in range(episodes_per_round)]
-            with process_pool(max(1, min(workers or os.cpu_count() or 1, len(jobs)))) as pool:
-                outs = list(pool.map(_dagger_job, jobs))
+            outs = parallel_map(_dagger_job, jobs, workers)
         new = Demonstrations.concat([Demonstrations(features=o["features"], actions=o["actions"], episode=np.zeros(len(o["actions"]), int)) for o in outs])
         demos = Demonstrations.concat([demos, new])
         losses = behaviour_clone(model, demos, epochs=epochs, seed=seed + r)

@@ -1,6 +1,6 @@
 """Multi-agent PPO with one shared policy (stable-baselines3) — ``deform train ppo``.
 
-Every robot of every env copy is one slot of :class:`train.vec_env.PettingZooVecEnv`, and one
+Every robot of every env copy is one slot of :class:`deform_train.vec_env.PettingZooVecEnv`, and one
 ``MlpPolicy`` acts for all of them (parameter sharing).  ``train_ppo`` writes::
 
     OUT.zip                 the final model (SB3 format; ``deform eval --policy sb3:OUT.zip``)
@@ -30,13 +30,12 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from stable_baselines3.common.utils import set_random_seed
 
 from deform_env.rewards import RewardConfig
+from deform_policies.features import FEATURES
 
 from .vec_env import PettingZooVecEnv
 
 __all__ = ["PPOSettings", "build_ppo", "train_ppo", "CurveCallback", "FEATURES"]
 
-#: name of the feature map the models are trained on (checked by the loader)
-FEATURES = "ego-v1"
 
 
 @dataclass(frozen=True)

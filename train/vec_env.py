@@ -5,7 +5,7 @@ env, so one network acts for all of them and learns from all their experience.
 ``num_envs = copies x N``; slot ``k * N + i`` is robot i of copy k.
 
 ===============  ==========================================================================
-Observation      ``Box(float32, (F,))``: :func:`train.features.ego_features` of the robot's
+Observation      ``Box(float32, (F,))``: :func:`deform_policies.features.ego_features` of the robot's
                  observation (ego-centric, scaled, with a one-hot robot index)
 Action           ``Box(-1, 1, (2,), float32)``: the env's normalised (speed, turn rate)
 Reward           the env's reward for that robot (team-shared by default)
@@ -32,7 +32,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from deform_env.env import FormationParallelEnv
 
-from .features import ego_features, feature_size
+from deform_policies.features import ego_features, feature_size
 
 __all__ = ["TeamCopy", "PettingZooVecEnv", "make_vec_env"]
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from deform_env.geometry import wrap_angle
+
 from deform_env.metrics import formation_distance_error
 
 __all__ = ["consensus_reference", "reference_input", "formation_bias"]
@@ -44,7 +46,7 @@ def reference_input(state: np.ndarray, target: np.ndarray, x_th: float, v_max: f
     if dist < 1e-9:
         return 0.0, 0.0
     v = v_max * min(1.0, dist / x_th)
-    phi = float((np.arctan2(e[1], e[0]) - state[2] + np.pi) % (2 * np.pi) - np.pi)
+    phi = float(wrap_angle(np.arctan2(e[1], e[0]) - state[2]))
     if form == "paper":
         w = np.sign(phi) * w_max / np.pi * abs(phi)
     elif form == "code":

@@ -5,7 +5,7 @@ Geometry.  The middle line runs from the robot's position ``p_c`` towards its lo
 ``R_n = |p_g - p_c|`` ahead of the robot and width ``R_m`` centred on the line; the local
 obstacles are the remembered obstacle points inside it.  The memory is filled only by the depth
 cameras, so "region intersected with the camera's field of view" holds over time: a point is
-used if some camera has seen it recently (:mod:`.perception`), not only if it is in the leader's
+used if some camera has seen it recently (:mod:`deform_policies.common`), not only if it is in the leader's
 field of view at this very step, which would forget the walls beside a robot.  Eq. 3
 places one line on each side, parallel to the middle line, as far out as possible without
 crossing an obstacle point, each at most ``cap`` from the middle line:
@@ -27,6 +27,8 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+
+from deform_env.geometry import wrap_angle
 
 __all__ = ["WidthResult", "width_check", "width_check_casadi", "find_max_feasible_width", "WidthDetection"]
 
@@ -148,7 +150,7 @@ def find_max_feasible_width(
         res = width_check(p_c, p_w, points, region_width, cap)
         w_c, p_w = res.width, res.shifted_goal
         d = p_w - p_c
-        theta_wd = float((np.arctan2(d[1], d[0]) - theta0 + np.pi) % (2 * np.pi) - np.pi)
+        theta_wd = float(wrap_angle(np.arctan2(d[1], d[0]) - theta0))
         it += 1
     p_r = refine(p_w) if refine is not None else p_w
     w_star = width_check(p_c, p_r, points, region_width, cap).width

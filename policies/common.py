@@ -1,12 +1,26 @@
-"""What the expert knows of the world: the team broadcast and an obstacle memory built from rays.
+"""Parts every controller of the project shares: what a team knows, and how a unicycle follows.
 
-The expert never sees the map.  :class:`TeamView` decodes the observation vectors (own pose,
-teammates' poses — the broadcast the paper assumes — look-ahead points, goal, ray ranges).
-:class:`ObstacleMemory` keeps the obstacle points the team's depth cameras have seen, one per
-``cell``-metre grid cell — the latest hit in that cell, so widths are not quantised — (the
-authors keep a persistent 0.1 m occupancy map per robot; here the team shares one, as its
-broadcast allows), and forgets a cell not seen again for ``memory_s`` seconds, so obstacles that leave the camera's field of view are not forgotten at once.  Rays
-with no return (``range_max``) add nothing.
+No controller sees the map; these are built from the observations and the team broadcast only.
+
+==============================  ================================================================
+part                            what it is
+==============================  ================================================================
+:class:`TeamView`               the decoded observation vectors of the live robots: own pose,
+                                teammates' poses (the broadcast the paper assumes), look-ahead
+                                points, goal, ray ranges
+:class:`ObstacleMemory`         the obstacle points the team's depth cameras have seen, one per
+                                ``cell``-metre grid cell (the latest hit in that cell, so widths
+                                are not quantised); a cell not seen again for ``memory_s`` is
+                                forgotten.  The authors keep a persistent 0.1 m occupancy map
+                                per robot; here the team shares one, as its broadcast allows
+:func:`ray_points`              world-frame hit points of rays with a return
+:func:`local_obstacles`         what each robot knows near it: its lidar hits (minus teammates)
+                                plus the memory, and its clearance
+:class:`VirtualStructure`       a fixed shape carried along the guidance path (robot i, slot i)
+:func:`mean_heading`            the circular mean of headings
+:func:`heading_error`           the wrapped angle from a heading to a direction
+:func:`turn_rate`               a proportional turn command, saturated
+==============================  ================================================================
 """
 
 from __future__ import annotations
@@ -15,9 +29,33 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from deform_env.geometry import rotate, wrap_angle
 from deform_env.spec import TeamSpec
 
-__all__ = ["TeamView", "ObstacleMemory", "ray_points", "local_obstacles"]
+__all__ = [
+    "TeamView", "ObstacleMemory", "MEMORY_CELL", "MEMORY_S", "ray_points", "local_obstacles", "VirtualStructure",
+    "mean_heading", "heading_error", "turn_rate",
+]
+
+#: resolution of the obstacle memory, m (the authors' occupancy map: 0.1 m)
+MEMORY_CELL = 0.1
+#: a memory cell not seen again for this long is forgotten, s (ours)
+MEMORY_S = 30.0
+
+
+def mean_heading(headings: np.ndarray) -> float:
+    """The circular mean of ``headings (N,)``, rad."""
+    return float(np.arctan2(np.sin(headings).mean(), np.cos(headings).mean()))
+
+
+def heading_error(direction: np.ndarray, heading: float) -> float:
+    """The angle (rad, wrapped to [-pi, pi)) from ``heading`` to the direction of the vector ``direction (2,)``."""
+    return float(wrap_angle(np.arctan2(direction[1], direction[0]) - heading))
+
+
+def turn_rate(error: float, gain: float, w_max: float) -> float:
+    """``gain * error`` saturated to ``[-w_max, w_max]``, rad/s."""
+    return float(np.clip(gain * error, -w_max, w_max))
 
 
 @dataclass
@@ -78,7 +116,7 @@ class ObstacleMemory:
         memory_s: forget a cell not seen for this long, s.
     """
 
-    def __init__(self, cell: float = 0.1, memory_s: float = 30.0) -> None:
+    def __init__(self, cell: float = MEMORY_CELL, memory_s: float = MEMORY_S) -> None:
         self.cell, self.memory_s = cell, memory_s
         self.clear()
 
@@ -166,3 +204,46 @@ def local_obstacles(spec: TeamSpec, view: TeamView, memory: ObstacleMemory, radi
         if len(pts):
             out[i] = float(np.min(np.linalg.norm(pts - view.pos[i], axis=1)))
     return out, pts_all
+
+
+class VirtualStructure:
+    """Slot positions of a fixed shape moving with the team (the formation-keeping baselines).
+
+    The nominal shape (the team's starting formation, or a commanded one) is centred on the
+    team's mean look-ahead point — the goal on the last stretch — and turned to the path
+    direction (the direction from the team's centroid to that point, updated while it is longer
+    than 0.2 m).  With ``hold=True`` (Table II) it stays where the team started, facing the
+    team's mean heading.  Robot i keeps slot i.
+
+    Args:
+        spec: the team spec (library, look-ahead distance).
+        shape: library formation name.
+        hold: keep the shape at the starting centroid instead of moving along the path.
+    """
+
+    def __init__(self, spec: TeamSpec, shape: str, hold: bool = False) -> None:
+        self.spec = spec
+        self.shape = spec.library[shape].name
+        slots = spec.library[self.shape].slots
+        self.nominal = slots - slots.mean(axis=0)  # (N, 2), centred
+        self.hold = hold
+        self.heading: float | None = None
+        self._anchor: np.ndarray | None = None
+
+    def slots(self, view: TeamView) -> np.ndarray:
+        """This step's slot positions ``(N, 2)``, m (robot i's is row i)."""
+        centre, ahead = view.pos.mean(axis=0), view.lookahead.mean(axis=0)
+        if self.hold:
+            if self._anchor is None:
+                self._anchor = centre.copy()
+                self.heading = mean_heading(view.heading)
+            return self._anchor + rotate(self.nominal, self.heading)
+        near_goal = np.linalg.norm(view.goal - ahead) < 1e-3 and np.linalg.norm(view.goal - centre) < self.spec.lookahead
+        d = ahead - centre
+        if self.heading is None or (not near_goal and np.hypot(*d) > 0.2):
+            self.heading = float(np.arctan2(d[1], d[0]))
+        return (view.goal if near_goal else ahead) + rotate(self.nominal, self.heading)
+
+    def target(self, slots: np.ndarray) -> dict:
+        """The ``intended_formation()`` record for these slots."""
+        return {"name": self.shape, "heading": self.heading, "positions": np.asarray(slots).copy()}

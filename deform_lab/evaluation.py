@@ -12,32 +12,24 @@ episode that raises becomes a row with ``ok = False`` and the error; the sweep g
 
 :func:`aggregate` turns rows into a table: mean ± std per (policy, scenario) and the success
 rate with its Wilson 95 % interval.  A policy is named by a registry key (see
-:func:`policies.make_policy`) or ``module:factory``.
+:func:`deform_env.registry.make_policy`) or ``module:factory``.  Every episode runs through
+:func:`deform_env.rollout.rollout`.
 """
 
 from __future__ import annotations
 
-import os
-import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Iterable
 
 import numpy as np
 
-from .metrics import wilson_interval
+from deform_env import parallel_env
+from deform_env.metrics import wilson_interval
+from deform_env.parallel import parallel_map, process_pool
+from deform_env.registry import make_policy
+from deform_env.rollout import RecordTeam, rollout
 
 __all__ = ["run_episode_row", "evaluate", "aggregate", "format_table", "process_pool"]
-
-
-def process_pool(workers: int) -> ProcessPoolExecutor:
-    """A worker pool whose processes start clean (``forkserver``, else ``spawn``), never by a
-    bare ``fork``: forking a process that already runs threads (torch's, tqdm's, a pool's)
-    can deadlock the child."""
-    import multiprocessing as mp
-
-    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
 
 
 def run_episode_row(policy: str, scenario: str, seed: int, num_robots: int = 4, max_cycles: int | None = None, record: bool = False) -> dict[str, Any]:
@@ -49,38 +41,17 @@ def run_episode_row(policy: str, scenario: str, seed: int, num_robots: int = 4, 
     """
     row: dict[str, Any] = {"policy": policy, "scenario": scenario, "seed": int(seed), "num_robots": int(num_robots)}
     try:
-        from deform_env import parallel_env
-        from policies import make_policy
-
         env = parallel_env(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles)
-        pol = make_policy(policy)
-        obs, _ = env.reset(seed=seed)
-        pol.reset(env.team_spec, seed=seed)
-        compute = []
-        infos: dict = {}
-        demo_obs, demo_act, demo_idx = [], [], []
-        while env.agents:
-            t0 = time.perf_counter()
-            actions = pol.act(obs)
-            compute.append(time.perf_counter() - t0)
-            if record:
-                for i, a in enumerate(env.possible_agents):
-                    if a in obs and a in actions:
-                        demo_obs.append(obs[a])
-                        demo_act.append(np.clip(np.asarray(actions[a], np.float32), -1.0, 1.0))
-                        demo_idx.append(i)
-            target = pol.intended_formation() if callable(getattr(pol, "intended_formation", None)) else None
-            env.set_intended_formation(None if not target else target["positions"])
-            obs, _, _, _, infos = env.step(actions)
-        ep = next(iter(infos.values()))["episode"]
-        row.update({k: v for k, v in ep.items() if not isinstance(v, list)})
-        row["formations"] = "->".join(pol.formation_history() if callable(getattr(pol, "formation_history", None)) else ep["formations"])
-        row["oracle_formations"] = "->".join(ep["oracle_formations"])
-        row["policy_ms_mean"] = 1000.0 * float(np.mean(compute))
-        row["policy_ms_p95"] = 1000.0 * float(np.percentile(compute, 95))
+        rec = RecordTeam() if record else None
+        ep = rollout(env, make_policy(policy), seed, hooks=[rec] if rec else [])
+        row.update({k: v for k, v in ep.metrics.items() if not isinstance(v, list)})
+        row["formations"] = "->".join(ep.formations)
+        row["oracle_formations"] = "->".join(ep.metrics["oracle_formations"])
+        row["policy_ms_mean"] = ep.policy_ms_mean
+        row["policy_ms_p95"] = ep.policy_ms_p95
         row["ok"], row["error"] = True, ""
-        if record:
-            row["demo"] = {"obs": np.asarray(demo_obs, np.float32), "actions": np.asarray(demo_act, np.float32), "index": np.asarray(demo_idx, np.int16)}
+        if rec is not None:
+            row["demo"] = rec.arrays()
     except Exception as e:  # recorded, never raised: one bad episode must not stop a sweep
         row["ok"], row["success"] = False, False
         row["error"] = f"{type(e).__name__}: {e}"
@@ -110,26 +81,7 @@ def evaluate(
             :func:`run_episode_row`).
     """
     jobs = [(p, s, int(k), num_robots, max_cycles, record) for p in policies for s in scenarios for k in seeds]
-    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover
-        tqdm = None
-    bar = tqdm(total=len(jobs), desc="episodes", disable=not progress or tqdm is None) if tqdm else None
-    rows = []
-    if workers == 1:
-        for j in jobs:
-            rows.append(_job(j))
-            if bar:
-                bar.update()
-    else:
-        with process_pool(workers) as pool:
-            for r in pool.map(_job, jobs):
-                rows.append(r)
-                if bar:
-                    bar.update()
-    if bar:
-        bar.close()
+    rows = parallel_map(_job, jobs, workers, progress=progress)
     return sorted(rows, key=lambda r: (r["policy"], r["scenario"], r["seed"]))
 
 

@@ -18,7 +18,9 @@ index                N       one-hot robot index (parameter sharing with slot id
 ===================  ======  ================================================================
 
 The same function serves training (the VecEnv adapter), imitation and the ``sb3:`` policy
-loader, so a saved model always sees the features it was trained on.
+loader, so a saved model always sees the features it was trained on: a model's ``.json``
+sidecar names its feature map (``"features": FEATURES``) and the loader refuses a model made
+for another one.
 """
 
 from __future__ import annotations
@@ -27,7 +29,10 @@ import numpy as np
 
 from deform_env.spec import TeamSpec
 
-__all__ = ["feature_size", "ego_features"]
+__all__ = ["FEATURES", "feature_size", "ego_features"]
+
+#: name of this feature map; bump it whenever ``ego_features`` changes
+FEATURES = "ego-v1"
 
 
 def feature_size(spec: TeamSpec) -> int:

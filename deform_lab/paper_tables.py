@@ -12,7 +12,10 @@
 ``deform bench table3 [--episodes 20] [--out docs/results]``
     ``corridor`` and ``obstacle_rich``, seeded runs per method: success rate (Wilson 95 %),
     time of the successful runs, e_dist and e_sim (time-averaged at 0.5 s) against the method's
-    own target, via :func:`deform_env.evaluation.evaluate`.
+    own target, via :func:`deform_lab.evaluation.evaluate`.
+
+Every run goes through :func:`deform_env.rollout.rollout`; the convergence runs sample the
+errors with a hook that ends the run once both gates have held for 2 s.
 
 Both write Markdown tables with the paper's numbers beside ours.
 """
@@ -28,7 +31,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .metrics import convergence_time, formation_distance_error, similarity_error
+from deform_env import parallel_env
+from deform_env.metrics import convergence_time, formation_distance_error, similarity_error
+from deform_env.parallel import process_pool
+from deform_env.registry import make_policy
+from deform_env.rollout import rollout
+from deform_env.scenarios import builtin_scenario
 
 __all__ = ["TRANSITION_POLICIES", "run_transition", "table2", "table3", "figures", "PAPER_TABLE2", "PAPER_TABLE3"]
 
@@ -48,81 +56,58 @@ PAPER_TABLE3 = {
 }
 
 
-def _deform(profile: str) -> Callable[[str], Any]:
-    def make(target: str):
-        from policies.deform import DeformConfig, DeformPolicy
-
-        return DeformPolicy(DeformConfig.released_code() if profile == "code" else None, target_formation=target)
-
-    return make
-
-
-def _baseline(module: str, cls: str, **kwargs: Any) -> Callable[[str], Any]:
-    def make(target: str):
-        import importlib
-
-        return getattr(importlib.import_module(module), cls)(target_formation=target, **kwargs)
-
-    return make
+#: the policies of the convergence experiments (registry keys; each is made with
+#: ``target_formation=``).  With a commanded shape, ``convex-region``, ``deform-no-reconfig`` and
+#: ``deform-no-refine`` are the expert by construction (what they change acts only while
+#: navigating); they are run anyway, and their rows must equal the expert's.
+TRANSITION_POLICIES: tuple[str, ...] = (
+    "deform", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "park", "quan", "convex-region", "orca",
+)
 
 
-def _ablation(name: str) -> Callable[[str], Any]:
-    def make(target: str):
-        from policies.deform import DeformConfig, DeformPolicy
+class FormationErrors:
+    """A rollout hook: every ``every`` steps, E_dist and E_sim of the team against the policy's
+    own target and its formation name; with ``gates`` it ends the run once every gate
+    ``(metric, threshold)`` has held for ``hold`` s."""
 
-        return DeformPolicy(getattr(DeformConfig, name)(), target_formation=target)
+    def __init__(self, every: int = 5, gates: tuple[tuple[str, float], ...] = (), hold: float = 2.0) -> None:
+        self.every, self.gates, self.hold = every, gates, hold
+        self.rec: dict[str, list] = {"t": [], "e_dist": [], "e_sim": [], "formation": []}
 
-    return make
+    def on_step(self, env: Any, step: Any) -> bool:
+        if step.index % self.every:
+            return False
+        tgt = step.target
+        goal = np.asarray(tgt["positions"], float)
+        p = env.world.positions
+        self.rec["t"].append(step.index * env.physics_config.dt)
+        self.rec["e_dist"].append(formation_distance_error(p, goal))
+        self.rec["e_sim"].append(similarity_error(p, goal))
+        self.rec["formation"].append(tgt.get("name"))
+        return bool(self.gates) and all(self.converged(m, th) is not None for m, th in self.gates)
+
+    def converged(self, metric: str, threshold: float) -> float | None:
+        """The convergence time (s) of ``metric`` at ``threshold``, or None."""
+        return convergence_time(np.array(self.rec["t"]), np.array(self.rec[metric]), threshold, self.hold)
 
 
-#: policy key -> factory(target formation name) for the convergence experiments.  With a
-#: commanded shape, ``convex-region``, ``deform-no-reconfig`` and ``deform-no-refine`` are the
-#: expert by construction (what they change acts only while navigating); they are run anyway,
-#: and their rows must equal the expert's.
-TRANSITION_POLICIES: dict[str, Callable[[str], Any]] = {
-    "deform": _deform("paper"),
-    "deform-released": _deform("code"),
-    "deform-no-reconfig": _ablation("no_reconfiguration"),
-    "deform-no-assign": _ablation("no_assignment"),
-    "deform-no-refine": _ablation("no_refinement"),
-    "park": _baseline("baselines.park", "ParkPolicy"),
-    "quan": _baseline("baselines.quan", "QuanPolicy"),
-    "convex-region": _baseline("baselines.convex_region", "ConvexRegionPolicy"),
-    "orca": _baseline("baselines.orca", "OrcaPolicy"),
-}
+def _open_start(start: str) -> dict:
+    sc = builtin_scenario("open").to_dict()
+    sc["team"]["formation"] = start
+    return sc
 
 
 def run_transition(policy: str, start: str, target: str, seed: int, t_max: float = 120.0) -> dict[str, Any]:
     """One formation transition in open space; convergence times (s) or None."""
-    from . import parallel_env
-    from .scenarios import builtin_scenario
-
-    sc = builtin_scenario("open").to_dict()
-    sc["team"]["formation"] = start
-    env = parallel_env(scenario=sc, num_robots=4, max_cycles=int(t_max / 0.1))
-    pol = TRANSITION_POLICIES[policy](target)
-    obs, _ = env.reset(seed=seed)
-    pol.reset(env.team_spec, seed=seed)
-    times, e_dist, e_sim = [], [], []
+    env = parallel_env(scenario=_open_start(start), num_robots=4, max_cycles=int(t_max / 0.1))
+    errors = FormationErrors(5, (("e_dist", 0.4), ("e_sim", 0.02)))
     t0 = time.perf_counter()
-    infos: dict = {}
-    while env.agents:
-        obs, _, _, _, infos = env.step(pol.act(obs))
-        if env.steps % 5 == 0:
-            goal = np.asarray(pol.intended_formation()["positions"], float)
-            p = env.world.positions
-            times.append(env.steps * 0.1)
-            e_dist.append(formation_distance_error(p, goal))
-            e_sim.append(similarity_error(p, goal))
-            t_d = convergence_time(np.array(times), np.array(e_dist), 0.4, 2.0)
-            t_s = convergence_time(np.array(times), np.array(e_sim), 0.02, 2.0)
-            if t_d is not None and t_s is not None:
-                break
+    ep = rollout(env, make_policy(policy, target_formation=target), seed, hooks=[errors])
     return {
         "policy": policy, "start": start, "target": target, "seed": seed,
-        "t_conv_dist": convergence_time(np.array(times), np.array(e_dist), 0.4, 2.0),
-        "t_conv_sim": convergence_time(np.array(times), np.array(e_sim), 0.02, 2.0),
-        "collisions": int(sum(i["collision_count"] for i in infos.values())),
+        "t_conv_dist": errors.converged("e_dist", 0.4),
+        "t_conv_sim": errors.converged("e_sim", 0.02),
+        "collisions": int(sum(i["collision_count"] for i in ep.infos.values())),
         "wall_s": time.perf_counter() - t0,
     }
 
@@ -164,8 +149,6 @@ def table2(
     jobs = [j for j in jobs if j not in done]
     old = [r for r in old if r["seed"] < repeats]
     t0 = time.perf_counter()
-    from .evaluation import process_pool
-
     with process_pool(workers or os.cpu_count() or 1) as pool:
         rows = old + list(pool.map(_job, jobs))
     wall = time.perf_counter() - t0
@@ -237,25 +220,12 @@ def table3(
     return "\n".join(lines) + f"\n\n{len(rows)} episodes ({len(new)} run now, seeds 0-{episodes - 1}, {wall:.0f} s wall on {os.cpu_count()} cores{note})"
 
 
-def _record(policy_obj, scenario: Any, seed: int, max_cycles: int | None = None):
+def _record(policy: str, scenario: Any, seed: int, max_cycles: int | None = None, **options: Any):
     """Run one episode, sampling every 0.5 s: times, E_dist and E_sim against the own target, formation names."""
-    from . import parallel_env
-
     env = parallel_env(scenario=scenario, num_robots=4, max_cycles=max_cycles)
-    obs, _ = env.reset(seed=seed)
-    policy_obj.reset(env.team_spec, seed=seed)
-    rec = {"t": [], "e_dist": [], "e_sim": [], "formation": []}
-    while env.agents:
-        obs, *_ = env.step(policy_obj.act(obs))
-        if env.steps % 5 == 0:
-            tgt = policy_obj.intended_formation()
-            goal = np.asarray(tgt["positions"], float)
-            p = env.world.positions
-            rec["t"].append(env.steps * 0.1)
-            rec["e_dist"].append(formation_distance_error(p, goal))
-            rec["e_sim"].append(similarity_error(p, goal))
-            rec["formation"].append(tgt["name"])
-    return env, rec
+    errors = FormationErrors(5)
+    rollout(env, make_policy(policy, **options), seed, hooks=[errors])
+    return env, errors.rec
 
 
 BASELINE_FIGURE_POLICIES = ("park", "quan", "convex-region", "orca", "deform-no-reconfig", "deform-no-assign", "deform-no-refine")
@@ -270,17 +240,15 @@ def figures(out: str = "docs/results", baselines: bool = True) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .rendering import plot_episode
-    from .scenarios import builtin_scenario
+    from deform_env.rendering import plot_episode
 
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)
     paths = []
-    sc = builtin_scenario("open").to_dict()
-    sc["team"]["formation"] = "line"
+    sc = _open_start("line")
     fig, ax = plt.subplots(figsize=(6, 3.2))
     for key in ("deform", "deform-released", "deform-no-assign", "park", "quan", "orca"):  # the others equal the expert here
-        _, rec = _record(TRANSITION_POLICIES[key]("triangle"), sc, 0, max_cycles=300)
+        _, rec = _record(key, sc, 0, max_cycles=300, target_formation="triangle")
         ax.plot(rec["t"], rec["e_sim"], label=key)
     ax.axhline(0.02, color="0.5", ls=":", lw=1, label="threshold 0.02")
     ax.set_xlabel("time (s)")
@@ -291,12 +259,10 @@ def figures(out: str = "docs/results", baselines: bool = True) -> list[Path]:
     fig.savefig(paths[-1], dpi=120, bbox_inches="tight")
     plt.close(fig)
 
-    from policies.deform import DeformPolicy
-
-    env, _ = _record(DeformPolicy(), "obstacle_rich", 0)
+    env, _ = _record("deform", "obstacle_rich", 0)
     paths.append(plot_episode(env, outdir / "fig8_obstacle_rich.png", title="Fig. 8: DEFORM in obstacle_rich, seed 0"))
 
-    env, rec = _record(DeformPolicy(), "corridor", 0)
+    env, rec = _record("deform", "corridor", 0)
     fig, ax = plt.subplots(figsize=(6, 3.2))
     ax.plot(rec["t"], rec["e_dist"], color="tab:blue")
     for k in range(1, len(rec["t"])):
@@ -310,10 +276,8 @@ def figures(out: str = "docs/results", baselines: bool = True) -> list[Path]:
     fig.savefig(paths[-1], dpi=120, bbox_inches="tight")
     plt.close(fig)
     if baselines:
-        from policies import make_policy
-
         (outdir / "baselines").mkdir(exist_ok=True)
         for key in BASELINE_FIGURE_POLICIES:
-            env, _ = _record(make_policy(key), "corridor", 0)
+            env, _ = _record(key, "corridor", 0)
             paths.append(plot_episode(env, outdir / "baselines" / f"corridor_{key}.png", title=f"{key} in the corridor, seed 0 ({env.steps * 0.1:.0f} s)"))
     return paths

@@ -10,13 +10,16 @@
     ``--out``, writes the rows as ``rows.csv`` and ``rows.json`` and the table as ``table.md``.
 
 ``deform bench table2|table3|figures [--out DIR]``
-    reproduces the paper's Table II / III and Figs. 6, 8, 9b (:mod:`deform_env.paper_tables`).
+    reproduces the paper's Table II / III and Figs. 6, 8, 9b (:mod:`deform_lab.paper_tables`).
 
 ``deform scenarios [--render DIR]``
     lists the built-in scenarios (``--render``: a picture of each).
 
+``deform policies``
+    lists the registered policies.
+
 ``deform train ppo|bc|dagger --scenario S [--scenario T ...] --seed K --out models/NAME ...``
-    trains a shared-policy network (:mod:`train.ppo`, :mod:`train.imitation`) and writes
+    trains a shared-policy network (:mod:`deform_train.ppo`, :mod:`deform_train.imitation`) and writes
     ``models/NAME.zip`` (evaluate it with ``--policy sb3:models/NAME.zip``) and ``NAME.json``.
 """
 
@@ -31,6 +34,21 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["main", "run_episode"]
+
+
+class _TargetShapeError:
+    """A rollout hook: the label-free shape error (m) against the formation the policy reports,
+    every step it reports one with a name and a heading."""
+
+    def __init__(self) -> None:
+        self.errors: list[float] = []
+
+    def on_step(self, env: Any, step: Any) -> None:
+        from deform_env.formations import label_free_error
+
+        tf = step.target
+        if tf and "name" in tf and "heading" in tf:
+            self.errors.append(label_free_error(env.world.positions, env.library[tf["name"]], tf["heading"]))
 
 
 def run_episode(
@@ -54,43 +72,25 @@ def run_episode(
     import numpy as np
 
     from deform_env import parallel_env
-    from deform_env.formations import label_free_error
+    from deform_env.registry import make_policy
     from deform_env.rendering import plot_episode, save_gif
-    from policies import make_policy
+    from deform_env.rollout import RenderFrames, rollout
 
     env = parallel_env(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles, render_mode="rgb_array" if out else None)
-    pol = make_policy(policy)
-    obs, _ = env.reset(seed=seed)
-    pol.reset(env.team_spec, seed=seed)
-    infos: dict = {}
-    compute = 0.0
-    target_errors: list[float] = []
-    frames: list = []
-    while env.agents:
-        t0 = time.perf_counter()
-        actions = pol.act(obs)
-        compute += time.perf_counter() - t0
-        target = getattr(pol, "intended_formation", None)
-        tf = target() if callable(target) else None
-        env.set_intended_formation(None if not tf else tf.get("positions"))
-        obs, _, _, _, infos = env.step(actions)
-        if tf and "name" in tf and "heading" in tf:
-            target_errors.append(label_free_error(env.world.positions, env.library[tf["name"]], tf["heading"]))
-        if out and (env.steps % gif_every == 1 or not env.agents):
-            frames.append(env.render())
-    metrics = dict(next(iter(infos.values()))["episode"])
-    if target_errors:
-        metrics["mean_target_shape_error"] = float(np.mean(target_errors))
-    history = getattr(pol, "formation_history", None)
-    if callable(history):
-        metrics["observed_formations"] = metrics["formations"]
-        metrics["formations"] = list(history())
-    metrics.update(policy=policy, seed=seed, policy_ms_per_step=1000.0 * compute / max(1, metrics["steps"]))
+    shape = _TargetShapeError()
+    frames = RenderFrames(gif_every)
+    ep = rollout(env, make_policy(policy), seed, hooks=[shape, frames] if out else [shape])
+    metrics = dict(ep.metrics)
+    if shape.errors:
+        metrics["mean_target_shape_error"] = float(np.mean(shape.errors))
+    if ep.policy_formations is not None:
+        metrics["observed_formations"], metrics["formations"] = metrics["formations"], ep.policy_formations
+    metrics.update(policy=policy, seed=seed, policy_ms_per_step=ep.policy_ms_mean)
     if out is not None:
         name = Path(str(scenario)).stem if str(scenario).endswith((".json", ".toml", ".yaml", ".yml")) else scenario
         path = plot_episode(env, Path(out) / f"{name}.png", title=f"{policy} on {scenario}, seed {seed}")
         metrics["picture"] = str(path)
-        metrics["animation"] = str(save_gif(frames, Path(out) / f"{name}.gif", fps=10))
+        metrics["animation"] = str(save_gif(frames.frames, Path(out) / f"{name}.gif", fps=10))
     env.close()
     return metrics
 
@@ -160,7 +160,7 @@ def _cmd_scenarios(a: argparse.Namespace) -> int:
 def _cmd_eval(a: argparse.Namespace) -> int:
     import csv
 
-    from deform_env.evaluation import aggregate, evaluate, format_table
+    from .evaluation import aggregate, evaluate, format_table
 
     seeds = range(a.seed_start, a.seed_start + a.episodes)
     rows = evaluate(a.policy, a.scenario, seeds, num_robots=a.num_robots, workers=a.workers, max_cycles=a.max_cycles)
@@ -185,7 +185,7 @@ def _cmd_eval(a: argparse.Namespace) -> int:
 
 
 def _cmd_bench(a: argparse.Namespace) -> int:
-    from deform_env import paper_tables
+    from . import paper_tables
 
     if a.which == "figures":
         for p in paper_tables.figures(a.out or "docs/results"):
@@ -211,7 +211,7 @@ def _cmd_train(a: argparse.Namespace) -> int:
     scenarios = a.scenario or ["random_corridor"]
     if a.algo == "ppo":
         from deform_env.rewards import RewardConfig
-        from train.ppo import train_ppo
+        from deform_train.ppo import train_ppo
 
         if len(scenarios) != 1:
             raise SystemExit("deform train ppo: give one --scenario (a generated family such as random_corridor varies the world)")
@@ -220,15 +220,28 @@ def _cmd_train(a: argparse.Namespace) -> int:
                          progress_bar=not a.no_progress, max_cycles=a.max_cycles,
                          rewards=RewardConfig(per_robot=a.per_robot_reward, w_collision=a.collision_penalty))
     elif a.algo == "bc":
-        from train.imitation import train_bc
+        from deform_train.imitation import train_bc
 
         path = train_bc(scenarios, a.episodes, a.seed, a.out, epochs=a.epochs, workers=a.workers, max_cycles=a.max_cycles)
     else:
-        from train.imitation import train_dagger
+        from deform_train.imitation import train_dagger
 
         path = train_dagger(scenarios, a.rounds, a.episodes_per_round, a.seed, a.out, init_from=a.init_from, bc_episodes=a.episodes,
                             workers=a.workers, max_cycles=a.max_cycles)
     print(f"wrote {path} and {Path(path).with_suffix('.json')}")
+    return 0
+
+
+def _cmd_policies(a: argparse.Namespace) -> int:
+    from deform_env.registry import registered_policies
+
+    entries = registered_policies()
+    width = max(len(k) for k in entries)
+    for key, e in entries.items():
+        print(f"{key:<{width}}  {e.description}")
+    print(f"{'sb3:PATH.zip':<{width}}  a trained stable-baselines3 model")
+    print(f"{'pretrained:NAME':<{width}}  a shipped model (pretrained:corridor)")
+    print(f"{'module:factory':<{width}}  your own policy factory")
     return 0
 
 
@@ -287,6 +300,8 @@ def main(argv: list[str] | None = None) -> int:
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.add_argument("--render", default=None, help="directory to write a picture of each scenario")
     s.set_defaults(func=_cmd_scenarios)
+    pl = sub.add_parser("policies", help="list the registered policies")
+    pl.set_defaults(func=_cmd_policies)
     a = p.parse_args(argv)
     return int(a.func(a))
 

@@ -1,0 +1,57 @@
+"""Worker processes for many episodes at once (evaluation sweeps, expert demonstrations).
+
+:func:`parallel_map` maps a picklable function over jobs in ``workers`` processes (in this
+process when ``workers == 1``) and returns the results in job order, so a result never depends
+on the number of workers; with ``progress`` it shows a bar.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, Callable, Iterable
+
+__all__ = ["process_pool", "parallel_map", "default_workers"]
+
+
+def default_workers(jobs: int, workers: int | None = None) -> int:
+    """``workers`` (default: every core), at least 1 and at most ``jobs``."""
+    return max(1, min(workers or os.cpu_count() or 1, jobs or 1))
+
+
+def process_pool(workers: int) -> ProcessPoolExecutor:
+    """A worker pool whose processes start clean (``forkserver``, else ``spawn``), never by a
+    bare ``fork``: forking a process that already runs threads (torch's, tqdm's, a pool's)
+    can deadlock the child."""
+    import multiprocessing as mp
+
+    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
+
+
+def parallel_map(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int | None = None, progress: bool = False, desc: str = "episodes") -> list[Any]:
+    """``[fn(j) for j in jobs]`` in worker processes, in job order (see the module docstring)."""
+    jobs = list(jobs)
+    workers = default_workers(len(jobs), workers)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), desc=desc)
+    out = []
+    try:
+        if workers == 1:
+            for j in jobs:
+                out.append(fn(j))
+                if bar:
+                    bar.update()
+        else:
+            with process_pool(workers) as pool:
+                for r in pool.map(fn, jobs):
+                    out.append(r)
+                    if bar:
+                        bar.update()
+    finally:
+        if bar:
+            bar.close()
+    return out
