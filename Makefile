@@ -5,8 +5,12 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 export SDL_VIDEODRIVER ?= dummy
 export MPLBACKEND ?= Agg
+# one thread per numerical library: the tests and sweeps run one process per core
+export OMP_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
 
-.PHONY: install run test bench scenarios clean
+.PHONY: install run test test-fast lint bench scenarios clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -21,8 +25,16 @@ install: $(STAMP)
 run: install
 	$(VENV)/bin/deform run --scenario corridor --policy deform --seed 0 --out runs
 
+# the whole suite, in two worker processes (pytest-xdist)
 test: install
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist worksteal
+
+# everything but the expert's behaviour runs and training (tests marked slow)
+test-fast: install
+	$(PY) -m pytest -q -n 2 --dist worksteal -m "not slow"
+
+lint: install
+	$(VENV)/bin/ruff check .
 
 bench: install
 	$(PY) benchmarks/env_throughput.py

@@ -269,7 +269,8 @@ class QuanPolicy(Policy):
             z0 = self._predict(i, times, view)
         else:
             z0 = q0 + np.outer(np.arange(1, k_n + 1) / k_n, goal - q0) * min(1.0, c.v_max * k_n * tau / max(np.hypot(*(goal - q0)), 1e-9))
-        res = minimize(trajectory_cost, z0.ravel(), args=(q0, v0, goal, others, self.nominal_laplacian, i, obstacles, c), jac=True, method="L-BFGS-B", options={"maxiter": c.max_iter, "maxfun": 2 * c.max_iter})
+        res = minimize(trajectory_cost, z0.ravel(), args=(q0, v0, goal, others, self.nominal_laplacian, i, obstacles, c), jac=True, method="L-BFGS-B",
+                       options={"maxiter": c.max_iter, "maxfun": 2 * c.max_iter})
         self.plans[i] = np.vstack([q0, res.x.reshape(k_n, 2)])
         self.plan_t[i] = self.t
         self.diagnostics["plans"] += 1

@@ -108,7 +108,7 @@ def report(models: Path, out: Path) -> None:
     lines = ["| scenario | method | n | SR % [95 % CI] | time (s) | collisions | e_dist (m) | e_sim |", "|---|---|---|---|---|---|---|---|"]
     for sc in SCENARIOS:
         for a in sorted((x for x in agg if x["scenario"] == sc), key=lambda x: order.index(_name(x["policy"])) if _name(x["policy"]) in order else 99):
-            def ms(k):
+            def ms(k, a=a):
                 mu, sd = a[f"{k}_mean"], a[f"{k}_std"]
                 return "–" if not np.isfinite(mu) else f"{mu:.3g} ± {sd:.2g}"
 

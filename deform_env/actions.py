@@ -13,9 +13,11 @@ The env drives its robots with :func:`action_to_command`; controllers that think
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-__all__ = ["action_to_command", "command_to_action"]
+__all__ = ["parse_actions", "action_to_command", "command_to_action"]
 
 
 def action_to_command(action: np.ndarray, v_max: float, w_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -29,3 +31,37 @@ def command_to_action(v: np.ndarray | float, w: np.ndarray | float, v_max: float
     v = np.clip(np.asarray(v, float), 0.0, v_max)
     w = np.clip(np.asarray(w, float), -w_max, w_max)
     return np.stack([2.0 * v / v_max - 1.0, w / w_max], axis=-1).astype(np.float32)
+
+
+def parse_actions(actions: Any, agents: list[str], possible_agents: list[str]) -> np.ndarray:
+    """The live ``agents``' actions as ``(N, 2)`` float64 in ``possible_agents`` order (rows of
+    finished agents are zero); ValueError naming the agent for a missing or unknown agent, a
+    non-numeric value, a wrong shape, NaN or inf.  Values are not clipped here."""
+    if not isinstance(actions, dict):
+        raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+    if len(actions) == len(agents) == len(possible_agents):  # fast path: a full, well-formed dict
+        try:
+            out = np.array([actions[a] for a in possible_agents], dtype=np.float64)
+            if out.shape == (len(possible_agents), 2) and np.isfinite(out).all():
+                return out
+        except (KeyError, TypeError, ValueError):
+            pass
+    for a in actions:
+        if a not in possible_agents:
+            raise ValueError(f"unknown agent {a!r} in actions; agents are {possible_agents}")
+    out = np.zeros((len(possible_agents), 2))
+    for i, a in enumerate(possible_agents):
+        if a not in agents:
+            continue
+        if a not in actions:
+            raise ValueError(f"missing action for agent {a!r}")
+        try:
+            v = np.asarray(actions[a], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"action for {a!r} is not numeric: {actions[a]!r}") from None
+        if v.shape != (2,):
+            raise ValueError(f"action for {a!r} must have shape (2,), got {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"action for {a!r} contains NaN or inf: {v.tolist()}")
+        out[i] = v
+    return out

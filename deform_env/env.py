@@ -35,7 +35,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .actions import action_to_command
+from .actions import action_to_command, parse_actions
 from .episode import EpisodeLog
 from .formations import FormationLibrary, mean_heading
 from .geometry import ObstacleSet, wrap_angle
@@ -288,41 +288,10 @@ class FormationParallelEnv(ParallelEnv):
         return path
 
     # ---------------------------------------------------------------------------- step
-    def _validate(self, actions: Any) -> np.ndarray:
-        """The live agents' actions as ``(N, 2)`` float64; ValueError naming the agent otherwise."""
-        if not isinstance(actions, dict):
-            raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
-        if len(actions) == len(self.agents) == self.num_robots:  # fast path: a full, well-formed dict
-            try:
-                out = np.array([actions[a] for a in self.possible_agents], dtype=np.float64)
-                if out.shape == (self.num_robots, 2) and np.isfinite(out).all():
-                    return out
-            except (KeyError, TypeError, ValueError):
-                pass
-        for a in actions:
-            if a not in self.possible_agents:
-                raise ValueError(f"unknown agent {a!r} in actions; agents are {self.possible_agents}")
-        out = np.zeros((self.num_robots, 2))
-        for i, a in enumerate(self.possible_agents):
-            if a not in self.agents:
-                continue
-            if a not in actions:
-                raise ValueError(f"missing action for agent {a!r}")
-            try:
-                v = np.asarray(actions[a], dtype=np.float64)
-            except (TypeError, ValueError):
-                raise ValueError(f"action for {a!r} is not numeric: {actions[a]!r}") from None
-            if v.shape != (2,):
-                raise ValueError(f"action for {a!r} must have shape (2,), got {v.shape}")
-            if not np.all(np.isfinite(v)):
-                raise ValueError(f"action for {a!r} contains NaN or inf: {v.tolist()}")
-            out[i] = v
-        return out
-
     def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        act = self._validate(actions)
+        act = parse_actions(actions, self.agents, self.possible_agents)
         clipped_now = ((act < -1.0) | (act > 1.0)).sum(axis=1)
         v, w = action_to_command(act, self.robot.v_max, self.robot.w_max)
 

@@ -3,7 +3,7 @@
 A formation is a set of N slot positions in the *formation frame* (x forward — the direction of
 motion once rotated — and y to the left), slot 0 being the leader at the origin.
 
-The library is the one the released DEFORM code generates (reference §1.2): type ``k`` puts
+The library is the one the released DEFORM code generates (``docs/released_code.md``): type ``k`` puts
 ``k`` robots per row with a gap of 0.8 m; full rows grow forward, a partial front row is
 centred; the leader is the front-row centre robot (or the one just left of centre for an even
 row) and becomes slot 0.  The nominal width is ``(k - 1) * gap`` except ``k = 1`` (0.3 m,
@@ -150,7 +150,7 @@ class FormationLibrary:
                 self._by_name.setdefault(f"k{f.k}", f)
 
     @staticmethod
-    def generated(num_robots: int, gap: float = DEFAULT_GAP) -> "FormationLibrary":
+    def generated(num_robots: int, gap: float = DEFAULT_GAP) -> FormationLibrary:
         """The authors' library: types k = N, N-1, ..., 1.
 
         For every N the names ``line`` (k = N) and ``column`` (k = 1) exist, and so do the N = 4
@@ -165,7 +165,7 @@ class FormationLibrary:
         return lib
 
     @staticmethod
-    def from_slots(shapes: dict[str, "np.ndarray | list"], widths: dict[str, float] | None = None) -> "FormationLibrary":
+    def from_slots(shapes: dict[str, np.ndarray | list], widths: dict[str, float] | None = None) -> FormationLibrary:
         """A library from explicit slot lists ``{name: [(x, y), ...]}`` (slot 0 = leader).
 
         The width of a shape defaults to its lateral (y) extent.
@@ -195,7 +195,7 @@ class FormationLibrary:
     def __iter__(self):
         return iter(self.formations)
 
-    def __getitem__(self, key: "str | int") -> Formation:
+    def __getitem__(self, key: str | int) -> Formation:
         """By name (``"line"``, ``"k3"``) or by generated type ``k`` (an int)."""
         if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
             key = f"k{int(key)}"
@@ -295,7 +295,7 @@ def mean_heading(headings):  # pragma: no cover - compiled
     return np.arctan2(sy, sx)
 
 
-def label_free_errors(positions: np.ndarray, library: "FormationLibrary", heading: float) -> np.ndarray:
+def label_free_errors(positions: np.ndarray, library: FormationLibrary, heading: float) -> np.ndarray:
     """:func:`label_free_error` against every formation of ``library`` at once, ``(F,)`` metres."""
     return _label_free_errors(np.ascontiguousarray(positions, dtype=np.float64), library._stacked, float(heading))
 

@@ -30,9 +30,8 @@ __all__ = ["ObstacleSet", "cast_rays", "wrap_angle", "rotate"]
 
 def wrap_angle(a):
     """Angle(s) wrapped to [-pi, pi), rad: a float for a float, an array for an array."""
-    if isinstance(a, float):
-        return (a + np.pi) % (2 * np.pi) - np.pi
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+    a = a if isinstance(a, float) else np.asarray(a)
+    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def rotate(points: np.ndarray, angle: float) -> np.ndarray:
@@ -62,7 +61,7 @@ class ObstacleSet:
     discs: np.ndarray
 
     @staticmethod
-    def from_obstacles(obstacles: list, bounds: np.ndarray) -> "ObstacleSet":
+    def from_obstacles(obstacles: list, bounds: np.ndarray) -> ObstacleSet:
         """Build from scenario obstacles (objects with ``kind`` and the kind's fields)."""
         caps, boxes, segs, discs = [], [], [], []
         for ob in obstacles:

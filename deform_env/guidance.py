@@ -75,7 +75,7 @@ class OccupancyGrid:
     inflation: float
 
     @staticmethod
-    def build(obstacles: ObstacleSet, inflation: float, resolution: float = 0.1) -> "OccupancyGrid":
+    def build(obstacles: ObstacleSet, inflation: float, resolution: float = 0.1) -> OccupancyGrid:
         (x0, y0), (x1, y1) = obstacles.bounds
         nx = max(1, int(np.ceil((x1 - x0) / resolution)))
         ny = max(1, int(np.ceil((y1 - y0) / resolution)))
@@ -220,7 +220,7 @@ class GuidancePath:
     s: np.ndarray
 
     @staticmethod
-    def from_points(points: np.ndarray) -> "GuidancePath":
+    def from_points(points: np.ndarray) -> GuidancePath:
         pts = np.asarray(points, float).reshape(-1, 2)
         if len(pts) == 1:
             pts = np.vstack([pts, pts])

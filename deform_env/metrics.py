@@ -1,4 +1,4 @@
-"""Formation, outcome and safety metrics as pure functions (``reference/baselines_and_metrics.md`` §4).
+"""Formation, outcome and safety metrics as pure functions (the paper's Eqs. 9-13; ``docs/metrics.md``).
 
 Notation: ``P`` is ``(N, 2)`` robot positions; a *target* is ``(N, 2)`` desired positions or
 offsets **in robot order** (row i is what robot i should hold, i.e. the assignment is already
@@ -161,7 +161,7 @@ def label_free(error, positions: np.ndarray, target: np.ndarray, iterations: int
     return float(best)
 
 
-def time_average(samples: "list[float] | np.ndarray", dt: float = 0.5, reading: str = "mean") -> float:
+def time_average(samples: list[float] | np.ndarray, dt: float = 0.5, reading: str = "mean") -> float:
     """Episode value of per-sample errors taken every ``dt`` seconds (see module docstring).
 
     ``reading="mean"`` (ours): ``(1 / D) sum_d E(t_d)``; ``"per_time"``: ``sum_d E(t_d) / (D dt)``;

@@ -94,7 +94,7 @@ class ObservationLayout:
         hi = np.empty(self.size, np.float32)
         s = self.slices
 
-        def put(name: str, low: "np.ndarray | float", high: "np.ndarray | float") -> None:
+        def put(name: str, low: np.ndarray | float, high: np.ndarray | float) -> None:
             lo[s[name]], hi[s[name]] = low, high
 
         pose = np.array([POSITION_LIMIT, POSITION_LIMIT, np.pi], np.float32)

@@ -3,15 +3,31 @@
 :func:`parallel_map` maps a picklable function over jobs in ``workers`` processes (in this
 process when ``workers == 1``) and returns the results in job order, so a result never depends
 on the number of workers; with ``progress`` it shows a bar.
+
+Worker processes run their numerical libraries single-threaded (``OMP_NUM_THREADS``,
+``OPENBLAS_NUM_THREADS`` and ``MKL_NUM_THREADS`` default to 1 for them): an episode is
+single-threaded, so ``W`` workers use ``W`` cores.  Measured here, two expert episodes side by
+side on 2 cores each ran 2.2x slower than alone while OpenBLAS spun threads of its own, and as
+fast as alone with one thread each.  Set the variables yourself to override.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
-from typing import Any, Callable, Iterable
+from typing import Any
 
-__all__ = ["process_pool", "parallel_map", "default_workers"]
+__all__ = ["process_pool", "parallel_map", "default_workers", "single_threaded_libraries"]
+
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def single_threaded_libraries() -> None:
+    """Default the thread counts of OpenMP, OpenBLAS and MKL to 1 for processes started from now
+    on (variables already set are kept)."""
+    for var in _THREAD_VARIABLES:
+        os.environ.setdefault(var, "1")
 
 
 def default_workers(jobs: int, workers: int | None = None) -> int:
@@ -25,6 +41,7 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     can deadlock the child."""
     import multiprocessing as mp
 
+    single_threaded_libraries()
     method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
     return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
 

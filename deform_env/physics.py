@@ -23,15 +23,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pymunk
 from pymunk._chipmunk import lib as _cp  # direct Chipmunk calls on the hot path (pymunk 7.x)
 
-from .geometry import box_corners
+from .geometry import box_corners, wrap_angle
 
 __all__ = ["RobotConfig", "PhysicsConfig", "World"]
 
@@ -208,7 +207,7 @@ class World:
         """``(N,)`` headings wrapped to [-pi, pi), rad."""
         get = _cp.cpBodyGetAngle
         a = np.array([get(b._body) for b in self.bodies], dtype=float)
-        return (a + np.pi) % (2 * np.pi) - np.pi
+        return wrap_angle(a)
 
     def in_contact(self) -> tuple[np.ndarray, np.ndarray]:
         """Per robot: touching an obstacle now, touching a teammate now."""

@@ -182,7 +182,7 @@ def _draw_obstacles(ax, scenario) -> None:
     ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color="k", lw=1)
 
 
-def plot_scenario(scenario, out: "str | Path", start: np.ndarray | None = None, path: np.ndarray | None = None) -> Path:
+def plot_scenario(scenario, out: str | Path, start: np.ndarray | None = None, path: np.ndarray | None = None) -> Path:
     """A picture of a scenario: obstacles, start positions, guidance path and goal."""
     import matplotlib
 
@@ -209,7 +209,7 @@ def plot_scenario(scenario, out: "str | Path", start: np.ndarray | None = None, 
     return out
 
 
-def plot_episode(episode: Any, out: "str | Path", outline_every: float = 10.0, title: str = "") -> Path:
+def plot_episode(episode: Any, out: str | Path, outline_every: float = 10.0, title: str = "") -> Path:
     """Trajectories of an episode with the team outline every ``outline_every`` seconds.
 
     ``episode``: a :class:`FrameSnapshot` taken at its end, or the env itself."""
@@ -252,7 +252,7 @@ def plot_episode(episode: Any, out: "str | Path", outline_every: float = 10.0, t
     return out
 
 
-def save_gif(frames: list, out: "str | Path", fps: int = 10, max_side: int = 480) -> Path:
+def save_gif(frames: list, out: str | Path, fps: int = 10, max_side: int = 480) -> Path:
     """Write ``uint8 (H, W, 3)`` frames as an animated GIF (Pillow), downscaled to ``max_side``."""
     from PIL import Image
 

@@ -16,18 +16,20 @@ method                           called
 ``on_end(env, episode)``         once, with the finished :class:`Episode`
 ===============================  ==============================================================
 
-:class:`RenderFrames` and :class:`RecordTeam` are the two hooks most callers need.
+:class:`RenderFrames`, :class:`RecordTeam` and :class:`RecordActions` are the hooks most
+callers need.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
-__all__ = ["Step", "Episode", "rollout", "RenderFrames", "RecordTeam"]
+__all__ = ["Step", "Episode", "rollout", "RenderFrames", "RecordTeam", "RecordActions"]
 
 
 @dataclass
@@ -173,3 +175,16 @@ class RecordTeam:
     def arrays(self) -> dict[str, np.ndarray]:
         """``{"obs", "actions", "index"}`` as described in the class docstring."""
         return {"obs": np.asarray(self._obs, np.float32), "actions": np.asarray(self._act, np.float32), "index": np.asarray(self._idx, np.int16)}
+
+
+class RecordActions:
+    """A hook that keeps each step's actions as one float32 ``(N_live, 2)`` array in agent order,
+    and, with ``limit``, ends the rollout after that many steps."""
+
+    def __init__(self, limit: int | None = None) -> None:
+        self.limit = limit
+        self.actions: list[np.ndarray] = []
+
+    def on_step(self, env: Any, step: Step) -> bool:
+        self.actions.append(np.stack([np.asarray(step.actions[a], np.float32) for a in env.possible_agents if a in step.actions]))
+        return self.limit is not None and step.index >= self.limit

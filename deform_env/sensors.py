@@ -25,9 +25,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 import numba as nb
+import numpy as np
 
 from .geometry import ObstacleSet, _cast
 

@@ -63,7 +63,7 @@ class TeamSpec:
         """Agent names in the order of ``agent``'s ``teammates`` block."""
         return [a for a in self.agents if a != agent]
 
-    def action_from_command(self, v: "np.ndarray | float", w: "np.ndarray | float") -> np.ndarray:
+    def action_from_command(self, v: np.ndarray | float, w: np.ndarray | float) -> np.ndarray:
         """Normalised action(s) ``(..., 2)`` in [-1, 1] for unicycle commands (m/s, rad/s)."""
         return command_to_action(v, w, self.v_max, self.w_max)
 

@@ -19,7 +19,8 @@ rate with its Wilson 95 % interval.  A policy is named by a registry key (see
 from __future__ import annotations
 
 import traceback
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 

@@ -27,7 +27,7 @@ import os
 import platform
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -203,7 +203,7 @@ def table3(
     lines = ["| scenario | method | n | SR % [95 % CI] | time (s) | e_dist (m) | e_sim | collisions |", "|---|---|---|---|---|---|---|---|"]
     for sc in ("corridor", "obstacle_rich"):
         for a in (x for x in agg if x["scenario"] == sc):
-            def ms(k):
+            def ms(k, a=a):
                 mu, sd = a[f"{k}_mean"], a[f"{k}_std"]
                 return "–" if not np.isfinite(mu) else f"{mu:.3g} ± {sd:.2g}"
 

@@ -82,7 +82,7 @@ class TeamView:
     depth: np.ndarray
 
     @staticmethod
-    def decode(spec: TeamSpec, observations: dict[str, np.ndarray]) -> "TeamView":
+    def decode(spec: TeamSpec, observations: dict[str, np.ndarray]) -> TeamView:
         agents = [a for a in spec.agents if a in observations]
         f = spec.layout.decode(np.stack([observations[a] for a in agents]).astype(np.float64))
         return TeamView(
@@ -156,7 +156,7 @@ class ObstacleMemory:
         self._pts, self._t = self._pts[keep], self._t[keep]
         self._index = {k: i for i, k in enumerate(k for k, kp in zip(old_keys, keep) if kp)}
 
-    def observe(self, spec: TeamSpec, view: "TeamView", t: float) -> None:
+    def observe(self, spec: TeamSpec, view: TeamView, t: float) -> None:
         """One step: add the team's depth-camera hits (if the team has cameras), then forget
         what has not been seen again for ``memory_s``."""
         if spec.layout.depth_rays:

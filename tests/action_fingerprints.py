@@ -15,7 +15,6 @@ import hashlib
 import json
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 
 STEPS = 200
 POLICIES = ("deform", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "park", "quan",
@@ -50,17 +49,13 @@ def fingerprint(case: tuple[str, str, str | None]) -> tuple[str, str]:
 
         sc = builtin_scenario("open").to_dict()
         sc["team"]["formation"] = "line"
-    env = deform_env.parallel_env(scenario=sc, num_robots=4)
-    pol = _make(key, target)
-    obs, _ = env.reset(seed=0)
-    pol.reset(env.team_spec, seed=0)
+    from deform_env.rollout import RecordActions, rollout
+
+    rec = RecordActions(limit=STEPS)
+    rollout(deform_env.parallel_env(scenario=sc, num_robots=4), _make(key, target), 0, hooks=[rec])
     h = hashlib.sha256()
-    for _ in range(STEPS):
-        if not env.agents:
-            break
-        act = pol.act(obs)
-        h.update(np.stack([np.asarray(act[a], np.float32) for a in env.agents]).tobytes())
-        obs, *_ = env.step(act)
+    for a in rec.actions:
+        h.update(np.ascontiguousarray(a, np.float32).tobytes())
     name = f"{key}|{scenario}" + (f"|target={target}" if target else "")
     return name, h.hexdigest()
 
@@ -83,10 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     todo = cases()
     if a.only:
         todo = [c for c in todo if a.only in f"{c[0]}|{c[1]}"]
-    import multiprocessing as mp
+    from deform_env.parallel import parallel_map
 
-    with ProcessPoolExecutor(a.workers, mp_context=mp.get_context("forkserver")) as pool:
-        got = dict(pool.map(fingerprint, todo))
+    got = dict(parallel_map(fingerprint, todo, a.workers))
     if a.write:
         with open(a.write, "w") as f:
             json.dump(got, f, indent=1, sort_keys=True)

@@ -88,6 +88,6 @@ def test_gymnasium_joint_view_checks():
 
 
 def test_all_gym_ids_registered():
-    for name, (pz_id, gym_id) in deform_env.registered_ids().items():
+    for _name, (pz_id, gym_id) in deform_env.registered_ids().items():
         assert gym_id in gymnasium.registry
         assert pz_id in pettingzoo.parallel_registry

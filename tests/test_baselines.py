@@ -4,9 +4,6 @@ bounds, the convex region and template fit, ORCA) are checked on their own."""
 
 from __future__ import annotations
 
-import os
-from deform_lab.evaluation import process_pool
-
 import numpy as np
 import pytest
 
@@ -16,26 +13,18 @@ from deform_baselines.orca import OrcaConfig, orca_velocities
 from deform_baselines.park import PSOConfig, pso_bounds, pso_command
 from deform_baselines.quan import QuanConfig, similarity_batch, similarity_cost, similarity_gradient, trajectory_cost
 from deform_env.metrics import normalized_laplacian
-from deform_env.scenarios import SCENARIO_NAMES
 from deform_env.registry import make_policy, registered_policies
+from deform_env.rollout import RecordActions, rollout
+from deform_env.scenarios import SCENARIO_NAMES
 
 BASELINES = ["park", "quan", "convex-region", "orca", "deform-no-reconfig", "deform-no-assign", "deform-no-refine"]
 BUILTIN = [s for s in SCENARIO_NAMES if not s.startswith("random_")]
 
 
 def _run(policy: str, scenario: str, seed: int, steps: int) -> tuple[list[np.ndarray], dict]:
-    env = deform_env.parallel_env(scenario=scenario, num_robots=4)
-    pol = make_policy(policy)
-    obs, _ = env.reset(seed=seed)
-    pol.reset(env.team_spec, seed=seed)
-    actions, infos = [], {}
-    for _ in range(steps):
-        if not env.agents:
-            break
-        act = pol.act(obs)
-        actions.append(np.stack([act[a] for a in sorted(act)]))
-        obs, _, _, _, infos = env.step(act)
-    return actions, infos
+    rec = RecordActions(limit=steps)
+    ep = rollout(deform_env.parallel_env(scenario=scenario, num_robots=4), make_policy(policy), seed, hooks=[rec])
+    return rec.actions, ep.infos
 
 
 def test_every_baseline_is_registered():
@@ -60,20 +49,15 @@ def test_deterministic_under_a_seed(policy):
     assert all(np.array_equal(x, y) for x, y in zip(a1, a2)) and len(a1) == len(a2)
 
 
-def _episode(args):
-    policy, scenario, seed = args
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["open", "corridor"])
+@pytest.mark.parametrize("policy", ["park", "quan", "convex-region", "orca"])
+def test_every_baseline_reaches_the_goal_on_open_and_corridor(policy, scenario):
     from deform_lab.evaluation import run_episode_row
 
-    return run_episode_row(policy, scenario, seed)
-
-
-def test_every_baseline_reaches_the_goal_on_open_and_corridor():
-    jobs = [(p, s, 0) for p in ("park", "quan", "convex-region", "orca") for s in ("open", "corridor")]
-    with process_pool(min(2, os.cpu_count() or 1)) as pool:
-        rows = list(pool.map(_episode, jobs))
-    for r in rows:
-        assert r["ok"], r["error"]
-        assert r["success"], f"{r['policy']} on {r['scenario']} seed 0 did not arrive: {r}"
+    r = run_episode_row(policy, scenario, 0)
+    assert r["ok"], r["error"]
+    assert r["success"], f"{policy} on {scenario} seed 0 did not arrive: {r}"
 
 
 # ------------------------------------------------------------------------------------ Quan

@@ -56,3 +56,16 @@ def test_per_robot_rewards():
 
     r, terms = compute_rewards(RewardConfig(per_robot=True), np.array([0.1, 0.0]), 0.0, np.array([0, 2]), False)
     assert terms["progress"][0] > terms["progress"][1] and terms["collision"][1] == -2.0
+
+
+def test_the_throughput_benchmark_runs_against_the_installed_mpe2():
+    """``make bench`` must survive MPE2 renaming its env (v3 -> v4 in 1.2)."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "env_throughput.py"
+    out = subprocess.run([sys.executable, str(script), "--steps", "60", "--rounds", "1", "--json"], capture_output=True, text=True, check=True).stdout
+    res = json.loads(out.strip().splitlines()[-1])
+    assert res["peer"].startswith("mpe2_simple_spread_v") and res["ratio_N4_vs_mpe2"] > 0

@@ -8,12 +8,12 @@ from scipy.optimize import linear_sum_assignment
 
 import deform_env
 from deform_env.scenarios import paper_world
+from deform_policies.common import ObstacleMemory, TeamView, ray_points
 from deform_policies.deform.assignment import assign_slots, leader_of
 from deform_policies.deform.config import DeformConfig, MPCConfig
 from deform_policies.deform.consensus import consensus_reference, formation_bias, reference_input
 from deform_policies.deform.goals import avoidance_goal, refine_local_goal
 from deform_policies.deform.mpc import UnicycleMPC
-from deform_policies.common import ObstacleMemory, TeamView, ray_points
 from deform_policies.deform.selection import FormationSelector
 from deform_policies.deform.width import find_max_feasible_width, width_check, width_check_casadi
 

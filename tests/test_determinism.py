@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 import deform_env
-from deform_policies import make_policy
+from deform_env.registry import make_policy
+from deform_env.rollout import RecordActions, rollout
 
 
 def _rollout(scenario, seed, steps=500, **kw):
@@ -56,16 +57,9 @@ def test_different_seeds_different_worlds(family):
 @pytest.mark.parametrize("policy", ["path-follower", "random"])
 def test_shipped_policies_are_deterministic(policy):
     def run():
-        env = deform_env.parallel_env(scenario="corridor", max_cycles=200)
-        pol = make_policy(policy)
-        obs, _ = env.reset(seed=4)
-        pol.reset(env.team_spec, seed=4)
-        acts = []
-        while env.agents:
-            a = pol.act(obs)
-            acts.append(np.stack([a[k] for k in env.possible_agents]))
-            obs, *_ = env.step(a)
-        return np.array(acts)
+        rec = RecordActions()
+        rollout(deform_env.parallel_env(scenario="corridor", max_cycles=200), make_policy(policy), seed=4, hooks=[rec])
+        return np.array(rec.actions)
 
     assert np.array_equal(run(), run())
 

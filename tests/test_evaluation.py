@@ -3,8 +3,6 @@
 import csv
 import json
 
-import pytest
-
 from deform_lab.cli import main
 from deform_lab.evaluation import aggregate, evaluate, format_table
 
@@ -64,14 +62,7 @@ def test_episode_metrics_from_the_env_include_every_target_and_effort():
     import deform_env
     from deform_policies import make_policy
 
-    env = deform_env.parallel_env(scenario="corridor", max_cycles=200)
-    pol = make_policy("deform")
-    obs, _ = env.reset(seed=0)
-    pol.reset(env.team_spec, seed=0)
-    while env.agents:
-        env.set_intended_formation(pol.intended_formation()["positions"] if pol.intended_formation() else None)
-        obs, _, _, _, infos = env.step(pol.act(obs))
-    ep = infos["robot_0"]["episode"]
+    ep = deform_env.rollout(deform_env.parallel_env(scenario="corridor", max_cycles=200), make_policy("deform"), seed=0).metrics
     for k in ("e_dist_own", "e_sim_own", "e_dist_nominal", "e_dist_oracle", "control_effort", "rms_dw", "path_length_ratio"):
         assert k in ep and ep[k] >= 0, k
     assert ep["oracle_formations"][0] == "line"  # 3.47 m at the mouth: the line fits

@@ -1,4 +1,4 @@
-"""Metric functions against hand-computed values (reference §4)."""
+"""Metric functions against hand-computed values (definitions in docs/metrics.md)."""
 
 import numpy as np
 import ot

@@ -11,11 +11,13 @@ import numpy as np
 import pytest
 
 import deform_env
+from deform_lab.single_learner import SingleLearnerEnv
 from deform_policies.features import ego_features, feature_size
 from deform_train.imitation import Demonstrations, action_error, behaviour_clone, collect_demonstrations, dagger
 from deform_train.ppo import PPOSettings, build_ppo, train_ppo
 from deform_train.vec_env import PettingZooVecEnv, make_vec_env
-from deform_lab.single_learner import SingleLearnerEnv
+
+pytestmark = pytest.mark.slow  # training: left out by `make test-fast`
 
 SMALL = PPOSettings(n_steps=128, batch_size=256, n_epochs=2, net_arch=(32, 32))
 
@@ -34,7 +36,7 @@ def test_adapter_slots_spaces_and_auto_reset():
     assert venv.num_envs == 8 and venv.observation_space.shape == (feature_size(venv.team_spec()),)
     obs = venv.reset()
     assert obs.shape == (8, venv.observation_space.shape[0]) and obs.dtype == np.float32
-    for k in range(20):
+    for _k in range(20):
         obs, rew, done, infos = venv.step(np.zeros((8, 2), np.float32))
     assert done.all() and all("terminal_observation" in i and i["TimeLimit.truncated"] for i in infos)
     assert infos[0]["episode"]["l"] == 20
@@ -218,11 +220,7 @@ def test_pretrained_corridor_model_ships_and_runs():
     assert path.stat().st_size < 5 * 1024 * 1024
     info = json.loads(path.with_suffix(".json").read_text())
     assert info["command"] and "seed" in info
-    env = deform_env.parallel_env(scenario="corridor", max_cycles=30)
-    obs, _ = env.reset(seed=0)
-    pol = make_policy("pretrained:corridor")
-    pol.reset(env.team_spec, seed=0)
-    while env.agents:
-        obs, *_ = env.step(pol.act(obs))
+    ep = deform_env.rollout(deform_env.parallel_env(scenario="corridor", max_cycles=30), make_policy("pretrained:corridor"), seed=0)
+    assert ep.steps == 30
     with pytest.raises(ValueError, match="no pretrained model 'nope'"):
         make_policy("pretrained:nope")

@@ -25,8 +25,9 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -51,7 +52,7 @@ class Demonstrations(dict):
     """``{"features": (M, F) float32, "actions": (M, 2) float32, "episode": (M,) int}``."""
 
     @staticmethod
-    def concat(parts: Iterable["Demonstrations"]) -> "Demonstrations":
+    def concat(parts: Iterable[Demonstrations]) -> Demonstrations:
         parts = list(parts)
         off, eps = 0, []
         for p in parts:

@@ -24,14 +24,15 @@ its own process (``multiprocessing`` pipes), the same results as in-process.
 from __future__ import annotations
 
 import multiprocessing as mp
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from deform_env.env import FormationParallelEnv
-
+from deform_env.parallel import single_threaded_libraries
 from deform_policies.features import ego_features, feature_size
 
 __all__ = ["TeamCopy", "PettingZooVecEnv", "make_vec_env"]
@@ -137,6 +138,7 @@ class PettingZooVecEnv(VecEnv):
         self.env_kwargs = dict(env_kwargs or {})
         self.copies = copies
         if subprocess:
+            single_threaded_libraries()  # each copy is one single-threaded process
             ctx = mp.get_context(start_method or ("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"))
             self._remotes = [_Remote(self.env_kwargs, ctx) for _ in range(copies)]
             self._local: list[TeamCopy] = []

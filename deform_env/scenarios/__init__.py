@@ -8,9 +8,10 @@ return themselves, generated ones draw a new world from the reset's random gener
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Union
+from typing import Any
 
 import numpy as np
 
@@ -68,7 +69,7 @@ class ScenarioSource:
     kwargs: dict = field(default_factory=dict)
 
     @staticmethod
-    def resolve(spec: Union[str, Path, dict, Scenario], **kwargs: Any) -> "ScenarioSource":
+    def resolve(spec: str | Path | dict | Scenario, **kwargs: Any) -> ScenarioSource:
         if isinstance(spec, Scenario):
             return ScenarioSource(spec.name, fixed=spec)
         if isinstance(spec, dict):

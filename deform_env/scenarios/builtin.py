@@ -22,7 +22,7 @@ Generated families (:mod:`.generated`) are drawn from the reset seed.
 from __future__ import annotations
 
 import json
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 
 from .schema import Scenario, scenario_from_dict
@@ -30,7 +30,7 @@ from .schema import Scenario, scenario_from_dict
 __all__ = ["paper_world", "BUILTIN_SPECS", "builtin_scenario"]
 
 
-@lru_cache(maxsize=None)
+@cache
 def _worlds() -> dict:
     text = resources.files(__package__).joinpath("data/paper_worlds.json").read_text(encoding="utf-8")
     return json.loads(text)["worlds"]
@@ -109,7 +109,7 @@ BUILTIN_SPECS: dict[str, tuple[str | None, dict]] = {
 }
 
 
-@lru_cache(maxsize=None)
+@cache
 def builtin_scenario(name: str) -> Scenario:
     """One of the fixed built-in scenarios (validated once, then cached)."""
     world, spec = BUILTIN_SPECS[name]

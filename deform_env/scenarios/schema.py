@@ -1,6 +1,6 @@
 """The scenario data model and the file loader (JSON, TOML or YAML).
 
-File format (DESIGN.md), every field checked on load::
+File format (also in the README, "Scenario files"), every field checked on load::
 
     {
       "name": "corridor",
@@ -30,7 +30,7 @@ import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 
@@ -81,7 +81,7 @@ class Cylinder:
     kind: str = field(default="cylinder", init=False)
 
 
-Obstacle = Union[Wall, Box, Cylinder]
+Obstacle = Wall | Box | Cylinder
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,7 @@ class TeamStart:
     num_robots: int
     start: tuple[float, float]
     heading_deg: float = 0.0
-    formation: Union[str, int] = "line"
+    formation: str | int = "line"
 
 
 @dataclass(frozen=True)
@@ -124,7 +124,7 @@ class Scenario:
     max_cycles: int = 2000
     description: str = ""
 
-    def with_num_robots(self, n: int) -> "Scenario":
+    def with_num_robots(self, n: int) -> Scenario:
         return replace(self, team=replace(self.team, num_robots=int(n)))
 
     def to_dict(self) -> dict[str, Any]:
@@ -284,7 +284,7 @@ def validate_geometry(sc: Scenario, robot_radius: float = 0.105) -> None:
         raise ScenarioError(f"goal: unreachable for a single robot ({e})") from None
 
 
-def load_scenario_file(path: Union[str, Path], check_geometry: bool = True) -> Scenario:
+def load_scenario_file(path: str | Path, check_geometry: bool = True) -> Scenario:
     """Load a scenario from a ``.json``, ``.toml`` or ``.yaml``/``.yml`` file."""
     p = Path(path)
     if not p.is_file():

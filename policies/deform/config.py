@@ -2,7 +2,7 @@
 
 ``DeformConfig()`` is the paper's profile (Table I, and the paper's reading where the code
 differs); ``DeformConfig.released_code()`` the values of the authors' released code
-(``reference/deform_released_code.md`` §11).  Values the paper leaves open are chosen here and
+(``docs/released_code.md`` lists the differences).  Values the paper leaves open are chosen here and
 marked "ours".
 """
 
@@ -65,7 +65,9 @@ class GoalConfig:
         d_clear: Eq. 2's own threshold (ours: 0.35 m; code: 0.4 + its 0.1 m inflation).  With
             the paper's d_th,o itself as Eq. 2's threshold, Eq. 2's minimiser stays inside the
             zone that triggers the mode, so the mode could never end.
-        lookahead: how far ahead the local goal is taken along the guidance path, m (code 1.3).
+
+    The local goal's look-ahead distance along the guidance path is the env's (``TeamSpec.lookahead``,
+    1.3 m as the code's ``forward_distance``), not a policy parameter.
     """
 
     refine: bool = True
@@ -77,7 +79,6 @@ class GoalConfig:
     d_th_o: float = 0.2
     d_exit: float = 0.3
     d_clear: float | None = 0.35
-    lookahead: float = 1.3
 
 
 @dataclass(frozen=True)
@@ -194,7 +195,8 @@ class MPCConfig:
 
 @dataclass(frozen=True)
 class DeformConfig:
-    """Every parameter of the expert (see the stage dataclasses)."""
+    """Every parameter of the expert (see the stage dataclasses); ``profile`` names the set
+    (shown by ``repr(DeformPolicy(...))``)."""
 
     width: WidthConfig = field(default_factory=WidthConfig)
     goals: GoalConfig = field(default_factory=GoalConfig)
@@ -205,13 +207,13 @@ class DeformConfig:
     profile: str = "paper"
 
     @staticmethod
-    def paper() -> "DeformConfig":
+    def paper() -> DeformConfig:
         """Table I and the paper's method (the default)."""
         return DeformConfig()
 
     @staticmethod
-    def released_code() -> "DeformConfig":
-        """The authors' released parameter values (reference §11), without their bugs."""
+    def released_code() -> DeformConfig:
+        """The authors' released parameter values (``docs/released_code.md``), without their bugs."""
         base = DeformConfig()
         return replace(
             base,
@@ -226,19 +228,19 @@ class DeformConfig:
 
     # ------------------------------------------------------------------ ablations (issue 5)
     @staticmethod
-    def no_reconfiguration() -> "DeformConfig":
+    def no_reconfiguration() -> DeformConfig:
         """Ablation: the team keeps its starting formation (no width-driven switching)."""
         base = DeformConfig()
         return replace(base, profile="no_reconfiguration", selection=replace(base.selection, reconfigure=False))
 
     @staticmethod
-    def no_assignment() -> "DeformConfig":
+    def no_assignment() -> DeformConfig:
         """Ablation: fixed slots, no optimal-transport assignment or leader remapping."""
         base = DeformConfig()
         return replace(base, profile="no_assignment", assignment=replace(base.assignment, enabled=False))
 
     @staticmethod
-    def no_refinement() -> "DeformConfig":
+    def no_refinement() -> DeformConfig:
         """Ablation: the local goal is not refined (Eq. 4 off)."""
         base = DeformConfig()
         return replace(base, profile="no_refinement", goals=replace(base.goals, refine=False))

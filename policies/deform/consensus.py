@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from deform_env.geometry import wrap_angle
-
 from deform_env.metrics import formation_distance_error
 
 __all__ = ["consensus_reference", "reference_input", "formation_bias"]

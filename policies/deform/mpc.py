@@ -198,7 +198,7 @@ class UnicycleMPC:
     def reset(self) -> None:
         self._w0 = None
 
-    def take_warm_start(self, other: "UnicycleMPC") -> None:
+    def take_warm_start(self, other: UnicycleMPC) -> None:
         """Continue from another solver's last solution (same horizon; its duals are not reused)."""
         if other._w0 is not None and other.nw == self.nw:
             self._w0 = other._w0.copy()

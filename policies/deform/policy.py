@@ -105,8 +105,13 @@ class DeformPolicy(Policy):
         self.controller = controller if controller is not None else MPCController(self.config)
         self.spec: TeamSpec | None = None
 
+    def __repr__(self) -> str:
+        stages = f"{type(self.shape_stage).__name__}, {type(self.controller).__name__}"
+        held = f", target_formation={self.target_formation!r}" if self.target_formation else ""
+        return f"{type(self).__name__}(profile={self.config.profile!r}{held}; stages: {stages})"
+
     @classmethod
-    def from_profile(cls, profile: str = "paper", target_formation: str | None = None) -> "DeformPolicy":
+    def from_profile(cls, profile: str = "paper", target_formation: str | None = None) -> DeformPolicy:
         """The expert with a named :class:`DeformConfig` profile (one of ``PROFILES``)."""
         if profile not in PROFILES:
             raise ValueError(f"unknown DEFORM profile {profile!r}; known: {', '.join(PROFILES)}")

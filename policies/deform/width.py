@@ -23,8 +23,8 @@ shows both agree).  The free band's middle gives the shifted local goal ``p_ig,w
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

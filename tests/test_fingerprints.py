@@ -1,0 +1,29 @@
+"""Every shipped policy still acts as recorded: the corridor cases of the stored fingerprints.
+
+The whole set (every built-in scenario, 105 cases) is checked by
+``python tests/action_fingerprints.py --check tests/data/action_fingerprints.json``; a change
+meant to alter behaviour rewrites the file with ``--write`` and says so in its commit.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from action_fingerprints import POLICIES, fingerprint
+
+STORED = json.loads((Path(__file__).parent / "data" / "action_fingerprints.json").read_text())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("policy", POLICIES)
+def test_actions_on_the_corridor_are_as_recorded(policy):
+    name, digest = fingerprint((policy, "corridor", None))
+    assert digest == STORED[name], f"{name}: the actions changed (re-record with --write if that is intended)"
+
+
+@pytest.mark.slow
+def test_the_table2_mode_of_the_expert_is_as_recorded():
+    name, digest = fingerprint(("deform", "open", "triangle"))
+    assert digest == STORED[name]
