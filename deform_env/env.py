@@ -86,6 +86,10 @@ class FormationParallelEnv(ParallelEnv):
         scenario_kwargs: parameters of a generated family (``min_width``...).
         library: formation library (default: the authors' generator for N robots).
         draw_rays: draw sensor rays when rendering.
+        camera: ``"world"`` (the whole world) or ``"follow"`` (the team, moving smoothly, with an
+            inset map of the world) for rendered frames.
+        render_size: ``(width, height)`` of rendered frames, pixels.
+        trail_s: length of the robots' trails in rendered frames, s.
         start_noise: each robot's start position is perturbed uniformly by up to this much in x
             and y (m), drawn from the reset seed, so seeded runs of a fixed scenario differ as
             repeated runs of a real experiment do (0 = the exact layout).
@@ -126,6 +130,9 @@ class FormationParallelEnv(ParallelEnv):
         draw_rays: bool = False,
         start_noise: float = 0.05,
         heading_noise_deg: float = 2.0,
+        camera: str = "world",
+        render_size: tuple[int, int] = (1280, 720),
+        trail_s: float = 5.0,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
@@ -143,6 +150,11 @@ class FormationParallelEnv(ParallelEnv):
         self.reward_config = rewards
         self.terminate_on_collision = bool(terminate_on_collision)
         self.draw_rays = draw_rays
+        if camera not in ("world", "follow"):
+            raise ValueError(f"camera must be 'world' or 'follow', got {camera!r}")
+        if len(render_size) != 2 or min(int(render_size[0]), int(render_size[1])) < 64:
+            raise ValueError(f"render_size must be (width, height) of at least 64 x 64 pixels, got {render_size!r}")
+        self.camera, self.render_size, self.trail_s = camera, (int(render_size[0]), int(render_size[1])), float(trail_s)
         if start_noise < 0 or heading_noise_deg < 0:
             raise ValueError(f"start_noise and heading_noise_deg must be >= 0, got {start_noise}, {heading_noise_deg}")
         self.start_noise, self.heading_noise = float(start_noise), np.radians(heading_noise_deg)
@@ -176,6 +188,8 @@ class FormationParallelEnv(ParallelEnv):
         self._np_random: np.random.Generator | None = None
         self._guidance_cache: dict = {}
         self._intended: np.ndarray | None = None
+        self._intended_name: str | None = None
+        self._modes: tuple[str, ...] | None = None
         self._scans: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
         self._renderer = None
         self.team_spec: TeamSpec | None = None
@@ -211,6 +225,12 @@ class FormationParallelEnv(ParallelEnv):
         return self.log.trajectory
 
     @property
+    def renderer(self):
+        """The :class:`~deform_env.rendering.Renderer` of the frames rendered so far (None before
+        the first ``render()``), e.g. for ``renderer.project(points)``."""
+        return self._renderer
+
+    @property
     def observed_formations(self) -> list[str]:
         """The library shapes the team was seen holding for 2 s, in order."""
         return self.log.shapes.sequence
@@ -235,7 +255,7 @@ class FormationParallelEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self.steps = 0
         self._velocities = np.zeros((self.num_robots, 2))
-        self._intended = None
+        self._intended, self._intended_name, self._modes = None, None, None
         self.team_spec = TeamSpec(
             agents=tuple(self.possible_agents),
             radius=self.robot.radius,
@@ -389,24 +409,31 @@ class FormationParallelEnv(ParallelEnv):
         s = np.concatenate([per, self.goal, [min(1.0, self.steps / self.max_cycles)]]).astype(np.float32)
         return np.clip(s, self.state_space.low, self.state_space.high)
 
-    def set_intended_formation(self, points: np.ndarray | None) -> None:
+    def set_intended_formation(self, points: np.ndarray | None, name: str | None = None, modes: list[str] | None = None) -> None:
         """Positions ``(N, 2)`` of a policy's formation target, robot order (None clears).
 
-        ``render()`` draws it, and the episode metrics measure the formation errors against it
-        (the ``*_own`` entries of ``infos[agent]["episode"]``).
+        The episode metrics measure the formation errors against it (the ``*_own`` entries of
+        ``infos[agent]["episode"]``), and ``render()`` draws it, with the formation ``name`` and
+        the robots' ``modes`` (``"formation"``, ``"avoidance"``, ``"recovery"``) in the heads-up
+        line.  :func:`deform_env.rollout.rollout` calls it every step from the policy's
+        ``intended_formation()``.
         """
         self._intended = None if points is None else np.asarray(points, float).reshape(-1, 2)
+        self._intended_name = name
+        self._modes = None if modes is None else tuple(str(m) for m in modes)
 
     #: the former name of :meth:`set_intended_formation`
     set_display_formation = set_intended_formation
 
     def snapshot(self):
-        """What a frame shows, as a :class:`~deform_env.rendering.FrameSnapshot` (copies)."""
-        from .rendering import FrameSnapshot
+        """What a frame shows, as a :class:`~deform_env.frame.FrameSnapshot` (copies)."""
+        from .frame import FrameSnapshot
 
         if self.scenario is None:
             raise RuntimeError("snapshot() before reset()")
         lidar, depth = self._scans
+        p = self.world.positions
+        d = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.diag(np.full(len(p), np.inf))
         return FrameSnapshot(
             scenario=self.scenario,
             path=self.path.points,
@@ -422,6 +449,10 @@ class FormationParallelEnv(ParallelEnv):
             trajectory=np.asarray(self.log.trajectory),
             dt=self.physics_config.dt,
             steps=self.steps,
+            formation=self._intended_name or self.log.shapes.sequence[-1],
+            modes=self._modes,
+            collisions=int(self.log.events_obstacle.sum() + self.log.events_robot.sum() // 2),
+            min_pair_distance=float(d.min()),
         )
 
     def render(self) -> np.ndarray | None:
@@ -433,7 +464,7 @@ class FormationParallelEnv(ParallelEnv):
         from .rendering import Renderer
 
         if self._renderer is None:
-            self._renderer = Renderer(self.render_mode, self.metadata["render_fps"])
+            self._renderer = Renderer(self.render_mode, self.metadata["render_fps"], self.render_size, self.camera, trail_s=self.trail_s)
         return self._renderer.render(self.snapshot())
 
     def close(self) -> None:

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Step", "Episode", "rollout", "RenderFrames", "RecordTeam", "RecordActions"]
+__all__ = ["Step", "Episode", "rollout", "RenderFrames", "RecordTeam", "RecordActions", "ProgressBar"]
 
 
 @dataclass
@@ -118,7 +118,10 @@ def rollout(env: Any, policy: Any, seed: int | None = None, hooks: Iterable[Any]
         dt = time.perf_counter() - t0
         times.append(dt)
         target = _optional(policy, "intended_formation")
-        env.set_intended_formation(None if not target else target.get("positions"))
+        if target:
+            env.set_intended_formation(target.get("positions"), target.get("name"), target.get("modes"))
+        else:
+            env.set_intended_formation(None)
         nxt, rew, term, trunc, infos = env.step(actions)
         step = Step(env.steps, obs, actions, target or None, nxt, rew, term, trunc, infos, dt)
         stop = [bool(h.on_step(env, step)) for h in hooks if hasattr(h, "on_step")]
@@ -188,3 +191,26 @@ class RecordActions:
     def on_step(self, env: Any, step: Step) -> bool:
         self.actions.append(np.stack([np.asarray(step.actions[a], np.float32) for a in env.possible_agents if a in step.actions]))
         return self.limit is not None and step.index >= self.limit
+
+
+class ProgressBar:
+    """A hook that shows a progress bar of simulated time against the episode limit (tqdm),
+    with the steps per second of the whole loop (policy, env and the other hooks)."""
+
+    def __init__(self, desc: str = "episode", leave: bool = True) -> None:
+        self.desc, self.leave = desc, leave
+        self.bar: Any = None
+
+    def on_reset(self, env: Any, obs: dict, infos: dict) -> None:
+        from tqdm import tqdm
+
+        dt = env.physics_config.dt
+        self.bar = tqdm(total=round(env.max_cycles * dt, 6), desc=self.desc, unit="sim s", leave=self.leave, mininterval=0.5,
+                        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]")
+
+    def on_step(self, env: Any, step: Step) -> None:
+        self.bar.update(env.physics_config.dt)
+
+    def on_end(self, env: Any, episode: Episode) -> None:
+        if self.bar is not None:
+            self.bar.close()

@@ -1,9 +1,12 @@
 """The ``deform`` command.
 
-``deform run --scenario S --policy P --seed K [--num-robots N] [--max-cycles M] [--json] [--out DIR]``
-    runs one episode and prints its metrics (``--json``: one JSON object on stdout); with
-    ``--out`` it writes ``DIR/<scenario>.png``, the trajectories with the team outline drawn at
-    intervals, and ``DIR/<scenario>.gif``, the episode.
+``deform run --scenario S --policy P --seed K [--num-robots N] [--max-cycles M] [--json | --quiet] [--out DIR] [--video PATH] [--report PATH] [--camera follow|world] [--size 1280x720]``
+    runs one episode, with a progress bar of simulated time (not with ``--json`` or
+    ``--quiet``), and prints its metrics (``--json``: one JSON object on stdout).  With
+    ``--out DIR`` it writes ``DIR/<scenario>.png`` (the trajectories with the team outline at
+    intervals), ``DIR/<scenario>.mp4`` (the episode, real time: 10 frames/s, one per control
+    step; ``.gif`` where imageio's ffmpeg plugin is missing) and ``DIR/<scenario>_report.png``
+    (the multi-panel report); ``--video`` and ``--report`` name those files themselves.
 
 ``deform eval --policy P [--policy Q ...] --scenario S [...] --episodes 20 [--out DIR] [--workers W]``
     runs every (policy, scenario, seed) episode in worker processes, prints the table and, with
@@ -57,13 +60,18 @@ def run_episode(
     num_robots: int | None = None,
     max_cycles: int | None = None,
     out: str | None = None,
-    gif_every: int = 5,
+    video: str | None = None,
+    report: str | None = None,
+    camera: str = "follow",
+    size: tuple[int, int] = (1280, 720),
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Run one episode of ``policy`` on ``scenario`` and return its metrics.
 
-    With ``out`` it also writes ``<scenario>.png`` (trajectories) and ``<scenario>.gif`` (a frame
-    every ``gif_every`` steps).  ``mean_target_shape_error`` is the label-free shape error (m)
-    against the formation the policy reports as its target, when it reports one.
+    With ``out`` it also writes ``<scenario>.png`` (trajectories), ``<scenario>.mp4`` (the
+    video) and ``<scenario>_report.png`` into that folder; ``video`` and ``report`` give those
+    paths explicitly (``.mp4`` or ``.gif``).  ``mean_target_shape_error`` is the label-free
+    shape error (m) against the formation the policy reports as its target, when it reports one.
 
     ``formations`` is the policy's own formation history when it reports one
     (``formation_history()``), otherwise the sequence of library shapes the team was seen in.
@@ -71,27 +79,51 @@ def run_episode(
     import numpy as np
 
     from deform_env import parallel_env
+    from deform_env.figures import EpisodeTrace, plot_episode, plot_report
     from deform_env.registry import make_policy
-    from deform_env.rendering import plot_episode, save_gif
-    from deform_env.rollout import RenderFrames, rollout
+    from deform_env.rollout import ProgressBar, rollout
+    from deform_env.video import VideoRecorder
 
-    env = parallel_env(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles, render_mode="rgb_array" if out else None)
+    name = Path(str(scenario)).stem if str(scenario).endswith((".json", ".toml", ".yaml", ".yml")) else str(scenario)
+    if out is not None:
+        video = video or str(Path(out) / f"{name}.mp4")
+        report = report or str(Path(out) / f"{name}_report.png")
+    rendering = video is not None
+    env = parallel_env(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles, render_mode="rgb_array" if rendering else None,
+                       camera=camera, render_size=size)
     shape = _TargetShapeError()
-    frames = RenderFrames(gif_every)
-    ep = rollout(env, make_policy(policy), seed, hooks=[shape, frames] if out else [shape])
+    hooks: list[Any] = [shape]
+    trace = EpisodeTrace() if report else None
+    recorder = VideoRecorder(video) if video else None
+    hooks += [h for h in (trace, recorder) if h is not None]
+    if progress:
+        hooks.append(ProgressBar(f"{policy} on {name}, seed {seed}"))
+    ep = rollout(env, make_policy(policy), seed, hooks=hooks)
     metrics = dict(ep.metrics)
     if shape.errors:
         metrics["mean_target_shape_error"] = float(np.mean(shape.errors))
     if ep.policy_formations is not None:
         metrics["observed_formations"], metrics["formations"] = metrics["formations"], ep.policy_formations
     metrics.update(policy=policy, seed=seed, policy_ms_per_step=ep.policy_ms_mean)
+    title = f"{policy} on {scenario}, seed {seed}"
     if out is not None:
-        name = Path(str(scenario)).stem if str(scenario).endswith((".json", ".toml", ".yaml", ".yml")) else scenario
-        path = plot_episode(env, Path(out) / f"{name}.png", title=f"{policy} on {scenario}, seed {seed}")
-        metrics["picture"] = str(path)
-        metrics["animation"] = str(save_gif(frames.frames, Path(out) / f"{name}.gif", fps=10))
+        metrics["picture"] = str(plot_episode(env, Path(out) / f"{name}.png", title=title))
+    if recorder is not None:
+        metrics["video"], metrics["video_frames"] = str(recorder.path), recorder.frames
+    if trace is not None:
+        metrics["report"] = str(plot_report(trace, env, report, title=title))
     env.close()
     return metrics
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--size must look like 1280x720, got {text!r}") from None
+    if min(w, h) < 64:
+        raise argparse.ArgumentTypeError(f"--size must be at least 64x64, got {text!r}")
+    return w, h
 
 
 def _clean(x: Any) -> Any:
@@ -109,7 +141,7 @@ def _print_metrics(m: dict[str, Any]) -> None:
         "scenario", "policy", "seed", "num_robots", "success", "reached_goal", "time", "collisions",
         "robot_obstacle_collisions", "robot_robot_collisions", "min_obstacle_clearance", "min_robot_clearance",
         "mean_path_length", "guidance_path_length", "mean_shape_error", "mean_target_shape_error",
-        "formations", "policy_ms_per_step", "picture", "animation",
+        "formations", "policy_ms_per_step", "picture", "video", "video_frames", "report",
     ]
     for k in keys:
         if k in m:
@@ -125,7 +157,8 @@ def _cmd_run(a: argparse.Namespace) -> int:
     from deform_env.scenarios import ScenarioError
 
     try:
-        m = run_episode(a.scenario, a.policy, a.seed, a.num_robots, a.max_cycles, a.out)
+        m = run_episode(a.scenario, a.policy, a.seed, a.num_robots, a.max_cycles, a.out, a.video, a.report, a.camera, a.size,
+                        progress=not (a.json or a.quiet))
     except (ScenarioError, ValueError) as e:
         print(f"deform run: error: {e}", file=sys.stderr)
         return 2
@@ -253,8 +286,13 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--num-robots", type=int, default=None)
     r.add_argument("--max-cycles", type=int, default=None)
-    r.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
-    r.add_argument("--out", default=None, help="directory for the trajectory picture")
+    r.add_argument("--json", action="store_true", help="print the metrics as one JSON object (no progress bar)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--out", default=None, help="directory for the trajectory picture, the video and the report")
+    r.add_argument("--video", default=None, help="write the episode as a video: PATH.mp4 (or .gif), 10 frames/s = real time")
+    r.add_argument("--report", default=None, help="write the multi-panel episode report: PATH.png")
+    r.add_argument("--camera", choices=["follow", "world"], default="follow", help="video framing: follow the team (default) or the whole world")
+    r.add_argument("--size", type=_size, default=(1280, 720), help="video frame size, WIDTHxHEIGHT (default 1280x720)")
     r.set_defaults(func=_cmd_run)
     e = sub.add_parser("eval", help="evaluate policies over scenarios and seeds")
     e.add_argument("--policy", action="append", required=True, help="registry key or module:factory (repeatable)")

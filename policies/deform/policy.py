@@ -130,6 +130,7 @@ class DeformPolicy(Policy):
         self.controller.reset(spec, seed)
         self.anchor: np.ndarray | None = None
         self._stuck_for = 0.0
+        self._recovery_until = -1.0
         self._need_assign = True
         self.history: list[str] = [start]
         self.assign_log: list[tuple[float, str]] = []
@@ -225,6 +226,8 @@ class DeformPolicy(Policy):
             self._need_assign = False
             self.counts["assignments"] += 1
             self.assign_log.append((round(st.t, 1), reason))
+            if reason == "stuck":
+                self._recovery_until = st.t + c.assignment.stuck_s  # shown as "recovery" for as long as it took to detect
         off_r = offsets[st.perm]  # per robot
         goals_r = slot_goals[st.perm]
         self._goals = goals_r
@@ -260,12 +263,15 @@ class DeformPolicy(Policy):
             "positions": goals_r.copy(),
             "assignment": {a: int(st.perm[i]) for i, a in enumerate(view.agents)},
             "leader": view.agents[st.leader],
+            "modes": ["avoidance" if st.avoid[i] else ("recovery" if st.t <= self._recovery_until else "formation") for i in range(len(view.agents))],
         }
         return out
 
     # ------------------------------------------------------------------------------ diagnostics
     def intended_formation(self) -> dict | None:
-        """The current target: formation name, slot positions per robot, assignment, leader."""
+        """The current target: formation name, heading, slot positions per robot, assignment,
+        leader, and each robot's mode: ``"avoidance"`` (Eq. 2), ``"recovery"`` (for ``stuck_s``
+        after a re-assignment because the team was stuck) or ``"formation"``."""
         return self._target
 
     def formation_history(self) -> list[str]:
