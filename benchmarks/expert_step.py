@@ -25,23 +25,12 @@ import numpy as np  # noqa: E402
 
 def team_step_times(n: int, steps: int, scenario: str = "obstacle_rich") -> dict:
     import deform_env
+    from deform_env.rollout import RecordActions, rollout
     from deform_policies.deform import DeformPolicy
 
-    env = deform_env.parallel_env(scenario=scenario, num_robots=n)
     pol = DeformPolicy()
-    obs, _ = env.reset(seed=0)
-    pol.reset(env.team_spec, seed=0)
-    times = []
-    for k in range(steps + 20):
-        if not env.agents:
-            break
-        t0 = time.perf_counter()
-        a = pol.act(obs)
-        dt = time.perf_counter() - t0
-        if k >= 20:
-            times.append(dt)
-        obs, *_ = env.step(a)
-    t = 1000.0 * np.asarray(times)
+    ep = rollout(deform_env.parallel_env(scenario=scenario, num_robots=n), pol, 0, hooks=[RecordActions(limit=steps + 20)])
+    t = 1000.0 * ep.policy_s[20:]  # the first 20 steps warm the solvers up
     return {
         "num_robots": n,
         "steps": len(t),
@@ -55,28 +44,31 @@ def team_step_times(n: int, steps: int, scenario: str = "obstacle_rich") -> dict
 def mpc_plugin_times(steps: int) -> dict:
     """Solve time per robot: replay robot 0's MPC problems of a recorded N = 4 corridor episode."""
     import deform_env
-    from deform_policies.deform import DeformPolicy
+    from deform_env.rollout import RecordActions, rollout
+    from deform_policies.deform import DeformConfig, DeformPolicy, MPCController
     from deform_policies.deform.config import MPCConfig
     from deform_policies.deform.mpc import UnicycleMPC
 
-    env = deform_env.parallel_env(scenario="corridor", num_robots=4)
-    pol = DeformPolicy()
-    obs, _ = env.reset(seed=0)
-    pol.reset(env.team_spec, seed=0)
     recorded = []
-    big = max(pol.controller.mpcs[0])
-    orig = pol.controller.mpcs[0][big].solve
 
-    def spy(x0, x_ref, u_ref, nbrs):
-        recorded.append((x0.copy(), x_ref.copy(), u_ref.copy(), np.array(nbrs, float).copy()))
-        return orig(x0, x_ref, u_ref, nbrs)
+    class Spy(MPCController):
+        """The expert's MPC stage, keeping robot 0's problems (a controller passed in, not a patch)."""
 
-    for kk in pol.controller.mpcs[0]:  # record robot 0's problems whatever solver size it picks
-        pol.controller.mpcs[0][kk].solve = spy
-    for _ in range(steps):
-        if not env.agents:
-            break
-        obs, *_ = env.step(pol.act(obs))
+        def command(self, i, view, state, target, v_r, w_r, obstacle_pts):
+            if i == 0:
+                for mpc in self.mpcs[0].values():
+                    if not hasattr(mpc, "_spied"):
+                        orig = mpc.solve
+
+                        def spy(x0, x_ref, u_ref, nbrs, orig=orig):
+                            recorded.append((x0.copy(), x_ref.copy(), u_ref.copy(), np.array(nbrs, float).copy()))
+                            return orig(x0, x_ref, u_ref, nbrs)
+
+                        mpc.solve, mpc._spied = spy, True
+            return super().command(i, view, state, target, v_r, w_r, obstacle_pts)
+
+    pol = DeformPolicy(controller=Spy(DeformConfig()))
+    rollout(deform_env.parallel_env(scenario="corridor", num_robots=4), pol, 0, hooks=[RecordActions(limit=steps)])
     out = {}
     for solver in ("ipopt", "fatrop"):
         try:
