@@ -36,7 +36,7 @@ from scipy.optimize import linprog
 
 from deform_env.geometry import rotate
 from deform_env.spec import TeamSpec
-from deform_policies.common import TeamView, local_obstacles
+from deform_policies.common import TeamView, local_obstacles, path_direction
 from deform_policies.deform import DeformConfig, DeformPolicy, ExpertState, ShapeDecision, slot_offsets
 from deform_policies.deform.consensus import formation_bias
 
@@ -152,14 +152,7 @@ class ConvexRegionStage:
     def decide(self, view: TeamView, state: ExpertState) -> ShapeDecision:
         spec, r = self.spec, self.region
         lib = spec.library
-        centre = view.pos.mean(axis=0)
-        ahead = view.lookahead.mean(axis=0)
-        near_goal = np.linalg.norm(view.goal - ahead) < 1e-3 and np.linalg.norm(view.goal - centre) < spec.lookahead
-        d = ahead - centre
-        if state.heading is None or (not near_goal and np.hypot(*d) > 0.2):
-            heading = float(np.arctan2(d[1], d[0]))
-        else:
-            heading = state.heading
+        near_goal, ahead, heading = path_direction(view, spec.lookahead, state.heading)
         if state.t - self._fit_t >= r.replan_s - 1e-9 or self._anchor is None:
             self._fit_t = state.t
             name, c = self._choose(view, state, view.goal if near_goal else ahead, heading)

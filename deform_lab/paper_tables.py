@@ -99,7 +99,8 @@ def _open_start(start: str) -> dict:
 
 def run_transition(policy: str, start: str, target: str, seed: int, t_max: float = 120.0) -> dict[str, Any]:
     """One formation transition in open space; convergence times (s) or None."""
-    env = parallel_env(scenario=_open_start(start), num_robots=4, max_cycles=int(t_max / 0.1))
+    env = parallel_env(scenario=_open_start(start), num_robots=4)
+    env.max_cycles = int(round(t_max / env.physics_config.dt))
     errors = FormationErrors(5, (("e_dist", 0.4), ("e_sim", 0.02)))
     t0 = time.perf_counter()
     ep = rollout(env, make_policy(policy, target_formation=target), seed, hooks=[errors])

@@ -34,7 +34,7 @@ from deform_env.spec import TeamSpec
 
 __all__ = [
     "TeamView", "ObstacleMemory", "MEMORY_CELL", "MEMORY_S", "ray_points", "local_obstacles", "VirtualStructure",
-    "mean_heading", "heading_error", "turn_rate",
+    "mean_heading", "heading_error", "turn_rate", "path_direction",
 ]
 
 #: resolution of the obstacle memory, m (the authors' occupancy map: 0.1 m)
@@ -51,6 +51,22 @@ def mean_heading(headings: np.ndarray) -> float:
 def heading_error(direction: np.ndarray, heading: float) -> float:
     """The angle (rad, wrapped to [-pi, pi)) from ``heading`` to the direction of the vector ``direction (2,)``."""
     return float(wrap_angle(np.arctan2(direction[1], direction[0]) - heading))
+
+
+def path_direction(view: TeamView, lookahead: float, last_heading: float | None) -> tuple[bool, np.ndarray, float]:
+    """Where the team is heading along the guidance path: ``(near_goal, ahead, heading)``.
+
+    ``ahead (2,)`` is the team's mean look-ahead point (m); ``near_goal`` says the look-ahead
+    points have reached the goal and the centroid is within ``lookahead`` of it (the last
+    stretch); ``heading`` (rad) is the direction from the centroid to ``ahead``, kept at
+    ``last_heading`` on the last stretch or while that direction is shorter than 0.2 m.
+    """
+    centre, ahead = view.pos.mean(axis=0), view.lookahead.mean(axis=0)
+    near_goal = np.linalg.norm(view.goal - ahead) < 1e-3 and np.linalg.norm(view.goal - centre) < lookahead
+    d = ahead - centre
+    if last_heading is None or (not near_goal and np.hypot(*d) > 0.2):
+        return bool(near_goal), ahead, float(np.arctan2(d[1], d[0]))
+    return bool(near_goal), ahead, last_heading
 
 
 def turn_rate(error: float, gain: float, w_max: float) -> float:
@@ -232,16 +248,12 @@ class VirtualStructure:
 
     def slots(self, view: TeamView) -> np.ndarray:
         """This step's slot positions ``(N, 2)``, m (robot i's is row i)."""
-        centre, ahead = view.pos.mean(axis=0), view.lookahead.mean(axis=0)
         if self.hold:
             if self._anchor is None:
-                self._anchor = centre.copy()
+                self._anchor = view.pos.mean(axis=0)
                 self.heading = mean_heading(view.heading)
             return self._anchor + rotate(self.nominal, self.heading)
-        near_goal = np.linalg.norm(view.goal - ahead) < 1e-3 and np.linalg.norm(view.goal - centre) < self.spec.lookahead
-        d = ahead - centre
-        if self.heading is None or (not near_goal and np.hypot(*d) > 0.2):
-            self.heading = float(np.arctan2(d[1], d[0]))
+        near_goal, ahead, self.heading = path_direction(view, self.spec.lookahead, self.heading)
         return (view.goal if near_goal else ahead) + rotate(self.nominal, self.heading)
 
     def target(self, slots: np.ndarray) -> dict:
