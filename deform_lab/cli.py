@@ -21,6 +21,9 @@
 ``deform policies``
     lists the registered policies.
 
+``deform diagnose --scenario S --seed K [--policy P] [--out DIR]``
+    runs one episode and prints where the team stalled and why (:mod:`deform_lab.diagnose`).
+
 ``deform train ppo|bc|dagger --scenario S [--scenario T ...] --seed K --out models/NAME ...``
     trains a shared-policy network (:mod:`deform_train.ppo`, :mod:`deform_train.imitation`) and writes
     ``models/NAME.zip`` (evaluate it with ``--policy sb3:models/NAME.zip``) and ``NAME.json``.
@@ -277,6 +280,23 @@ def _cmd_policies(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_diagnose(a: argparse.Namespace) -> int:
+    from .diagnose import diagnose
+
+    r = diagnose(a.scenario, a.seed, a.policy, a.num_robots, a.out, a.max_cycles)
+    m = r["metrics"]
+    print(f"{a.policy} on {a.scenario}, seed {a.seed}: success {m.get('success')}, reached goal {m.get('reached_goal')}, "
+          f"{m.get('time')} s, {m.get('collisions')} collisions")
+    print(f"assignments: {', '.join(f'{t} s ({why})' for t, why in r['assign_log']) or 'none'}")
+    for st in r["stalls"]:
+        print(st.describe())
+    if not r["stalls"]:
+        print("no stall")
+    if "report" in r:
+        print(f"wrote {r['report']} and the trace and video beside it")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="deform", description="deform-env: formation reconfiguration of robot teams")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -337,6 +357,14 @@ def main(argv: list[str] | None = None) -> int:
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.add_argument("--render", default=None, help="directory to write a picture of each scenario")
     s.set_defaults(func=_cmd_scenarios)
+    d = sub.add_parser("diagnose", help="trace where and why an episode stalled")
+    d.add_argument("--scenario", default="obstacle_rich")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--policy", default="deform")
+    d.add_argument("--num-robots", type=int, default=4)
+    d.add_argument("--max-cycles", type=int, default=None)
+    d.add_argument("--out", default=None, help="directory for the trace, the report and the video")
+    d.set_defaults(func=_cmd_diagnose)
     pl = sub.add_parser("policies", help="list the registered policies")
     pl.set_defaults(func=_cmd_policies)
     a = p.parse_args(argv)
