@@ -18,7 +18,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
-__all__ = ["process_pool", "parallel_map", "default_workers", "single_threaded_libraries"]
+__all__ = ["process_pool", "parallel_map", "iter_parallel", "default_workers", "single_threaded_libraries", "WorkerLost"]
 
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -44,6 +44,40 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     single_threaded_libraries()
     method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
     return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
+
+
+class WorkerLost(RuntimeError):
+    """A worker process died (killed, out of memory) before it returned the job's result."""
+
+
+def iter_parallel(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int | None = None):
+    """Yield ``(job, result)`` as each job finishes, in ``workers`` processes (in this process
+    when ``workers == 1``).  A job whose worker died yields a :class:`WorkerLost` as its result.
+    Ctrl-C (KeyboardInterrupt) cancels the jobs not started and stops the workers at once."""
+    from concurrent.futures import as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    jobs = list(jobs)
+    workers = default_workers(len(jobs), workers)
+    if workers == 1:
+        for j in jobs:
+            yield j, fn(j)
+        return
+    pool = process_pool(workers)
+    try:
+        futures = {pool.submit(fn, j): j for j in jobs}
+        for f in as_completed(futures):
+            try:
+                yield futures[f], f.result()
+            except BrokenProcessPool as e:
+                yield futures[f], WorkerLost(f"worker lost: {e}")
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in list(getattr(pool, "_processes", {}).values()):  # stop running episodes now, not after them
+            proc.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def parallel_map(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int | None = None, progress: bool = False, desc: str = "episodes") -> list[Any]:

@@ -8,9 +8,11 @@
     step; ``.gif`` where imageio's ffmpeg plugin is missing) and ``DIR/<scenario>_report.png``
     (the multi-panel report); ``--video`` and ``--report`` name those files themselves.
 
-``deform eval --policy P [--policy Q ...] --scenario S [...] --episodes 20 [--out DIR] [--workers W]``
+``deform eval --policy P [--policy Q ...] --scenario S [...] --episodes 20 [--out DIR [--resume]] [--workers W]``
     runs every (policy, scenario, seed) episode in worker processes, prints the table and, with
-    ``--out``, writes the rows as ``rows.csv`` and ``rows.json`` and the table as ``table.md``.
+    ``--out``, appends each finished episode to ``rows.jsonl`` at once (provenance first) and
+    writes ``rows.csv``, ``rows.json`` and ``table.md``.  Ctrl-C or a killed run leaves the
+    finished rows; ``--resume`` runs only the missing episodes.
 
 ``deform bench table2|table3|figures [--out DIR]``
     reproduces the paper's Table II / III and Figs. 6, 8, 9b (:mod:`deform_lab.paper_tables`).
@@ -192,30 +194,55 @@ def _cmd_scenarios(a: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_eval(a: argparse.Namespace) -> int:
+def _write_eval_outputs(out: Path, rows: list[dict[str, Any]]) -> str:
     import csv
 
-    from .evaluation import aggregate, evaluate, format_table
+    from .evaluation import aggregate, format_table
+
+    table = format_table(aggregate(rows))
+    stale = sum(bool(r.get("stale")) for r in rows)
+    if stale:
+        table += f"\n\n{stale} of {len(rows)} rows were made by another code version (--allow-stale)."
+    (out / "rows.json").write_text(json.dumps(_clean(rows), indent=1))
+    keys = sorted({k for r in rows for k in r if k != "traceback"})
+    with open(out / "rows.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k, "") for k in keys})
+    (out / "table.md").write_text(table + "\n")
+    return table
+
+
+def _cmd_eval(a: argparse.Namespace) -> int:
+    from .evaluation import RowsFile, aggregate, evaluate, format_table
 
     seeds = range(a.seed_start, a.seed_start + a.episodes)
-    rows = evaluate(a.policy, a.scenario, seeds, num_robots=a.num_robots, workers=a.workers, max_cycles=a.max_cycles)
+    out = Path(a.out) if a.out else None
+    rows_file = out / "rows.jsonl" if out else None
+    try:
+        rows = evaluate(a.policy, a.scenario, seeds, num_robots=a.num_robots, workers=a.workers, max_cycles=a.max_cycles,
+                        rows_file=rows_file, resume=a.resume, allow_stale=a.allow_stale)
+    except ValueError as e:
+        print(f"deform eval: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        if out is None:
+            raise
+        _, rows = RowsFile(rows_file).read()
+        _write_eval_outputs(out, rows)
+        print(f"\ninterrupted: {len(rows)} finished rows are in {rows_file}; run the same command with --resume to complete it", file=sys.stderr)
+        return 130
     table = format_table(aggregate(rows))
-    print(table)
     failed = [r for r in rows if not r["ok"]]
     for r in failed:
         print(f"failed: {r['policy']} on {r['scenario']} seed {r['seed']}: {r['error']}", file=sys.stderr)
-    if a.out:
-        out = Path(a.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "rows.json").write_text(json.dumps(_clean(rows), indent=1))
-        keys = sorted({k for r in rows for k in r if k != "traceback"})
-        with open(out / "rows.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=keys)
-            w.writeheader()
-            for r in rows:
-                w.writerow({k: r.get(k, "") for k in keys})
-        (out / "table.md").write_text(table + "\n")
-        print(f"wrote {out / 'rows.csv'}, {out / 'rows.json'}, {out / 'table.md'}")
+    if out:
+        table = _write_eval_outputs(out, rows)
+        print(table)
+        print(f"wrote {rows_file}, {out / 'rows.csv'}, {out / 'rows.json'}, {out / 'table.md'}")
+    else:
+        print(table)
     return 0
 
 
@@ -322,7 +349,9 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--num-robots", type=int, default=4)
     e.add_argument("--max-cycles", type=int, default=None)
     e.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    e.add_argument("--out", default=None, help="directory for rows.csv, rows.json and table.md")
+    e.add_argument("--out", default=None, help="directory for rows.jsonl (written as episodes finish), rows.csv, rows.json and table.md")
+    e.add_argument("--resume", action="store_true", help="complete the sweep in --out: run only the episodes rows.jsonl lacks")
+    e.add_argument("--allow-stale", action="store_true", help="with --resume: reuse rows of another code version too (marked stale)")
     e.set_defaults(func=_cmd_eval)
     b = sub.add_parser("bench", help="reproduce the paper's tables")
     b.add_argument("which", choices=["table2", "table3", "figures"])

@@ -14,23 +14,93 @@ episode that raises becomes a row with ``ok = False`` and the error; the sweep g
 rate with its Wilson 95 % interval.  A policy is named by a registry key (see
 :func:`deform_env.registry.make_policy`) or ``module:factory``.  Every episode runs through
 :func:`deform_env.rollout.rollout`.
+
+**Sweeps never lose finished work.**  With ``rows_file`` (``deform eval --out DIR`` writes
+``DIR/rows.jsonl``) every finished episode is appended at once as one JSON line, flushed to
+disk; the file's first line is the :func:`~deform_env.provenance.provenance` record.  Every
+row carries the ``code_version`` and ``row_schema`` it was made with.  ``resume=True`` runs
+only the episodes the file does not hold yet, reusing rows of the same code version and
+schema only (``allow_stale=True`` also reuses others, marked ``stale``).  Ctrl-C stops the
+workers at once; a killed run leaves every finished row on disk.
 """
 
 from __future__ import annotations
 
+import json
+import os
 import traceback
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from deform_env import parallel_env
 from deform_env.metrics import wilson_interval
-from deform_env.parallel import parallel_map, process_pool
+from deform_env.parallel import WorkerLost, default_workers, iter_parallel, process_pool
+from deform_env.provenance import ROW_SCHEMA, code_version, provenance
 from deform_env.registry import make_policy
 from deform_env.rollout import RecordTeam, rollout
 
-__all__ = ["run_episode_row", "evaluate", "aggregate", "format_table", "process_pool"]
+__all__ = ["run_episode_row", "evaluate", "aggregate", "format_table", "process_pool", "RowsFile", "episode_key"]
+
+
+def episode_key(row: dict[str, Any]) -> tuple:
+    """What identifies an episode: policy, scenario, seed, team size and episode cap."""
+    return (row["policy"], row["scenario"], int(row["seed"]), int(row["num_robots"]), row.get("max_cycles"))
+
+
+class RowsFile:
+    """Finished episodes, one JSON line each, appended and flushed as they finish.
+
+    The first line is ``{"provenance": ...}``.  A torn last line (a run killed while writing)
+    is skipped when reading.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    def read(self) -> tuple[dict | None, list[dict[str, Any]]]:
+        """``(provenance, rows)`` of the file (``(None, [])`` if there is none)."""
+        if not self.path.exists():
+            return None, []
+        prov, rows = None, []
+        for line in self.path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if "provenance" in rec and len(rec) == 1:
+                prov = prov or rec["provenance"]
+            else:
+                rows.append(rec)
+        return prov, rows
+
+    def start(self, record: dict) -> None:
+        """Create the file with its provenance line if it does not exist yet."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if not self.path.exists() or self.path.stat().st_size == 0:
+            self._write({"provenance": record})
+
+    def append(self, row: dict[str, Any]) -> None:
+        self._write({k: v for k, v in row.items() if k != "demo"})
+
+    def _write(self, rec: dict) -> None:
+        line = json.dumps(_finite(rec), default=str) + "\n"
+        with open(self.path, "a") as f:
+            f.write(line)
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def _finite(x: Any) -> Any:
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite(v) for v in x]
+    return x
 
 
 def run_episode_row(policy: str, scenario: str, seed: int, num_robots: int = 4, max_cycles: int | None = None, record: bool = False) -> dict[str, Any]:
@@ -40,7 +110,8 @@ def run_episode_row(policy: str, scenario: str, seed: int, num_robots: int = 4, 
     obs_size) float32, "actions": (T*N, 2) float32, "index": (T*N,) robot index}`` — every
     robot's observation and the action the policy gave it, step by step (imitation learning).
     """
-    row: dict[str, Any] = {"policy": policy, "scenario": scenario, "seed": int(seed), "num_robots": int(num_robots)}
+    row: dict[str, Any] = {"policy": policy, "scenario": scenario, "seed": int(seed), "num_robots": int(num_robots), "max_cycles": max_cycles,
+                           "code_version": code_version(), "row_schema": ROW_SCHEMA}
     try:
         env = parallel_env(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles)
         rec = RecordTeam() if record else None
@@ -73,16 +144,61 @@ def evaluate(
     max_cycles: int | None = None,
     progress: bool = True,
     record: bool = False,
+    rows_file: str | Path | None = None,
+    resume: bool = False,
+    allow_stale: bool = False,
 ) -> list[dict[str, Any]]:
     """Every (policy, scenario, seed) episode; rows sorted by (policy, scenario, seed).
 
     Args:
         workers: processes (default: ``os.cpu_count()``); 1 runs in this process.
         record: keep each episode's observations and actions in ``row["demo"]`` (see
-            :func:`run_episode_row`).
+            :func:`run_episode_row`; not written to ``rows_file``).
+        rows_file: append every finished row to this JSON-lines file (see the module docstring).
+        resume: run only the episodes ``rows_file`` does not hold yet (of this code version).
+        allow_stale: with ``resume``, also reuse rows of another code version or schema
+            (marked ``stale``).
+
+    Raises:
+        ValueError: ``rows_file`` already holds rows and ``resume`` is not set.
     """
     jobs = [(p, s, int(k), num_robots, max_cycles, record) for p in policies for s in scenarios for k in seeds]
-    rows = parallel_map(_job, jobs, workers, progress=progress)
+    store = RowsFile(rows_file) if rows_file is not None else None
+    kept: list[dict[str, Any]] = []
+    if store is not None:
+        _, old = store.read()
+        if old and not resume:
+            raise ValueError(f"{store.path} already holds {len(old)} rows: resume them (--resume) or remove the file")
+        wanted = {episode_key({"policy": p, "scenario": s, "seed": k, "num_robots": n, "max_cycles": m}) for p, s, k, n, m, _ in jobs}
+        for r in old:
+            if episode_key(r) not in wanted or (not r.get("ok", True) and str(r.get("error", "")).startswith("WorkerLost")):
+                continue
+            current = r.get("code_version") == code_version() and r.get("row_schema") == ROW_SCHEMA
+            if current or allow_stale:
+                kept.append({**r, "stale": not current} if not current else r)
+        done = {episode_key(r) for r in kept}
+        jobs = [j for j in jobs if episode_key({"policy": j[0], "scenario": j[1], "seed": j[2], "num_robots": j[3], "max_cycles": j[4]}) not in done]
+        store.start(provenance(default_workers(len(jobs), workers)))
+    rows = list(kept)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), desc="episodes", mininterval=0.5)
+    try:
+        for job, r in iter_parallel(_job, jobs, workers):
+            if isinstance(r, WorkerLost):
+                p, sc, k, n, m, _ = job
+                r = {"policy": p, "scenario": sc, "seed": k, "num_robots": n, "max_cycles": m, "code_version": code_version(),
+                     "row_schema": ROW_SCHEMA, "ok": False, "success": False, "error": f"WorkerLost: {r}"}
+            rows.append(r)
+            if store is not None:
+                store.append(r)
+            if bar:
+                bar.update()
+    finally:
+        if bar:
+            bar.close()
     return sorted(rows, key=lambda r: (r["policy"], r["scenario"], r["seed"]))
 
 

@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import deform_env
 from deform_lab.cli import main
@@ -69,3 +70,16 @@ def test_the_throughput_benchmark_runs_against_the_installed_mpe2():
     out = subprocess.run([sys.executable, str(script), "--steps", "60", "--rounds", "1", "--json"], capture_output=True, text=True, check=True).stdout
     res = json.loads(out.strip().splitlines()[-1])
     assert res["peer"].startswith("mpe2_simple_spread_v") and res["ratio_N4_vs_mpe2"] > 0
+
+
+@pytest.mark.slow
+def test_the_expert_step_benchmark_runs_at_a_tiny_size():
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "expert_step.py"
+    out = subprocess.run([sys.executable, str(script), "--steps", "3", "--json"], capture_output=True, text=True, check=True, timeout=600).stdout
+    res = json.loads(out.strip().splitlines()[-1])
+    assert [t["num_robots"] for t in res["team"]] == [4, 12, 15] and res["mpc"]["ipopt"]["solves"] == 3

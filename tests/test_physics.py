@@ -22,7 +22,7 @@ def test_robot_driven_into_wall_is_stopped_and_counted():
         events += int(ev[0])
         deepest = max(deepest, w.positions[0, 0] - (0.925 - R))
     assert events == 1  # one contact, not one per sub-step
-    assert deepest < 0.01  # never more than 1 cm into the wall
+    assert deepest < 0.003  # never 3 mm into the wall (2.0 mm measured at full speed)
     assert w.positions[0, 0] > 0.925 - R - 0.01  # it really got there
 
 

@@ -1,0 +1,76 @@
+"""Where a result came from: the code version and the software and machine it ran on.
+
+:func:`code_version` is ``"<version>+g<commit>"`` (``.dirty`` when the working tree has
+uncommitted changes to tracked files); every evaluation row carries it, so a table can refuse
+rows made by other code.  :func:`provenance` is the whole record a results file starts with.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+import subprocess
+from functools import lru_cache
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+__all__ = ["code_version", "git_commit", "provenance", "ROW_SCHEMA"]
+
+#: the version of the evaluation row layout; rows of another schema are not reused
+ROW_SCHEMA = 2
+
+_PACKAGES = ("numpy", "scipy", "numba", "pymunk", "casadi", "pot", "torch", "stable-baselines3", "gymnasium", "pettingzoo", "pyrvo")
+
+
+@lru_cache(maxsize=1)
+def git_commit() -> tuple[str, bool]:
+    """``(commit, dirty)`` of the checkout the package runs from, or ``("unknown", False)``."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "diff", "--quiet", "HEAD", "--"], capture_output=True, timeout=10).returncode != 0
+    except (OSError, subprocess.SubprocessError):
+        return "unknown", False
+    return commit or "unknown", dirty
+
+
+def code_version() -> str:
+    """``"<version>+g<commit>[.dirty]"`` of the running code."""
+    from . import __version__
+
+    commit, dirty = git_commit()
+    return f"{__version__}+g{commit}{'.dirty' if dirty else ''}"
+
+
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def provenance(workers: int | None = None) -> dict[str, Any]:
+    """The code version, commit, package versions, CPU, cores, workers and the date (UTC)."""
+    commit, dirty = git_commit()
+    versions = {"python": platform.python_version()}
+    for pkg in _PACKAGES:
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            versions[pkg] = None
+    return {
+        "code_version": code_version(),
+        "commit": commit,
+        "dirty": dirty,
+        "row_schema": ROW_SCHEMA,
+        "versions": versions,
+        "cpu": _cpu(),
+        "cores": os.cpu_count(),
+        "workers": workers,
+        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+    }
