@@ -215,7 +215,12 @@ def _write_eval_outputs(out: Path, rows: list[dict[str, Any]]) -> str:
 
 
 def _cmd_eval(a: argparse.Namespace) -> int:
+    import signal
+
     from .evaluation import RowsFile, aggregate, evaluate, format_table
+
+    # Ctrl-C must stop a sweep even when started from a shell that ignores SIGINT in background jobs
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
     seeds = range(a.seed_start, a.seed_start + a.episodes)
     out = Path(a.out) if a.out else None

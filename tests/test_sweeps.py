@@ -57,14 +57,17 @@ def test_a_killed_sweep_keeps_its_rows_and_resumes_to_the_same_result(tmp_path):
 
 def test_ctrl_c_stops_the_sweep_and_writes_the_table_of_what_is_done(tmp_path):
     out = tmp_path / "int"
-    proc = _eval(out)
+    proc = subprocess.Popen([sys.executable, "-m", "deform_lab.cli", "eval", "--policy", "path-follower", "--scenario", "corridor", "--episodes", "40",
+                             "--max-cycles", "200", "--workers", "1", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     deadline = time.time() + 240
     while time.time() < deadline and len(_rows(out / "rows.jsonl")) < 2:
         time.sleep(0.1)
     t0 = time.time()
     os.killpg(proc.pid, signal.SIGINT)
-    assert proc.wait(timeout=30) == 130
+    assert proc.wait(timeout=30) == 130, proc.stderr.read()[-2000:]
     assert time.time() - t0 < 10
+    assert len(_rows(out / "rows.jsonl")) < 40
     assert (out / "table.md").exists() and "path-follower" in (out / "table.md").read_text()
 
 
