@@ -220,7 +220,9 @@ def test_pretrained_corridor_model_ships_and_runs():
     assert path.stat().st_size < 5 * 1024 * 1024
     info = json.loads(path.with_suffix(".json").read_text())
     assert info["command"] and "seed" in info
-    ep = deform_env.rollout(deform_env.parallel_env(scenario="corridor", max_cycles=30), make_policy("pretrained:corridor"), seed=0)
-    assert ep.steps == 30
+    ep = deform_env.rollout(deform_env.parallel_env(scenario="corridor"), make_policy("pretrained:corridor"), seed=0)
+    # what it learned: it brings the team to the goal of its training scenario (73.1 s at seed 0;
+    # not a success: docs/results/learning.md reports its collision events)
+    assert ep.metrics["reached_goal"] and ep.metrics["time"] < 100.0, ep.metrics
     with pytest.raises(ValueError, match="no pretrained model 'nope'"):
         make_policy("pretrained:nope")
