@@ -36,6 +36,10 @@ class WidthConfig:
         region_from_current: the code's R_m = current formation width + one gap.
         memory_s: obstacle points not seen again for this long are forgotten, s (ours).
         cell: resolution of the obstacle memory, m (the authors' map: 0.1).
+        heading_from: where theta* is measured from: ``"centroid"`` (ours, the default: from
+            the team's centroid to the refined goal, so theta* does not depend on which robot
+            leads; ``docs/results/robustness.md``, obstacle_rich seeds 5 and 10) or ``"leader"``
+            (the paper and the code: from the leader, who runs the width check).
     """
 
     i_max: int = 3
@@ -46,6 +50,7 @@ class WidthConfig:
     region_from_current: bool = False
     memory_s: float = 30.0
     cell: float = 0.1
+    heading_from: str = "centroid"
 
 
 @dataclass(frozen=True)
@@ -115,6 +120,10 @@ class AssignmentConfig:
         stuck_s: ... for this long, s (code: 0.6 m, 0.05 m/s, 0.07 rad/s, 2 s).
         enabled: assign slots by Eq. 5 (False: the ablation "no task assignment", robot i keeps
             slot i of every formation and robot 0 leads).
+        heading_hold_s: after a re-assignment, a heading jump does not re-assign again for this
+            long, s (0: the code's rule; ours > 0 breaks the cycle of
+            ``docs/results/robustness.md``, obstacle_rich seed 5, where each re-assignment
+            changes the leader and so theta* again).
     """
 
     metric: str = "euclidean"
@@ -124,6 +133,7 @@ class AssignmentConfig:
     stuck_turn: float = 0.07
     stuck_s: float = 2.0
     enabled: bool = True
+    heading_hold_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -218,7 +228,7 @@ class DeformConfig:
         return replace(
             base,
             profile="released_code",
-            width=replace(base.width, i_max=1, region_from_current=True),
+            width=replace(base.width, i_max=1, region_from_current=True, heading_from="leader"),
             goals=replace(base.goals, refine=False, w_o1=1.0, w_o2=2.0, d_th_o=0.25, d_exit=0.45, d_clear=0.5),
             selection=replace(base.selection, margin=0.0, avoid_shrink=False),
             assignment=replace(base.assignment, metric="sqeuclidean"),

@@ -131,6 +131,7 @@ class DeformPolicy(Policy):
         self.anchor: np.ndarray | None = None
         self._stuck_for = 0.0
         self._recovery_until = -1.0
+        self._last_assign_t = -np.inf
         self._need_assign = True
         self.history: list[str] = [start]
         self.assign_log: list[tuple[float, str]] = []
@@ -206,7 +207,8 @@ class DeformPolicy(Policy):
         if st.formation != old_form:
             self.history.append(st.formation)
             self._need_assign, reason = True, "formation"
-        if st.heading is not None and abs(wrap_angle(heading - st.heading)) > np.radians(c.assignment.heading_jump_deg):
+        held = st.t - self._last_assign_t < c.assignment.heading_hold_s - 1e-9
+        if st.heading is not None and not held and abs(wrap_angle(heading - st.heading)) > np.radians(c.assignment.heading_jump_deg):
             self._need_assign, reason = True, "heading"
         lv = view.vel[st.leader]
         if bias > c.assignment.stuck_bias and abs(lv[0]) < c.assignment.stuck_speed and abs(lv[1]) < c.assignment.stuck_turn:
@@ -226,6 +228,7 @@ class DeformPolicy(Policy):
             self._need_assign = False
             self.counts["assignments"] += 1
             self.assign_log.append((round(st.t, 1), reason))
+            self._last_assign_t = st.t
             if reason == "stuck":
                 self._recovery_until = st.t + c.assignment.stuck_s  # shown as "recovery" for as long as it took to detect
         off_r = offsets[st.perm]  # per robot

@@ -119,6 +119,8 @@ class WidthSelection:
     """
 
     def __init__(self, config: DeformConfig) -> None:
+        if config.width.heading_from not in ("leader", "centroid"):
+            raise ValueError(f"WidthConfig.heading_from must be 'leader' or 'centroid', got {config.width.heading_from!r}")
         self.config = config
         self.diagnostics: dict[str, int] = {}
 
@@ -149,10 +151,14 @@ class WidthSelection:
         det = find_max_feasible_width(p_c, p_g, pts, r_m, cap, c.width.i_max, c.width.w_th, np.radians(c.width.theta_th_deg), refine)
         self.width_log.append(det.width)
         anchor = view.goal.copy() if near_goal else det.refined_goal
-        if state.heading is not None and (near_goal or np.hypot(*(det.refined_goal - p_c)) < 0.3):
+        origin = p_c if c.width.heading_from == "leader" else view.pos.mean(axis=0)
+        if state.heading is not None and (near_goal or np.hypot(*(det.refined_goal - origin)) < 0.3):
             heading = state.heading  # the last stretch: keep the orientation the team arrives in
-        else:
+        elif c.width.heading_from == "leader":
             heading = det.heading
+        else:
+            d = det.refined_goal - origin
+            heading = float(np.arctan2(d[1], d[0]))
         bias = formation_bias(view.pos, slot_offsets(spec, self.selector.current, heading)[state.perm])
         if c.selection.reconfigure and not any(state.avoid):
             self.selector.update(det.width, bias, spec.dt)
