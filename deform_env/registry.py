@@ -11,6 +11,7 @@ key                        policy
 ``deform-no-reconfig``     ablation: no width-driven formation switching
 ``deform-no-assign``       ablation: fixed slots, no optimal-transport assignment
 ``deform-no-refine``       ablation: no refined local goal (Eq. 4 off)
+``deform-centroid``        variant: theta* measured from the team's centroid
 ``park``                   Park-style PSO formation control (a reconstruction)
 ``quan``                   Quan-style trajectory optimisation with the Laplacian cost
 ``convex-region``          Alonso-Mora-style template fit in a convex free region
@@ -136,6 +137,7 @@ register_policy("deform-released", _EXPERT, "the expert with the authors' releas
 register_policy("deform-no-reconfig", _EXPERT, "ablation: no width-driven formation switching", profile="no_reconfiguration")
 register_policy("deform-no-assign", _EXPERT, "ablation: fixed slots, no optimal-transport assignment", profile="no_assignment")
 register_policy("deform-no-refine", _EXPERT, "ablation: no refined local goal (Eq. 4 off)", profile="no_refinement")
+register_policy("deform-centroid", _EXPERT, "variant: the formation heading measured from the team's centroid", profile="centroid_heading")
 register_policy("park", "deform_baselines.park:ParkPolicy", "Park-style PSO formation control")
 register_policy("quan", "deform_baselines.quan:QuanPolicy", "Quan-style trajectory optimisation, Laplacian similarity cost")
 register_policy("convex-region", "deform_baselines.convex_region:ConvexRegionPolicy", "template fit in a convex free region")

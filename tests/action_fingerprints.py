@@ -17,7 +17,7 @@ import os
 import sys
 
 STEPS = 200
-POLICIES = ("deform", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "park", "quan",
+POLICIES = ("deform", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "deform-centroid", "park", "quan",
             "convex-region", "orca", "path-follower", "random", "pretrained:corridor")
 TABLE2 = ("deform", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "park", "quan", "convex-region", "orca")
 
@@ -82,8 +82,12 @@ def main(argv: list[str] | None = None) -> int:
 
     got = dict(parallel_map(fingerprint, todo, a.workers))
     if a.write:
+        stored = {}
+        if a.only and os.path.exists(a.write):  # a subset updates the stored file, it does not replace it
+            with open(a.write) as f:
+                stored = json.load(f)
         with open(a.write, "w") as f:
-            json.dump(got, f, indent=1, sort_keys=True)
+            json.dump({**stored, **got}, f, indent=1, sort_keys=True)
         print(f"wrote {len(got)} fingerprints to {a.write}")
     if a.check:
         with open(a.check) as f:

@@ -36,10 +36,11 @@ class WidthConfig:
         region_from_current: the code's R_m = current formation width + one gap.
         memory_s: obstacle points not seen again for this long are forgotten, s (ours).
         cell: resolution of the obstacle memory, m (the authors' map: 0.1).
-        heading_from: where theta* is measured from: ``"centroid"`` (ours, the default: from
-            the team's centroid to the refined goal, so theta* does not depend on which robot
-            leads; ``docs/results/robustness.md``, obstacle_rich seeds 5 and 10) or ``"leader"``
-            (the paper and the code: from the leader, who runs the width check).
+        heading_from: where theta* is measured from: ``"leader"`` (the paper and the code, the
+            default: from the leader, who runs the width check, to the refined goal) or
+            ``"centroid"`` (ours: from the team's centroid, so theta* does not depend on which
+            robot leads).  ``docs/results/robustness.md`` has a 20-seed comparison: the centroid
+            rule wins on obstacle_rich (20 of 20 against 18) and loses on maze (11 against 14).
     """
 
     i_max: int = 3
@@ -50,7 +51,7 @@ class WidthConfig:
     region_from_current: bool = False
     memory_s: float = 30.0
     cell: float = 0.1
-    heading_from: str = "centroid"
+    heading_from: str = "leader"
 
 
 @dataclass(frozen=True)
@@ -248,6 +249,12 @@ class DeformConfig:
         """Ablation: fixed slots, no optimal-transport assignment or leader remapping."""
         base = DeformConfig()
         return replace(base, profile="no_assignment", assignment=replace(base.assignment, enabled=False))
+
+    @staticmethod
+    def centroid_heading() -> DeformConfig:
+        """Variant: theta* measured from the team's centroid (``WidthConfig.heading_from``)."""
+        base = DeformConfig()
+        return replace(base, profile="centroid_heading", width=replace(base.width, heading_from="centroid"))
 
     @staticmethod
     def no_refinement() -> DeformConfig:

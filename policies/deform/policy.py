@@ -49,7 +49,7 @@ from .stages import Controller, ExpertState, MPCController, ShapeStage, WidthSel
 __all__ = ["DeformPolicy", "contact_guard"]
 
 #: the expert's profiles by name: ``DeformPolicy.from_profile(name)``
-PROFILES = ("paper", "released_code", "no_reconfiguration", "no_assignment", "no_refinement")
+PROFILES = ("paper", "released_code", "no_reconfiguration", "no_assignment", "no_refinement", "centroid_heading")
 
 
 def contact_guard(spec: TeamSpec, margin: float, i: int, view: TeamView, perm: np.ndarray, obstacle_pts: np.ndarray, v: float, w: float) -> tuple[float, float, bool]:
