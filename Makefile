@@ -29,7 +29,7 @@ run: install
 test: install
 	$(PY) -m pytest -q -n 2 --dist worksteal
 
-# everything but the expert's behaviour runs and training (tests marked slow)
+# every test not marked slow (see the marker in pyproject.toml)
 test-fast: install
 	$(PY) -m pytest -q -n 2 --dist worksteal -m "not slow"
 

@@ -425,8 +425,9 @@ class FormationParallelEnv(ParallelEnv):
     #: the former name of :meth:`set_intended_formation`
     set_display_formation = set_intended_formation
 
-    def snapshot(self):
-        """What a frame shows, as a :class:`~deform_env.frame.FrameSnapshot` (copies)."""
+    def snapshot(self, history: int | None = None):
+        """What a frame shows, as a :class:`~deform_env.frame.FrameSnapshot` (copies); its
+        trajectory holds every step so far, or the last ``history`` poses."""
         from .frame import FrameSnapshot
 
         if self.scenario is None:
@@ -446,7 +447,7 @@ class FormationParallelEnv(ParallelEnv):
             intended=None if self._intended is None else self._intended.copy(),
             lidar=None if lidar is None or not self.draw_rays else (lidar.copy(), self.lidar.offsets.copy()),
             depth=None if depth is None or not self.draw_rays else (depth.copy(), self.depth.offsets.copy()),
-            trajectory=np.asarray(self.log.trajectory),
+            trajectory=np.asarray(self.log.trajectory if history is None else self.log.trajectory[-max(1, history):]),
             dt=self.physics_config.dt,
             steps=self.steps,
             formation=self._intended_name or self.log.shapes.sequence[-1],
@@ -465,7 +466,8 @@ class FormationParallelEnv(ParallelEnv):
 
         if self._renderer is None:
             self._renderer = Renderer(self.render_mode, self.metadata["render_fps"], self.render_size, self.camera, trail_s=self.trail_s)
-        return self._renderer.render(self.snapshot())
+        trail = int(round(self.trail_s / self.physics_config.dt)) + 2  # a frame draws only the trail
+        return self._renderer.render(self.snapshot(history=trail))
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -77,14 +77,20 @@ def plot_scenario(scenario, out: str | Path, start: np.ndarray | None = None, pa
     return _save(fig, out, 110)
 
 
+def _extent(snap: FrameSnapshot) -> tuple[np.ndarray, np.ndarray]:
+    """The trajectories and the guidance path with a 1.5 m margin, inside the bounds: ``(lo, hi)``, m."""
+    traj = snap.trajectory[..., :2].reshape(-1, 2)
+    (x0, y0), (x1, y1) = snap.scenario.bounds
+    lo = np.maximum(np.minimum(traj.min(0), snap.path.min(0)) - 1.5, [x0, y0])
+    hi = np.minimum(np.maximum(traj.max(0), snap.path.max(0)) + 1.5, [x1, y1])
+    return lo, hi
+
+
 def draw_trajectories(ax, snap: FrameSnapshot, outline_every: float = 10.0, legend: bool = True) -> None:
     """Trajectories of ``snap.trajectory`` on ``ax``, with the team outline every ``outline_every`` s."""
     traj = snap.trajectory  # (T, N, 3)
     sc = snap.scenario
-    (x0, y0), (x1, y1) = sc.bounds
-    lo = np.minimum(traj[..., :2].reshape(-1, 2).min(0), snap.path.min(0)) - 1.5
-    hi = np.maximum(traj[..., :2].reshape(-1, 2).max(0), snap.path.max(0)) + 1.5
-    lo, hi = np.maximum(lo, [x0, y0]), np.minimum(hi, [x1, y1])
+    lo, hi = _extent(snap)
     _draw_obstacles(ax, sc)
     ax.plot(snap.path[:, 0], snap.path[:, 1], color="tab:blue", lw=1, alpha=0.4, ls="--", label="guidance path")
     every = max(1, int(round(outline_every / snap.dt)))
@@ -113,10 +119,7 @@ def plot_episode(episode: Any, out: str | Path, outline_every: float = 10.0, tit
     paper's Figs. 8/9a).  ``episode``: a :class:`FrameSnapshot` taken at its end, or the env."""
     plt = _pyplot()
     snap = snapshot_of(episode)
-    traj = snap.trajectory
-    (x0, y0), (x1, y1) = snap.scenario.bounds
-    lo = np.maximum(np.minimum(traj[..., :2].reshape(-1, 2).min(0), snap.path.min(0)) - 1.5, [x0, y0])
-    hi = np.minimum(np.maximum(traj[..., :2].reshape(-1, 2).max(0), snap.path.max(0)) + 1.5, [x1, y1])
+    lo, hi = _extent(snap)
     fig, ax = plt.subplots(figsize=(8.0, max(2.5, 8.0 * (hi[1] - lo[1]) / (hi[0] - lo[0]))))
     draw_trajectories(ax, snap, outline_every)
     ax.set_title(title or snap.scenario.name, fontsize=9)

@@ -40,7 +40,8 @@ class FrameSnapshot:
         lookahead: ``(N, 2)`` each robot's look-ahead point, m.
         intended: ``(N, 2)`` the policy's formation target in robot order, or None.
         lidar, depth: ``(ranges (N, R), ray offsets (R,))`` when rays are drawn, else None.
-        trajectory: ``(T + 1, N, 3)`` x, y, heading of every step so far.
+        trajectory: ``(T, N, 3)`` x, y, heading of every step so far (``env.snapshot()``), or of
+            the last steps a frame's trails need (``env.render()``).
         dt: control period, s; steps: steps taken.
         formation: the policy's formation name, else the library shape closest to the team.
         modes: per robot, the policy's mode (``"formation"``, ``"avoidance"``, ``"recovery"``),

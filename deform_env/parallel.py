@@ -50,59 +50,67 @@ class WorkerLost(RuntimeError):
     """A worker process died (killed, out of memory) before it returned the job's result."""
 
 
-def iter_parallel(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int | None = None):
+def _indexed(fn: Callable[[Any], Any], item: tuple[int, Any]) -> tuple[int, Any]:
+    return item[0], fn(item[1])
+
+
+def iter_parallel(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int | None = None, progress: bool = False, desc: str = "episodes"):
     """Yield ``(job, result)`` as each job finishes, in ``workers`` processes (in this process
-    when ``workers == 1``).  A job whose worker died yields a :class:`WorkerLost` as its result.
-    Ctrl-C (KeyboardInterrupt) cancels the jobs not started and stops the workers at once."""
+    when ``workers == 1``), with a progress bar if ``progress``.  A job whose worker died yields
+    a :class:`WorkerLost` as its result.  Ctrl-C (KeyboardInterrupt) cancels the jobs not
+    started and stops the workers at once."""
     from concurrent.futures import as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    jobs = list(jobs)
-    workers = default_workers(len(jobs), workers)
-    if workers == 1:
-        for j in jobs:
-            yield j, fn(j)
-        return
-    pool = process_pool(workers)
-    try:
-        futures = {pool.submit(fn, j): j for j in jobs}
-        for f in as_completed(futures):
-            try:
-                yield futures[f], f.result()
-            except BrokenProcessPool as e:
-                yield futures[f], WorkerLost(f"worker lost: {e}")
-    except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in list(getattr(pool, "_processes", {}).values()):  # stop running episodes now, not after them
-            proc.terminate()
-        raise
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-
-
-def parallel_map(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int | None = None, progress: bool = False, desc: str = "episodes") -> list[Any]:
-    """``[fn(j) for j in jobs]`` in worker processes, in job order (see the module docstring)."""
     jobs = list(jobs)
     workers = default_workers(len(jobs), workers)
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(jobs), desc=desc)
-    out = []
+        bar = tqdm(total=len(jobs), desc=desc, mininterval=0.5)
+    pool = process_pool(workers) if workers > 1 else None
     try:
-        if workers == 1:
+        if pool is None:
             for j in jobs:
-                out.append(fn(j))
+                r = fn(j)
                 if bar:
                     bar.update()
-        else:
-            with process_pool(workers) as pool:
-                for r in pool.map(fn, jobs):
-                    out.append(r)
-                    if bar:
-                        bar.update()
+                yield j, r
+            return
+        futures = {pool.submit(fn, j): j for j in jobs}
+        for f in as_completed(futures):
+            try:
+                r = f.result()
+            except BrokenProcessPool as e:
+                r = WorkerLost(f"worker lost: {e}")
+            if bar:
+                bar.update()
+            yield futures[f], r
+    except BaseException:
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in list(getattr(pool, "_processes", {}).values()):  # stop running episodes now, not after them
+                proc.terminate()
+        raise
     finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
         if bar:
             bar.close()
-    return out
+
+
+def parallel_map(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int | None = None, progress: bool = False, desc: str = "episodes") -> list[Any]:
+    """``[fn(j) for j in jobs]`` in worker processes, in job order (see the module docstring).
+
+    Raises:
+        WorkerLost: a worker process died.
+    """
+    from functools import partial
+
+    out: dict[int, Any] = {}
+    for _, r in iter_parallel(partial(_indexed, fn), list(enumerate(jobs)), workers, progress, desc):
+        if isinstance(r, WorkerLost):
+            raise r
+        out[r[0]] = r[1]
+    return [out[k] for k in sorted(out)]

@@ -35,9 +35,8 @@ import numpy as np
 from .figures import plot_episode, plot_report, plot_scenario
 from .frame import ROBOT_COLORS, FrameSnapshot, snapshot_of
 from .geometry import box_corners
-from .video import save_gif
 
-__all__ = ["FrameSnapshot", "Renderer", "ROBOT_COLORS", "snapshot_of", "plot_episode", "plot_report", "plot_scenario", "save_gif"]
+__all__ = ["FrameSnapshot", "Renderer", "ROBOT_COLORS", "snapshot_of", "plot_episode", "plot_report", "plot_scenario"]
 
 _OBSTACLE = (70, 70, 70)
 _BACKGROUND = (255, 255, 255)

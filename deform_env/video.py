@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["VideoRecorder", "save_gif", "mp4_available"]
+__all__ = ["VideoRecorder", "mp4_available"]
 
 
 def mp4_available() -> bool:
@@ -101,22 +101,3 @@ class VideoRecorder:
         if self._writer is not None:
             self._writer.close()
             self._writer = None
-
-
-def save_gif(frames: list, out: str | Path, fps: int = 10, max_side: int = 480) -> Path:
-    """Write ``uint8 (H, W, 3)`` frames as an animated GIF (Pillow), downscaled to ``max_side``."""
-    from PIL import Image
-
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    imgs = []
-    for f in frames:
-        im = Image.fromarray(np.asarray(f, dtype=np.uint8))
-        scale = max_side / max(im.size)
-        if scale < 1:
-            im = im.resize((max(1, int(im.size[0] * scale)), max(1, int(im.size[1] * scale))), Image.BILINEAR)
-        imgs.append(im.convert("P", palette=Image.ADAPTIVE, colors=64))
-    if not imgs:
-        raise ValueError("save_gif: no frames")
-    imgs[0].save(out, save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0, optimize=True)
-    return out

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -131,16 +130,6 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _clean(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_clean(v) for v in x]
-    return x
-
-
 def _print_metrics(m: dict[str, Any]) -> None:
     keys = [
         "scenario", "policy", "seed", "num_robots", "success", "reached_goal", "time", "collisions",
@@ -161,6 +150,8 @@ def _print_metrics(m: dict[str, Any]) -> None:
 def _cmd_run(a: argparse.Namespace) -> int:
     from deform_env.scenarios import ScenarioError
 
+    from .evaluation import json_safe
+
     try:
         m = run_episode(a.scenario, a.policy, a.seed, a.num_robots, a.max_cycles, a.out, a.video, a.report, a.camera, a.size,
                         progress=not (a.json or a.quiet))
@@ -168,7 +159,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
         print(f"deform run: error: {e}", file=sys.stderr)
         return 2
     if a.json:
-        print(json.dumps(_clean(m)))
+        print(json.dumps(json_safe(m)))
     else:
         _print_metrics(m)
     return 0
@@ -197,13 +188,13 @@ def _cmd_scenarios(a: argparse.Namespace) -> int:
 def _write_eval_outputs(out: Path, rows: list[dict[str, Any]]) -> str:
     import csv
 
-    from .evaluation import aggregate, format_table
+    from .evaluation import aggregate, format_table, json_safe
 
     table = format_table(aggregate(rows))
     stale = sum(bool(r.get("stale")) for r in rows)
     if stale:
         table += f"\n\n{stale} of {len(rows)} rows were made by another code version (--allow-stale)."
-    (out / "rows.json").write_text(json.dumps(_clean(rows), indent=1))
+    (out / "rows.json").write_text(json.dumps(json_safe(rows), indent=1))
     keys = sorted({k for r in rows for k in r if k != "traceback"})
     with open(out / "rows.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)

@@ -42,7 +42,7 @@ from deform_env.provenance import ROW_SCHEMA, code_version, provenance
 from deform_env.registry import make_policy
 from deform_env.rollout import RecordTeam, rollout
 
-__all__ = ["run_episode_row", "evaluate", "aggregate", "format_table", "process_pool", "RowsFile", "episode_key"]
+__all__ = ["run_episode_row", "evaluate", "aggregate", "format_table", "process_pool", "RowsFile", "episode_key", "json_safe"]
 
 
 def episode_key(row: dict[str, Any]) -> tuple:
@@ -86,20 +86,21 @@ class RowsFile:
         self._write({k: v for k, v in row.items() if k != "demo"})
 
     def _write(self, rec: dict) -> None:
-        line = json.dumps(_finite(rec), default=str) + "\n"
+        line = json.dumps(json_safe(rec), default=str) + "\n"
         with open(self.path, "a") as f:
             f.write(line)
             f.flush()
             os.fsync(f.fileno())
 
 
-def _finite(x: Any) -> Any:
+def json_safe(x: Any) -> Any:
+    """``x`` with every non-finite float (nan, inf) replaced by None, through dicts and lists."""
     if isinstance(x, float) and not np.isfinite(x):
         return None
     if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
+        return {k: json_safe(v) for k, v in x.items()}
     if isinstance(x, list):
-        return [_finite(v) for v in x]
+        return [json_safe(v) for v in x]
     return x
 
 
@@ -180,25 +181,14 @@ def evaluate(
         jobs = [j for j in jobs if episode_key({"policy": j[0], "scenario": j[1], "seed": j[2], "num_robots": j[3], "max_cycles": j[4]}) not in done]
         store.start(provenance(default_workers(len(jobs), workers)))
     rows = list(kept)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(jobs), desc="episodes", mininterval=0.5)
-    try:
-        for job, r in iter_parallel(_job, jobs, workers):
-            if isinstance(r, WorkerLost):
-                p, sc, k, n, m, _ = job
-                r = {"policy": p, "scenario": sc, "seed": k, "num_robots": n, "max_cycles": m, "code_version": code_version(),
-                     "row_schema": ROW_SCHEMA, "ok": False, "success": False, "error": f"WorkerLost: {r}"}
-            rows.append(r)
-            if store is not None:
-                store.append(r)
-            if bar:
-                bar.update()
-    finally:
-        if bar:
-            bar.close()
+    for job, r in iter_parallel(_job, jobs, workers, progress=progress):
+        if isinstance(r, WorkerLost):
+            p, sc, k, n, m, _ = job
+            r = {"policy": p, "scenario": sc, "seed": k, "num_robots": n, "max_cycles": m, "code_version": code_version(),
+                 "row_schema": ROW_SCHEMA, "ok": False, "success": False, "error": f"WorkerLost: {r}"}
+        rows.append(r)
+        if store is not None:
+            store.append(r)
     return sorted(rows, key=lambda r: (r["policy"], r["scenario"], r["seed"]))
 
 
