@@ -13,12 +13,13 @@ fast as alone with one thread each.  Set the variables yourself to override.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
-__all__ = ["process_pool", "parallel_map", "iter_parallel", "default_workers", "single_threaded_libraries", "WorkerLost"]
+__all__ = ["process_pool", "parallel_map", "iter_parallel", "default_workers", "single_threaded_libraries", "WorkerLost", "interruptible"]
 
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -28,6 +29,39 @@ def single_threaded_libraries() -> None:
     on (variables already set are kept)."""
     for var in _THREAD_VARIABLES:
         os.environ.setdefault(var, "1")
+
+
+_interrupted = False
+
+
+def _on_sigint(signum: int, frame: Any) -> None:
+    global _interrupted
+    _interrupted = True
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def interruptible():
+    """Within this block Ctrl-C (SIGINT) raises KeyboardInterrupt, even when the process was
+    started from a shell that ignores SIGINT in background jobs, and it is also remembered: a
+    KeyboardInterrupt that lands inside a finaliser (pymunk frees its spaces in a garbage
+    collector callback, where Python prints the exception and drops it) still stops
+    :func:`iter_parallel` at the next finished job.  The previous handler is restored on exit."""
+    import signal
+
+    global _interrupted
+    _interrupted = False
+    previous = signal.signal(signal.SIGINT, _on_sigint)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        _interrupted = False
+
+
+def _check_interrupt() -> None:
+    if _interrupted:
+        raise KeyboardInterrupt
 
 
 def default_workers(jobs: int, workers: int | None = None) -> int:
@@ -74,6 +108,7 @@ def iter_parallel(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int | 
         if pool is None:
             for j in jobs:
                 r = fn(j)
+                _check_interrupt()
                 if bar:
                     bar.update()
                 yield j, r
@@ -84,6 +119,7 @@ def iter_parallel(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int | 
                 r = f.result()
             except BrokenProcessPool as e:
                 r = WorkerLost(f"worker lost: {e}")
+            _check_interrupt()
             if bar:
                 bar.update()
             yield futures[f], r

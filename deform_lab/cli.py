@@ -206,19 +206,17 @@ def _write_eval_outputs(out: Path, rows: list[dict[str, Any]]) -> str:
 
 
 def _cmd_eval(a: argparse.Namespace) -> int:
-    import signal
+    from deform_env.parallel import interruptible
 
     from .evaluation import RowsFile, aggregate, evaluate, format_table
-
-    # Ctrl-C must stop a sweep even when started from a shell that ignores SIGINT in background jobs
-    signal.signal(signal.SIGINT, signal.default_int_handler)
 
     seeds = range(a.seed_start, a.seed_start + a.episodes)
     out = Path(a.out) if a.out else None
     rows_file = out / "rows.jsonl" if out else None
     try:
-        rows = evaluate(a.policy, a.scenario, seeds, num_robots=a.num_robots, workers=a.workers, max_cycles=a.max_cycles,
-                        rows_file=rows_file, resume=a.resume, allow_stale=a.allow_stale)
+        with interruptible():
+            rows = evaluate(a.policy, a.scenario, seeds, num_robots=a.num_robots, workers=a.workers, max_cycles=a.max_cycles,
+                            rows_file=rows_file, resume=a.resume, allow_stale=a.allow_stale)
     except ValueError as e:
         print(f"deform eval: error: {e}", file=sys.stderr)
         return 2

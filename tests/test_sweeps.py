@@ -86,3 +86,24 @@ def test_rows_of_other_code_are_not_reused_unless_allowed(tmp_path):
     assert rows[0]["stale"] and rows[0]["code_version"] == "0.0.1+gdeadbeef"
     with pytest.raises(ValueError, match="already holds 1 rows"):
         evaluate(["random"], ["open"], [0], max_cycles=5, workers=1, progress=False, rows_file=path)
+
+
+def _swallowed_interrupt(job):
+    """Ctrl-C landing where Python drops it (a finaliser, e.g. pymunk's space free)."""
+    try:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    return job
+
+
+def test_a_swallowed_ctrl_c_still_stops_the_sweep_at_the_next_job():
+    from deform_env.parallel import interruptible, iter_parallel
+
+    done = []
+    with pytest.raises(KeyboardInterrupt), interruptible():
+        for job, _ in iter_parallel(_swallowed_interrupt, range(5), workers=1):
+            done.append(job)
+    assert done == []
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
