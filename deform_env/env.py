@@ -59,8 +59,8 @@ class FormationParallelEnv(ParallelEnv):
     library shape) is placed at its start pose, each robot then perturbed uniformly by up to
     ``start_noise`` m in x and y and ``heading_noise_deg`` in heading, drawn from the reset
     seed (a robot whose perturbed start would touch something keeps its nominal one).  Every
-    robot starts at rest.  A generated family (``random_corridor``, ``random_forest``) draws a
-    new world from the same seed.
+    robot starts at rest.  A generated family (``random_corridor``, ``random_forest``,
+    ``random_maze``, ``random_funnel``) draws a new world from the same seed.
 
     **Episode end.**  Termination when every robot is within ``goal_radius`` of the goal (or,
     with ``terminate_on_collision=True``, at the first collision event); truncation after
