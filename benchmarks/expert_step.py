@@ -60,9 +60,9 @@ def mpc_plugin_times(steps: int) -> dict:
                     if not hasattr(mpc, "_spied"):
                         orig = mpc.solve
 
-                        def spy(x0, x_ref, u_ref, nbrs, orig=orig):
-                            recorded.append((x0.copy(), x_ref.copy(), u_ref.copy(), np.array(nbrs, float).copy()))
-                            return orig(x0, x_ref, u_ref, nbrs)
+                        def spy(x0, x_ref, u_ref, nbrs, planes=None, orig=orig):
+                            recorded.append((x0.copy(), x_ref.copy(), u_ref.copy(), np.array(nbrs, float).copy(), None if planes is None else np.array(planes, float)))
+                            return orig(x0, x_ref, u_ref, nbrs, planes)
 
                         mpc.solve, mpc._spied = spy, True
             return super().command(i, view, state, target, v_r, w_r, obstacle_pts)
@@ -77,9 +77,9 @@ def mpc_plugin_times(steps: int) -> dict:
             out[solver] = {"error": str(e)[:200]}
             continue
         ts, ok = [], 0
-        for x0, xr, ur, nb in recorded:
+        for x0, xr, ur, nb, planes in recorded:
             t0 = time.perf_counter()
-            sol = mpc.solve(x0, xr, ur, nb)
+            sol = mpc.solve(x0, xr, ur, nb, planes)
             ts.append(time.perf_counter() - t0)
             ok += sol.ok
         t = 1000.0 * np.asarray(ts)

@@ -101,7 +101,10 @@ class FormationParallelEnv(ParallelEnv):
       pymunk unicycles, 72-ray lidar and 64-ray depth camera, A* guidance, team-shared reward,
       episode metrics with own / nominal / oracle formation errors.  Later internal changes
       (the episode bookkeeping in one place, the frame snapshot for the renderer) leave every
-      observation, reward and metric value unchanged, bit for bit.
+      observation, reward and metric value unchanged, bit for bit.  Package 0.3.0 adds two
+      episode metrics, ``min_pair_distance`` and ``min_pair_distance_settled`` (centre to
+      centre, m), and the ``random_maze`` / ``random_funnel`` families; every existing value is
+      unchanged.
     """
 
     metadata = {

@@ -8,7 +8,10 @@ writes ``infos[agent]["episode"]`` on the last step (:meth:`EpisodeLog.summary`)
 * outcome: ``success`` (every robot within the goal radius, no collision, not truncated),
   ``reached_goal``, ``truncated``, ``steps``, ``time`` (s), collision events by kind;
 * safety: ``min_obstacle_clearance`` / ``min_robot_clearance`` (gaps, m), ``time_below_d_safe``
-  (time some pair of robots was closer than d_safe = 0.3 m, centre to centre; Table I);
+  (time some pair of robots was closer than d_safe = 0.3 m, centre to centre; Table I),
+  ``min_pair_distance`` (the closest two robots came, centre to centre, m, over the steps) and
+  ``min_pair_distance_settled`` (the same after the first ``SETTLE_S`` = 2 s, which a start
+  placement closer than d_safe may need to open up);
 * ``makespan`` / ``flowtime`` — the last / the sum of the robots' first arrivals within the goal
   radius (s; successful arrivals only);
 * effort: ``control_effort`` = mean over robots of the integral of v^2 + w^2; ``total_turning``
@@ -42,6 +45,8 @@ __all__ = ["EpisodeLog", "ShapeObserver", "D_SAFE"]
 
 #: the centre distance below which a pair counts as closer than d_safe, m (Table I)
 D_SAFE = 0.3
+#: the start-up time excluded from ``min_pair_distance_settled``, s
+SETTLE_S = 2.0
 #: a shape must be the closest for this many steps (2 s) to enter the observed formation sequence
 FORMATION_HOLD = 20
 #: and fit it this well (label-free RMS error, m)
@@ -131,6 +136,8 @@ class EpisodeLog:
         self.last_cmd: np.ndarray | None = None
         self.arrival = np.full(n, np.nan)
         self.below_safe = 0
+        self.min_pair = np.inf
+        self.min_pair_settled = np.inf
         self.oracle_formations: list[str] = []
         self.trajectory: list[np.ndarray] = [np.column_stack([positions, headings])]
 
@@ -174,7 +181,11 @@ class EpisodeLog:
         t = self.steps * dt
         new = np.isnan(self.arrival) & (facts["goal_dist"] <= self.goal_radius)
         self.arrival[new] = t
-        self.below_safe += int(facts["robot_clearance"].min() + 2 * self.radius < D_SAFE)
+        pair = float(facts["robot_clearance"].min()) + 2 * self.radius
+        self.below_safe += int(pair < D_SAFE)
+        self.min_pair = min(self.min_pair, pair)
+        if t > SETTLE_S + 1e-9:
+            self.min_pair_settled = min(self.min_pair_settled, pair)
         if not self.metrics.due(t):
             return
         heading = float(mean_heading(np.ascontiguousarray(h, dtype=np.float64)))
@@ -236,6 +247,8 @@ class EpisodeLog:
             "rms_dv": float(np.sqrt(self.effort[2] / n)),
             "rms_dw": float(np.sqrt(self.effort[3] / n)),
             "time_below_d_safe": self.below_safe * self.dt,
+            "min_pair_distance": self.min_pair,
+            "min_pair_distance_settled": self.min_pair_settled,
             "oracle_formations": list(self.oracle_formations),
             **self.metrics.summary(),
             "formations": list(self.shapes.sequence),

@@ -23,7 +23,7 @@ import numpy as np
 
 from .geometry import ObstacleSet
 
-__all__ = ["GuidanceConfig", "OccupancyGrid", "GuidancePath", "plan_path", "PathNotFound"]
+__all__ = ["GuidanceConfig", "OccupancyGrid", "GuidancePath", "plan_path", "grid_path", "PathNotFound"]
 
 
 class PathNotFound(ValueError):
@@ -84,6 +84,26 @@ class OccupancyGrid:
         gx, gy = np.meshgrid(xs, ys, indexing="ij")
         clear = obstacles.signed_distance(np.stack([gx.ravel(), gy.ravel()], 1)).reshape(nx, ny)
         return OccupancyGrid(np.array([x0, y0]), resolution, clear, clear < inflation, inflation)
+
+    @staticmethod
+    def from_points(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, inflation: float, resolution: float = 0.1) -> OccupancyGrid:
+        """A grid over the box ``[lo, hi]`` (m) from obstacle sample points ``(K, 2)`` — what a
+        robot has seen, not the map: each cell's clearance is the distance from its centre to
+        the nearest point (inf with no points)."""
+        from scipy.spatial import cKDTree
+
+        lo = np.asarray(lo, float)
+        nx = max(1, int(np.ceil((float(hi[0]) - lo[0]) / resolution)))
+        ny = max(1, int(np.ceil((float(hi[1]) - lo[1]) / resolution)))
+        xs = lo[0] + (np.arange(nx) + 0.5) * resolution
+        ys = lo[1] + (np.arange(ny) + 0.5) * resolution
+        gx, gy = np.meshgrid(xs, ys, indexing="ij")
+        pts = np.asarray(points, float).reshape(-1, 2)
+        if len(pts):
+            clear = cKDTree(pts).query(np.stack([gx.ravel(), gy.ravel()], 1))[0].reshape(nx, ny)
+        else:
+            clear = np.full((nx, ny), np.inf)
+        return OccupancyGrid(lo.copy(), resolution, clear, clear < inflation, inflation)
 
     def cell_of(self, p: np.ndarray) -> tuple[int, int]:
         i = np.floor((np.asarray(p, float) - self.origin) / self.resolution).astype(int)
@@ -251,6 +271,14 @@ class GuidancePath:
         else:
             h = np.ascontiguousarray(s_hint, dtype=np.float64).reshape(-1)
         return _project(p, self.points, self.s, h, float(back), float(ahead))
+
+
+def grid_path(grid: OccupancyGrid, start: tuple[int, int], goal: tuple[int, int], cost: np.ndarray | None = None) -> np.ndarray:
+    """The cells ``(K, 2)`` of the cheapest 8-connected path from cell ``start`` to ``goal``
+    through free cells (no corner cutting; step cost ``cost``, default 1 per cell), start
+    first; empty if there is none."""
+    c = np.ones(grid.blocked.shape) if cost is None else np.asarray(cost, float)
+    return _astar(grid.blocked, c, np.array(start, np.int64), np.array(goal, np.int64))
 
 
 def plan_path(

@@ -125,8 +125,9 @@ def iter_parallel(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int | 
             yield futures[f], r
     except BaseException:
         if pool is not None:
+            procs = list((getattr(pool, "_processes", None) or {}).values())  # before shutdown, which clears the table
             pool.shutdown(wait=False, cancel_futures=True)
-            for proc in list(getattr(pool, "_processes", {}).values()):  # stop running episodes now, not after them
+            for proc in procs:  # stop running episodes now, not after them
                 proc.terminate()
         raise
     finally:

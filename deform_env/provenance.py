@@ -19,7 +19,7 @@ from typing import Any
 __all__ = ["code_version", "git_commit", "provenance", "ROW_SCHEMA"]
 
 #: the version of the evaluation row layout; rows of another schema are not reused
-ROW_SCHEMA = 2
+ROW_SCHEMA = 3  # 3: min_pair_distance, min_pair_distance_settled
 
 _PACKAGES = ("numpy", "scipy", "numba", "pymunk", "casadi", "pot", "torch", "stable-baselines3", "gymnasium", "pettingzoo", "pyrvo")
 

@@ -7,6 +7,7 @@ The core lists every shipped policy without importing it: an entry names a facto
 key                        policy
 =========================  ===================================================================
 ``deform``                 the DEFORM expert, the paper's profile (Table I)
+``deform-robust``          the expert with our robustness switches on (stall recovery, hard d_safe)
 ``deform-released``        the expert with the authors' released parameter values
 ``deform-no-reconfig``     ablation: no width-driven formation switching
 ``deform-no-assign``       ablation: fixed slots, no optimal-transport assignment
@@ -133,6 +134,7 @@ def make_policy(key: str, **options: Any) -> Any:
 # ---------------------------------------------------------------------------------- shipped
 _EXPERT = "deform_policies.deform:DeformPolicy.from_profile"
 register_policy("deform", _EXPERT, "the DEFORM expert, the paper's profile (Table I)", profile="paper")
+register_policy("deform-robust", _EXPERT, "the expert with our robustness switches on (stall recovery, hard d_safe)", profile="robust")
 register_policy("deform-released", _EXPERT, "the expert with the authors' released parameter values", profile="released_code")
 register_policy("deform-no-reconfig", _EXPERT, "ablation: no width-driven formation switching", profile="no_reconfiguration")
 register_policy("deform-no-assign", _EXPERT, "ablation: fixed slots, no optimal-transport assignment", profile="no_assignment")

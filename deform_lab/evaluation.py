@@ -116,8 +116,11 @@ def run_episode_row(policy: str, scenario: str, seed: int, num_robots: int = 4, 
     try:
         env = parallel_env(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles)
         rec = RecordTeam() if record else None
-        ep = rollout(env, make_policy(policy), seed, hooks=[rec] if rec else [])
+        pol = make_policy(policy)
+        ep = rollout(env, pol, seed, hooks=[rec] if rec else [])
         row.update({k: v for k, v in ep.metrics.items() if not isinstance(v, list)})
+        for k, v in (getattr(pol, "diagnostics", None) or {}).items():  # the policy's own counters (the expert's recovery entries, ...)
+            row.setdefault(k, v)
         row["formations"] = "->".join(ep.formations)
         row["oracle_formations"] = "->".join(ep.metrics["oracle_formations"])
         row["policy_ms_mean"] = ep.policy_ms_mean

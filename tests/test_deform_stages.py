@@ -173,7 +173,7 @@ def test_released_profile_differs_where_the_code_does():
 def test_fatrop_and_ipopt_agree_on_the_stagewise_problem():
     from dataclasses import replace
 
-    base = MPCConfig(tol=1e-8)  # compare converged solutions, not the default early stop
+    base = MPCConfig(tol=1e-8, hard_steps=0)  # compare converged solutions, not the default early stop; the hard rows: below
     fat = UnicycleMPC(replace(base, solver="fatrop"), 3)
     ipo = UnicycleMPC(replace(base, solver="ipopt_stagewise"), 3)
     ref = UnicycleMPC(base, 3)
@@ -189,3 +189,23 @@ def test_fatrop_and_ipopt_agree_on_the_stagewise_problem():
         # the paper's single-slack problem is a different (nonconvex) NLP: it may pass the
         # neighbour on the other side, so only its feasibility is compared
         assert c.eps >= base.eps_min - 1e-7 and np.all(c.u[:, 0] <= base.v_max + 1e-7)
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "fatrop", "ipopt_stagewise"])
+def test_the_hard_rows_hold_on_the_first_steps(solver):
+    from dataclasses import replace
+
+    from deform_policies.deform.mpc import separating_half_plane
+
+    cfg = MPCConfig(solver=solver, hard_steps=3)
+    mpc = UnicycleMPC(cfg, 2)
+    x0 = np.array([0.0, 0.0, 0.0])
+    nbrs = np.array([[0.32, 0.02, -0.2, 0.0], [5.0, 5.0, 0.0, 0.0]])  # one neighbour just ahead, coming closer
+    planes = np.array([separating_half_plane(x0[:2], nb[:2], cfg.d_safe, cfg.hard_margin) for nb in nbrs])
+    sol = mpc.solve(x0, np.array([3.0, 0.0, 0.0]), np.array([0.22, 0.0]), nbrs, planes)
+    assert sol.ok
+    for m in range(1, cfg.hard_steps + 1):
+        assert planes[0, :2] @ sol.x[m, :2] >= planes[0, 2] - 1e-6, (m, sol.x[m])
+    if solver == "ipopt":  # the paper's problem without them: its first step closes in
+        free = UnicycleMPC(replace(cfg, hard_steps=0), 2).solve(x0, np.array([3.0, 0.0, 0.0]), np.array([0.22, 0.0]), nbrs)
+        assert planes[0, :2] @ free.x[1, :2] < planes[0, 2]

@@ -55,10 +55,11 @@ def test_a_killed_sweep_keeps_its_rows_and_resumes_to_the_same_result(tmp_path):
     assert _strip(resumed) == _strip(json.loads((full / "rows.json").read_text()))
 
 
-def test_ctrl_c_stops_the_sweep_and_writes_the_table_of_what_is_done(tmp_path):
+@pytest.mark.parametrize("workers", [1, 2])
+def test_ctrl_c_stops_the_sweep_and_writes_the_table_of_what_is_done(tmp_path, workers):
     out = tmp_path / "int"
     proc = subprocess.Popen([sys.executable, "-m", "deform_lab.cli", "eval", "--policy", "path-follower", "--scenario", "corridor", "--episodes", "40",
-                             "--max-cycles", "200", "--workers", "1", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             "--max-cycles", "200", "--workers", str(workers), "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     deadline = time.time() + 240
     while time.time() < deadline and len(_rows(out / "rows.jsonl")) < 2:

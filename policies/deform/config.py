@@ -17,6 +17,7 @@ __all__ = [
     "AssignmentConfig",
     "ControlConfig",
     "MPCConfig",
+    "RecoveryConfig",
     "DeformConfig",
 ]
 
@@ -97,6 +98,9 @@ class SelectionConfig:
         expand_hold_s: the wider space must persist this long before expanding, s (ours).
         converged_bias: expand only when the formation error (the code's FRMBias, m) is below (code).
         avoid_shrink: the code's rule "shrink one type every 2 s while robots are in avoid mode".
+        while_avoiding: what selection does while some robot is in avoidance mode:
+            ``"shrink_only"`` (ours: it may shrink, it does not expand) or ``"frozen"`` (the
+            code: nothing, so one avoiding robot holds the whole team's formation).
         reconfigure: change formation with the width (False: the ablation "no reconfiguration",
             the team keeps its starting formation).
     """
@@ -105,6 +109,7 @@ class SelectionConfig:
     expand_hold_s: float = 2.0
     converged_bias: float = 0.4
     avoid_shrink: bool = False
+    while_avoiding: str = "frozen"
     reconfigure: bool = True
 
 
@@ -178,6 +183,20 @@ class MPCConfig:
             than it is now, has its forward speed set to zero (turning is kept).  Table I allows
             ``d_safe + eps_th = 0``, i.e. the MPC alone may let robots touch.
         guard_margin: m.
+        guard_predicts: the guard compares the robot's next position with each teammate's next
+            position predicted from its broadcast (v, heading), not with where it is now (ours;
+            False: teammates treated as static).
+        hard_steps: Eq. 8f as a hard constraint on the first this many steps, as a separating
+            half-plane per neighbour (ours; 0: the paper's problem, the slack alone, which with
+            Table I's eps_th = -d_safe lets 8f shrink to d >= 0).  See :mod:`.mpc`.
+        hard_margin: the half-planes aim for d_safe + 2 * hard_margin, m, for the model's
+            forward-Euler step against the simulated motion (ours).
+        fallback: what a robot does when its solve fails: ``"stop_turn"`` (ours: stand and turn
+            towards the target, which cannot close on anyone) or ``"reference"`` (the code:
+            the Eq. 7 input, which ignores teammates).
+        reach_both: the neighbour reach counts the neighbour's motion too, 2 v_max M dt + d_safe
+            (ours; False: v_max M dt + d_safe, as if neighbours stood still — inconsistent with
+            ``predict_neighbours``).
         solver: ``"ipopt"`` (the reference: the paper's problem, one slack), ``"fatrop"`` (one
             slack per stage, which fatrop's structure detection needs — a slightly different
             problem) or ``"ipopt_stagewise"`` (IPOPT on fatrop's problem, to compare the two).
@@ -199,9 +218,62 @@ class MPCConfig:
     predict_neighbours: bool = True
     guard: bool = True
     guard_margin: float = 0.03
+    guard_predicts: bool = False
+    hard_steps: int = 0
+    hard_margin: float = 0.01
+    fallback: str = "reference"
+    reach_both: bool = False
     solver: str = "ipopt"
     tol: float = 1e-4
     max_iter: int = 200
+
+
+@dataclass(frozen=True)
+class RecoveryConfig:
+    """Ways that exist and stall recovery (ours, all of it, off by default; on in
+    :meth:`DeformConfig.robust`; :mod:`.recovery`).
+
+    Attributes:
+        planner: a robot in formation mode whose straight line to its local goal passes within
+            ``clearance`` of a seen obstacle point heads for the first corner of a short grid
+            path instead (False: the paper's straight line).
+        consensus_attached: Eq. 6 averages only the teammates that head straight for their
+            slots (not those on a detour or avoiding), so the team does not wait for a robot
+            held behind a wall (False: all teammates, the paper).
+        clearance: the straight line is clear when no seen point lies within this, m (the robot
+            radius 0.105 m plus 2.5 cm).
+        inflation: grid cells nearer than this to a seen point are blocked, m.
+        window: the planning grid spans the start and the goal plus this, m.
+        cell: grid resolution, m (the obstacle memory's).
+        clearance_weight: the path's step cost rises by up to this near the inflated obstacles.
+        enabled: watch the team's progress along the guidance path and recover from stalls
+            (False: no stall rule besides the code's stuck re-assignment).
+        stall_s, stall_progress: stalled when the team's mean look-ahead point moved less than
+            ``stall_progress`` m in ``stall_s`` s.
+        reassign_first: the first answer to a stall is a fresh assignment (Eq. 5); the column
+            mode follows if the team is still stalled.
+        spacing: trail distance between robots in the recovery column, m (> d_safe).
+        trail_step: a trail point every this many metres; trail_points: the most kept per robot.
+        exit_progress: leave the recovery mode after the mean look-ahead point moved this far, m ...
+        max_s: ... or after this long, s.
+    """
+
+    planner: bool = False
+    consensus_attached: bool = False
+    clearance: float = 0.13
+    inflation: float = 0.16
+    window: float = 1.5
+    cell: float = 0.1
+    clearance_weight: float = 2.0
+    enabled: bool = False
+    stall_s: float = 8.0
+    stall_progress: float = 0.3
+    reassign_first: bool = True
+    spacing: float = 0.45
+    trail_step: float = 0.05
+    trail_points: int = 400
+    exit_progress: float = 2.0
+    max_s: float = 40.0
 
 
 @dataclass(frozen=True)
@@ -215,12 +287,30 @@ class DeformConfig:
     assignment: AssignmentConfig = field(default_factory=AssignmentConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
     profile: str = "paper"
 
     @staticmethod
     def paper() -> DeformConfig:
         """Table I and the paper's method (the default)."""
         return DeformConfig()
+
+    @staticmethod
+    def robust() -> DeformConfig:
+        """Table I with every robustness switch of ours on (``docs/results/robustness.md``):
+        Eq. 8f hard on the first 3 steps, stand-and-turn on a failed solve, a guard and a reach
+        that predict the neighbours, selection that may shrink while a robot avoids, ways on the
+        obstacle memory, the consensus over the robots heading straight, and stall recovery.
+        Not the default: it mends the traced stalls but fails runs the default passes (the
+        robustness notes list them)."""
+        base = DeformConfig()
+        return replace(
+            base,
+            profile="robust",
+            selection=replace(base.selection, while_avoiding="shrink_only"),
+            mpc=replace(base.mpc, hard_steps=3, fallback="stop_turn", guard_predicts=True, reach_both=True),
+            recovery=replace(base.recovery, planner=True, consensus_attached=True, enabled=True),
+        )
 
     @staticmethod
     def released_code() -> DeformConfig:
@@ -231,10 +321,10 @@ class DeformConfig:
             profile="released_code",
             width=replace(base.width, i_max=1, region_from_current=True, heading_from="leader"),
             goals=replace(base.goals, refine=False, w_o1=1.0, w_o2=2.0, d_th_o=0.25, d_exit=0.45, d_clear=0.5),
-            selection=replace(base.selection, margin=0.0, avoid_shrink=False),
             assignment=replace(base.assignment, metric="sqeuclidean"),
             control=replace(base.control, v_max=0.2, form="code"),
             mpc=replace(base.mpc, q=(1.0, 1.0, 0.0), r=(1.0, 5.0), w_eps=2e4, eps_min=-0.15, d_safe=0.4, max_neighbours=2, predict_neighbours=False),
+            selection=replace(base.selection, margin=0.0, avoid_shrink=False),
         )
 
     # ------------------------------------------------------------------ ablations (issue 5)

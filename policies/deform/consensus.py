@@ -10,22 +10,24 @@ from deform_env.metrics import formation_distance_error
 __all__ = ["consensus_reference", "reference_input", "formation_bias"]
 
 
-def consensus_reference(i: int, positions: np.ndarray, offsets: np.ndarray, local_goal: np.ndarray) -> np.ndarray:
+def consensus_reference(i: int, positions: np.ndarray, offsets: np.ndarray, local_goal: np.ndarray, neighbours: np.ndarray | None = None) -> np.ndarray:
     """Eq. 6: robot i's reference position.
 
-    ``x_ir = (sum_{j != i} (x_j + p_f,ij) + p_ig,r) / (N_i + 1)`` with ``p_f,ij = p_f,i - p_f,j``.
+    ``x_ir = (sum_{j in N_i} (x_j + p_f,ij) + p_ig,r) / (|N_i| + 1)`` with ``p_f,ij = p_f,i - p_f,j``.
 
     Args:
         i: robot index.
         positions: ``(N, 2)`` current positions, m.
         offsets: ``(N, 2)`` each robot's assigned slot offset, rotated into the world frame, m.
         local_goal: robot i's (refined) local goal p_ig,r, m.
+        neighbours: ``(N,)`` bool, the robots N_i may average (default: every other robot, the
+            paper); i itself is never one.
     """
     p = np.asarray(positions, float)
     n = len(p)
-    others = [j for j in range(n) if j != i]
+    others = [j for j in range(n) if j != i and (neighbours is None or neighbours[j])]
     votes = p[others] + offsets[i] - offsets[others]
-    return (votes.sum(axis=0) + np.asarray(local_goal, float)) / n
+    return (votes.sum(axis=0) + np.asarray(local_goal, float)) / (len(others) + 1)
 
 
 def reference_input(state: np.ndarray, target: np.ndarray, x_th: float, v_max: float, w_max: float, form: str = "paper") -> tuple[float, float]:

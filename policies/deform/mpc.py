@@ -7,6 +7,7 @@ For robot i, over the horizon m = 0..M-1 (Table I: M = 40, t_k = 0.1 s)::
           0 <= v_m <= v_max,  |w_m| <= w_max   on every step                    (8c, 8d)
           eps_th <= eps <= 0                                                   (8e)
           |p_{m+1} - p_j| >= d_safe + eps   for the neighbours j               (8f)
+          a_j . p_{m+1} >= b_j   for m + 1 <= hard_steps                      (8f, hard; ours)
 
 Parameters (one solver serves every robot): the initial state x_0, the reference state x_r
 (Eq. 6) and input u_r (Eq. 7), and ``K`` neighbours' positions and velocities.  The paper holds
@@ -15,6 +16,14 @@ velocities so that a neighbour is predicted at constant velocity (``MPCConfig.pr
 current positions cannot be changed (the reference notes the code's m = 0 row can make the
 problem infeasible).  It is written squared, ``|p - p_j|^2 >= (d_safe + eps)^2``, valid because
 ``d_safe + eps >= 0``.
+
+The hard rows (``MPCConfig.hard_steps`` > 0; 0 is the paper's problem) keep the robot on its
+own side of a separating half-plane between it and each neighbour for the first steps: with
+``n`` the unit vector from neighbour j to robot i, ``d = |p_i - p_j|`` now,
+``a_j = n`` and ``b_j = n . (p_i + p_j) / 2 + min(d_safe + 2 hard_margin, d) / 2``.  Standing
+still satisfies it, so the problem stays feasible; and when both robots of a pair keep to their
+half-planes they end the step at least ``min(d_safe, d)`` apart — d_safe holds once reached, and
+a pair inside it never closes in.  The slack constraint of Eq. 8f still shapes the later steps.
 
 Solver: ``nlpsol`` on an SX graph with multiple shooting and IPOPT (MUMPS), warm-started from the
 previous solution shifted by one step (primal and dual) with ``warm_start_init_point``,
@@ -33,7 +42,7 @@ import numpy as np
 
 from .config import MPCConfig
 
-__all__ = ["MPCSolution", "UnicycleMPC"]
+__all__ = ["MPCSolution", "UnicycleMPC", "separating_half_plane"]
 
 _PARK = 100.0
 
@@ -74,6 +83,7 @@ def _build_stagewise(cfg: MPCConfig, k: int, solver: str) -> ca.Function:
     xr = ca.SX.sym("xr", 3)
     ur = ca.SX.sym("ur", 2)
     nb = ca.SX.sym("nb", 4, k)
+    hp = ca.SX.sym("hp", 3, k)
     q = ca.diag(ca.DM(cfg.q))
     r = ca.diag(ca.DM(cfg.r))
     cost = 0
@@ -90,11 +100,15 @@ def _build_stagewise(cfg: MPCConfig, k: int, solver: str) -> ca.Function:
             d = nxt[:2] - (nb[:2, j] + (i + 1) * cfg.dt * nb[2:, j])
             g.append(ca.dot(d, d) - (cfg.d_safe + ui[2]) ** 2)
             eq.append(False)
+        if i < cfg.hard_steps:
+            for j in range(k):
+                g.append(ca.dot(hp[:2, j], nxt[:2]) - hp[2, j])
+                eq.append(False)
         ex = nxt - xr
         eu = ui[:2] - ur
         cost += ca.mtimes([ex.T, q, ex]) + ca.mtimes([eu.T, r, eu]) + cfg.w_eps * ui[2] ** 2
     w = ca.vertcat(*[v for pair in zip(xs[:-1], us) for v in pair], xs[-1])
-    p = ca.vertcat(x0, xr, ur, ca.reshape(nb, -1, 1))
+    p = ca.vertcat(x0, xr, ur, ca.reshape(nb, -1, 1), ca.reshape(hp, -1, 1))
     nlp = {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}
     if solver == "fatrop":
         opts = {"print_time": False, "expand": True, "structure_detection": "auto", "equality": eq, "fatrop": {"print_level": 0, "tol": cfg.tol, "max_iter": cfg.max_iter}}
@@ -113,6 +127,7 @@ def _build(cfg: MPCConfig, k: int) -> ca.Function:
     xr = ca.SX.sym("xr", 3)
     ur = ca.SX.sym("ur", 2)
     nb = ca.SX.sym("nb", 4, k)  # neighbour position and velocity
+    hp = ca.SX.sym("hp", 3, k)  # separating half-planes: normal, offset
     q = ca.diag(ca.DM(cfg.q))
     r = ca.diag(ca.DM(cfg.r))
     cost = cfg.w_eps * eps**2
@@ -128,9 +143,10 @@ def _build(cfg: MPCConfig, k: int) -> ca.Function:
         for j in range(k):
             d = x[:2, i + 1] - (nb[:2, j] + (i + 1) * cfg.dt * nb[2:, j])
             dist.append(ca.dot(d, d) - (cfg.d_safe + eps) ** 2)
+    hard = [ca.dot(hp[:2, j], x[:2, i + 1]) - hp[2, j] for i in range(min(cfg.hard_steps, m)) for j in range(k)]
     w = ca.vertcat(ca.reshape(x, -1, 1), ca.reshape(u, -1, 1), eps)
-    p = ca.vertcat(x0, xr, ur, ca.reshape(nb, -1, 1))
-    nlp = {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g, *dist)}
+    p = ca.vertcat(x0, xr, ur, ca.reshape(nb, -1, 1), ca.reshape(hp, -1, 1))
+    nlp = {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g, *dist, *hard)}
     opts = {
         "print_time": False,
         "ipopt": {
@@ -147,6 +163,21 @@ def _build(cfg: MPCConfig, k: int) -> ca.Function:
         },
     }
     return ca.nlpsol("deform_mpc", "ipopt", nlp, opts)
+
+
+def separating_half_plane(p_i: np.ndarray, p_j: np.ndarray, d_safe: float, margin: float = 0.0) -> np.ndarray:
+    """Robot i's side of the pair (i, j): ``(a_x, a_y, b)`` with ``a . p >= b`` (m).
+
+    ``a`` is the unit vector from ``p_j`` to ``p_i`` and the boundary lies ``min(d_safe + 2
+    margin, d) / 2`` from the midpoint, on i's side, with ``d = |p_i - p_j|``; ``p_i`` itself
+    satisfies it (module docstring).  Coincident robots get ``a = (1, 0)``.
+    """
+    p_i, p_j = np.asarray(p_i, float), np.asarray(p_j, float)
+    e = p_i - p_j
+    d = float(np.hypot(e[0], e[1]))
+    a = e / d if d > 1e-9 else np.array([1.0, 0.0])
+    b = float(a @ (0.5 * (p_i + p_j))) + 0.5 * min(d_safe + 2.0 * margin, d)
+    return np.array([a[0], a[1], b])
 
 
 class UnicycleMPC:
@@ -170,8 +201,8 @@ class UnicycleMPC:
             self.ix = np.arange(3 * (m + 1)).reshape(m + 1, 3)
             self.iu = 3 * (m + 1) + np.arange(2 * m).reshape(m, 2)
             self.ie = np.array([nw - 1])
-            ng = 3 * (m + 1) + self.k * m
-            eq = np.r_[np.ones(3 * (m + 1), bool), np.zeros(self.k * m, bool)]
+            ng = 3 * (m + 1) + self.k * m + self.k * min(config.hard_steps, m)
+            eq = np.r_[np.ones(3 * (m + 1), bool), np.zeros(ng - 3 * (m + 1), bool)]
         elif self.stagewise:
             self.solver = _build_stagewise(config, self.k, "fatrop" if config.solver == "fatrop" else "ipopt")
             nw = 3 * (m + 1) + 3 * m
@@ -179,7 +210,7 @@ class UnicycleMPC:
             self.ix = np.vstack([base[:, None] + np.arange(3), [[6 * m, 6 * m + 1, 6 * m + 2]]])
             self.iu = base[:, None] + 3 + np.arange(2)
             self.ie = base + 5
-            eq = np.concatenate([np.r_[np.ones(3 + (3 if i == 0 else 0), bool), np.zeros(self.k, bool)] for i in range(m)])
+            eq = np.concatenate([np.r_[np.ones(3 + (3 if i == 0 else 0), bool), np.zeros(self.k * (2 if i < config.hard_steps else 1), bool)] for i in range(m)])
             ng = len(eq)
         else:
             raise ValueError(f"MPCConfig.solver must be 'ipopt', 'fatrop' or 'ipopt_stagewise', got {config.solver!r}")
@@ -221,12 +252,15 @@ class UnicycleMPC:
             xs[i + 1] = xs[i] + self.config.dt * np.array([u_ref[0] * np.cos(th), u_ref[0] * np.sin(th), u_ref[1]])
         return self._pack(xs, np.tile(u_ref, (m, 1)), np.zeros(len(self.ie)))
 
-    def solve(self, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray, neighbours: np.ndarray) -> MPCSolution:
+    def solve(self, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray, neighbours: np.ndarray, half_planes: np.ndarray | None = None) -> MPCSolution:
         """Solve Eq. 8 from state ``x0 (3,)`` towards ``x_ref (3,)`` with ``u_ref (2,)``.
 
         Args:
             neighbours: ``(k, 2)`` positions or ``(k, 4)`` positions and velocities (k <= K, the
                 nearest first); with velocities the neighbours are predicted at constant velocity.
+            half_planes: ``(h, 3)`` rows ``(a_x, a_y, b)``: the hard rows ``a . p >= b`` (m) on
+                the first ``hard_steps`` steps (h <= K; see :func:`separating_half_plane`).
+                None or fewer rows: the other slots are inactive.
         """
         cfg = self.config
         m = cfg.horizon
@@ -236,8 +270,13 @@ class UnicycleMPC:
         nbs = np.asarray(neighbours, float)
         nbs = nbs.reshape(len(nbs), -1)[: self.k] if nbs.size else np.zeros((0, 4))
         nb[: len(nbs), : nbs.shape[1]] = nbs
+        hp = np.zeros((self.k, 3))
+        hp[:, 0], hp[:, 2] = 1.0, x0[0] - _PARK  # inactive: x >= x0 - 100
+        if half_planes is not None and len(half_planes):
+            h = np.asarray(half_planes, float).reshape(-1, 3)[: self.k]
+            hp[: len(h)] = h
         u_ref = np.clip(np.asarray(u_ref, float), [0.0, -cfg.w_max], [cfg.v_max, cfg.w_max])
-        p = np.concatenate([x0, x_ref, u_ref, nb.ravel()])
+        p = np.concatenate([x0, x_ref, u_ref, nb.ravel(), hp.ravel()])
         fallback = MPCSolution(np.tile(u_ref, (m, 1)), np.tile(x0, (m + 1, 1)), 0.0, False, -1)
         cold = self._w0 is None
         w0 = self._initial_guess(x0, u_ref) if cold else self._w0.copy()

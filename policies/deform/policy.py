@@ -44,27 +44,35 @@ from .assignment import assign_slots, leader_of
 from .config import DeformConfig
 from .consensus import consensus_reference, formation_bias, reference_input
 from .goals import avoidance_goal
+from .recovery import ColumnFollow, LocalPlanner, StallMonitor
 from .stages import Controller, ExpertState, MPCController, ShapeStage, WidthSelection, slot_offsets
 
 __all__ = ["DeformPolicy", "contact_guard"]
 
 #: the expert's profiles by name: ``DeformPolicy.from_profile(name)``
-PROFILES = ("paper", "released_code", "no_reconfiguration", "no_assignment", "no_refinement", "centroid_heading")
+PROFILES = ("paper", "robust", "released_code", "no_reconfiguration", "no_assignment", "no_refinement", "centroid_heading")
 
 
-def contact_guard(spec: TeamSpec, margin: float, i: int, view: TeamView, perm: np.ndarray, obstacle_pts: np.ndarray, v: float, w: float) -> tuple[float, float, bool]:
+def contact_guard(
+    spec: TeamSpec, margin: float, i: int, view: TeamView, perm: np.ndarray, obstacle_pts: np.ndarray, v: float, w: float, predict: bool = False
+) -> tuple[float, float, bool]:
     """The contact guard (``MPCConfig.guard``, ours).
 
     If one step of (v, w) would bring robot i within ``margin`` (m) of touching a teammate or a
     seen obstacle, and closer than it is now, its forward speed becomes zero.  Facing a
     teammate, the robot in the higher slot (``perm``) yields: it also turns away from the
     teammate, so two robots never wait for each other (the lower slot keeps its turn command
-    and goes on once the way is clear).  Returns ``(v, w, blocked)``.
+    and goes on once the way is clear).  With ``predict`` each teammate's next position is
+    predicted from its measured speed and heading (``MPCConfig.guard_predicts``).  Returns
+    ``(v, w, blocked)``.
     """
     p, th = view.pos[i], view.heading[i]
     nxt = p + v * spec.dt * np.array([np.cos(th + 0.5 * w * spec.dt), np.sin(th + 0.5 * w * spec.dt)])
+    others = view.pos
+    if predict:
+        others = view.pos + (view.vel[:, 0] * spec.dt)[:, None] * np.column_stack([np.cos(view.heading), np.sin(view.heading)])
     d_now = np.linalg.norm(view.pos - p, axis=1)
-    d_next = np.linalg.norm(view.pos - nxt, axis=1)
+    d_next = np.linalg.norm(others - nxt, axis=1)
     d_now[i] = d_next[i] = np.inf
     hit = np.flatnonzero((d_next < 2 * spec.radius + margin) & (d_next < d_now))
     if len(hit):
@@ -133,9 +141,14 @@ class DeformPolicy(Policy):
         self._recovery_until = -1.0
         self._last_assign_t = -np.inf
         self._need_assign = True
+        self._stall_assign = False
         self.history: list[str] = [start]
         self.assign_log: list[tuple[float, str]] = []
-        self.counts = {"assignments": 0, "avoid_steps": 0, "guard_stops": 0}
+        self.counts = {"assignments": 0, "avoid_steps": 0, "guard_stops": 0, "detour_steps": 0, "stall_reassignments": 0, "recovery_entries": 0, "recovery_steps": 0}
+        self.planner = LocalPlanner(c.recovery)
+        self.monitor = StallMonitor(c.recovery, spec.dt)
+        self.column = ColumnFollow(c.recovery, n)
+        self._stall_point: np.ndarray | None = None
         self.timing: dict[str, list[float]] = defaultdict(list)
         self._target: dict | None = None
         self._goals = np.zeros((n, 2))
@@ -202,6 +215,12 @@ class DeformPolicy(Policy):
         t2 = time.perf_counter()
         self.timing["width"].append(t2 - t1)
 
+        # recovery (ours, RecoveryConfig): progress along the guidance path
+        rc = c.recovery
+        look = view.lookahead.mean(axis=0)
+        if rc.enabled and self.target_formation is None:
+            self._watch_progress(view, look)
+
         # 4. task assignment and leader remapping
         reason = "start" if self._need_assign else ""
         if st.formation != old_form:
@@ -222,6 +241,8 @@ class DeformPolicy(Policy):
         slot_goals = anchor + offsets
         if self._need_assign and not c.assignment.enabled:
             self._need_assign = False  # fixed slots: robot i keeps slot i
+        if self._stall_assign:
+            self._need_assign, reason, self._stall_assign = True, "stall", False
         if self._need_assign:
             st.perm = assign_slots(view.pos, slot_goals, c.assignment.metric)
             st.leader = leader_of(st.perm)
@@ -239,22 +260,25 @@ class DeformPolicy(Policy):
 
         # 5-6. per robot: mode, reference, controller, guard
         g = c.goals
+        n = len(view.agents)
+        for i in range(n):
+            st.avoid[i] = clear[i] < (g.d_exit if st.avoid[i] else g.d_th_o)
+        ways = self._ways(view, goals_r, local_pts)  # robots that do not head straight for their slot: their way point
+        attached = ~st.avoid & np.array([w is None for w in ways])
         out: dict[str, np.ndarray] = {}
         for i, agent in enumerate(view.agents):
-            if st.avoid[i]:
-                st.avoid[i] = clear[i] < g.d_exit
-            else:
-                st.avoid[i] = clear[i] < g.d_th_o
             state = np.array([view.pos[i, 0], view.pos[i, 1], view.heading[i]])
             if st.avoid[i]:
                 self.counts["avoid_steps"] += 1
                 target = avoidance_goal(view.pos[i], local_pts[i], g.w_o1, g.w_o2, g.d_clear if g.d_clear is not None else g.d_th_o)
+            elif ways[i] is not None:
+                target = ways[i]
             else:
-                target = consensus_reference(i, view.pos, off_r, goals_r[i])
+                target = consensus_reference(i, view.pos, off_r, goals_r[i], attached if rc.consensus_attached else None)
             v_r, w_r = reference_input(state, target, c.control.x_th, c.control.v_max, c.control.w_max, c.control.form)
             v, w = self.controller.command(i, view, state, target, v_r, w_r, local_pts[i])
             if c.mpc.guard and v > 0:
-                v, w, blocked = contact_guard(spec, c.mpc.guard_margin, i, view, st.perm, local_pts[i], v, w)
+                v, w, blocked = contact_guard(spec, c.mpc.guard_margin, i, view, st.perm, local_pts[i], v, w, c.mpc.guard_predicts)
                 self.counts["guard_stops"] += int(blocked)
             out[agent] = spec.action_from_command(v, w)
         self.timing["mpc"].append(time.perf_counter() - t3)
@@ -266,9 +290,64 @@ class DeformPolicy(Policy):
             "positions": goals_r.copy(),
             "assignment": {a: int(st.perm[i]) for i, a in enumerate(view.agents)},
             "leader": view.agents[st.leader],
-            "modes": ["avoidance" if st.avoid[i] else ("recovery" if st.t <= self._recovery_until else "formation") for i in range(len(view.agents))],
+            "modes": [
+                "avoidance" if st.avoid[i] else ("recovery" if self.column.active or st.t <= self._recovery_until else "formation") for i in range(len(view.agents))
+            ],
         }
         return out
+
+    # ------------------------------------------------------------------------------ recovery (ours)
+    def _watch_progress(self, view: TeamView, look: np.ndarray) -> None:
+        """Stall detection and the recovery mode (``RecoveryConfig``; :mod:`.recovery`)."""
+        st = self.state
+        self.column.record(view.pos)
+        if self.column.active:
+            self.counts["recovery_steps"] += 1
+            if self.column.should_exit(st.t, look):
+                self.column.active = False
+                self.monitor.clear()
+                self._need_assign = True  # back to the formation, assigned afresh
+            return
+        if np.linalg.norm(view.goal - look) < 0.05:  # the last stretch: the look-ahead points rest on the goal
+            self.monitor.clear()
+            return
+        if not self.monitor.update(look):
+            return
+        self.monitor.clear()
+        rc = self.config.recovery
+        escalate = self._stall_point is not None and np.hypot(*(look - self._stall_point)) < rc.exit_progress
+        self._stall_point = look.copy()
+        if rc.reassign_first and not escalate:
+            self._stall_assign = True
+            self.counts["stall_reassignments"] += 1
+            return
+        direction = float(np.arctan2(*(look - view.pos.mean(axis=0))[::-1]))
+        self.column.start(view.pos, direction, st.t, look)
+        self.counts["recovery_entries"] += 1
+
+    def _ways(self, view: TeamView, goals_r: np.ndarray, local_pts: list[np.ndarray]) -> list[np.ndarray | None]:
+        """Per robot: the point it heads for instead of its Eq. 6 reference, or None (straight to
+        its slot).  In the recovery column every robot follows its predecessor's trail (the
+        leader the guidance path); otherwise a robot whose straight line to its slot passes a
+        seen obstacle takes the planner's way (``RecoveryConfig.planner``)."""
+        rc = self.config.recovery
+        n = len(view.agents)
+        ways: list[np.ndarray | None] = [None] * n
+        if self.column.active:
+            goals = self.column.targets(view.pos)
+            goals[self.column.order[0]] = view.lookahead[self.column.order[0]]
+        elif rc.planner:
+            goals = {i: goals_r[i] for i in range(n)}
+        else:
+            return ways
+        for i, goal in goals.items():
+            mid, half = 0.5 * (view.pos[i] + goal), 0.5 * float(np.hypot(*(goal - view.pos[i])))
+            pts = np.vstack([local_pts[i], self.memory.near(mid, half + 3.0 * rc.window)])
+            way, how = self.planner.waypoint(view.pos[i], goal, pts)
+            if self.column.active or how != "straight":
+                ways[i] = way
+                self.counts["detour_steps"] += int(how != "straight")
+        return ways
 
     # ------------------------------------------------------------------------------ diagnostics
     def intended_formation(self) -> dict | None:

@@ -39,8 +39,9 @@ class FormationSelector:
     def fits(self, name: str, width: float) -> bool:
         return self.library[name].width + self.margin <= width + 1e-9
 
-    def update(self, width: float, bias: float, dt: float) -> bool:
-        """Feed one width measurement; returns True if the formation changed."""
+    def update(self, width: float, bias: float, dt: float, allow_expand: bool = True) -> bool:
+        """Feed one width measurement; returns True if the formation changed.  With
+        ``allow_expand=False`` it may only shrink (and the expansion clock restarts)."""
         forms = self.library.formations
         idx = next(k for k, f in enumerate(forms) if f.name == self.library[self.current].name)
         if not self.fits(self.current, width):
@@ -51,7 +52,7 @@ class FormationSelector:
                 self.current = new.name
                 return True
             return False
-        if idx > 0 and self.fits(forms[idx - 1].name, width):
+        if idx > 0 and allow_expand and self.fits(forms[idx - 1].name, width):
             self._held += dt
             if self._held >= self.expand_hold_s - 1e-9 and bias <= self.converged_bias:
                 self.current = forms[idx - 1].name

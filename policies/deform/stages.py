@@ -35,7 +35,7 @@ from ..common import ObstacleMemory, TeamView
 from .config import DeformConfig
 from .consensus import formation_bias
 from .goals import refine_local_goal
-from .mpc import UnicycleMPC
+from .mpc import UnicycleMPC, separating_half_plane
 from .selection import FormationSelector
 from .width import find_max_feasible_width
 
@@ -119,6 +119,8 @@ class WidthSelection:
     """
 
     def __init__(self, config: DeformConfig) -> None:
+        if config.selection.while_avoiding not in ("shrink_only", "frozen"):
+            raise ValueError(f"SelectionConfig.while_avoiding must be 'shrink_only' or 'frozen', got {config.selection.while_avoiding!r}")
         if config.width.heading_from not in ("leader", "centroid"):
             raise ValueError(f"WidthConfig.heading_from must be 'leader' or 'centroid', got {config.width.heading_from!r}")
         self.config = config
@@ -162,6 +164,8 @@ class WidthSelection:
         bias = formation_bias(view.pos, slot_offsets(spec, self.selector.current, heading)[state.perm])
         if c.selection.reconfigure and not any(state.avoid):
             self.selector.update(det.width, bias, spec.dt)
+        elif c.selection.reconfigure and c.selection.while_avoiding == "shrink_only":
+            self.selector.update(det.width, bias, spec.dt, allow_expand=False)
         if c.selection.reconfigure and c.selection.avoid_shrink:
             self._shrink_in_avoidance(state)
         return ShapeDecision(self.selector.current, anchor, heading, bias)
@@ -183,8 +187,9 @@ class WidthSelection:
 
 
 class MPCController:
-    """The MPC of Eq. 8 per robot (:class:`~.mpc.UnicycleMPC`), falling back to the reference
-    input if a solve fails.
+    """The MPC of Eq. 8 per robot (:class:`~.mpc.UnicycleMPC`), with the hard half-plane rows
+    of ``MPCConfig.hard_steps``; a failed solve falls back to ``MPCConfig.fallback`` (stand and
+    turn, or the code's reference input).
 
     Solvers with K = 0, 1, 2, 3, 4, 6, 8 ... neighbour slots: each robot uses the smallest that
     holds every teammate within reach (the others cannot bind within the horizon); a solver's
@@ -204,7 +209,9 @@ class MPCController:
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
         c = self.config.mpc
         n = spec.num_robots
-        self.reach = c.v_max * c.horizon * c.dt + c.d_safe
+        if c.fallback not in ("stop_turn", "reference"):
+            raise ValueError(f"MPCConfig.fallback must be 'stop_turn' or 'reference', got {c.fallback!r}")
+        self.reach = (2.0 if c.reach_both else 1.0) * c.v_max * c.horizon * c.dt + c.d_safe
         k = min(n - 1, c.max_neighbours)
         self.k_ladder = sorted({kk for kk in (0, 1, 2, 3, 4, 6, 8) if kk < k} | {k})
         self.mpcs = [{kk: UnicycleMPC(c, kk) for kk in self.k_ladder} for _ in range(n)]
@@ -230,11 +237,14 @@ class MPCController:
             vj = view.vel[sel, 0]
             nbrs = np.column_stack([nbrs, vj * np.cos(view.heading[sel]), vj * np.sin(view.heading[sel])])
         x_ref = np.array([target[0], target[1], np.arctan2(target[1] - state[1], target[0] - state[0])])
-        sol = mpc.solve(state, x_ref, np.array([v_r, w_r]), nbrs)
+        planes = None
+        if c.hard_steps > 0 and len(sel):
+            planes = np.array([separating_half_plane(view.pos[i], view.pos[j], c.d_safe, c.hard_margin) for j in sel])
+        sol = mpc.solve(state, x_ref, np.array([v_r, w_r]), nbrs, planes)
         self.diagnostics["mpc_solves"] += 1
         if sol.ok:
             v, w = sol.u[0]
         else:
             self.diagnostics["mpc_failures"] += 1
-            v, w = v_r, w_r
+            v, w = (0.0, w_r) if c.fallback == "stop_turn" else (v_r, w_r)
         return float(v), float(w)
