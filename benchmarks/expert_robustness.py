@@ -8,8 +8,8 @@ Usage::
         [--doc PATH] [--seeds K] [--max-cycles C] [--batch B]
     nohup .venv/bin/python benchmarks/expert_robustness.py --reuse --chunk-minutes 60 &
 
-The plan: the policies ``deform`` (paper profile) and ``deform-released`` (released-code
-profile) on
+The plan: the policies ``deform`` (paper profile), ``deform-robust`` (the paper profile with the
+robustness switches, ``DeformConfig.robust()``) and ``deform-released`` (released-code profile) on
 
 * ``paper_worlds``: ``corridor``, ``obstacle_rich``, ``narrowing``, ``maze`` at N = 4, seeds 0-19;
 * ``generated``: ``random_corridor``, ``random_forest``, ``random_maze``, ``random_funnel`` at
@@ -56,7 +56,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = ROOT / "docs" / "results" / "robustness" / "sweep"
 DEFAULT_DOC = ROOT / "docs" / "results" / "robustness.md"
 BEGIN, END = "<!-- sweep:begin -->", "<!-- sweep:end -->"
-POLICIES = {"deform": "paper profile", "deform-released": "released-code profile"}
+POLICIES = {"deform": "paper profile", "deform-robust": "paper profile with the robustness switches", "deform-released": "released-code profile"}
 
 
 @dataclass(frozen=True)

@@ -72,6 +72,10 @@ class GoalConfig:
         d_clear: Eq. 2's own threshold (ours: 0.35 m; code: 0.4 + its 0.1 m inflation).  With
             the paper's d_th,o itself as Eq. 2's threshold, Eq. 2's minimiser stays inside the
             zone that triggers the mode, so the mode could never end.
+        avoid_progress: Eq. 2's anchor moves this far from the robot towards its way (its slot,
+            or the planner's way point), m (ours; 0: Eq. 2 as written, anchored at the robot).
+            In a neck narrower than 2 d_exit the avoidance mode cannot end, and Eq. 2 anchored at
+            the robot then holds it where it is.
 
     The local goal's look-ahead distance along the guidance path is the env's (``TeamSpec.lookahead``,
     1.3 m as the code's ``forward_distance``), not a policy parameter.
@@ -86,6 +90,7 @@ class GoalConfig:
     d_th_o: float = 0.2
     d_exit: float = 0.3
     d_clear: float | None = 0.35
+    avoid_progress: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -300,13 +305,14 @@ class DeformConfig:
         """Table I with every robustness switch of ours on (``docs/results/robustness.md``):
         Eq. 8f hard on the first 3 steps, stand-and-turn on a failed solve, a guard and a reach
         that predict the neighbours, selection that may shrink while a robot avoids, ways on the
-        obstacle memory, the consensus over the robots heading straight, and stall recovery.
-        Not the default: it mends the traced stalls but fails runs the default passes (the
-        robustness notes list them)."""
+        obstacle memory, the consensus over the robots heading straight, stall recovery, and
+        Eq. 2 anchored towards the robot's way.  Not the default until the robustness sweep
+        shows it at least as good as the paper's profile everywhere."""
         base = DeformConfig()
         return replace(
             base,
             profile="robust",
+            goals=replace(base.goals, avoid_progress=0.25),
             selection=replace(base.selection, while_avoiding="shrink_only"),
             mpc=replace(base.mpc, hard_steps=3, fallback="stop_turn", guard_predicts=True, reach_both=True),
             recovery=replace(base.recovery, planner=True, consensus_attached=True, enabled=True),

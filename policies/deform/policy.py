@@ -270,7 +270,13 @@ class DeformPolicy(Policy):
             state = np.array([view.pos[i, 0], view.pos[i, 1], view.heading[i]])
             if st.avoid[i]:
                 self.counts["avoid_steps"] += 1
-                target = avoidance_goal(view.pos[i], local_pts[i], g.w_o1, g.w_o2, g.d_clear if g.d_clear is not None else g.d_th_o)
+                anchor = view.pos[i]
+                if g.avoid_progress > 0:
+                    d = (ways[i] if ways[i] is not None else goals_r[i]) - view.pos[i]
+                    dist = float(np.hypot(*d))
+                    if dist > 1e-9:
+                        anchor = view.pos[i] + min(g.avoid_progress, dist) / dist * d
+                target = avoidance_goal(anchor, local_pts[i], g.w_o1, g.w_o2, g.d_clear if g.d_clear is not None else g.d_th_o)
             elif ways[i] is not None:
                 target = ways[i]
             else:
