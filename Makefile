@@ -10,14 +10,15 @@ export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: install run test test-fast lint bench scenarios clean
+.PHONY: install run test test-fast lint bench scenarios clean constraints
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	# the CPU build of torch first: a bare `torch` requirement would pull a multi-GB CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[train,dev]"
+	# the exact versions the published results used (constraints.txt); the ranges are in pyproject.toml
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[train,dev]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -44,3 +45,7 @@ scenarios: install
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
+
+# rewrite constraints.txt from the venv (after an upgrade you mean to publish results with)
+constraints: install
+	{ head -3 constraints.txt; $(PY) -m pip freeze | grep -v -e "^-e" -e "^deform" | sed 's/+cpu$$//'; } > constraints.txt.new && mv constraints.txt.new constraints.txt
