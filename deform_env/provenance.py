@@ -16,7 +16,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-__all__ = ["code_version", "git_commit", "provenance", "ROW_SCHEMA"]
+__all__ = ["code_version", "git_commit", "provenance", "ROW_SCHEMA", "CODE_PATHS"]
 
 #: the version of the evaluation row layout; rows of another schema are not reused
 ROW_SCHEMA = 3  # 3: min_pair_distance, min_pair_distance_settled
@@ -24,13 +24,21 @@ ROW_SCHEMA = 3  # 3: min_pair_distance, min_pair_distance_settled
 _PACKAGES = ("numpy", "scipy", "numba", "pymunk", "casadi", "pot", "torch", "stable-baselines3", "gymnasium", "pettingzoo", "pyrvo")
 
 
+#: what makes results: a commit that touches none of these (docs, tests, committed rows) keeps the code version
+CODE_PATHS = ("deform_env", "policies", "baselines", "train", "deform_lab", "benchmarks", "pyproject.toml", "constraints.txt")
+
+
 @lru_cache(maxsize=1)
 def git_commit() -> tuple[str, bool]:
-    """``(commit, dirty)`` of the checkout the package runs from, or ``("unknown", False)``."""
+    """``(commit, dirty)``: the last commit that changed :data:`CODE_PATHS` in the checkout the
+    package runs from, and whether those paths differ from it now; ``("unknown", False)``
+    outside a git checkout.  Committing docs or rows therefore leaves the code version, and
+    rows made before it stay reusable."""
     root = Path(__file__).resolve().parents[1]
+    git = ["git", "-C", str(root)]
     try:
-        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "diff", "--quiet", "HEAD", "--"], capture_output=True, timeout=10).returncode != 0
+        commit = subprocess.run([*git, "log", "-1", "--format=%h", "--abbrev=12", "--", *CODE_PATHS], capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run([*git, "diff", "--quiet", "HEAD", "--", *CODE_PATHS], capture_output=True, timeout=10).returncode != 0
     except (OSError, subprocess.SubprocessError):
         return "unknown", False
     return commit or "unknown", dirty

@@ -191,6 +191,9 @@ class MPCConfig:
         guard_predicts: the guard compares the robot's next position with each teammate's next
             position predicted from its broadcast (v, heading), not with where it is now (ours;
             False: teammates treated as static).
+        guard_turn_away: when the guard stops a robot for a seen obstacle ahead, it also turns
+            away from it (ours; False: it keeps the MPC's turn, which for a robot whose target
+            lies beyond the obstacle can be none at all, so it waits there for ever).
         hard_steps: Eq. 8f as a hard constraint on the first this many steps, as a separating
             half-plane per neighbour (ours; 0: the paper's problem, the slack alone, which with
             Table I's eps_th = -d_safe lets 8f shrink to d >= 0).  See :mod:`.mpc`.
@@ -224,6 +227,7 @@ class MPCConfig:
     guard: bool = True
     guard_margin: float = 0.03
     guard_predicts: bool = False
+    guard_turn_away: bool = False
     hard_steps: int = 0
     hard_margin: float = 0.01
     fallback: str = "reference"
@@ -247,6 +251,9 @@ class RecoveryConfig:
             held behind a wall (False: all teammates, the paper).
         clearance: the straight line is clear when no seen point lies within this, m (the robot
             radius 0.105 m plus 2.5 cm).
+        sight: the way point is the farthest point of the grid path whose straight line from the
+            robot keeps this clearance from every seen point, m (else ``clearance``): a path
+            that hugs a wall corner is not cut at the robot's own width.
         inflation: grid cells nearer than this to a seen point are blocked, m.
         window: the planning grid spans the start and the goal plus this, m.
         cell: grid resolution, m (the obstacle memory's).
@@ -266,6 +273,7 @@ class RecoveryConfig:
     planner: bool = False
     consensus_attached: bool = False
     clearance: float = 0.13
+    sight: float = 0.25
     inflation: float = 0.16
     window: float = 1.5
     cell: float = 0.1
@@ -314,7 +322,7 @@ class DeformConfig:
             profile="robust",
             goals=replace(base.goals, avoid_progress=0.25),
             selection=replace(base.selection, while_avoiding="shrink_only"),
-            mpc=replace(base.mpc, hard_steps=3, fallback="stop_turn", guard_predicts=True, reach_both=True),
+            mpc=replace(base.mpc, hard_steps=3, fallback="stop_turn", guard_predicts=True, guard_turn_away=True, reach_both=True),
             recovery=replace(base.recovery, planner=True, consensus_attached=True, enabled=True),
         )
 

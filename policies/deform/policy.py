@@ -54,7 +54,16 @@ PROFILES = ("paper", "robust", "released_code", "no_reconfiguration", "no_assign
 
 
 def contact_guard(
-    spec: TeamSpec, margin: float, i: int, view: TeamView, perm: np.ndarray, obstacle_pts: np.ndarray, v: float, w: float, predict: bool = False
+    spec: TeamSpec,
+    margin: float,
+    i: int,
+    view: TeamView,
+    perm: np.ndarray,
+    obstacle_pts: np.ndarray,
+    v: float,
+    w: float,
+    predict: bool = False,
+    turn_away: bool = False,
 ) -> tuple[float, float, bool]:
     """The contact guard (``MPCConfig.guard``, ours).
 
@@ -63,8 +72,9 @@ def contact_guard(
     teammate, the robot in the higher slot (``perm``) yields: it also turns away from the
     teammate, so two robots never wait for each other (the lower slot keeps its turn command
     and goes on once the way is clear).  With ``predict`` each teammate's next position is
-    predicted from its measured speed and heading (``MPCConfig.guard_predicts``).  Returns
-    ``(v, w, blocked)``.
+    predicted from its measured speed and heading (``MPCConfig.guard_predicts``).  With
+    ``turn_away`` a robot stopped by an obstacle also turns away from it
+    (``MPCConfig.guard_turn_away``).  Returns ``(v, w, blocked)``.
     """
     p, th = view.pos[i], view.heading[i]
     nxt = p + v * spec.dt * np.array([np.cos(th + 0.5 * w * spec.dt), np.sin(th + 0.5 * w * spec.dt)])
@@ -85,7 +95,12 @@ def contact_guard(
     if len(obstacle_pts):
         o_now = np.linalg.norm(obstacle_pts - p, axis=1)
         o_next = np.linalg.norm(obstacle_pts - nxt, axis=1)
-        if np.any((o_next < spec.radius + margin) & (o_next < o_now)):
+        hit = np.flatnonzero((o_next < spec.radius + margin) & (o_next < o_now))
+        if len(hit):
+            if turn_away:
+                k = hit[np.argmin(o_now[hit])]
+                away = np.arctan2(*(p - obstacle_pts[k])[::-1])
+                return 0.0, float(np.clip(2.0 * wrap_angle(away - th), -spec.w_max, spec.w_max)), True
             return 0.0, w, True
     return v, w, False
 
@@ -284,7 +299,7 @@ class DeformPolicy(Policy):
             v_r, w_r = reference_input(state, target, c.control.x_th, c.control.v_max, c.control.w_max, c.control.form)
             v, w = self.controller.command(i, view, state, target, v_r, w_r, local_pts[i])
             if c.mpc.guard and v > 0:
-                v, w, blocked = contact_guard(spec, c.mpc.guard_margin, i, view, st.perm, local_pts[i], v, w, c.mpc.guard_predicts)
+                v, w, blocked = contact_guard(spec, c.mpc.guard_margin, i, view, st.perm, local_pts[i], v, w, c.mpc.guard_predicts, c.mpc.guard_turn_away)
                 self.counts["guard_stops"] += int(blocked)
             out[agent] = spec.action_from_command(v, w)
         self.timing["mpc"].append(time.perf_counter() - t3)

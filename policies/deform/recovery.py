@@ -104,13 +104,12 @@ class LocalPlanner:
         way[0] = start
         if how == "detour":
             way[-1] = goal
-        # the farthest point of the path still in straight, clear sight
-        best = way[min(1, len(way) - 1)]
-        for k in range(len(way) - 1, 0, -1):
-            if segment_clearance(start, way[k], near) >= c.clearance:
-                best = way[k]
-                break
-        return best, how
+        # the farthest point of the path in straight sight with ``sight`` clearance (else ``clearance``)
+        for need in (c.sight, c.clearance):
+            for k in range(len(way) - 1, 0, -1):
+                if segment_clearance(start, way[k], near) >= need:
+                    return way[k], how
+        return way[min(1, len(way) - 1)], how
 
 
 class StallMonitor:
