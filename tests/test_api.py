@@ -4,6 +4,7 @@ import gymnasium
 import numpy as np
 import pettingzoo
 import pytest
+from frame_checks import assert_robots_drawn
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test
 from pettingzoo.test.state_test import state_test
 from pettingzoo.utils import parallel_to_aec
@@ -47,7 +48,7 @@ def test_user_snippet_runs_to_the_end_and_renders():
     assert steps == 120
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
-    assert frame.std() > 0  # something was drawn
+    assert_robots_drawn(frame, env.renderer, env.world.positions, env.robot.radius)  # the team, where it ended
     assert "episode" in infos["robot_0"]
 
 

@@ -21,10 +21,12 @@ BASELINES = ["park", "quan", "convex-region", "orca", "deform-no-reconfig", "def
 BUILTIN = [s for s in SCENARIO_NAMES if not s.startswith("random_")]
 
 
-def _run(policy: str, scenario: str, seed: int, steps: int) -> tuple[list[np.ndarray], dict]:
+def _run(policy: str, scenario: str, seed: int, steps: int) -> tuple[list[np.ndarray], dict, object]:
+    """The actions of the first ``steps`` steps, the last infos and the env (stopped there)."""
     rec = RecordActions(limit=steps)
-    ep = rollout(deform_env.parallel_env(scenario=scenario, num_robots=4), make_policy(policy), seed, hooks=[rec])
-    return rec.actions, ep.infos
+    env = deform_env.parallel_env(scenario=scenario, num_robots=4)
+    ep = rollout(env, make_policy(policy), seed, hooks=[rec])
+    return rec.actions, ep.infos, env
 
 
 def test_every_baseline_is_registered():
@@ -34,18 +36,28 @@ def test_every_baseline_is_registered():
 
 @pytest.mark.parametrize("policy", BASELINES)
 def test_runs_100_steps_on_every_builtin_scenario(policy):
+    """Finite actions in [-1, 1] for 100 steps on every built-in scenario, and the team really
+    drives forward: every robot covers at least 1 m along its own heading in
+    the 10 s (2.2 m at full speed; 1.3 m the least seen, the outer robots in the narrowing), the
+    team advances 1 m along the guidance path, and most commands are well forward."""
     for scenario in BUILTIN:
-        actions, infos = _run(policy, scenario, 0, 100)
+        actions, infos, env = _run(policy, scenario, 0, 100)
         assert len(actions) == 100, f"{policy} on {scenario} ended after {len(actions)} steps"
         a = np.stack(actions)
         assert np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1.0), f"{policy} on {scenario}: bad actions"
-        assert a[:, :, 0].max() > 0.2, f"{policy} on {scenario} never drove forward"
+        assert (a[:, :, 0] > 0.2).mean() > 0.5, f"{policy} on {scenario}: most commands are not forward"
+        traj = env.snapshot().trajectory  # (101, N, 3): x, y, heading at steps 0..100
+        step = np.diff(traj[:, :, :2], axis=0)
+        forward = (step[..., 0] * np.cos(traj[:-1, :, 2]) + step[..., 1] * np.sin(traj[:-1, :, 2])).sum(axis=0)
+        assert np.all(forward > 1.0), f"{policy} on {scenario}: robots moved {forward.round(2)} m forward in 10 s"
+        s0, s1 = env.path.project(traj[[0, -1], :, :2].mean(axis=1), None, 0.0, 0.0)
+        assert s1 - s0 > 1.0, f"{policy} on {scenario}: the team advanced {s1 - s0:.2f} m along the path"
 
 
 @pytest.mark.parametrize("policy", BASELINES)
 def test_deterministic_under_a_seed(policy):
-    a1, _ = _run(policy, "obstacle_rich", 3, 60)
-    a2, _ = _run(policy, "obstacle_rich", 3, 60)
+    a1, _, _ = _run(policy, "obstacle_rich", 3, 60)
+    a2, _, _ = _run(policy, "obstacle_rich", 3, 60)
     assert all(np.array_equal(x, y) for x, y in zip(a1, a2)) and len(a1) == len(a2)
 
 

@@ -125,20 +125,34 @@ def test_consensus_and_reference_input():
 
 
 def test_mpc_respects_bounds_and_the_safe_distance():
+    """Eq. 8c-8f on a plan that has to give way: a neighbour sits on the straight line to the
+    reference.  Every predicted position keeps |p - p_j| >= d_safe + eps (8f) with the solver's
+    own slack eps in [eps_th, 0] (8e), to 1e-6 m of numerical tolerance: IPOPT (tol 1e-4) ends
+    these solves with 8f at most 2e-7 m violated, and a looser allowance would hide a shifted
+    constraint (the former -1e-4 m did, and with eps = eps_th = -d_safe it tested d >= 0).  Not
+    vacuous either: the slack stays small (d_safe + eps > 0.25 m) and 8f is active, so the robot plans
+    round the neighbour at d_safe + eps instead of through it."""
     cfg = MPCConfig()
+    assert cfg.d_safe + cfg.eps_min >= 0  # the squared form of 8f is valid (mpc module docstring)
     mpc = UnicycleMPC(cfg, 3)
     x = np.array([0.0, 0.0, 0.0])
     nbrs = np.array([[0.8, 0.05], [1.6, -0.3], [9.0, 9.0]])
+    tol = 1e-6
+    active = 0
     for _ in range(30):
         sol = mpc.solve(x, np.array([3.0, 0.0, 0.0]), np.array([0.22, 0.0]), nbrs)
         assert sol.ok
         assert np.all(sol.u[:, 0] >= -1e-7) and np.all(sol.u[:, 0] <= cfg.v_max + 1e-7)
         assert np.all(np.abs(sol.u[:, 1]) <= cfg.w_max + 1e-7)
         assert cfg.eps_min - 1e-7 <= sol.eps <= 1e-7
+        bound = cfg.d_safe + sol.eps
+        assert bound > 0.25, f"the slack gave up the safe distance: d_safe + eps = {bound:.3f} m"
         d = np.linalg.norm(sol.x[1:, None, :2] - nbrs[None], axis=-1)
-        assert d.min() >= cfg.d_safe + sol.eps - 1e-4
+        assert d.min() >= bound - tol, f"8f violated by {(bound - d.min()) * 1000:.4f} mm"
+        active += d.min() < bound + 1e-3
         u = sol.u[0]
         x = x + cfg.dt * np.array([u[0] * np.cos(x[2]), u[0] * np.sin(x[2]), u[1]])
+    assert active >= 20, f"8f bound only {active} of 30 plans: the case does not test it"
 
 
 def test_selection_shrinks_at_once_and_expands_with_hysteresis():

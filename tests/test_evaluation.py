@@ -3,6 +3,19 @@
 import csv
 import json
 
+import numpy as np
+import pytest
+
+import deform_env
+from deform_env.geometry import rotate
+from deform_env.metrics import (
+    formation_distance_error,
+    procrustes_se2_error,
+    procrustes_sim_error,
+    similarity_error,
+    time_average,
+    translation_rms_error,
+)
 from deform_lab.cli import main
 from deform_lab.evaluation import aggregate, evaluate, format_table
 
@@ -34,8 +47,36 @@ def test_a_policy_that_raises_gives_a_failed_row():
 
 
 def test_expert_rows_measure_against_its_own_target():
-    rows = evaluate(["deform"], ["open"], [0], workers=1, max_cycles=40, progress=False)
-    assert rows[0]["ok"] and rows[0]["e_dist_own"] >= 0 and rows[0]["formations"].startswith("line")
+    """Rows carry the errors against the policy's own target, the nominal start formation and the
+    oracle, with the values the metric functions give.  Known cases (tests/still_team.py): a team
+    that stands still and reports its own positions translated scores 0 on every error; turned
+    40 degrees, 0 on the shape errors and the E_dist of the turn; with one robot 0.3 m off, E_dist
+    0.6 m (one robot off by d gives 2 d) and a clearly positive E_sim."""
+    rows = evaluate(["deform", "still_team:shifted", "still_team:rotated", "still_team:distorted"], ["open"], [0], workers=1,
+                    max_cycles=40, progress=False)
+    by = {r["policy"]: r for r in rows}
+    assert all(r["ok"] for r in rows), [r["error"] for r in rows]
+    expert = by["deform"]
+    assert expert["formations"].startswith("line") and 0.0 < expert["e_dist_own"] < 2.0
+    env = deform_env.parallel_env(scenario="open")
+    env.reset(seed=0)  # the start the rows' episodes had: the still teams keep it
+    p = env.world.positions
+    h = env.world.headings
+    nominal = rotate(env.library[env.start_formation].slots, float(np.arctan2(np.sin(h).mean(), np.cos(h).mean())))
+    fns = {"e_dist": formation_distance_error, "e_sim": similarity_error, "e_T": translation_rms_error,
+           "e_SE2": procrustes_se2_error, "e_Sim": procrustes_sim_error}
+    from still_team import SHIFT, push, turn
+
+    for key, own in (("still_team:shifted", p + SHIFT), ("still_team:rotated", turn(p)), ("still_team:distorted", push(p))):
+        r = by[key]
+        for name, fn in fns.items():
+            assert r[f"{name}_own"] == pytest.approx(fn(p, own), abs=1e-5), (key, name)
+            assert r[f"{name}_nominal"] == pytest.approx(fn(p, nominal), abs=1e-5), (key, name)
+    shifted, rotated, distorted = by["still_team:shifted"], by["still_team:rotated"], by["still_team:distorted"]
+    assert all(abs(shifted[f"{m}_own"]) < 1e-5 for m in fns)
+    assert all(abs(rotated[f"{m}_own"]) < 1e-5 for m in ("e_sim", "e_SE2", "e_Sim")) and rotated["e_dist_own"] > 1.0
+    assert distorted["e_dist_own"] == pytest.approx(0.6, abs=1e-5) and distorted["e_sim_own"] > 0.02
+    assert shifted["e_dist_nominal"] > 0.05  # the perturbed start is off the nominal line, by a known amount
 
 
 def test_cli_writes_csv_and_json(tmp_path, capsys):
@@ -59,11 +100,35 @@ def test_table2_transition_converges_and_reports_times():
 
 
 def test_episode_metrics_from_the_env_include_every_target_and_effort():
-    import deform_env
+    """The episode's own and nominal errors and its effort equal what the metric functions give on
+    the recorded episode: samples every 0.5 s (steps 1, 6, 11, ...), time-averaged."""
+    from deform_env.actions import action_to_command
+    from deform_env.formations import mean_heading
     from deform_policies import make_policy
 
-    ep = deform_env.rollout(deform_env.parallel_env(scenario="corridor", max_cycles=200), make_policy("deform"), seed=0).metrics
+    env = deform_env.parallel_env(scenario="corridor", max_cycles=200)
+    seen = []
+
+    class Record:
+        def on_step(self, env, step):
+            acts = np.array([step.actions[a] for a in env.possible_agents], float)
+            seen.append((env.world.positions.copy(), env.world.headings.copy(), np.asarray(step.target["positions"], float), acts))
+
+    ep = deform_env.rollout(env, make_policy("deform"), seed=0, hooks=[Record()]).metrics
     for k in ("e_dist_own", "e_sim_own", "e_dist_nominal", "e_dist_oracle", "control_effort", "rms_dw", "path_length_ratio"):
-        assert k in ep and ep[k] >= 0, k
+        assert k in ep and np.isfinite(ep[k]), k
+    assert len(seen) == 200
+    slots = env.library[env.start_formation].slots
+    samples = seen[::5]  # t = 0.1, 0.6, 1.1, ... s
+    for name, fn in (("e_dist", formation_distance_error), ("e_sim", similarity_error), ("e_SE2", procrustes_se2_error)):
+        own = time_average([fn(p, t) for p, _, t, _ in samples])
+        nominal = time_average([fn(p, rotate(slots, float(mean_heading(h)))) for p, h, _, _ in samples])
+        assert ep[f"{name}_own"] == pytest.approx(own, rel=1e-9, abs=1e-12), name
+        assert ep[f"{name}_nominal"] == pytest.approx(nominal, rel=1e-9, abs=1e-12), name
+    assert ep["e_dist_own"] > 0.05 and ep["e_dist_oracle"] > 0  # a real team in a funnel is never exact
+    v, w = action_to_command(np.array([a for *_, a in seen]), env.robot.v_max, env.robot.w_max)
+    assert ep["control_effort"] == pytest.approx(float((v**2 + w**2).mean(axis=1).sum() * env.physics_config.dt), rel=1e-9)
+    dw = np.diff(w, axis=0) / env.physics_config.dt
+    assert ep["rms_dw"] == pytest.approx(float(np.sqrt((dw**2).mean(axis=1).sum() / 199)), rel=1e-9)
     assert ep["oracle_formations"][0] == "line"  # 3.47 m at the mouth: the line fits
     assert 0.2 < ep["path_length_ratio"] < 0.6  # truncated after 20 s, about a third of the way

@@ -68,12 +68,29 @@ def test_free_motion_follows_the_unicycle_model():
 
 
 def test_static_shapes_block_robots():
-    for ob, start in ((Box((1.0, 0.0), (0.5, 0.5), 30.0), [0.0, 0.0]), (Cylinder((1.0, 0.0), 0.3), [0.0, 0.0])):
-        w = _world([ob], [start], [0.0])
-        for _ in range(80):
+    """A robot driven straight at a box or a cylinder stops in front of it: it is never more than
+    3 mm inside the shape, ends touching its near side (within 1 cm) and is never beyond it."""
+    from deform_env.geometry import ObstacleSet
+
+    for ob, near in ((Box((1.0, 0.0), (0.5, 0.5), 0.0), 0.75), (Cylinder((1.0, 0.0), 0.3), 0.7)):
+        w = _world([ob], [[0.0, 0.0]], [0.0])
+        shape = ObstacleSet.from_obstacles([ob], np.array([[-3, -3], [3, 3]]))
+        xs, gaps = [], []
+        for _ in range(80):  # 8 s at full speed: 1.76 m of commanded travel, 0.65 m to the contact
             w.step(np.array([0.22]), np.zeros(1))
-        world = __import__("deform_env.geometry", fromlist=["ObstacleSet"]).ObstacleSet.from_obstacles([ob], np.array([[-3, -3], [3, 3]]))
-        assert world.signed_distance(w.positions, include_bounds=False)[0] > R - 0.01
+            xs.append(w.positions[0, 0])
+            gaps.append(shape.signed_distance(w.positions, include_bounds=False)[0] - R)
+        kind = type(ob).__name__
+        assert min(gaps) > -0.003, f"{kind}: {-min(gaps) * 1000:.1f} mm inside"
+        assert max(xs) < near - R + 0.003, f"{kind}: got to x = {max(xs):.3f}, beyond its near side"
+        assert abs(w.positions[0, 1]) < 0.005 and near - R - 0.01 < xs[-1], f"{kind}: stopped at {w.positions[0]}, not at the contact"
+        assert np.ptp(xs[-20:]) < 0.002  # and stays there
+    # a slanted face: the frictionless robot may slide along it, but never into the box
+    w = _world([Box((1.0, 0.0), (0.5, 0.5), 30.0)], [[0.0, 0.0]], [0.0])
+    shape = ObstacleSet.from_obstacles([Box((1.0, 0.0), (0.5, 0.5), 30.0)], np.array([[-3, -3], [3, 3]]))
+    for _ in range(80):
+        w.step(np.array([0.22]), np.zeros(1))
+        assert shape.signed_distance(w.positions, include_bounds=False)[0] > R - 0.003
 
 
 def test_env_reports_collisions_in_infos():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from frame_checks import assert_robots_drawn, below_hud
 
 import deform_env
 from deform_env.actions import action_to_command, command_to_action
@@ -50,6 +51,10 @@ def test_hooks_record_render_and_stop():
     d = rec.arrays()
     assert d["obs"].shape == (12 * 4, env.layout.size) and d["actions"].shape == (48, 2) and list(d["index"][:4]) == [0, 1, 2, 3]
     assert len(frames.frames) == 2 and frames.frames[0].ndim == 3  # steps 1 and 11
+    traj = env.snapshot().trajectory  # the world camera's view is the same in every frame
+    for frame, k in zip(frames.frames, (1, 11)):
+        assert_robots_drawn(frame, env.renderer, traj[k, :, :2], env.robot.radius)
+    assert np.any(below_hud(frames.frames[0]) != below_hud(frames.frames[1]))  # the team moved between them
 
 
 def test_the_policy_base_class_has_the_optional_defaults():
@@ -105,7 +110,9 @@ def test_the_renderer_draws_a_snapshot_not_the_env():
     assert snap.positions.shape == (4, 2) and snap.trajectory.shape == (1, 4, 3) and snap.intended is None
     from deform_env.rendering import Renderer
 
-    frame = Renderer("rgb_array").render(snap)
+    renderer = Renderer("rgb_array")
+    frame = renderer.render(snap)
     assert frame.dtype == np.uint8 and frame.ndim == 3
+    assert_robots_drawn(frame, renderer, snap.positions, snap.radius)
     env.set_intended_formation(env.world.positions + 0.5)
     assert env.snapshot().intended is not None

@@ -36,14 +36,17 @@ def _bad(path, value=None, delete=False):
     return d
 
 
-def test_good_file_loads_in_every_format(tmp_path):
+def _good(tmp_path):
     p = tmp_path / "w.json"
     p.write_text(json.dumps(GOOD))
     sc = load_scenario_file(p)
     assert sc.name == "my_world" and len(sc.obstacles) == 3 and sc.team.num_robots == 3
-    yaml = pytest.importorskip("yaml")
-    (tmp_path / "w.yaml").write_text(yaml.safe_dump(GOOD))
-    assert load_scenario_file(tmp_path / "w.yaml") == sc
+    return sc
+
+
+def test_good_file_loads_as_json_and_toml(tmp_path):
+    """JSON and TOML (tomllib, in the standard library: never skipped) give the same scenario."""
+    sc = _good(tmp_path)
     toml = (
         'name = "my_world"\nbounds = [[-2.0, -3.0], [12.0, 3.0]]\ngoal = [10.5, 0.0]\n'
         "[team]\nnum_robots = 3\nstart = [0.0, 0.0]\nheading_deg = 0.0\nformation = \"line\"\n"
@@ -53,6 +56,14 @@ def test_good_file_loads_in_every_format(tmp_path):
     )
     (tmp_path / "w.toml").write_text(toml)
     assert load_scenario_file(tmp_path / "w.toml") == sc
+
+
+def test_good_file_loads_as_yaml(tmp_path):
+    """YAML needs PyYAML (optional): skipped without it, and only this check is."""
+    sc = _good(tmp_path)
+    yaml = pytest.importorskip("yaml")
+    (tmp_path / "w.yaml").write_text(yaml.safe_dump(GOOD))
+    assert load_scenario_file(tmp_path / "w.yaml") == sc
 
 
 def test_user_file_runs_in_the_env(tmp_path):

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from frame_checks import assert_robots_drawn, below_hud, disc_share, drawn_radius_px
 
 import deform_env
 from deform_env.figures import EpisodeTrace, plot_report
@@ -21,15 +22,6 @@ from deform_env.video import VideoRecorder, mp4_available
 
 def _env(**kw):
     return deform_env.parallel_env(scenario="corridor", render_mode="rgb_array", camera="follow", **kw)
-
-
-def _disc_share(frame: np.ndarray, center: np.ndarray, radius_px: float, color) -> float:
-    """Share of the pixels within 0.7 radius of ``center`` that have ``color`` (+- 40 per channel)."""
-    h, w, _ = frame.shape
-    yy, xx = np.mgrid[0:h, 0:w]
-    inside = (xx - center[0]) ** 2 + (yy - center[1]) ** 2 <= (0.7 * radius_px) ** 2
-    close = np.all(np.abs(frame.astype(int) - np.array(color)) <= 40, axis=-1)
-    return float(close[inside].mean())
 
 
 def test_follow_frame_draws_each_robot_in_its_colour_at_its_projected_position():
@@ -44,9 +36,9 @@ def test_follow_frame_draws_each_robot_in_its_colour_at_its_projected_position()
     assert 2 * radius_px >= 12, f"a robot is {2 * radius_px:.1f} px across"
     for i, c in enumerate(px):
         assert 0 <= c[0] < 1280 and 0 <= c[1] < 720
-        assert _disc_share(frame, c, radius_px, ROBOT_COLORS[i]) > 0.5, f"robot {i} is not drawn at {c}"
+        assert disc_share(frame, c, radius_px, ROBOT_COLORS[i]) > 0.5, f"robot {i} is not drawn at {c}"
     # and not where no robot is: the frame's corner above the team is background
-    assert _disc_share(frame, np.array([40.0, 400.0]), radius_px, ROBOT_COLORS[0]) < 0.05
+    assert disc_share(frame, np.array([40.0, 400.0]), radius_px, ROBOT_COLORS[0]) < 0.05
 
 
 def test_the_follow_frame_has_the_inset_map_and_the_world_frame_has_none():
@@ -65,19 +57,32 @@ def test_the_follow_frame_has_the_inset_map_and_the_world_frame_has_none():
     assert world.renderer.inset_rect is None
 
 
-def test_frames_one_second_apart_differ():
-    env = _env()
+def test_frames_of_a_moving_team_show_it_where_it_is():
+    """Two frames of a moving team, 3 s apart (world camera, so the view stays put): each shows
+    every robot where it is then, the robots have left their old pixels, and the frames differ
+    below the heads-up line (whose clock alone would make any two frames differ)."""
+    env = deform_env.parallel_env(scenario="corridor", render_mode="rgb_array")
     pol = deform_env.make_policy("path-follower")
-    frames = []
+    frames, positions, centres = [], [], []
 
     class Grab:
         def on_step(self, env, step):
-            if step.index in (10, 20):
+            if step.index in (10, 40):
                 frames.append(env.render())
-            return step.index >= 20
+                positions.append(env.world.positions.copy())
+                centres.append(assert_robots_drawn(frames[-1], env.renderer, positions[-1], env.robot.radius))
+            return step.index >= 40
 
     rollout(env, pol, seed=1, hooks=[Grab()])
-    assert len(frames) == 2 and not np.array_equal(frames[0], frames[1])
+    assert len(frames) == 2
+    moved = np.linalg.norm(positions[1] - positions[0], axis=1)
+    assert np.all(moved > 0.2), f"the team hardly moved: {moved} m"
+    radius_px = drawn_radius_px(env.renderer, env.robot.radius)
+    assert np.all(np.linalg.norm(centres[1] - centres[0], axis=1) > 2 * radius_px)  # a robot's width or more on screen
+    for i, c in enumerate(centres[0]):  # where robot i was, it is no longer drawn
+        assert disc_share(frames[1], c, radius_px, ROBOT_COLORS[i]) < 0.2, f"robot {i} is still drawn at its old place"
+    changed = np.any(below_hud(frames[0]) != below_hud(frames[1]), axis=-1)
+    assert changed.sum() > 200, f"only {changed.sum()} pixels below the heads-up line changed"
 
 
 def test_renderer_rejects_bad_arguments():
@@ -116,7 +121,10 @@ def test_the_video_path_must_be_mp4_or_gif(tmp_path):
 
 
 def test_the_report_has_its_panels(tmp_path):
+    """The report's four panels are there and none is blank: more than 5 % of the saved PNG is
+    drawn on, each panel's area of the figure has ink, and the panels plot the trace's own data."""
     import matplotlib.pyplot as plt
+    from PIL import Image
 
     env = deform_env.parallel_env(scenario="corridor", max_cycles=80)
     trace = EpisodeTrace()
@@ -129,13 +137,41 @@ def test_the_report_has_its_panels(tmp_path):
     finally:
         plt.close = orig
     assert out.exists() and out.stat().st_size > 10_000
-    titles = [ax.get_title() for ax in figs[0].axes]
+    fig = figs[0]
+    titles = [ax.get_title() for ax in fig.axes]
+    panels = {}
     for want in ("(a) trajectories", "(b) formation errors", "(c) safety", "(d) formation timeline"):
         assert any(t.startswith(want) for t in titles), (want, titles)
-    safety = next(ax for ax in figs[0].axes if ax.get_title().startswith("(c)"))
+        panels[want[:3]] = next(ax for ax in fig.axes if ax.get_title().startswith(want))
+    safety = panels["(c)"]
     assert any("d_safe" in t.get_text() for t in safety.get_legend().get_texts())
     assert len(trace.e_dist) == 80 // 5 and len(trace.t) == 80
-    plt.close(figs[0])
+    # the saved picture is not blank
+    png = np.asarray(Image.open(out).convert("RGB")).astype(int)
+    assert (np.abs(png - 255).sum(-1) > 30).mean() > 0.05
+    # each panel's area holds ink beyond its frame and labels (figure pixels, as drawn)
+    fig.canvas.draw()
+    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(int)
+    h = rgb.shape[0]
+    for key, ax in panels.items():
+        x0, y0, x1, y1 = ax.get_window_extent().extents
+        patch = rgb[int(h - y1) + 3 : int(h - y0) - 3, int(x0) + 3 : int(x1) - 3]
+        ink = (np.abs(patch - 255).sum(-1) > 60).mean()
+        assert ink > 0.01, f"panel {key} is blank ({ink:.2%} of it drawn)"
+    # ... and the ink is the episode's data
+    traj = env.snapshot().trajectory
+    for i, col in enumerate(ROBOT_COLORS[:4]):
+        line = next((ln for ln in panels["(a)"].get_lines() if ln.get_label() == f"robot_{i}"), None)
+        assert line is not None and np.allclose(line.get_xydata(), traj[:, i, :2]), f"robot {i}'s trajectory is not drawn"
+        assert np.allclose(np.array(line.get_color()) * 255, col)
+    errors = [ln for ax in fig.axes if ax is panels["(b)"] or ax.bbox.bounds == panels["(b)"].bbox.bounds for ln in ax.get_lines()]
+    ys = [np.asarray(ln.get_ydata(), float) for ln in errors]
+    assert any(len(y) == 16 and np.allclose(y, trace.e_dist) for y in ys) and any(len(y) == 16 and np.allclose(y, trace.e_sim) for y in ys)
+    assert np.ptp(trace.e_dist) > 0  # a curve, not a flat line
+    ys = [np.asarray(ln.get_ydata(), float) for ln in safety.get_lines()]
+    assert any(len(y) == 80 and np.allclose(y, trace.pair) for y in ys) and any(len(y) == 80 and np.allclose(y, trace.clearance) for y in ys)
+    assert len(panels["(d)"].collections) >= 2  # one bar row per timeline
+    plt.close(fig)
 
 
 def test_deform_run_writes_video_and_report_with_progress(tmp_path):
