@@ -34,6 +34,18 @@ HAIRPIN = {
 }
 
 
+#: a corridor that turns 90 degrees left around the corner of a thin wall
+CORNER = {
+    "name": "corner",
+    "description": "a corridor that turns 90 degrees left around a thin wall's corner",
+    "bounds": [[-3.0, -2.0], [8.0, 9.0]],
+    "obstacles": [{"kind": "wall", "a": [-3.0, 1.0], "b": [4.0, 1.0], "thickness": 0.1}, {"kind": "wall", "a": [4.0, 1.0], "b": [4.0, 9.0], "thickness": 0.1}],
+    "team": {"num_robots": 4, "start": [0.0, -0.5], "heading_deg": 0.0, "formation": "line"},
+    "goal": [6.0, 7.5],
+    "max_cycles": 1500,
+}
+
+
 def _episode(scenario, config: DeformConfig, seed: int = 0, max_cycles: int | None = None) -> tuple[dict, DeformPolicy]:
     pol = DeformPolicy(config)
     ep = rollout(deform_env.parallel_env(scenario=scenario, num_robots=4, max_cycles=max_cycles), pol, seed)
@@ -146,3 +158,15 @@ def test_obstacle_rich_seeds_that_stalled_reach_the_goal(seed):
     m, pol = _episode("obstacle_rich", DeformConfig.robust(), seed)
     assert m["success"] and m["collisions"] == 0, (seed, m, pol.diagnostics)
     assert m["min_pair_distance_settled"] >= 0.3, m
+
+
+@pytest.mark.slow
+def test_no_robot_is_left_pinned_at_a_wall_corner():
+    """A robot whose way cut the corner at its own width was pinned there, facing the wall,
+    while the guard held it and the MPC kept pointing it through the wall."""
+    m, pol = _episode(CORNER, DeformConfig.robust())
+    assert m["success"] and m["collisions"] == 0, (m, pol.diagnostics)
+    rob = DeformConfig.robust()
+    off = replace(rob, recovery=replace(rob.recovery, sight=rob.recovery.clearance), mpc=replace(rob.mpc, guard_turn_away=False))
+    m_off, _ = _episode(CORNER, off)
+    assert not m_off["reached_goal"], "the corner no longer tests the fix"
