@@ -143,3 +143,14 @@ def test_a_world_the_env_does_not_know_is_skipped_with_a_note(tmp_path, monkeypa
     text = rb.report(tmp_path, rb.plan(seeds=1))
     assert "| `deform` | random_funnel | 4 | 0 / 1 (not run: unknown scenario) |" in text
     assert "`random_funnel`" in next(ln for ln in text.splitlines() if ln.startswith("Not run:"))
+
+
+def test_the_committed_section_is_what_the_committed_rows_render_to():
+    """docs/results/robustness.md between the sweep markers is generated: a hand edit of a cell,
+    or rows committed without re-rendering, fails here."""
+    text = rb.DEFAULT_DOC.read_text()
+    i, j = text.find(rb.BEGIN), text.find(rb.END)
+    assert 0 <= i < j, "the sweep markers are missing from docs/results/robustness.md"
+    committed = text[i + len(rb.BEGIN) : j].strip()
+    rendered = rb.report(rb.DEFAULT_OUT, rb.plan(), rb.DEFAULT_DOC.parent).strip()
+    assert committed == rendered, "docs/results/robustness.md is not what its rows render to: run `python benchmarks/expert_robustness.py --report-only`"
