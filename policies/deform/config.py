@@ -264,6 +264,12 @@ class RecoveryConfig:
             ``stall_progress`` m in ``stall_s`` s.
         reassign_first: the first answer to a stall is a fresh assignment (Eq. 5); the column
             mode follows if the team is still stalled.
+        stall_metric: the cost of the assignment a stall triggers: ``"sqeuclidean"`` (ours: of
+            the assignments with the same Euclidean cost — robots and slots along one line — it
+            picks the one in which no two robots must pass each other) or ``"euclidean"``.
+        settle_error: on the last stretch, where the look-ahead points rest on the goal, the
+            team is stalled when the sum of the robots' distances to their slots stays above
+            this (m) and fell by less than ``stall_progress`` in ``stall_s``.
         spacing: trail distance between robots in the recovery column, m (> d_safe).
         trail_step: a trail point every this many metres; trail_points: the most kept per robot.
         exit_progress: leave the recovery mode after the mean look-ahead point moved this far, m ...
@@ -282,6 +288,8 @@ class RecoveryConfig:
     stall_s: float = 8.0
     stall_progress: float = 0.3
     reassign_first: bool = True
+    stall_metric: str = "sqeuclidean"
+    settle_error: float = 0.5
     spacing: float = 0.45
     trail_step: float = 0.05
     trail_points: int = 400

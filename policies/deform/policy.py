@@ -31,7 +31,7 @@ stages' own counters (``mpc_solves`` and ``mpc_failures`` for the MPC).
 from __future__ import annotations
 
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 
 import numpy as np
 
@@ -164,6 +164,7 @@ class DeformPolicy(Policy):
         self.monitor = StallMonitor(c.recovery, spec.dt)
         self.column = ColumnFollow(c.recovery, n)
         self._stall_point: np.ndarray | None = None
+        self._settle: deque[float] = deque(maxlen=self.monitor.n + 1)
         self.timing: dict[str, list[float]] = defaultdict(list)
         self._target: dict | None = None
         self._goals = np.zeros((n, 2))
@@ -259,7 +260,7 @@ class DeformPolicy(Policy):
         if self._stall_assign:
             self._need_assign, reason, self._stall_assign = True, "stall", False
         if self._need_assign:
-            st.perm = assign_slots(view.pos, slot_goals, c.assignment.metric)
+            st.perm = assign_slots(view.pos, slot_goals, c.recovery.stall_metric if reason == "stall" else c.assignment.metric)
             st.leader = leader_of(st.perm)
             self._need_assign = False
             self.counts["assignments"] += 1
@@ -329,13 +330,20 @@ class DeformPolicy(Policy):
                 self.monitor.clear()
                 self._need_assign = True  # back to the formation, assigned afresh
             return
+        rc = self.config.recovery
         if np.linalg.norm(view.goal - look) < 0.05:  # the last stretch: the look-ahead points rest on the goal
             self.monitor.clear()
+            err = float(np.linalg.norm(view.pos - self._goals, axis=1).sum()) if len(self._goals) == len(view.pos) else 0.0
+            self._settle.append(err)
+            if len(self._settle) > self.monitor.n and err > rc.settle_error and self._settle[0] - err < rc.stall_progress:
+                self._settle.clear()
+                self._stall_assign = True  # the team stands short of its slots: re-assign, never the column here
+                self.counts["stall_reassignments"] += 1
             return
+        self._settle.clear()
         if not self.monitor.update(look):
             return
         self.monitor.clear()
-        rc = self.config.recovery
         escalate = self._stall_point is not None and np.hypot(*(look - self._stall_point)) < rc.exit_progress
         self._stall_point = look.copy()
         if rc.reassign_first and not escalate:
