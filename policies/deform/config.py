@@ -270,6 +270,10 @@ class RecoveryConfig:
         settle_error: on the last stretch, where the look-ahead points rest on the goal, the
             team is stalled when the sum of the robots' distances to their slots stays above
             this (m) and fell by less than ``stall_progress`` in ``stall_s``.
+        yield_s: two robots that have stood for this long short of their ways, nearer each other
+            than d_safe + ``yield_near``, break the deadlock: the one with more room (the larger
+            obstacle clearance) backs off ``yield_distance`` from the other, for ``yield_s``
+            (0: never, the paper).
         spacing: trail distance between robots in the recovery column, m (> d_safe).
         trail_step: a trail point every this many metres; trail_points: the most kept per robot.
         exit_progress: leave the recovery mode after the mean look-ahead point moved this far, m ...
@@ -290,6 +294,9 @@ class RecoveryConfig:
     reassign_first: bool = True
     stall_metric: str = "sqeuclidean"
     settle_error: float = 0.5
+    yield_s: float = 0.0
+    yield_near: float = 0.15
+    yield_distance: float = 0.6
     spacing: float = 0.45
     trail_step: float = 0.05
     trail_points: int = 400
@@ -331,7 +338,7 @@ class DeformConfig:
             goals=replace(base.goals, avoid_progress=0.25),
             selection=replace(base.selection, while_avoiding="shrink_only"),
             mpc=replace(base.mpc, hard_steps=3, fallback="stop_turn", guard_predicts=True, guard_turn_away=True, reach_both=True),
-            recovery=replace(base.recovery, planner=True, consensus_attached=True, enabled=True),
+            recovery=replace(base.recovery, planner=True, consensus_attached=True, enabled=True, yield_s=3.0),
         )
 
     @staticmethod

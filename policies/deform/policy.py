@@ -165,6 +165,10 @@ class DeformPolicy(Policy):
         self.column = ColumnFollow(c.recovery, n)
         self._stall_point: np.ndarray | None = None
         self._settle: deque[float] = deque(maxlen=self.monitor.n + 1)
+        self._still_for = np.zeros(n)
+        self._yield_until = np.full(n, -np.inf)
+        self._yield_to = np.zeros((n, 2))
+        self.counts["yields"] = 0
         self.timing: dict[str, list[float]] = defaultdict(list)
         self._target: dict | None = None
         self._goals = np.zeros((n, 2))
@@ -281,10 +285,13 @@ class DeformPolicy(Policy):
             st.avoid[i] = clear[i] < (g.d_exit if st.avoid[i] else g.d_th_o)
         ways = self._ways(view, goals_r, local_pts)  # robots that do not head straight for their slot: their way point
         attached = ~st.avoid & np.array([w is None for w in ways])
+        yields = self._yields(view, goals_r, ways, local_pts, clear) if rc.yield_s > 0 and self.target_formation is None else {}
         out: dict[str, np.ndarray] = {}
         for i, agent in enumerate(view.agents):
             state = np.array([view.pos[i, 0], view.pos[i, 1], view.heading[i]])
-            if st.avoid[i]:
+            if i in yields:
+                target = yields[i]
+            elif st.avoid[i]:
                 self.counts["avoid_steps"] += 1
                 anchor = view.pos[i]
                 if g.avoid_progress > 0:
@@ -353,6 +360,34 @@ class DeformPolicy(Policy):
         direction = float(np.arctan2(*(look - view.pos.mean(axis=0))[::-1]))
         self.column.start(view.pos, direction, st.t, look)
         self.counts["recovery_entries"] += 1
+
+    def _yields(self, view: TeamView, goals_r: np.ndarray, ways: list, local_pts: list[np.ndarray], clear: np.ndarray) -> dict[int, np.ndarray]:
+        """Deadlock breaking (``RecoveryConfig.yield_s``): per yielding robot, the point it backs off to."""
+        rc, st, dt = self.config.recovery, self.state, self.spec.dt
+        n = len(view.agents)
+        want = np.array([ways[i] if ways[i] is not None else goals_r[i] for i in range(n)])
+        short = np.linalg.norm(want - view.pos, axis=1) > 0.3
+        still = np.abs(view.vel[:, 0]) < 0.02
+        self._still_for = np.where(still & short, self._still_for + dt, 0.0)
+        out = {i: self._yield_to[i] for i in range(n) if st.t < self._yield_until[i]}
+        d = np.linalg.norm(view.pos[:, None] - view.pos[None], axis=-1)
+        near = self.config.mpc.d_safe + rc.yield_near
+        for i in range(n):
+            if i in out or self._still_for[i] < rc.yield_s - 1e-9:
+                continue
+            for j in range(n):
+                if j == i or d[i, j] >= near or self._still_for[j] < rc.yield_s - 1e-9:
+                    continue
+                if (clear[i], -st.perm[i]) < (clear[j], -st.perm[j]):
+                    continue  # j has more room: j yields
+                away = (view.pos[i] - view.pos[j]) / max(d[i, j], 1e-9)
+                back, _ = self.planner.waypoint(view.pos[i], view.pos[i] + rc.yield_distance * away, local_pts[i])
+                self._yield_to[i], self._yield_until[i] = back, st.t + rc.yield_s
+                self._still_for[i] = self._still_for[j] = 0.0
+                out[i] = back
+                self.counts["yields"] += 1
+                break
+        return out
 
     def _ways(self, view: TeamView, goals_r: np.ndarray, local_pts: list[np.ndarray]) -> list[np.ndarray | None]:
         """Per robot: the point it heads for instead of its Eq. 6 reference, or None (straight to
