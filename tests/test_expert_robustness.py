@@ -170,3 +170,24 @@ def test_no_robot_is_left_pinned_at_a_wall_corner():
     off = replace(rob, recovery=replace(rob.recovery, sight=rob.recovery.clearance), mpc=replace(rob.mpc, guard_turn_away=False))
     m_off, _ = _episode(CORNER, off)
     assert not m_off["reached_goal"], "the corner no longer tests the fix"
+
+
+@pytest.mark.slow
+def test_a_column_standing_short_of_its_slots_at_the_goal_is_reassigned():
+    """maze seed 9: the column stood at the goal, robot 3 assigned the slot beyond robot 1, and
+    the progress monitor sees nothing there (the look-ahead points rest on the goal)."""
+    rob = DeformConfig.robust()
+    m, pol = _episode("maze", rob, seed=9)
+    assert m["success"] and m["collisions"] == 0, (m, pol.diagnostics)
+    m_off, _ = _episode("maze", replace(rob, recovery=replace(rob.recovery, settle_error=1e9)), seed=9)
+    assert not m_off["reached_goal"], "maze seed 9 no longer tests the last-stretch stall rule"
+
+
+@pytest.mark.slow
+def test_two_robots_blocking_each_other_in_a_gap_break_the_deadlock():
+    """maze seed 0: robot 3 pinned at a wall end's corner, robot 1 beside it in the gap."""
+    rob = DeformConfig.robust()
+    m, pol = _episode("maze", rob, seed=0)
+    assert m["success"] and m["collisions"] == 0, (m, pol.diagnostics)
+    m_off, _ = _episode("maze", replace(rob, recovery=replace(rob.recovery, yield_s=0.0)), seed=0)
+    assert not m_off["reached_goal"], "maze seed 0 no longer tests the deadlock rule"
