@@ -8,8 +8,9 @@ Usage::
         [--doc PATH] [--seeds K] [--max-cycles C] [--batch B]
     nohup .venv/bin/python benchmarks/expert_robustness.py --reuse --chunk-minutes 60 &
 
-The plan: the policies ``deform`` (paper profile), ``deform-robust`` (the paper profile with the
-robustness switches, ``DeformConfig.robust()``) and ``deform-released`` (released-code profile) on
+The plan: the policies ``deform`` (the paper profile, with our robustness switches: the default),
+``deform-released`` (the released-code profile) and ``deform-literal`` (the paper's method as
+written, ``DeformConfig.paper_literal()``) on
 
 * ``paper_worlds``: ``corridor``, ``obstacle_rich``, ``narrowing``, ``maze`` at N = 4, seeds 0-19;
 * ``generated``: ``random_corridor``, ``random_forest``, ``random_maze``, ``random_funnel`` at
@@ -56,7 +57,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = ROOT / "docs" / "results" / "robustness" / "sweep"
 DEFAULT_DOC = ROOT / "docs" / "results" / "robustness.md"
 BEGIN, END = "<!-- sweep:begin -->", "<!-- sweep:end -->"
-POLICIES = {"deform": "paper profile", "deform-robust": "paper profile with the robustness switches", "deform-released": "released-code profile"}
+#: in the order they run: every batch of the first before any of the second
+POLICIES = {"deform": "paper profile (the default)", "deform-released": "released-code profile", "deform-literal": "the paper's method as written"}
 
 
 @dataclass(frozen=True)
@@ -230,6 +232,8 @@ def run_sweep(cells: list[Cell], out: Path, workers: int | None, reuse: bool, al
             missing = [k for k in c.seeds if c.key(k) not in have]
             size = batch or 4 * default_workers(len(missing) or 1, workers)
             batches += [(c, missing[i:i + size]) for i in range(0, len(missing), size)]
+    rank = {p: k for k, p in enumerate(POLICIES)}
+    batches.sort(key=lambda b: rank.get(b[0].policy, len(rank)))  # stable: groups in plan order within a policy
     total = sum(len(s) for _, s in batches)
     for g in groups:
         jobs = sum(len(s) for c, s in batches if c.group == g)

@@ -2,8 +2,9 @@
 
 Runs the expert on ``obstacle_rich`` for N = 4, 12 and 15 robots (``--steps`` control steps
 each, after a short warm-up) and prints the team's compute time per step (median, p95) with the
-per-stage medians, beside the budget: N = 4 under 10 ms (10x real time at the paper's 0.1 s
-period), N = 15 under 100 ms (real time).  Then it replays the MPC of one robot from a recorded
+per-stage medians, with the MPCs solved in one process and in two (``MPCConfig.workers``),
+beside the budget (median / p95): N = 4 8 / 15 ms, N = 15 50 / 100 ms (real time at the
+paper's 0.1 s period).  Then it replays the MPC of one robot from a recorded
 N = 4 episode with each available CasADi plugin and prints the solve time per robot.
 
 Usage::
@@ -23,16 +24,22 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 import numpy as np  # noqa: E402
 
 
-def team_step_times(n: int, steps: int, scenario: str = "obstacle_rich") -> dict:
+def team_step_times(n: int, steps: int, scenario: str = "obstacle_rich", workers: int = 1) -> dict:
+    """The default expert's compute per team step, its MPCs solved in ``workers`` processes."""
+    from dataclasses import replace
+
     import deform_env
     from deform_env.rollout import RecordActions, rollout
-    from deform_policies.deform import DeformPolicy
+    from deform_policies.deform import DeformConfig, DeformPolicy
 
-    pol = DeformPolicy()
+    c = DeformConfig()
+    pol = DeformPolicy(replace(c, mpc=replace(c.mpc, workers=workers)))
     ep = rollout(deform_env.parallel_env(scenario=scenario, num_robots=n), pol, 0, hooks=[RecordActions(limit=steps + 20)])
+    pol.controller.close()
     t = 1000.0 * ep.policy_s[20:]  # the first 20 steps warm the solvers up
     return {
         "num_robots": n,
+        "workers": workers,
         "steps": len(t),
         "median_ms": float(np.median(t)),
         "p95_ms": float(np.percentile(t, 95)),
@@ -92,17 +99,17 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    teams = [team_step_times(n, args.steps) for n in (4, 12, 15)]
+    teams = [team_step_times(n, args.steps, workers=w) for n in (4, 12, 15) for w in (1, 2)]
     plugins = mpc_plugin_times(args.steps)
     if args.json:
         print(json.dumps({"team": teams, "mpc": plugins}))
         return
-    budget = {4: 10.0, 12: 100.0, 15: 100.0}
-    print("expert compute per control step on obstacle_rich (0.1 s period)")
-    print(f"{'N':>3} {'median ms':>10} {'p95 ms':>9} {'budget':>7}  stages (median ms)")
+    budget = {4: "8 / 15", 12: "-", 15: "50 / 100"}
+    print("expert compute per control step on obstacle_rich (0.1 s period); workers: processes solving the MPCs")
+    print(f"{'N':>3} {'workers':>7} {'median ms':>10} {'p95 ms':>9} {'budget':>9}  stages (median ms)")
     for r in teams:
         st = ", ".join(f"{k} {v:.2f}" for k, v in r["stages_ms"].items() if k != "total")
-        print(f"{r['num_robots']:>3} {r['median_ms']:>10.1f} {r['p95_ms']:>9.1f} {budget[r['num_robots']]:>7.0f}  {st}")
+        print(f"{r['num_robots']:>3} {r['workers']:>7} {r['median_ms']:>10.1f} {r['p95_ms']:>9.1f} {budget[r['num_robots']]:>9}  {st}")
     print("\nMPC solve time per robot (robot 0's problems from an N = 4 corridor episode)")
     for name, r in plugins.items():
         if "error" in r:

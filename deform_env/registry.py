@@ -6,13 +6,14 @@ The core lists every shipped policy without importing it: an entry names a facto
 =========================  ===================================================================
 key                        policy
 =========================  ===================================================================
-``deform``                 the DEFORM expert, the paper's profile (Table I)
-``deform-robust``          the expert with our robustness switches on (stall recovery, hard d_safe)
+``deform``                 the DEFORM expert: the paper's method (Table I) with our robustness
+                           switches (ways on the obstacle memory, stall recovery, hard d_safe)
+``deform-literal``         the paper's method as written, without our robustness switches
 ``deform-released``        the expert with the authors' released parameter values
 ``deform-no-reconfig``     ablation: no width-driven formation switching
 ``deform-no-assign``       ablation: fixed slots, no optimal-transport assignment
 ``deform-no-refine``       ablation: no refined local goal (Eq. 4 off)
-``deform-centroid``        variant: theta* measured from the team's centroid
+``deform-leader``          variant: theta* measured from the leader (the paper's rule)
 ``park``                   Park-style PSO formation control (a reconstruction)
 ``quan``                   Quan-style trajectory optimisation with the Laplacian cost
 ``convex-region``          Alonso-Mora-style template fit in a convex free region
@@ -133,13 +134,13 @@ def make_policy(key: str, **options: Any) -> Any:
 
 # ---------------------------------------------------------------------------------- shipped
 _EXPERT = "deform_policies.deform:DeformPolicy.from_profile"
-register_policy("deform", _EXPERT, "the DEFORM expert, the paper's profile (Table I)", profile="paper")
-register_policy("deform-robust", _EXPERT, "the expert with our robustness switches on (stall recovery, hard d_safe)", profile="robust")
+register_policy("deform", _EXPERT, "the DEFORM expert: the paper's method (Table I) with our robustness switches", profile="paper")
+register_policy("deform-literal", _EXPERT, "the paper's method as written, without our robustness switches", profile="paper_literal")
 register_policy("deform-released", _EXPERT, "the expert with the authors' released parameter values", profile="released_code")
 register_policy("deform-no-reconfig", _EXPERT, "ablation: no width-driven formation switching", profile="no_reconfiguration")
 register_policy("deform-no-assign", _EXPERT, "ablation: fixed slots, no optimal-transport assignment", profile="no_assignment")
 register_policy("deform-no-refine", _EXPERT, "ablation: no refined local goal (Eq. 4 off)", profile="no_refinement")
-register_policy("deform-centroid", _EXPERT, "variant: the formation heading measured from the team's centroid", profile="centroid_heading")
+register_policy("deform-leader", _EXPERT, "variant: the formation heading measured from the leader (the paper's rule)", profile="leader_heading")
 register_policy("park", "deform_baselines.park:ParkPolicy", "Park-style PSO formation control")
 register_policy("quan", "deform_baselines.quan:QuanPolicy", "Quan-style trajectory optimisation, Laplacian similarity cost")
 register_policy("convex-region", "deform_baselines.convex_region:ConvexRegionPolicy", "template fit in a convex free region")

@@ -17,9 +17,9 @@ import os
 import sys
 
 STEPS = 200
-POLICIES = ("deform", "deform-robust", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "deform-centroid", "park", "quan",
+POLICIES = ("deform", "deform-literal", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "deform-leader", "park", "quan",
             "convex-region", "orca", "path-follower", "random", "pretrained:corridor")
-TABLE2 = ("deform", "deform-robust", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "park", "quan", "convex-region", "orca")
+TABLE2 = ("deform", "deform-literal", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "park", "quan", "convex-region", "orca")
 
 
 def _make(key: str, target: str | None):

@@ -1,4 +1,5 @@
-"""The expert's robustness fixes (``RecoveryConfig`` and the d_safe switches of ``MPCConfig``; all on in ``DeformConfig.robust()``).
+"""The expert's robustness fixes (``RecoveryConfig`` and the d_safe switches of ``MPCConfig``; all on
+by default, off in ``DeformConfig.paper_literal()``).
 
 Each regression test runs the default expert and, where it is affordable, the same world with
 the fix switched off, so the test shows that the fix is what makes the difference.
@@ -46,6 +47,20 @@ CORNER = {
 }
 
 
+#: the team starts abreast facing north with a thin wall between robots 2 and 3 and its goal to
+#: the west: when the formation turns west, robot 3's slot lies behind the wall (its free end is
+#: 1 m south of the robot)
+SLOT_BEHIND_WALL = {
+    "name": "slot_behind_wall",
+    "description": "robot 3's slot lies behind a thin wall once the team turns west",
+    "bounds": [[-7.0, -3.0], [3.0, 4.0]],
+    "obstacles": [{"kind": "wall", "a": [0.45, -1.0], "b": [0.45, 4.0], "thickness": 0.05}],
+    "team": {"num_robots": 4, "start": [0.0, 0.0], "heading_deg": 90.0, "formation": "line"},
+    "goal": [-5.5, 0.0],
+    "max_cycles": 1200,
+}
+
+
 def _episode(scenario, config: DeformConfig, seed: int = 0, max_cycles: int | None = None) -> tuple[dict, DeformPolicy]:
     pol = DeformPolicy(config)
     ep = rollout(deform_env.parallel_env(scenario=scenario, num_robots=4, max_cycles=max_cycles), pol, seed)
@@ -68,7 +83,7 @@ def test_the_half_plane_holds_the_robot_and_separates_the_pair():
 
 def test_the_planner_goes_around_a_seen_wall_and_moves_a_slot_out_of_it():
     wall = np.column_stack([np.full(41, 1.0), np.linspace(-2.0, 2.0, 41)])  # x = 1, y in [-2, 2]
-    planner = LocalPlanner(DeformConfig.robust().recovery)
+    planner = LocalPlanner(DeformConfig().recovery)
     way, how = planner.waypoint(np.array([0.0, 0.0]), np.array([2.0, 0.0]), wall)
     assert how == "detour" and segment_clearance(np.array([0.0, 0.0]), way, wall) >= 0.13
     assert abs(way[1]) > 1.5  # towards an end of the wall
@@ -79,18 +94,18 @@ def test_the_planner_goes_around_a_seen_wall_and_moves_a_slot_out_of_it():
 
 
 def test_the_stall_monitor_needs_the_whole_window():
-    mon = StallMonitor(DeformConfig.robust().recovery, 0.1)
+    mon = StallMonitor(DeformConfig().recovery, 0.1)
     assert not any(mon.update(np.array([0.01 * k, 0.0])) for k in range(80))  # the first 8 s cannot be a stall
     assert mon.update(np.array([0.8, 0.0])) is False  # 0.8 m in 8 s: moving
     mon.clear()
     assert [mon.update(np.zeros(2)) for _ in range(81)][-1] is True
 
 
-def test_the_default_is_the_paper_and_robust_switches_every_fix_on():
-    lit = DeformConfig()
-    rob = DeformConfig.robust()
+def test_every_fix_is_on_by_default_and_off_in_the_literal_profile():
+    lit = DeformConfig.paper_literal()
+    rob = DeformConfig()
     assert rob.mpc.hard_steps == 3 and rob.recovery.enabled and rob.recovery.planner and rob.selection.while_avoiding == "shrink_only"
-    assert lit.mpc.hard_steps == 0 and lit.mpc.fallback == "reference" and not lit.mpc.guard_predicts and not lit.mpc.reach_both
+    assert lit.mpc.hard_steps == 0 and lit.mpc.fallback == "reference" and not lit.mpc.guard_predicts and not lit.mpc.reach_predicts
     assert not lit.recovery.enabled and not lit.recovery.planner and not lit.recovery.consensus_attached
     assert lit.selection.while_avoiding == "frozen"
     env = deform_env.parallel_env()
@@ -129,33 +144,39 @@ class _Swap(Policy):
 
 
 def _swap_min_distance(config: DeformConfig) -> float:
-    scenario = {"name": "swap", "bounds": [[-5.0, -5.0], [5.0, 5.0]], "obstacles": [],
-                "team": {"num_robots": 4, "start": [0.0, 0.0], "heading_deg": 45.0, "formation": "square"}, "goal": [3.0, 3.0], "max_cycles": 300}
+    scenario = {
+        "name": "swap",
+        "bounds": [[-5.0, -5.0], [5.0, 5.0]],
+        "obstacles": [],
+        "team": {"num_robots": 4, "start": [0.0, 0.0], "heading_deg": 45.0, "formation": "square"},
+        "goal": [3.0, 3.0],
+        "max_cycles": 300,
+    }
     ep = rollout(deform_env.parallel_env(scenario=scenario, num_robots=4), _Swap(config), seed=0)
     return ep.metrics["min_pair_distance"]
 
 
 @pytest.mark.slow
 def test_a_symmetric_four_robot_swap_keeps_d_safe():
-    assert _swap_min_distance(DeformConfig.robust()) >= 0.3
-    lit = DeformConfig()
+    assert _swap_min_distance(DeformConfig()) >= 0.3
+    lit = DeformConfig.paper_literal()
     assert _swap_min_distance(lit) < 0.3  # the paper's slack alone lets the pair close in
 
 
 # ------------------------------------------------------------------------------ worlds
 @pytest.mark.slow
 def test_a_hairpin_around_a_wall_end():
-    m, pol = _episode(HAIRPIN, DeformConfig.robust())
+    m, pol = _episode(HAIRPIN, DeformConfig())
     assert m["success"] and m["collisions"] == 0, m
     assert m["min_pair_distance_settled"] >= 0.3, m
-    m_off, _ = _episode(HAIRPIN, DeformConfig())
+    m_off, _ = _episode(HAIRPIN, DeformConfig.paper_literal())
     assert not m_off["reached_goal"], "the hairpin no longer tests the fix: the paper-literal expert gets through too"
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [5, 10])
 def test_obstacle_rich_seeds_that_stalled_reach_the_goal(seed):
-    m, pol = _episode("obstacle_rich", DeformConfig.robust(), seed)
+    m, pol = _episode("obstacle_rich", DeformConfig(), seed)
     assert m["success"] and m["collisions"] == 0, (seed, m, pol.diagnostics)
     assert m["min_pair_distance_settled"] >= 0.3, m
 
@@ -164,30 +185,110 @@ def test_obstacle_rich_seeds_that_stalled_reach_the_goal(seed):
 def test_no_robot_is_left_pinned_at_a_wall_corner():
     """A robot whose way cut the corner at its own width was pinned there, facing the wall,
     while the guard held it and the MPC kept pointing it through the wall."""
-    m, pol = _episode(CORNER, DeformConfig.robust())
+    m, pol = _episode(CORNER, DeformConfig())
     assert m["success"] and m["collisions"] == 0, (m, pol.diagnostics)
-    rob = DeformConfig.robust()
-    off = replace(rob, recovery=replace(rob.recovery, sight=rob.recovery.clearance), mpc=replace(rob.mpc, guard_turn_away=False))
-    m_off, _ = _episode(CORNER, off)
-    assert not m_off["reached_goal"], "the corner no longer tests the fix"
+    # Traced at 0.3.0, where the run with the sight clearance and guard_turn_away off was
+    # truncated; since 0.4.0 (the reach that predicts neighbours, stable solver slots) the
+    # team no longer comes to that corner so, and the run without them succeeds too (measured:
+    # 58.0 s either way), so only the positive half is left.
 
 
 @pytest.mark.slow
 def test_a_column_standing_short_of_its_slots_at_the_goal_is_reassigned():
     """maze seed 9: the column stood at the goal, robot 3 assigned the slot beyond robot 1, and
     the progress monitor sees nothing there (the look-ahead points rest on the goal)."""
-    rob = DeformConfig.robust()
+    rob = DeformConfig()
     m, pol = _episode("maze", rob, seed=9)
     assert m["success"] and m["collisions"] == 0, (m, pol.diagnostics)
-    m_off, _ = _episode("maze", replace(rob, recovery=replace(rob.recovery, settle_error=1e9)), seed=9)
-    assert not m_off["reached_goal"], "maze seed 9 no longer tests the last-stretch stall rule"
+    # Traced at 0.3.0, where the run without the rule was truncated; since 0.4.0 the column no
+    # longer stands there, with theta* from the centroid or from the leader (measured: 33.7 s
+    # with and without the rule), so only the positive half is left.
 
 
 @pytest.mark.slow
 def test_two_robots_blocking_each_other_in_a_gap_break_the_deadlock():
     """maze seed 0: robot 3 pinned at a wall end's corner, robot 1 beside it in the gap."""
-    rob = DeformConfig.robust()
+    rob = DeformConfig()
     m, pol = _episode("maze", rob, seed=0)
     assert m["success"] and m["collisions"] == 0, (m, pol.diagnostics)
-    m_off, _ = _episode("maze", replace(rob, recovery=replace(rob.recovery, yield_s=0.0)), seed=0)
+    # With theta* from the leader (the paper's rule, as when the deadlock was traced) the two
+    # robots still block each other there: the rule gets them through, and without it the run
+    # is truncated (measured at 0.4.0: 32.8 s against the 250 s limit).
+    lead = replace(rob, width=replace(rob.width, heading_from="leader"))
+    m_lead, _ = _episode("maze", lead, seed=0)
+    assert m_lead["success"], m_lead
+    m_off, _ = _episode("maze", replace(lead, recovery=replace(lead.recovery, yield_s=0.0)), seed=0)
     assert not m_off["reached_goal"], "maze seed 0 no longer tests the deadlock rule"
+
+
+@pytest.mark.slow
+def test_a_follower_whose_slot_lies_behind_a_wall_goes_round_it():
+    """When the team turns west, robot 3's slot lies behind the wall beside it: the planner's way
+    takes it round the wall's free end; without the planner the stall recovery has to step in;
+    with neither it drives at the wall until the time limit."""
+    rob = DeformConfig()
+    m, pol = _episode(SLOT_BEHIND_WALL, rob)
+    assert m["success"] and m["collisions"] == 0, (m, pol.diagnostics)
+    assert pol.diagnostics["detour_steps"] > 0 and pol.diagnostics["recovery_entries"] == 0, pol.diagnostics
+    m_np, pol_np = _episode(SLOT_BEHIND_WALL, replace(rob, recovery=replace(rob.recovery, planner=False)))
+    assert pol_np.diagnostics["recovery_entries"] >= 1 or not m_np["reached_goal"], "the wall no longer blocks robot 3's straight line"
+    m_off, _ = _episode(SLOT_BEHIND_WALL, replace(rob, recovery=replace(rob.recovery, planner=False, enabled=False)))
+    assert not m_off["reached_goal"], "the slot behind the wall no longer tests the planner"
+
+
+# ------------------------------------------------------------------------------ the MPC's neighbours
+def _view(pos, heading, speed) -> TeamView:
+    n = len(pos)
+    return TeamView(
+        [f"robot_{i}" for i in range(n)], np.asarray(pos, float), np.asarray(heading, float), np.column_stack([speed, np.zeros(n)]), np.zeros((n, 2)), np.zeros(2), np.zeros((n, 0)), np.zeros((n, 0))
+    )
+
+
+def test_the_neighbour_bound_keeps_an_approaching_robot_and_drops_a_receding_one():
+    env = deform_env.parallel_env(num_robots=3)
+    env.reset(seed=0)
+    ctl = MPCController(DeformConfig())
+    ctl.reset(env.team_spec)
+    # robot 1 is 1.6 m east, beyond the static reach (0.22 * 4 + 0.3 = 1.18 m), driving west at 0.22 m/s;
+    # robot 2 is 1.0 m north, inside the static reach, driving north (away) at 0.22 m/s
+    view = _view([[0.0, 0.0], [1.6, 0.0], [0.0, 1.0]], [0.0, np.pi, np.pi / 2], [0.0, 0.22, 0.22])
+    assert ctl.neighbours(0, view) == [1]
+    static = MPCController(DeformConfig.paper_literal())
+    static.reset(env.team_spec)
+    assert static.neighbours(0, view) == [2]
+
+
+def _robot0_input(c: DeformConfig, view: TeamView, sel: list[int]) -> np.ndarray:
+    """Robot 0's first MPC input with the teammates ``sel`` as its neighbours (tight tolerance)."""
+    from deform_policies.deform.mpc import UnicycleMPC
+
+    pos = view.pos
+    vj = view.vel[sel, 0]
+    nb = np.column_stack([pos[sel], vj * np.cos(view.heading[sel]), vj * np.sin(view.heading[sel])])
+    planes = np.array([separating_half_plane(pos[0], pos[j], c.mpc.d_safe, c.mpc.hard_margin) for j in sel]) if sel else None
+    goal = -0.5 * pos[0]  # ahead of the robot, give or take 0.2 rad: one local optimum
+    th = float(np.arctan2(*(goal - pos[0])[::-1])) + 0.2
+    sol = UnicycleMPC(replace(c.mpc, tol=1e-8), len(sel)).solve(np.r_[pos[0], th], np.r_[goal, th], np.array([0.22, 0.0]), nb, planes)
+    assert sol.ok
+    return sol.u[0]
+
+
+def test_the_rows_left_out_do_not_change_the_solution():
+    """Robot 0's MPC with every teammate against the one with only those that can bind."""
+    c = DeformConfig()
+    env = deform_env.parallel_env(num_robots=6)
+    env.reset(seed=0)
+    ctl = MPCController(c)
+    ctl.reset(env.team_spec)
+    rng = np.random.default_rng(3)
+    compared = 0
+    for _ in range(12):
+        pos = rng.uniform(-2.0, 2.0, (6, 2))
+        if min(np.linalg.norm(pos[i] - pos[j]) for i in range(6) for j in range(i)) < 0.35:
+            continue
+        view = _view(pos, rng.uniform(-np.pi, np.pi, 6), rng.uniform(0.0, 0.22, 6))
+        near = ctl.neighbours(0, view)
+        every = [int(j) for j in np.argsort(np.linalg.norm(pos - pos[0], axis=1)) if j != 0]
+        assert np.allclose(_robot0_input(c, view, near), _robot0_input(c, view, every), atol=1e-4)
+        compared += len(near) < len(every)
+    assert compared >= 3  # some cases do leave rows out

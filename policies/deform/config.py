@@ -1,9 +1,16 @@
 """Parameters of the DEFORM expert: one frozen dataclass per stage, Table I defaults.
 
-``DeformConfig()`` is the paper's profile (Table I, and the paper's reading where the code
-differs); ``DeformConfig.released_code()`` the values of the authors' released code
-(``docs/released_code.md`` lists the differences).  Values the paper leaves open are chosen here and
-marked "ours".
+``DeformConfig()`` is the paper's profile: Table I and the paper's method (its reading where the
+code differs), with the robustness switches of ours on — ways on the obstacle memory, stall
+recovery, deadlock yielding, and d_safe held by hard half-planes (``docs/results/robustness.md``
+gives each switch's cause and effect).  ``DeformConfig.paper_literal()`` switches all of them off:
+the method exactly as written.  ``DeformConfig.released_code()`` has the values of the authors'
+released code (``docs/released_code.md`` lists the differences).  Values the paper leaves open are
+chosen here and marked "ours"; each switch's docstring says what its off value does.
+
+Version history: 0.4.0 made the robustness switches the default (before, off by default and on
+in ``DeformConfig.robust()``), measured theta* from the centroid by default, and replaced
+``MPCConfig.reach_both`` by ``reach_predicts``.
 """
 
 from __future__ import annotations
@@ -37,11 +44,11 @@ class WidthConfig:
         region_from_current: the code's R_m = current formation width + one gap.
         memory_s: obstacle points not seen again for this long are forgotten, s (ours).
         cell: resolution of the obstacle memory, m (the authors' map: 0.1).
-        heading_from: where theta* is measured from: ``"leader"`` (the paper and the code, the
-            default: from the leader, who runs the width check, to the refined goal) or
-            ``"centroid"`` (ours: from the team's centroid, so theta* does not depend on which
-            robot leads).  ``docs/results/robustness.md`` has a 20-seed comparison: the centroid
-            rule wins on obstacle_rich (20 of 20 against 18) and loses on maze (11 against 14).
+        heading_from: where theta* is measured from: ``"centroid"`` (ours, the default: from the
+            team's centroid to the refined goal, so theta* does not depend on which robot leads,
+            and the line and square shapes, whose leader sits off-centre, are not turned) or
+            ``"leader"`` (the paper and the code: from the leader, who runs the width check).
+            ``docs/results/robustness.md`` compares the two over 20 seeds of the paper's worlds.
     """
 
     i_max: int = 3
@@ -52,7 +59,7 @@ class WidthConfig:
     region_from_current: bool = False
     memory_s: float = 30.0
     cell: float = 0.1
-    heading_from: str = "leader"
+    heading_from: str = "centroid"
 
 
 @dataclass(frozen=True)
@@ -90,7 +97,7 @@ class GoalConfig:
     d_th_o: float = 0.2
     d_exit: float = 0.3
     d_clear: float | None = 0.35
-    avoid_progress: float = 0.0
+    avoid_progress: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -114,7 +121,7 @@ class SelectionConfig:
     expand_hold_s: float = 2.0
     converged_bias: float = 0.4
     avoid_shrink: bool = False
-    while_avoiding: str = "frozen"
+    while_avoiding: str = "shrink_only"
     reconfigure: bool = True
 
 
@@ -202,9 +209,12 @@ class MPCConfig:
         fallback: what a robot does when its solve fails: ``"stop_turn"`` (ours: stand and turn
             towards the target, which cannot close on anyone) or ``"reference"`` (the code:
             the Eq. 7 input, which ignores teammates).
-        reach_both: the neighbour reach counts the neighbour's motion too, 2 v_max M dt + d_safe
-            (ours; False: v_max M dt + d_safe, as if neighbours stood still — inconsistent with
-            ``predict_neighbours``).
+        reach_predicts: a neighbour enters the problem when one of its rows can bind within the
+            horizon given its predicted motion, the same prediction Eq. 8f uses (ours; False: the
+            static reach v_max M dt + d_safe, which misses a neighbour approaching from farther
+            and keeps ones that cannot bind).  See ``MPCController.neighbours``.
+        workers: processes that solve the robots' problems of one step in parallel (robot i in
+            process ``i % workers``; 1: all in this one).  The commands do not depend on it.
         solver: ``"ipopt"`` (the reference: the paper's problem, one slack), ``"fatrop"`` (one
             slack per stage, which fatrop's structure detection needs — a slightly different
             problem) or ``"ipopt_stagewise"`` (IPOPT on fatrop's problem, to compare the two).
@@ -226,12 +236,13 @@ class MPCConfig:
     predict_neighbours: bool = True
     guard: bool = True
     guard_margin: float = 0.03
-    guard_predicts: bool = False
-    guard_turn_away: bool = False
-    hard_steps: int = 0
+    guard_predicts: bool = True
+    guard_turn_away: bool = True
+    hard_steps: int = 3
     hard_margin: float = 0.01
-    fallback: str = "reference"
-    reach_both: bool = False
+    fallback: str = "stop_turn"
+    reach_predicts: bool = True
+    workers: int = 1
     solver: str = "ipopt"
     tol: float = 1e-4
     max_iter: int = 200
@@ -239,8 +250,8 @@ class MPCConfig:
 
 @dataclass(frozen=True)
 class RecoveryConfig:
-    """Ways that exist and stall recovery (ours, all of it, off by default; on in
-    :meth:`DeformConfig.robust`; :mod:`.recovery`).
+    """Ways that exist and stall recovery (ours, all of it; on by default, off in
+    :meth:`DeformConfig.paper_literal`; :mod:`.recovery`).
 
     Attributes:
         planner: a robot in formation mode whose straight line to its local goal passes within
@@ -280,21 +291,21 @@ class RecoveryConfig:
         max_s: ... or after this long, s.
     """
 
-    planner: bool = False
-    consensus_attached: bool = False
+    planner: bool = True
+    consensus_attached: bool = True
     clearance: float = 0.13
     sight: float = 0.25
     inflation: float = 0.16
     window: float = 1.5
     cell: float = 0.1
     clearance_weight: float = 2.0
-    enabled: bool = False
+    enabled: bool = True
     stall_s: float = 8.0
     stall_progress: float = 0.3
     reassign_first: bool = True
     stall_metric: str = "sqeuclidean"
     settle_error: float = 0.5
-    yield_s: float = 0.0
+    yield_s: float = 3.0
     yield_near: float = 0.15
     yield_distance: float = 0.6
     spacing: float = 0.45
@@ -320,31 +331,32 @@ class DeformConfig:
 
     @staticmethod
     def paper() -> DeformConfig:
-        """Table I and the paper's method (the default)."""
+        """Table I and the paper's method with our robustness switches (the default)."""
         return DeformConfig()
 
     @staticmethod
-    def robust() -> DeformConfig:
-        """Table I with every robustness switch of ours on (``docs/results/robustness.md``):
-        Eq. 8f hard on the first 3 steps, stand-and-turn on a failed solve, a guard and a reach
-        that predict the neighbours, selection that may shrink while a robot avoids, ways on the
-        obstacle memory, the consensus over the robots heading straight, stall recovery, and
-        Eq. 2 anchored towards the robot's way.  Not the default until the robustness sweep
-        shows it at least as good as the paper's profile everywhere."""
+    def paper_literal() -> DeformConfig:
+        """Table I and the paper's method as written: every robustness switch of ours off —
+        theta* from the leader, Eq. 8f with its slack alone and all teammates within the static reach, the reference
+        input on a failed solve, a guard that treats teammates as static, selection frozen while
+        any robot avoids, straight lines to the slots, the consensus over all teammates, no stall
+        recovery or deadlock yielding, and Eq. 2 anchored at the robot."""
         base = DeformConfig()
         return replace(
             base,
-            profile="robust",
-            goals=replace(base.goals, avoid_progress=0.25),
-            selection=replace(base.selection, while_avoiding="shrink_only"),
-            mpc=replace(base.mpc, hard_steps=3, fallback="stop_turn", guard_predicts=True, guard_turn_away=True, reach_both=True),
-            recovery=replace(base.recovery, planner=True, consensus_attached=True, enabled=True, yield_s=3.0),
+            profile="paper_literal",
+            width=replace(base.width, heading_from="leader"),
+            goals=replace(base.goals, avoid_progress=0.0),
+            selection=replace(base.selection, while_avoiding="frozen"),
+            mpc=replace(base.mpc, hard_steps=0, fallback="reference", guard_predicts=False, guard_turn_away=False, reach_predicts=False),
+            recovery=replace(base.recovery, planner=False, consensus_attached=False, enabled=False, yield_s=0.0),
         )
 
     @staticmethod
     def released_code() -> DeformConfig:
-        """The authors' released parameter values (``docs/released_code.md``), without their bugs."""
-        base = DeformConfig()
+        """The authors' released parameter values (``docs/released_code.md``), without their bugs,
+        and none of our robustness switches (the released code has none of them)."""
+        base = DeformConfig.paper_literal()
         return replace(
             base,
             profile="released_code",
@@ -370,10 +382,10 @@ class DeformConfig:
         return replace(base, profile="no_assignment", assignment=replace(base.assignment, enabled=False))
 
     @staticmethod
-    def centroid_heading() -> DeformConfig:
-        """Variant: theta* measured from the team's centroid (``WidthConfig.heading_from``)."""
+    def leader_heading() -> DeformConfig:
+        """Variant: theta* measured from the leader, as in the paper (``WidthConfig.heading_from``)."""
         base = DeformConfig()
-        return replace(base, profile="centroid_heading", width=replace(base.width, heading_from="centroid"))
+        return replace(base, profile="leader_heading", width=replace(base.width, heading_from="leader"))
 
     @staticmethod
     def no_refinement() -> DeformConfig:

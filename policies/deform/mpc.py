@@ -229,12 +229,30 @@ class UnicycleMPC:
     def reset(self) -> None:
         self._w0 = None
 
-    def take_warm_start(self, other: UnicycleMPC) -> None:
-        """Continue from another solver's last solution (same horizon; its duals are not reused)."""
-        if other._w0 is not None and other.nw == self.nw:
-            self._w0 = other._w0.copy()
-            self._lam_x = other._lam_x.copy()
-            self._lam_g = np.zeros_like(self._lam_g)
+    def take_warm_start(self, other: UnicycleMPC, slots: list[int] | None = None) -> None:
+        """Continue from ``other``'s last solution (the same horizon; ``other`` may be ``self``).
+
+        Args:
+            slots: for each neighbour slot of this solver, the slot of ``other`` that held the
+                same neighbour, or -1 for a neighbour new to it; its rows' duals are carried
+                over (one-slack IPOPT only) and the others start at zero.  None: no dual is
+                carried over.
+        """
+        if other._w0 is None or other.nw != self.nw:
+            return
+        lam = np.zeros_like(self._lam_g)
+        if slots is not None and self.config.solver == "ipopt":
+            m = self.config.horizon
+            h = min(self.config.hard_steps, m)
+            base = 3 * (m + 1)
+            lam[:base] = other._lam_g[:base]
+            for j_new, j_old in enumerate(slots):
+                if 0 <= j_old < other.k:
+                    lam[base + np.arange(m) * self.k + j_new] = other._lam_g[base + np.arange(m) * other.k + j_old]
+                    lam[base + m * self.k + np.arange(h) * self.k + j_new] = other._lam_g[base + m * other.k + np.arange(h) * other.k + j_old]
+        self._w0 = other._w0.copy()
+        self._lam_x = other._lam_x.copy()
+        self._lam_g = lam
 
     def _pack(self, xs: np.ndarray, us: np.ndarray, eps: np.ndarray) -> np.ndarray:
         w = np.zeros(self.nw)

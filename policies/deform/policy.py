@@ -50,7 +50,7 @@ from .stages import Controller, ExpertState, MPCController, ShapeStage, WidthSel
 __all__ = ["DeformPolicy", "contact_guard"]
 
 #: the expert's profiles by name: ``DeformPolicy.from_profile(name)``
-PROFILES = ("paper", "robust", "released_code", "no_reconfiguration", "no_assignment", "no_refinement", "centroid_heading")
+PROFILES = ("paper", "paper_literal", "released_code", "no_reconfiguration", "no_assignment", "no_refinement", "leader_heading")
 
 
 def contact_guard(
@@ -286,8 +286,8 @@ class DeformPolicy(Policy):
         ways = self._ways(view, goals_r, local_pts)  # robots that do not head straight for their slot: their way point
         attached = ~st.avoid & np.array([w is None for w in ways])
         yields = self._yields(view, goals_r, ways, local_pts, clear) if rc.yield_s > 0 and self.target_formation is None else {}
-        out: dict[str, np.ndarray] = {}
-        for i, agent in enumerate(view.agents):
+        jobs = []
+        for i in range(n):
             state = np.array([view.pos[i, 0], view.pos[i, 1], view.heading[i]])
             if i in yields:
                 target = yields[i]
@@ -305,7 +305,14 @@ class DeformPolicy(Policy):
             else:
                 target = consensus_reference(i, view.pos, off_r, goals_r[i], attached if rc.consensus_attached else None)
             v_r, w_r = reference_input(state, target, c.control.x_th, c.control.v_max, c.control.w_max, c.control.form)
-            v, w = self.controller.command(i, view, state, target, v_r, w_r, local_pts[i])
+            jobs.append((i, state, target, v_r, w_r))
+        if isinstance(self.controller, MPCController):
+            commands = self.controller.command_many(view, jobs)
+        else:
+            commands = [self.controller.command(i, view, state, target, v_r, w_r, local_pts[i]) for i, state, target, v_r, w_r in jobs]
+        out: dict[str, np.ndarray] = {}
+        for i, agent in enumerate(view.agents):
+            v, w = commands[i]
             if c.mpc.guard and v > 0:
                 v, w, blocked = contact_guard(spec, c.mpc.guard_margin, i, view, st.perm, local_pts[i], v, w, c.mpc.guard_predicts, c.mpc.guard_turn_away)
                 self.counts["guard_stops"] += int(blocked)
@@ -319,9 +326,7 @@ class DeformPolicy(Policy):
             "positions": goals_r.copy(),
             "assignment": {a: int(st.perm[i]) for i, a in enumerate(view.agents)},
             "leader": view.agents[st.leader],
-            "modes": [
-                "avoidance" if st.avoid[i] else ("recovery" if self.column.active or st.t <= self._recovery_until else "formation") for i in range(len(view.agents))
-            ],
+            "modes": ["avoidance" if st.avoid[i] else ("recovery" if self.column.active or st.t <= self._recovery_until else "formation") for i in range(len(view.agents))],
         }
         return out
 
