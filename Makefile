@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml constraints.txt
 	# the CPU build of torch first: a bare `torch` requirement would pull a multi-GB CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
 	# the exact versions the published results used (constraints.txt); the ranges are in pyproject.toml
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[train,dev]"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[train,dev,ray]"
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -8,14 +8,17 @@
     step; ``.gif`` where imageio's ffmpeg plugin is missing) and ``DIR/<scenario>_report.png``
     (the multi-panel report); ``--video`` and ``--report`` name those files themselves.
 
-``deform eval --policy P [--policy Q ...] --scenario S [...] --episodes 20 [--out DIR [--resume]] [--workers W]``
+``deform eval --policy P [--policy Q ...] --scenario S [...] --episodes 20 [--out DIR [--resume]] [--workers W] [--ray [ADDRESS]]``
     runs every (policy, scenario, seed) episode in worker processes, prints the table and, with
     ``--out``, appends each finished episode to ``rows.jsonl`` at once (provenance first) and
     writes ``rows.csv``, ``rows.json`` and ``table.md``.  Ctrl-C or a killed run leaves the
-    finished rows; ``--resume`` runs only the missing episodes.
+    finished rows; ``--resume`` runs only the missing episodes.  ``--ray`` runs each episode as a
+    Ray task (:mod:`deform_lab.ray_backend`): alone it starts a local Ray, ``--ray auto`` joins
+    this machine's cluster.
 
-``deform bench table2|table3|figures [--out DIR]``
-    reproduces the paper's Table II / III and Figs. 6, 8, 9b (:mod:`deform_lab.paper_tables`).
+``deform bench table2|table3|figures [--out DIR] [--ray [ADDRESS]]``
+    reproduces the paper's Table II / III and Figs. 6, 8, 9b (:mod:`deform_lab.paper_tables`);
+    ``--ray``: Table III's episodes as Ray tasks.
 
 ``deform scenarios [--render DIR]``
     lists the built-in scenarios (``--render``: a picture of each).
@@ -205,6 +208,17 @@ def _write_eval_outputs(out: Path, rows: list[dict[str, Any]]) -> str:
     return table
 
 
+_RAY_HELP = 'run each episode as a Ray task: no ADDRESS starts a local Ray, "auto" joins this machine\'s cluster, "ray://HOST:PORT" a remote one (pip install "deform-env[ray]")'
+
+
+def _backend(a: argparse.Namespace) -> dict:
+    """``evaluate``'s backend arguments from ``--ray [ADDRESS]`` (absent: the local pool)."""
+    ray = getattr(a, "ray", None)
+    if ray is None:
+        return {}
+    return {"backend": "ray", "ray_address": None if ray == "local" else ray}
+
+
 def _cmd_eval(a: argparse.Namespace) -> int:
     from deform_env.parallel import interruptible
 
@@ -216,7 +230,7 @@ def _cmd_eval(a: argparse.Namespace) -> int:
     try:
         with interruptible():
             rows = evaluate(a.policy, a.scenario, seeds, num_robots=a.num_robots, workers=a.workers, max_cycles=a.max_cycles,
-                            rows_file=rows_file, resume=a.resume, allow_stale=a.allow_stale)
+                            rows_file=rows_file, resume=a.resume, allow_stale=a.allow_stale, **_backend(a))
     except ValueError as e:
         print(f"deform eval: error: {e}", file=sys.stderr)
         return 2
@@ -254,7 +268,7 @@ def _cmd_bench(a: argparse.Namespace) -> int:
             raise SystemExit(f"deform bench table2: unknown --policy {unknown}; known: {', '.join(paper_tables.TRANSITION_POLICIES)}")
         text = paper_tables.table2(pols, repeats=a.repeats, workers=a.workers, out=a.out, reuse=a.reuse)
     else:
-        text = paper_tables.table3(a.policy or paper_tables.TABLE3_POLICIES, episodes=a.episodes, workers=a.workers, out=a.out, reuse=a.reuse)
+        text = paper_tables.table3(a.policy or paper_tables.TABLE3_POLICIES, episodes=a.episodes, workers=a.workers, out=a.out, reuse=a.reuse, **_backend(a))
     print(text)
     if a.out:
         path = Path(a.out) / f"{a.which}_measured.md"
@@ -346,6 +360,7 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--out", default=None, help="directory for rows.jsonl (written as episodes finish), rows.csv, rows.json and table.md")
     e.add_argument("--resume", action="store_true", help="complete the sweep in --out: run only the episodes rows.jsonl lacks")
     e.add_argument("--allow-stale", action="store_true", help="with --resume: reuse rows of another code version too (marked stale)")
+    e.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help=_RAY_HELP)
     e.set_defaults(func=_cmd_eval)
     b = sub.add_parser("bench", help="reproduce the paper's tables")
     b.add_argument("which", choices=["table2", "table3", "figures"])
@@ -355,6 +370,7 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--out", default=None, help="directory for the rows and the measured table")
     b.add_argument("--policy", action="append", default=None, help="table2/table3: only these methods (repeatable; default: all)")
     b.add_argument("--reuse", default=None, help="table2/table3: rows JSON of an earlier run; runs it holds are not repeated")
+    b.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help="table3: " + _RAY_HELP)
     b.set_defaults(func=_cmd_bench)
     t = sub.add_parser("train", help="train a shared policy: PPO, behaviour cloning or DAgger")
     t.add_argument("algo", choices=["ppo", "bc", "dagger"])

@@ -151,21 +151,31 @@ def evaluate(
     rows_file: str | Path | None = None,
     resume: bool = False,
     allow_stale: bool = False,
+    backend: str = "local",
+    ray_address: str | None = None,
 ) -> list[dict[str, Any]]:
     """Every (policy, scenario, seed) episode; rows sorted by (policy, scenario, seed).
 
     Args:
-        workers: processes (default: ``os.cpu_count()``); 1 runs in this process.
+        workers: processes (default: ``os.cpu_count()``); 1 runs in this process.  With
+            ``backend="ray"``: the CPUs of a local Ray (None: all cores).
         record: keep each episode's observations and actions in ``row["demo"]`` (see
             :func:`run_episode_row`; not written to ``rows_file``).
         rows_file: append every finished row to this JSON-lines file (see the module docstring).
         resume: run only the episodes ``rows_file`` does not hold yet (of this code version).
         allow_stale: with ``resume``, also reuse rows of another code version or schema
             (marked ``stale``).
+        backend: ``"local"`` (a process pool on this machine) or ``"ray"`` (one Ray task per
+            episode, :mod:`deform_lab.ray_backend`; the same rows).
+        ray_address: with ``backend="ray"``: None starts a local Ray, ``"auto"`` joins this
+            machine's cluster, ``"ray://HOST:PORT"`` connects to a remote one.
 
     Raises:
-        ValueError: ``rows_file`` already holds rows and ``resume`` is not set.
+        ValueError: ``rows_file`` already holds rows and ``resume`` is not set, or an unknown
+            ``backend``.
     """
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
     jobs = [(p, s, int(k), num_robots, max_cycles, record) for p in policies for s in scenarios for k in seeds]
     store = RowsFile(rows_file) if rows_file is not None else None
     kept: list[dict[str, Any]] = []
@@ -182,9 +192,15 @@ def evaluate(
                 kept.append({**r, "stale": not current} if not current else r)
         done = {episode_key(r) for r in kept}
         jobs = [j for j in jobs if episode_key({"policy": j[0], "scenario": j[1], "seed": j[2], "num_robots": j[3], "max_cycles": j[4]}) not in done]
-        store.start(provenance(default_workers(len(jobs), workers)))
+        store.start({**provenance(default_workers(len(jobs), workers)), "backend": backend if backend == "local" or ray_address is None else f"ray {ray_address}"})
     rows = list(kept)
-    for job, r in iter_parallel(_job, jobs, workers, progress=progress):
+    if backend == "ray":
+        from .ray_backend import iter_ray
+
+        results = iter_ray(_job, jobs, address=ray_address, num_cpus=workers, progress=progress)
+    else:
+        results = iter_parallel(_job, jobs, workers, progress=progress)
+    for job, r in results:
         if isinstance(r, WorkerLost):
             p, sc, k, n, m, _ = job
             r = {"policy": p, "scenario": sc, "seed": k, "num_robots": n, "max_cycles": m, "code_version": code_version(),

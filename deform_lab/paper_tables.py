@@ -182,12 +182,14 @@ TABLE3_POLICIES = (
 
 
 def table3(
-    policies: list[str] = TABLE3_POLICIES, episodes: int = 20, workers: int | None = None, out: str | None = None, reuse: str | None = None
+    policies: list[str] = TABLE3_POLICIES, episodes: int = 20, workers: int | None = None, out: str | None = None, reuse: str | None = None,
+    backend: str = "local", ray_address: str | None = None,
 ) -> str:
     """Table III: ``corridor`` and ``obstacle_rich``, ``episodes`` seeded runs per method.
 
     ``reuse``: a ``table3_rows.json`` of an earlier run; a method found there keeps its rows
-    (and its number of seeds, shown in the ``n`` column) and is not run again.
+    (and its number of seeds, shown in the ``n`` column) and is not run again.  ``backend`` and
+    ``ray_address``: where the episodes run (:func:`~deform_lab.evaluation.evaluate`).
     """
     from .evaluation import aggregate, evaluate
 
@@ -197,7 +199,7 @@ def table3(
     old = [r for r in old if r["scenario"] in scenarios]
     todo = [p for p in policies if not any(r["policy"] == p for r in old)]  # a reused method keeps its own seeds
     t0 = time.perf_counter()
-    new = evaluate(todo, scenarios, range(episodes), workers=workers) if todo else []
+    new = evaluate(todo, scenarios, range(episodes), workers=workers, backend=backend, ray_address=ray_address) if todo else []
     wall = time.perf_counter() - t0
     rows = sorted(old + new, key=lambda r: (list(policies).index(r["policy"]), r["scenario"], r["seed"]))
     agg = sorted(aggregate(rows), key=lambda a: list(policies).index(a["policy"]))

@@ -82,4 +82,32 @@ def test_the_expert_step_benchmark_runs_at_a_tiny_size():
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "expert_step.py"
     out = subprocess.run([sys.executable, str(script), "--steps", "3", "--json"], capture_output=True, text=True, check=True, timeout=600).stdout
     res = json.loads(out.strip().splitlines()[-1])
-    assert [t["num_robots"] for t in res["team"]] == [4, 12, 15] and res["mpc"]["ipopt"]["solves"] == 3
+    assert [(t["num_robots"], t["workers"]) for t in res["team"]] == [(4, 1), (4, 2), (12, 1), (12, 2), (15, 1), (15, 2)] and res["mpc"]["ipopt"]["solves"] == 3
+
+
+@pytest.mark.slow
+def test_the_ray_overhead_benchmark_runs_at_a_tiny_size():
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    pytest.importorskip("ray")
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "ray_overhead.py"
+    cmd = [sys.executable, str(script), "--episodes", "2", "--rounds", "1", "--max-cycles", "5", "--policy", "random", "--json"]
+    res = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=600).stdout.strip().splitlines()[-1])
+    assert res["same_rows"] and set(res["per_episode_s"]) == {"local, 1 worker", "local, 2 workers", "ray, 2 CPUs"}
+
+
+def test_the_learning_benchmark_rebuilds_its_report_from_the_committed_rows(tmp_path):
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    shutil.copy(root / "docs" / "results" / "learning_rows.json", tmp_path / "learning_rows.json")
+    script = root / "benchmarks" / "learning.py"
+    cmd = [sys.executable, str(script), "--stage", "report", "--out", str(tmp_path), "--models", str(tmp_path / "models")]
+    subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=600)
+    assert (tmp_path / "learning_measured.md").read_text().strip()

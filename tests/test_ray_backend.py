@@ -1,0 +1,60 @@
+"""The evaluation harness on Ray (``evaluate(..., backend="ray")``): the rows of the local pool,
+and a lost worker's episode reported, never dropped."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from deform_lab.evaluation import evaluate  # noqa: E402
+
+#: measured, not computed: they differ from run to run on any backend
+TIMING = ("policy_ms_mean", "policy_ms_p95")
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    old = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(Path(__file__).parent), old) if p)  # the tests' policy modules
+    from deform_lab.ray_backend import init
+
+    init(num_cpus=2)
+    yield
+    ray.shutdown()
+    if old is None:
+        os.environ.pop("PYTHONPATH", None)
+    else:
+        os.environ["PYTHONPATH"] = old
+
+
+def _strip(rows):
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in rows]
+
+
+@pytest.mark.slow
+def test_ray_rows_are_the_local_rows(local_ray, tmp_path):
+    args = (["deform", "random"], ["open"], [0, 1])
+    local = evaluate(*args, workers=2, max_cycles=40, progress=False)
+    on_ray = evaluate(*args, workers=2, max_cycles=40, progress=False, backend="ray", rows_file=tmp_path / "rows.jsonl")
+    assert len(on_ray) == 4 and all(r["ok"] for r in on_ray)
+    assert _strip(on_ray) == _strip(local)
+    assert '"backend": "ray"' in (tmp_path / "rows.jsonl").read_text().splitlines()[0]
+
+
+@pytest.mark.slow
+def test_a_dead_worker_is_a_failed_row_and_the_others_finish(local_ray, tmp_path):
+    rows = evaluate(["dying_policy:DyingPolicy", "random"], ["open"], [0], max_cycles=20, progress=False, backend="ray", rows_file=tmp_path / "rows.jsonl")
+    by = {r["policy"]: r for r in rows}
+    assert by["random"]["ok"] and not by["dying_policy:DyingPolicy"]["ok"]
+    assert by["dying_policy:DyingPolicy"]["error"].startswith("WorkerLost: ray worker lost after 2 retries")
+    # the failed row is on disk, and --resume runs that episode again
+    assert sum('"WorkerLost' in line for line in (tmp_path / "rows.jsonl").read_text().splitlines()) == 1
+
+
+def test_an_unknown_backend_is_refused():
+    with pytest.raises(ValueError, match="backend must be 'local' or 'ray'"):
+        evaluate(["random"], ["open"], [0], backend="dask")
