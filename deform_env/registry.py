@@ -22,6 +22,7 @@ key                        policy
 ``random``                 uniformly random actions, seeded
 ``sb3:PATH.zip``           a trained stable-baselines3 model
 ``pretrained:NAME``        a shipped model, e.g. ``pretrained:corridor``
+``safe:KEY``               any of these behind the safety filter, e.g. ``safe:pretrained:corridor``
 ``package.module:name``    a user's own factory (anything with ``reset`` and ``act``)
 =========================  ===================================================================
 
@@ -129,7 +130,7 @@ def make_policy(key: str, **options: Any) -> Any:
                 raise ValueError(f"policy {key!r}: the object has no {m}() method")
         return pol
     known = ", ".join(sorted(registered_policies()))
-    raise ValueError(f"unknown policy {key!r}; known: {known} (or 'sb3:PATH.zip', 'pretrained:NAME', 'module:factory')")
+    raise ValueError(f"unknown policy {key!r}; known: {known} (or 'sb3:PATH.zip', 'pretrained:NAME', 'safe:KEY', 'module:factory')")
 
 
 # ---------------------------------------------------------------------------------- shipped
@@ -149,3 +150,4 @@ register_policy("path-follower", "deform_policies.path_follower:PathFollower", "
 register_policy("random", "deform_policies.random_policy:RandomPolicy", "uniformly random actions, seeded")
 register_policy("sb3", "deform_policies.learned:SB3Policy", "a trained stable-baselines3 model: sb3:PATH.zip", takes_argument=True)
 register_policy("pretrained", "deform_policies.learned:pretrained_policy", "a shipped model: pretrained:NAME", takes_argument=True)
+register_policy("safe", "deform_policies.safety:safe_policy", "any policy behind the safety filter: safe:KEY (e.g. safe:pretrained:corridor)", takes_argument=True)
