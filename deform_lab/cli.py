@@ -20,6 +20,11 @@
     reproduces the paper's Table II / III and Figs. 6, 8, 9b (:mod:`deform_lab.paper_tables`);
     ``--ray``: Table III's episodes as Ray tasks.
 
+``deform bench table2|table3 --render-only [--out DIR]``
+    runs nothing: renders the table from ``DIR/table2_rows.json`` (``table3_rows.json``; ``DIR``
+    defaults to ``docs/results``) and rewrites the block between ``<!-- table2:begin -->`` and
+    ``<!-- table2:end -->`` (``table3:...``) of ``DIR/table2.md`` (``table3.md``).
+
 ``deform scenarios [--render DIR]``
     lists the built-in scenarios (``--render``: a picture of each).
 
@@ -258,8 +263,20 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     from . import paper_tables
 
     if a.which == "figures":
+        if a.render_only:
+            print("deform bench figures: --render-only is for table2 and table3", file=sys.stderr)
+            return 2
         for p in paper_tables.figures(a.out or "docs/results"):
             print(f"wrote {p}")
+        return 0
+    if a.render_only:
+        try:
+            doc, text, changed = paper_tables.render_doc_table(a.which, a.out or "docs/results", a.policy)
+        except (OSError, ValueError) as e:
+            print(f"deform bench {a.which} --render-only: error: {e}", file=sys.stderr)
+            return 2
+        print(text)
+        print(f"wrote {doc}" if changed else f"{doc} already matches its rows")
         return 0
     if a.which == "table2":
         pols = a.policy or list(paper_tables.TRANSITION_POLICIES)
@@ -371,6 +388,8 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--policy", action="append", default=None, help="table2/table3: only these methods (repeatable; default: all)")
     b.add_argument("--reuse", default=None, help="table2/table3: rows JSON of an earlier run; runs it holds are not repeated")
     b.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help="table3: " + _RAY_HELP)
+    b.add_argument("--render-only", action="store_true",
+                   help="table2/table3: run nothing; rewrite the generated block of OUT/WHICH.md from OUT/WHICH_rows.json (OUT: --out, default docs/results)")
     b.set_defaults(func=_cmd_bench)
     t = sub.add_parser("train", help="train a shared policy: PPO, behaviour cloning or DAgger")
     t.add_argument("algo", choices=["ppo", "bc", "dagger"])

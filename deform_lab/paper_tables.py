@@ -17,7 +17,13 @@
 Every run goes through :func:`deform_env.rollout.rollout`; the convergence runs sample the
 errors with a hook that ends the run once both gates have held for 2 s.
 
-Both write Markdown tables with the paper's numbers beside ours.
+Both write Markdown tables with the paper's numbers beside ours.  The tables are made from the
+rows alone (:func:`render_table2`, :func:`render_table3`: readable method names, the paper's
+rows, no timing), so ``deform bench table2|table3 --render-only [--out DIR]`` rewrites the
+generated blocks of ``DIR/table2.md`` / ``DIR/table3.md`` (between ``<!-- table2:begin -->``
+and ``<!-- table2:end -->``, and likewise for table3) from ``DIR/table2_rows.json`` /
+``DIR/table3_rows.json`` without running anything (:func:`render_doc_table`);
+``tests/test_paper_tables_render.py`` checks that the committed documents match their rows.
 """
 
 from __future__ import annotations
@@ -38,7 +44,10 @@ from deform_env.registry import make_policy
 from deform_env.rollout import rollout
 from deform_env.scenarios import builtin_scenario
 
-__all__ = ["TRANSITION_POLICIES", "run_transition", "table2", "table3", "figures", "PAPER_TABLE2", "PAPER_TABLE3"]
+__all__ = [
+    "TRANSITION_POLICIES", "TABLE3_POLICIES", "TABLE2_SHOWN", "TABLE2_LABELS", "TABLE3_LABELS", "run_transition", "table2", "table3",
+    "render_table2", "render_table3", "render_doc_table", "figures", "PAPER_TABLE2", "PAPER_TABLE3",
+]
 
 SHAPES = {"P1": "line", "P2": "triangle", "P3": "square", "P4": "column"}
 
@@ -63,6 +72,43 @@ PAPER_TABLE3 = {
 TRANSITION_POLICIES: tuple[str, ...] = (
     "deform", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "park", "quan", "convex-region", "orca",
 )
+
+#: the policies of Table III (registry keys), in the table's order
+TABLE3_POLICIES: tuple[str, ...] = (
+    "deform", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine",
+    "park", "quan", "convex-region", "orca", "path-follower",
+)
+
+#: Table II's readable method names (registry key -> label); a key not here is shown as itself
+TABLE2_LABELS: dict[str, str] = {
+    "deform": "DEFORM, paper profile",
+    "deform-released": "DEFORM, released-code profile",
+    "deform-no-reconfig": "DEFORM without reconfiguration (ablation)",
+    "deform-no-assign": "DEFORM without task assignment (ablation)",
+    "deform-no-refine": "DEFORM without goal refinement (ablation)",
+    "park": "Park-style (PSO, fixed slots)",
+    "quan": "Quan-style (L-BFGS, Laplacian similarity)",
+    "convex-region": "convex-region templates (Alonso-Mora-style)",
+    "orca": "Virtual structure + ORCA",
+}
+
+#: the methods of ``docs/results/table2.md``, in its order: with a commanded shape the others of
+#: :data:`TRANSITION_POLICIES` are the expert by construction (the rendered note checks it)
+TABLE2_SHOWN: tuple[str, ...] = ("deform", "deform-released", "deform-no-assign", "park", "quan", "orca")
+
+#: Table III's readable method names (registry key -> label); a key not here is shown as itself
+TABLE3_LABELS: dict[str, str] = {
+    "deform": "DEFORM, paper profile",
+    "deform-released": "DEFORM, released-code profile",
+    "deform-no-reconfig": "DEFORM without reconfiguration",
+    "deform-no-assign": "DEFORM without task assignment",
+    "deform-no-refine": "DEFORM without goal refinement (Eq. 4)",
+    "park": "Park-style (PSO)",
+    "quan": "Quan-style (L-BFGS, Laplacian)",
+    "convex-region": "convex-region templates (Alonso-Mora-style)",
+    "orca": "virtual structure + ORCA",
+    "path-follower": "path follower (no formation)",
+}
 
 
 class FormationErrors:
@@ -117,12 +163,137 @@ def _job(args):
     return run_transition(*args)
 
 
-def _fmt(vals: list) -> str:
+def _fmt(vals: list[float | None]) -> str:
+    """Convergence times (s, None: never converged) as ``mean ± std`` of those that converged,
+    ``(k/n)`` when only k of the n did, ``never`` when none did."""
     ok = [v for v in vals if v is not None]
     if not ok:
         return "never"
     s = f"{np.mean(ok):.1f} ± {np.std(ok):.1f}"
     return s if len(ok) == len(vals) else f"{s} ({len(ok)}/{len(vals)})"
+
+
+def _paper_label(name: str) -> str:
+    """A row of the paper's tables, marked as such: ``Park's [9]`` -> ``Park's [9] (paper)``."""
+    return name if name.endswith("(paper)") else f"{name} (paper)"
+
+
+def _seed_list(seeds: list[int]) -> str:
+    """``[0, 1, 2]`` -> ``"0-2"``; seeds that are not a contiguous range are listed."""
+    seeds = sorted(set(seeds))
+    if seeds and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}" if len(seeds) > 1 else f"{seeds[0]}"
+    return ", ".join(map(str, seeds))
+
+
+def _shown(rows: list[dict], policies: list[str] | tuple[str, ...]) -> list[str]:
+    """``policies`` that have rows, in their order."""
+    present = {r["policy"] for r in rows}
+    return [p for p in policies if p in present]
+
+
+def _table2_same_runs(rows: list[dict], policy: str, ref: str) -> tuple[int, int]:
+    """``(same, n)``: of the ``n`` runs of ``policy``, how many have the convergence times (s) of
+    ``ref``'s run with the same start, target and seed (a run ``ref`` lacks counts as different)."""
+    times = lambda r: (r["t_conv_dist"], r["t_conv_sim"])  # noqa: E731
+    refs = {(r["start"], r["target"], r["seed"]): times(r) for r in rows if r["policy"] == ref}
+    mine = [r for r in rows if r["policy"] == policy]
+    return sum(refs.get((r["start"], r["target"], r["seed"])) == times(r) for r in mine), len(mine)
+
+
+def render_table2(rows: list[dict[str, Any]], policies: list[str] | tuple[str, ...] | None = None) -> str:
+    """Table II as Markdown, from the rows of :func:`run_transition` only (deterministic).
+
+    One line per method and gate with the convergence time in seconds, mean ± std over the runs
+    that converged (``(k/n)`` when only k of n did; ``never`` when none did), for each of the 12
+    transitions; then the paper's rows (seconds) and a note: the number of runs, their seeds and
+    how the methods left out compare with ``deform``.  ``policies``: registry keys in table
+    order (default :data:`TABLE2_SHOWN`); a key without rows is left out.
+    """
+    names = list(SHAPES)
+    pairs = [(a, b) for a, b in itertools.product(names, names) if a != b]
+    inv = {v: k for k, v in SHAPES.items()}
+    shown = _shown(rows, TABLE2_SHOWN if policies is None else policies)
+    lines = ["| method | " + " | ".join(f"{a}→{b}" for a, b in pairs) + " |", "|---|" + "---|" * len(pairs)]
+    for p in shown:
+        for metric, gate in (("t_conv_dist", "E_dist <= 0.4 m"), ("t_conv_sim", "E_sim <= 0.02")):
+            cells = []
+            for a, b in pairs:
+                vals = [r[metric] for r in rows if r["policy"] == p and inv[r["start"]] == a and inv[r["target"]] == b]
+                cells.append(_fmt(vals))
+            lines.append(f"| {TABLE2_LABELS.get(p, p)} ({gate}) | " + " | ".join(cells) + " |")
+    for name, vals in PAPER_TABLE2.items():
+        lines.append(f"| {_paper_label(name)} | " + " | ".join(f"{vals[f'{a}->{b}']}" if f"{a}->{b}" in vals else "" for a, b in pairs) + " |")
+    note = f"{len(rows)} runs in the rows, seeds {_seed_list([r['seed'] for r in rows])}"
+    hidden = [p for p in dict.fromkeys(r["policy"] for r in rows) if p not in shown]
+    if hidden and "deform" in shown:
+        counts = {p: _table2_same_runs(rows, p, "deform") for p in hidden}
+        parts = [f"`{p}` ({same} of {n} runs)" for p, (same, n) in counts.items()]
+        note += "; not shown, with the convergence times of `deform`'s run of the same start, target and seed: " + ", ".join(parts)
+    elif hidden:
+        note += "; not shown: " + ", ".join(f"`{p}`" for p in hidden)
+    return "\n".join(lines) + "\n\n" + note + "."
+
+
+def render_table3(rows: list[dict[str, Any]], policies: list[str] | tuple[str, ...] | None = None) -> str:
+    """Table III as Markdown, from the episode rows of :func:`~deform_lab.evaluation.evaluate`
+    only (deterministic).
+
+    Per scenario (``corridor``, ``obstacle_rich``) one line per method: episodes, success rate in
+    % with its Wilson 95 % interval, time in s (successful runs), e_dist in m, e_sim and
+    collisions (mean ± std over every run); then the paper's rows and a note with the number of
+    episodes and each method's seeds.  ``policies``: registry keys in table order (default
+    :data:`TABLE3_POLICIES`); a key without rows is left out.
+    """
+    from .evaluation import aggregate
+
+    shown = _shown(rows, TABLE3_POLICIES if policies is None else policies)
+    rows = [r for r in rows if r["policy"] in shown]
+    agg = sorted(aggregate(rows), key=lambda a: shown.index(a["policy"]))
+    lines = ["| scenario | method | n | SR % [95 % CI] | time (s) | e_dist (m) | e_sim | collisions |", "|---|---|---|---|---|---|---|---|"]
+
+    def ms(a: dict, k: str) -> str:
+        mu, sd = a[f"{k}_mean"], a[f"{k}_std"]
+        return "–" if not np.isfinite(mu) else f"{mu:.3g} ± {sd:.2g}"
+
+    for sc in ("corridor", "obstacle_rich"):
+        for a in (x for x in agg if x["scenario"] == sc):
+            lines.append(f"| {sc} | {TABLE3_LABELS.get(a['policy'], a['policy'])} | {a['episodes']} | "
+                         f"{100 * a['success_rate']:.0f} [{100 * a['sr_ci_low']:.0f}, {100 * a['sr_ci_high']:.0f}] | "
+                         f"{ms(a, 'time')} | {ms(a, 'e_dist_own')} | {ms(a, 'e_sim_own')} | {ms(a, 'collisions')} |")
+        for m, (sr, t, ed, es) in PAPER_TABLE3[sc].items():
+            lines.append(f"| {sc} | {_paper_label(m)} | 20 | {sr} | {t} | {ed if ed is not None else '–'} | {es} | |")
+    by_seeds: dict[str, list[str]] = {}
+    for p in shown:
+        by_seeds.setdefault(_seed_list([r["seed"] for r in rows if r["policy"] == p]), []).append(f"`{p}`")
+    note = f"{len(rows)} episodes in the rows; " + "; ".join(f"seeds {k}: {', '.join(v)}" for k, v in by_seeds.items())
+    return "\n".join(lines) + "\n\n" + note + "."
+
+
+#: the renderer of each table: rows -> Markdown
+RENDERERS = {"table2": render_table2, "table3": render_table3}
+
+
+def render_doc_table(which: str, directory: str | os.PathLike = "docs/results", policies: list[str] | None = None) -> tuple[Path, str, bool]:
+    """Rewrite the generated block of ``DIRECTORY/WHICH.md`` (between ``<!-- WHICH:begin -->``
+    and ``<!-- WHICH:end -->``) from ``DIRECTORY/WHICH_rows.json``, running nothing.
+
+    ``which``: ``"table2"`` or ``"table3"``.  A missing document is created holding only the
+    block; a document without the markers is a ``ValueError`` (nothing is written).  Returns
+    the document's path, the rendered table and whether the file changed.
+    """
+    import json
+
+    from .doc_blocks import markers, write_block
+
+    directory = Path(directory)
+    text = RENDERERS[which](json.loads((directory / f"{which}_rows.json").read_text()), policies)
+    doc = directory / f"{which}.md"
+    if not doc.exists():
+        begin, end = markers(which)
+        doc.write_text(f"{begin}\n{text}\n{end}\n")
+        return doc, text, True
+    return doc, text, write_block(doc, which, text)
 
 
 def _reused(path: str | None, policies: list[str], key) -> tuple[list[dict], set]:
@@ -153,18 +324,7 @@ def table2(
     with process_pool(workers or os.cpu_count() or 1) as pool:
         rows = old + list(pool.map(_job, jobs))
     wall = time.perf_counter() - t0
-    inv = {v: k for k, v in SHAPES.items()}
-    lines = ["| method | " + " | ".join(f"{a}->{b}" for a, b in pairs) + " |", "|---|" + "---|" * len(pairs)]
-    for p in policies:
-        for metric, label in (("t_conv_dist", "E_dist <= 0.4 m"), ("t_conv_sim", "E_sim <= 0.02")):
-            cells = []
-            for a, b in pairs:
-                vals = [r[metric] for r in rows if r["policy"] == p and inv[r["start"]] == a and inv[r["target"]] == b]
-                cells.append(_fmt(vals))
-            lines.append(f"| {p} ({label}) | " + " | ".join(cells) + " |")
-    for p, vals in PAPER_TABLE2.items():
-        lines.append(f"| {p} | " + " | ".join(f"{vals[f'{a}->{b}']}" if f"{a}->{b}" in vals else "" for a, b in pairs) + " |")
-    table = "\n".join(lines)
+    table = render_table2(rows, list(policies))
     meta = (f"{len(jobs)} runs, {wall:.0f} s wall on {os.cpu_count()} cores ({platform.processor() or platform.machine()}), seeds 0-{repeats - 1}"
             + (f"; {len(old)} runs reused from {reuse}" if old else ""))
     if out:
@@ -174,11 +334,6 @@ def table2(
         (Path(out) / "table2_rows.json").write_text(json.dumps(rows, indent=1))
     return table + "\n\n" + meta
 
-
-TABLE3_POLICIES = (
-    "deform", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine",
-    "park", "quan", "convex-region", "orca", "path-follower",
-)
 
 
 def table3(
@@ -191,7 +346,7 @@ def table3(
     (and its number of seeds, shown in the ``n`` column) and is not run again.  ``backend`` and
     ``ray_address``: where the episodes run (:func:`~deform_lab.evaluation.evaluate`).
     """
-    from .evaluation import aggregate, evaluate
+    from .evaluation import evaluate
 
     scenarios = ["corridor", "obstacle_rich"]
     key = lambda r: (r["policy"], r["scenario"], r["seed"])  # noqa: E731
@@ -202,25 +357,13 @@ def table3(
     new = evaluate(todo, scenarios, range(episodes), workers=workers, backend=backend, ray_address=ray_address) if todo else []
     wall = time.perf_counter() - t0
     rows = sorted(old + new, key=lambda r: (list(policies).index(r["policy"]), r["scenario"], r["seed"]))
-    agg = sorted(aggregate(rows), key=lambda a: list(policies).index(a["policy"]))
-    lines = ["| scenario | method | n | SR % [95 % CI] | time (s) | e_dist (m) | e_sim | collisions |", "|---|---|---|---|---|---|---|---|"]
-    for sc in ("corridor", "obstacle_rich"):
-        for a in (x for x in agg if x["scenario"] == sc):
-            def ms(k, a=a):
-                mu, sd = a[f"{k}_mean"], a[f"{k}_std"]
-                return "–" if not np.isfinite(mu) else f"{mu:.3g} ± {sd:.2g}"
-
-            lines.append(f"| {sc} | {a['policy']} | {a['episodes']} | {100 * a['success_rate']:.0f} [{100 * a['sr_ci_low']:.0f}, {100 * a['sr_ci_high']:.0f}] | "
-                         f"{ms('time')} | {ms('e_dist_own')} | {ms('e_sim_own')} | {ms('collisions')} |")
-        for m, (sr, t, ed, es) in PAPER_TABLE3[sc].items():
-            lines.append(f"| {sc} | {m} | 20 | {sr} | {t} | {ed if ed is not None else '–'} | {es} | |")
     if out:
         import json
 
         Path(out).mkdir(parents=True, exist_ok=True)
         (Path(out) / "table3_rows.json").write_text(json.dumps(rows, indent=1, default=str))
     note = f"; {len(old)} reused from {reuse}" if old else ""
-    return "\n".join(lines) + f"\n\n{len(rows)} episodes ({len(new)} run now, seeds 0-{episodes - 1}, {wall:.0f} s wall on {os.cpu_count()} cores{note})"
+    return render_table3(rows, list(policies)) + f"\n\n{len(rows)} episodes ({len(new)} run now, seeds 0-{episodes - 1}, {wall:.0f} s wall on {os.cpu_count()} cores{note})"
 
 
 def _record(policy: str, scenario: Any, seed: int, max_cycles: int | None = None, **options: Any):
