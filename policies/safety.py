@@ -123,27 +123,20 @@ class SafetyFilter(Policy):
         ``s >= 0`` its current distance inside each one (m); teammates first, then ray returns."""
         c, spec = self.config, self.spec
         p = view.pos[i]
-        rows_a, rows_s = [], []
-        e = p - view.pos
+        e = p - np.delete(view.pos, i, axis=0)
         d = np.hypot(e[:, 0], e[:, 1])
-        for j in np.flatnonzero(d < c.reach):
-            if j == i:
-                continue
-            a = e[j] / d[j] if d[j] > 1e-9 else np.array([1.0, 0.0])
-            rows_a.append(a)
-            rows_s.append(0.5 * (d[j] - min(c.d_safe + 2.0 * c.margin, d[j])))
+        near = d < c.reach
+        e, d = e[near], d[near]
+        a_team = np.where(d[:, None] > 1e-9, e / np.maximum(d, 1e-9)[:, None], np.array([1.0, 0.0]))
+        s_team = 0.5 * (d - np.minimum(c.d_safe + 2.0 * c.margin, d))
         pts = self.obstacle_points(i, view)
-        if len(pts):
-            e = p - pts
-            d = np.hypot(e[:, 0], e[:, 1])
-            near = d < c.reach
-            keep = spec.radius + c.obstacle_margin
-            for k in np.flatnonzero(near):
-                rows_a.append(e[k] / max(d[k], 1e-9))
-                rows_s.append(max(0.0, d[k] - keep))
-        if not rows_a:
-            return np.zeros((0, 2)), np.zeros(0)
-        return np.array(rows_a), np.array(rows_s)
+        e = p - pts
+        d = np.hypot(e[:, 0], e[:, 1])
+        near = d < c.reach
+        e, d = e[near], d[near]
+        a_obs = e / np.maximum(d, 1e-9)[:, None]
+        s_obs = np.maximum(0.0, d - (spec.radius + c.obstacle_margin))
+        return np.vstack([a_team, a_obs]), np.concatenate([s_team, s_obs])
 
     def obstacle_points(self, i: int, view: TeamView) -> np.ndarray:
         """Robot i's own lidar and depth returns ``(K, 2)`` (m), minus those on teammates."""
