@@ -314,7 +314,7 @@ def _cmd_train(a: argparse.Namespace) -> int:
         from deform_train.imitation import train_dagger
 
         path = train_dagger(scenarios, a.rounds, a.episodes_per_round, a.seed, a.out, init_from=a.init_from, bc_episodes=a.episodes,
-                            workers=a.workers, max_cycles=a.max_cycles)
+                            workers=a.workers, max_cycles=a.max_cycles, schedule=a.beta_schedule, beta0=a.beta0, data=a.data)
     print(f"wrote {path} and {Path(path).with_suffix('.json')}")
     return 0
 
@@ -409,6 +409,9 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--epochs", type=int, default=30, help="bc: passes over the demonstrations")
     t.add_argument("--rounds", type=int, default=3, help="dagger: rounds")
     t.add_argument("--episodes-per-round", type=int, default=4, help="dagger: learner episodes per round")
+    t.add_argument("--beta-schedule", default="exponential", choices=["exponential", "linear", "constant", "none"], help="dagger: how the expert's share of the driving falls over the rounds")
+    t.add_argument("--beta0", type=float, default=0.5, help="dagger: the schedule's first value")
+    t.add_argument("--data", default=None, help="dagger: directory of the aggregated data set (default OUT_data/); a rerun resumes from it")
     t.add_argument("--workers", type=int, default=None, help="bc/dagger: processes for the episodes")
     t.add_argument("--max-cycles", type=int, default=None, help="episode length cap, steps")
     t.set_defaults(func=_cmd_train)

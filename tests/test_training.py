@@ -226,3 +226,43 @@ def test_pretrained_corridor_model_ships_and_runs():
     assert ep.metrics["reached_goal"] and ep.metrics["time"] < 100.0, ep.metrics
     with pytest.raises(ValueError, match="no pretrained model 'nope'"):
         make_policy("pretrained:nope")
+
+
+def test_dagger_keeps_its_data_on_disk_and_resumes_from_it(demos, tmp_path):
+    from deform_train.imitation import DemonstrationStore
+
+    train, _ = demos
+    store = DemonstrationStore(tmp_path / "data")
+    model = build_ppo(make_vec_env("corridor", copies=1, seed=0), SMALL, seed=0)
+    _, data, history = dagger(model, train, ["corridor"], rounds=2, episodes_per_round=1, epochs=1, workers=1, max_cycles=30, log=lambda *_: None, store=store)
+    assert store.parts() == ["round_001", "round_002"] and not any(h["reused"] for h in history)
+    again = build_ppo(make_vec_env("corridor", copies=1, seed=0), SMALL, seed=0)
+    _, data2, history2 = dagger(again, train, ["corridor"], rounds=2, episodes_per_round=1, epochs=1, workers=1, max_cycles=30, log=lambda *_: None, store=store)
+    assert all(h["reused"] for h in history2)
+    assert data2["features"].tobytes() == data["features"].tobytes() and data2["actions"].tobytes() == data["actions"].tobytes()
+
+
+def test_the_beta_schedules():
+    from deform_train.imitation import beta_schedule
+
+    assert [beta_schedule("exponential", 0.5, r, 3) for r in (1, 2, 3)] == [0.5, 0.25, 0.125]
+    assert [beta_schedule("linear", 0.6, r, 4) for r in (1, 2, 3, 4)] == pytest.approx([0.6, 0.4, 0.2, 0.0])
+    assert beta_schedule("constant", 0.3, 5, 9) == 0.3 and beta_schedule("none", 0.9, 1, 2) == 0.0
+    with pytest.raises(ValueError, match="beta schedule"):
+        beta_schedule("cosine", 0.5, 1, 2)
+
+
+def test_no_training_or_labelling_seed_is_an_evaluation_seed():
+    """Seeds 900-999 are held out: DAgger's learner seeds stay clear of them for any run seed,
+    round and episode the CLI allows, and the demonstration and PPO seeds are checked."""
+    from deform_train.imitation import collect_demonstrations
+    from deform_train.ppo import train_ppo
+    from deform_train.seeds import EVALUATION_SEEDS, dagger_seed
+
+    used = {dagger_seed(s, r, k) for s in range(0, 20) for r in range(1, 30) for k in range(0, 1000, 7)}
+    assert not used & set(EVALUATION_SEEDS) and min(used) >= 1000
+    assert len(used) == 20 * 29 * len(range(0, 1000, 7))  # no two episodes share a seed
+    with pytest.raises(ValueError, match="evaluation seeds"):
+        collect_demonstrations(["corridor"], range(895, 905), workers=1)
+    with pytest.raises(ValueError, match="evaluation seeds"):
+        train_ppo("corridor", 10, seed=899, copies=4)

@@ -12,9 +12,13 @@ loop here is small:
   PPO can start from it — by maximising the log-likelihood of the expert's actions under the
   policy's Gaussian (mini-batch Adam).
 * :func:`dagger` (Ross et al. 2011): each round the learner drives (its deterministic action,
-  or the expert's with probability ``beta``: :class:`DAggerMixture`), the expert — fed the
-  same observations, so its own state follows the episode — labels every visited observation,
-  the labels join the data set, and the network is trained again on all of it.
+  or the expert's with probability ``beta``, by :func:`beta_schedule`: :class:`DAggerMixture`),
+  the expert — fed the same observations, so its own state follows the episode — labels every
+  visited observation, the labels join the data set, and the network is trained again on all
+  of it.  The learner episodes run in worker processes; the aggregated data set lives on disk
+  (:class:`DemonstrationStore`, one shard per round), so a run resumes where it stopped.
+* Seeds 900-999 are evaluation seeds and no demonstration or learner episode uses them
+  (:mod:`deform_train.seeds`).
 
 Everything is seeded: the same seed gives the same data and the same weights.
 """
@@ -43,9 +47,13 @@ from deform_env.spec import TeamSpec
 from deform_policies.features import FEATURES, ego_features
 
 from .ppo import PPOSettings, build_ppo, write_sidecar
+from .seeds import check_training_seeds, dagger_seed
 from .vec_env import PettingZooVecEnv
 
-__all__ = ["Demonstrations", "collect_demonstrations", "behaviour_clone", "action_error", "DAggerMixture", "dagger_rollout", "dagger", "train_bc", "train_dagger"]
+__all__ = [
+    "Demonstrations", "DemonstrationStore", "collect_demonstrations", "behaviour_clone", "action_error", "DAggerMixture", "dagger_rollout",
+    "beta_schedule", "dagger", "train_bc", "train_dagger",
+]
 
 
 class Demonstrations(dict):
@@ -64,6 +72,54 @@ class Demonstrations(dict):
     def samples(self) -> int:
         return len(self["actions"])
 
+    def save(self, path: str | Path) -> Path:
+        """Write the arrays to ``path`` (``.npz``, uncompressed), through a temporary file."""
+        path = Path(path).with_suffix(".npz")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, features=self["features"], actions=self["actions"], episode=self["episode"])
+        os.replace(tmp, path)
+        return path
+
+    @staticmethod
+    def load(path: str | Path) -> Demonstrations:
+        with np.load(Path(path)) as z:
+            return Demonstrations(features=z["features"], actions=z["actions"], episode=z["episode"])
+
+
+class DemonstrationStore:
+    """DAgger's aggregated data set on disk: one ``.npz`` shard per part (``bc.npz``, ``round_001.npz``,
+    ...) in ``directory``, so a run can stop and resume, and a later run reuses the data.
+
+    Args:
+        directory: where the shards live (created if missing).
+    """
+
+    def __init__(self, directory: str | Path) -> None:
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+
+    def path(self, part: str) -> Path:
+        return self.directory / f"{part}.npz"
+
+    def has(self, part: str) -> bool:
+        return self.path(part).exists()
+
+    def put(self, part: str, demos: Demonstrations) -> None:
+        demos.save(self.path(part))
+
+    def get(self, part: str) -> Demonstrations:
+        return Demonstrations.load(self.path(part))
+
+    def parts(self) -> list[str]:
+        """Stored parts in order: ``bc`` first, then the rounds."""
+        names = sorted(p.stem for p in self.directory.glob("*.npz") if not p.stem.endswith(".tmp"))
+        return sorted(names, key=lambda n: (n != "bc", n))
+
+    def all(self) -> Demonstrations:
+        """Every stored part, aggregated."""
+        return Demonstrations.concat(self.get(p) for p in self.parts())
+
 
 def _env(scenario: str, num_robots: int, max_cycles: int | None) -> FormationParallelEnv:
     return FormationParallelEnv(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles)
@@ -81,7 +137,12 @@ def demonstration(job: tuple[str, str, int, int, int | None]) -> dict[str, np.nd
 
 
 def collect_demonstrations(scenarios: list[str], seeds: Iterable[int], expert: str = "deform", num_robots: int = 4, workers: int | None = None, max_cycles: int | None = None) -> Demonstrations:
-    """The expert's (features, action) pairs on every (scenario, seed) episode, in that order."""
+    """The expert's (features, action) pairs on every (scenario, seed) episode, in that order.
+
+    Raises:
+        ValueError: a seed is an evaluation seed (900-999, :mod:`deform_train.seeds`).
+    """
+    seeds = check_training_seeds(seeds, "demonstration")
     jobs = [(expert, sc, int(k), num_robots, max_cycles) for sc in scenarios for k in seeds]
     parts = [Demonstrations(features=o["features"], actions=o["actions"], episode=np.full(len(o["actions"]), k))
              for k, o in enumerate(parallel_map(demonstration, jobs, workers))]
@@ -165,30 +226,62 @@ def dagger_rollout(model_path: str, scenario: str, seed: int, beta: float, exper
             "success": bool(ep.metrics.get("success")), "time": ep.metrics.get("time")}
 
 
+def beta_schedule(kind: str, beta0: float, round_: int, rounds: int) -> float:
+    """The probability that the expert acts in DAgger round ``round_`` (1-based) of ``rounds``.
+
+    ``"exponential"``: ``beta0 ** round_`` (Ross et al.'s suggestion); ``"linear"``: from
+    ``beta0`` down to 0 in the last round; ``"constant"``: ``beta0``; ``"none"``: 0 (the learner
+    always drives).
+    """
+    if kind == "exponential":
+        return float(beta0**round_)
+    if kind == "linear":
+        return float(beta0 * (rounds - round_) / max(1, rounds - 1)) if rounds > 1 else 0.0
+    if kind == "constant":
+        return float(beta0)
+    if kind == "none":
+        return 0.0
+    raise ValueError(f"beta schedule must be 'exponential', 'linear', 'constant' or 'none', got {kind!r}")
+
+
 def dagger(
     model: PPO, demos: Demonstrations, scenarios: list[str], rounds: int = 3, episodes_per_round: int = 4, seed: int = 0, beta0: float = 0.5,
-    epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print,
+    epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print, schedule: str = "exponential",
+    store: DemonstrationStore | None = None, expert: str = "deform",
 ) -> tuple[PPO, Demonstrations, list[dict]]:
     """DAgger rounds starting from ``model`` (usually behaviour-cloned on ``demos``).
 
-    Round r (1-based) uses ``beta = beta0 ** r`` and seeds ``seed * 1000 + 100 r + k`` (disjoint
-    from the demonstration seeds below 100).  Returns the model, the aggregated data and one
-    summary per round.
+    Round r (1-based) lets the learner drive with the expert acting with probability
+    ``beta_schedule(schedule, beta0, r, rounds)``, on seeds :func:`~deform_train.seeds.dagger_seed`
+    (disjoint from the demonstration seeds, which are below 900, and from the evaluation seeds
+    900-999); the learner episodes run in ``workers`` processes, each labelled by its own copy
+    of the expert.  With ``store``, each round's labelled data is written there as it is made and
+    a round already stored is not run again (the run resumes); the network is retrained on all
+    the data after every round.  Returns the model, the aggregated data and one summary per round.
     """
     history = []
     for r in range(1, rounds + 1):
-        beta = beta0**r
-        with tempfile.TemporaryDirectory() as tmp:
-            path = os.path.join(tmp, "learner.zip")
-            model.save(path)
-            jobs = [(path, scenarios[k % len(scenarios)], seed * 1000 + 100 * r + k, beta, "deform", 4, max_cycles) for k in range(episodes_per_round)]
-            outs = parallel_map(_dagger_job, jobs, workers)
-        new = Demonstrations.concat([Demonstrations(features=o["features"], actions=o["actions"], episode=np.zeros(len(o["actions"]), int)) for o in outs])
+        beta = beta_schedule(schedule, beta0, r, rounds)
+        part = f"round_{r:03d}"
+        if store is not None and store.has(part):
+            new = store.get(part)
+            outs = None
+        else:
+            with tempfile.TemporaryDirectory() as tmp:
+                path = os.path.join(tmp, "learner.zip")
+                model.save(path)
+                jobs = [(path, scenarios[k % len(scenarios)], dagger_seed(seed, r, k), beta, expert, 4, max_cycles) for k in range(episodes_per_round)]
+                outs = parallel_map(_dagger_job, jobs, workers)
+            new = Demonstrations.concat([Demonstrations(features=o["features"], actions=o["actions"], episode=np.zeros(len(o["actions"]), int)) for o in outs])
+            if store is not None:
+                store.put(part, new)
         demos = Demonstrations.concat([demos, new])
         losses = behaviour_clone(model, demos, epochs=epochs, seed=seed + r)
-        summary = {"round": r, "beta": beta, "samples": demos.samples, "learner_success": float(np.mean([o["success"] for o in outs])), "loss": losses[-1]}
+        success = float(np.mean([o["success"] for o in outs])) if outs else float("nan")
+        summary = {"round": r, "beta": beta, "samples": demos.samples, "learner_success": success, "loss": losses[-1], "reused": outs is None}
         history.append(summary)
-        log(f"dagger round {r}: beta {beta:.3f}, {summary['samples']} samples, learner success in its rollouts {summary['learner_success']:.2f}, loss {summary['loss']:.3f}")
+        log(f"dagger round {r}: beta {beta:.3f}, {summary['samples']} samples, learner success in its rollouts {success:.2f}, loss {summary['loss']:.3f}"
+            + (" (data reused from the store)" if outs is None else ""))
     return model, demos, history
 
 
@@ -234,23 +327,38 @@ def train_bc(
 def train_dagger(
     scenarios: list[str], rounds: int = 3, episodes_per_round: int = 4, seed: int = 0, out: str | Path = "models/dagger_corridor", init_from: str | None = None,
     bc_episodes: int = 8, epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print,
+    schedule: str = "exponential", beta0: float = 0.5, data: str | Path | None = None,
 ) -> Path:
-    """DAgger from a BC model (``init_from``, or a fresh BC on ``bc_episodes`` expert episodes)."""
+    """DAgger from a BC model (``init_from``, or a fresh BC on ``bc_episodes`` expert episodes).
+
+    ``data``: the directory of the aggregated data set (:class:`DemonstrationStore`; default
+    ``OUT_data/``): the expert demonstrations and each round's labels are written there as they
+    are made, and found there again when the same command runs a second time, so an interrupted
+    run resumes and no episode is collected twice.
+    """
     out = Path(out).with_suffix("")
     out.parent.mkdir(parents=True, exist_ok=True)
     set_random_seed(seed)
     t0 = time.perf_counter()
-    demos = _expert_data(scenarios, bc_episodes, seed, workers, max_cycles)
+    store = DemonstrationStore(data if data is not None else out.parent / f"{out.name}_data")
+    if store.has("bc"):
+        demos = store.get("bc")
+        log(f"dagger: {demos.samples} demonstration samples reused from {store.path('bc')}")
+    else:
+        demos = _expert_data(scenarios, bc_episodes, seed, workers, max_cycles)
+        store.put("bc", demos)
     if init_from:
         model = PPO.load(init_from, device="cpu")
     else:
         model = _model_for(scenarios[0], 4, seed, PPOSettings())
         behaviour_clone(model, demos, epochs=30, seed=seed)
-    model, demos, history = dagger(model, demos, scenarios, rounds, episodes_per_round, seed, epochs=epochs, workers=workers, max_cycles=max_cycles, log=log)
+    model, demos, history = dagger(model, demos, scenarios, rounds, episodes_per_round, seed, beta0=beta0, epochs=epochs, workers=workers,
+                                   max_cycles=max_cycles, log=log, schedule=schedule, store=store)
     wall = time.perf_counter() - t0
     path = out.with_suffix(".zip")
     model.save(path)
     write_sidecar(out, {"algo": "DAgger", "features": FEATURES, "scenarios": scenarios, "num_robots": 4, "seed": seed, "rounds": history, "bc_episodes": bc_episodes,
-                        "samples": demos.samples, "init_from": init_from, "wall_s": round(wall, 1), "command": " ".join(sys.argv)})
+                        "schedule": schedule, "beta0": beta0, "data": str(store.directory), "samples": demos.samples, "init_from": init_from,
+                        "wall_s": round(wall, 1), "command": " ".join(sys.argv)})
     return path
 

@@ -134,8 +134,13 @@ def train_ppo(
 
     ``rewards``: the env's reward weights (default :class:`deform_env.rewards.RewardConfig()`,
     team-shared); e.g. ``RewardConfig(per_robot=True, w_collision=5.0)`` gives each robot its
-    own progress and a heavier collision term.
+    own progress and a heavier collision term.  The env copies start from seeds ``seed ..
+    seed + copies - 1`` (later episodes draw their worlds from the copies' generators), none of
+    which may be an evaluation seed (:mod:`deform_train.seeds`).
     """
+    from .seeds import check_training_seeds
+
+    check_training_seeds(range(seed, seed + copies), "PPO")
     out = Path(out)
     if out.suffix == ".zip":
         out = out.with_suffix("")
