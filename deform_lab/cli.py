@@ -16,9 +16,15 @@
     Ray task (:mod:`deform_lab.ray_backend`): alone it starts a local Ray, ``--ray auto`` joins
     this machine's cluster.
 
-``deform bench table2|table3|figures [--out DIR] [--ray [ADDRESS]]``
+``deform bench table2|table3|figures [--out DIR [--resume [--allow-stale]]] [--repeats 5] [--episodes 20] [--ray [ADDRESS]]``
     reproduces the paper's Table II / III and Figs. 6, 8, 9b (:mod:`deform_lab.paper_tables`);
-    ``--ray``: Table III's episodes as Ray tasks.
+    ``--ray``: Table III's episodes as Ray tasks.  With ``--out DIR`` every finished run is
+    appended at once to ``DIR/table2_rows.jsonl`` (``table3_rows.jsonl``; a provenance line
+    first per session) and after the sweep ``DIR/table2_rows.json`` (the rows the documents
+    are rendered from) and ``table2_measured.md`` are written.  Ctrl-C leaves the finished
+    rows; ``--resume`` runs only the runs the file lacks for the running code version and row
+    schema, ``--allow-stale`` also reuses rows of other versions (the table's footnote counts
+    them).  ``figures --resume`` makes only the figures not made by the running code version.
 
 ``deform bench table2|table3 --render-only [--out DIR]``
     runs nothing: renders the table from ``DIR/table2_rows.json`` (``table3_rows.json``; ``DIR``
@@ -224,6 +230,22 @@ def _backend(a: argparse.Namespace) -> dict:
     return {"backend": "ray", "ray_address": None if ray == "local" else ray}
 
 
+def _mapper(a: argparse.Namespace):
+    """The episode mapper of ``deform train bc|dagger --ray [ADDRESS]`` (None: local processes)."""
+    ray = getattr(a, "ray", None)
+    if ray is None:
+        return None
+    from functools import partial
+
+    from .ray_backend import ray_map
+
+    return partial(_ray_mapper, ray_map, None if ray == "local" else ray)
+
+
+def _ray_mapper(ray_map, address, fn, jobs, workers):
+    return ray_map(fn, jobs, workers, address)
+
+
 def _cmd_eval(a: argparse.Namespace) -> int:
     from deform_env.parallel import interruptible
 
@@ -260,14 +282,20 @@ def _cmd_eval(a: argparse.Namespace) -> int:
 
 
 def _cmd_bench(a: argparse.Namespace) -> int:
+    from deform_env.parallel import interruptible
+
     from . import paper_tables
 
     if a.which == "figures":
         if a.render_only:
             print("deform bench figures: --render-only is for table2 and table3", file=sys.stderr)
             return 2
-        for p in paper_tables.figures(a.out or "docs/results"):
+        out = a.out or "docs/results"
+        paths = paper_tables.figures(out, resume=a.resume)
+        for p in paths:
             print(f"wrote {p}")
+        if a.resume and not paths:
+            print(f"every figure in {out} was made by this code version ({paper_tables.FIGURE_VERSIONS}); nothing to do")
         return 0
     if a.render_only:
         try:
@@ -278,19 +306,35 @@ def _cmd_bench(a: argparse.Namespace) -> int:
         print(text)
         print(f"wrote {doc}" if changed else f"{doc} already matches its rows")
         return 0
-    if a.which == "table2":
-        pols = a.policy or list(paper_tables.TRANSITION_POLICIES)
-        unknown = [p for p in pols if p not in paper_tables.TRANSITION_POLICIES]
-        if unknown:
-            raise SystemExit(f"deform bench table2: unknown --policy {unknown}; known: {', '.join(paper_tables.TRANSITION_POLICIES)}")
-        text = paper_tables.table2(pols, repeats=a.repeats, workers=a.workers, out=a.out, reuse=a.reuse)
-    else:
-        text = paper_tables.table3(a.policy or paper_tables.TABLE3_POLICIES, episodes=a.episodes, workers=a.workers, out=a.out, reuse=a.reuse, **_backend(a))
+    if a.reuse:
+        print(f"deform bench {a.which}: --reuse FILE.json is deprecated and goes in the next release; use --out DIR --resume "
+              f"(DIR/{a.which}_rows.jsonl holds every finished run)", file=sys.stderr)
+    rows_file = Path(a.out) / (paper_tables.TABLE2_ROWS if a.which == "table2" else paper_tables.TABLE3_ROWS) if a.out else None
+    try:
+        with interruptible():
+            if a.which == "table2":
+                pols = a.policy or list(paper_tables.TRANSITION_POLICIES)
+                unknown = [p for p in pols if p not in paper_tables.TRANSITION_POLICIES]
+                if unknown:
+                    raise SystemExit(f"deform bench table2: unknown --policy {unknown}; known: {', '.join(paper_tables.TRANSITION_POLICIES)}")
+                text = paper_tables.table2(pols, repeats=a.repeats, workers=a.workers, out=a.out, reuse=a.reuse, resume=a.resume,
+                                           allow_stale=a.allow_stale, progress=sys.stderr.isatty())
+            else:
+                text = paper_tables.table3(a.policy or paper_tables.TABLE3_POLICIES, episodes=a.episodes, workers=a.workers, out=a.out,
+                                           reuse=a.reuse, resume=a.resume, allow_stale=a.allow_stale, **_backend(a))
+    except (ValueError, RuntimeError, OSError) as e:
+        print(f"deform bench {a.which}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        if rows_file is None:
+            raise
+        print(f"\ninterrupted: the finished runs are in {rows_file}; run the same command with --resume to complete the sweep", file=sys.stderr)
+        return 130
     print(text)
     if a.out:
         path = Path(a.out) / f"{a.which}_measured.md"
         path.write_text(text + "\n")
-        print(f"wrote {path}")
+        print(f"wrote {rows_file}, {Path(a.out) / f'{a.which}_rows.json'} and {path}")
     return 0
 
 
@@ -309,12 +353,12 @@ def _cmd_train(a: argparse.Namespace) -> int:
     elif a.algo == "bc":
         from deform_train.imitation import train_bc
 
-        path = train_bc(scenarios, a.episodes, a.seed, a.out, epochs=a.epochs, workers=a.workers, max_cycles=a.max_cycles)
+        path = train_bc(scenarios, a.episodes, a.seed, a.out, epochs=a.epochs, workers=a.workers, max_cycles=a.max_cycles, mapper=_mapper(a))
     else:
         from deform_train.imitation import train_dagger
 
         path = train_dagger(scenarios, a.rounds, a.episodes_per_round, a.seed, a.out, init_from=a.init_from, bc_episodes=a.episodes,
-                            workers=a.workers, max_cycles=a.max_cycles, schedule=a.beta_schedule, beta0=a.beta0, data=a.data)
+                            workers=a.workers, max_cycles=a.max_cycles, schedule=a.beta_schedule, beta0=a.beta0, data=a.data, mapper=_mapper(a))
     print(f"wrote {path} and {Path(path).with_suffix('.json')}")
     return 0
 
@@ -386,7 +430,13 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--workers", type=int, default=None)
     b.add_argument("--out", default=None, help="directory for the rows and the measured table")
     b.add_argument("--policy", action="append", default=None, help="table2/table3: only these methods (repeatable; default: all)")
-    b.add_argument("--reuse", default=None, help="table2/table3: rows JSON of an earlier run; runs it holds are not repeated")
+    b.add_argument("--resume", action="store_true",
+                   help="table2/table3: complete the sweep in --out: run only the runs OUT/WHICH_rows.jsonl lacks for this code version; "
+                        "figures: make only the figures not made by this code version")
+    b.add_argument("--allow-stale", action="store_true", help="table2/table3: also reuse rows of other code versions (the table marks them)")
+    b.add_argument("--reuse", default=None,
+                   help="table2/table3 (deprecated: use --out DIR --resume): rows JSON of an earlier run; runs it holds are not repeated "
+                        "(rows of another code version only with --allow-stale)")
     b.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help="table3: " + _RAY_HELP)
     b.add_argument("--render-only", action="store_true",
                    help="table2/table3: run nothing; rewrite the generated block of OUT/WHICH.md from OUT/WHICH_rows.json (OUT: --out, default docs/results)")
@@ -412,6 +462,7 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--beta-schedule", default="exponential", choices=["exponential", "linear", "constant", "none"], help="dagger: how the expert's share of the driving falls over the rounds")
     t.add_argument("--beta0", type=float, default=0.5, help="dagger: the schedule's first value")
     t.add_argument("--data", default=None, help="dagger: directory of the aggregated data set (default OUT_data/); a rerun resumes from it")
+    t.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help="bc/dagger: the expert and learner episodes as Ray tasks (see deform eval --ray)")
     t.add_argument("--workers", type=int, default=None, help="bc/dagger: processes for the episodes")
     t.add_argument("--max-cycles", type=int, default=None, help="episode length cap, steps")
     t.set_defaults(func=_cmd_train)

@@ -36,7 +36,7 @@ from typing import Any
 
 from deform_env.parallel import WorkerLost
 
-__all__ = ["init", "iter_ray", "RETRIES"]
+__all__ = ["init", "iter_ray", "ray_map", "RETRIES"]
 
 #: how many times Ray runs a task again after its worker process died
 RETRIES = 2
@@ -122,3 +122,25 @@ def iter_ray(
     finally:
         if bar:
             bar.close()
+
+
+def ray_map(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int | None = None, address: str | None = None) -> list[Any]:
+    """``[fn(j) for j in jobs]`` as Ray tasks, in job order: the ``mapper`` that
+    :mod:`deform_train.imitation` takes for expert demonstrations and DAgger's labelled learner
+    episodes (``workers``: the CPUs of a local Ray).
+
+    Raises:
+        WorkerLost: a job's worker died on every try.
+    """
+    jobs = list(jobs)
+    out: dict[int, Any] = {}
+    for (k, _), r in iter_ray(_indexed, list(enumerate((fn, j) for j in jobs)), address=address, num_cpus=workers):
+        if isinstance(r, WorkerLost):
+            raise r
+        out[k] = r[1]
+    return [out[k] for k in range(len(jobs))]
+
+
+def _indexed(item: tuple[int, tuple[Callable[[Any], Any], Any]]) -> tuple[int, Any]:
+    k, (fn, job) = item
+    return k, fn(job)

@@ -58,3 +58,15 @@ def test_a_dead_worker_is_a_failed_row_and_the_others_finish(local_ray, tmp_path
 def test_an_unknown_backend_is_refused():
     with pytest.raises(ValueError, match="backend must be 'local' or 'ray'"):
         evaluate(["random"], ["open"], [0], backend="dask")
+
+
+@pytest.mark.slow
+def test_expert_demonstrations_as_ray_tasks_are_the_local_ones(local_ray):
+    from deform_lab.ray_backend import ray_map
+    from deform_train.imitation import collect_demonstrations
+
+    local = collect_demonstrations(["corridor"], [0, 1], workers=1, max_cycles=15)
+    on_ray = collect_demonstrations(["corridor"], [0, 1], workers=2, max_cycles=15, mapper=ray_map)
+    assert on_ray.samples == local.samples == 2 * 15 * 4
+    for k in ("features", "actions", "episode"):
+        assert on_ray[k].tobytes() == local[k].tobytes()

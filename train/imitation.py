@@ -29,7 +29,7 @@ import os
 import sys
 import tempfile
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +54,10 @@ __all__ = [
     "Demonstrations", "DemonstrationStore", "collect_demonstrations", "behaviour_clone", "action_error", "DAggerMixture", "dagger_rollout",
     "beta_schedule", "dagger", "train_bc", "train_dagger",
 ]
+
+
+#: runs ``fn`` on every job in worker processes and returns the results in job order: ``mapper(fn, jobs, workers)``
+Mapper = Callable[[Callable[[Any], Any], list, "int | None"], list]
 
 
 class Demonstrations(dict):
@@ -136,8 +140,15 @@ def demonstration(job: tuple[str, str, int, int, int | None]) -> dict[str, np.nd
     return {"features": ego_features(env.team_spec, d["obs"], d["index"]), "actions": d["actions"]}
 
 
-def collect_demonstrations(scenarios: list[str], seeds: Iterable[int], expert: str = "deform", num_robots: int = 4, workers: int | None = None, max_cycles: int | None = None) -> Demonstrations:
+def collect_demonstrations(
+    scenarios: list[str], seeds: Iterable[int], expert: str = "deform", num_robots: int = 4, workers: int | None = None, max_cycles: int | None = None,
+    mapper: Mapper | None = None,
+) -> Demonstrations:
     """The expert's (features, action) pairs on every (scenario, seed) episode, in that order.
+
+    ``mapper(fn, jobs, workers)`` runs the episodes (default: worker processes on this machine,
+    :func:`deform_env.parallel.parallel_map`; ``deform_lab.ray_backend.ray_map`` runs them as
+    Ray tasks).
 
     Raises:
         ValueError: a seed is an evaluation seed (900-999, :mod:`deform_train.seeds`).
@@ -145,7 +156,7 @@ def collect_demonstrations(scenarios: list[str], seeds: Iterable[int], expert: s
     seeds = check_training_seeds(seeds, "demonstration")
     jobs = [(expert, sc, int(k), num_robots, max_cycles) for sc in scenarios for k in seeds]
     parts = [Demonstrations(features=o["features"], actions=o["actions"], episode=np.full(len(o["actions"]), k))
-             for k, o in enumerate(parallel_map(demonstration, jobs, workers))]
+             for k, o in enumerate((mapper or parallel_map)(demonstration, jobs, workers))]
     return Demonstrations.concat(parts)
 
 
@@ -247,15 +258,15 @@ def beta_schedule(kind: str, beta0: float, round_: int, rounds: int) -> float:
 def dagger(
     model: PPO, demos: Demonstrations, scenarios: list[str], rounds: int = 3, episodes_per_round: int = 4, seed: int = 0, beta0: float = 0.5,
     epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print, schedule: str = "exponential",
-    store: DemonstrationStore | None = None, expert: str = "deform",
+    store: DemonstrationStore | None = None, expert: str = "deform", mapper: Mapper | None = None,
 ) -> tuple[PPO, Demonstrations, list[dict]]:
     """DAgger rounds starting from ``model`` (usually behaviour-cloned on ``demos``).
 
     Round r (1-based) lets the learner drive with the expert acting with probability
     ``beta_schedule(schedule, beta0, r, rounds)``, on seeds :func:`~deform_train.seeds.dagger_seed`
     (disjoint from the demonstration seeds, which are below 900, and from the evaluation seeds
-    900-999); the learner episodes run in ``workers`` processes, each labelled by its own copy
-    of the expert.  With ``store``, each round's labelled data is written there as it is made and
+    900-999); the learner episodes run in ``workers`` processes (or through ``mapper``, as in
+    :func:`collect_demonstrations`), each labelled by its own copy of the expert.  With ``store``, each round's labelled data is written there as it is made and
     a round already stored is not run again (the run resumes); the network is retrained on all
     the data after every round.  Returns the model, the aggregated data and one summary per round.
     """
@@ -271,7 +282,7 @@ def dagger(
                 path = os.path.join(tmp, "learner.zip")
                 model.save(path)
                 jobs = [(path, scenarios[k % len(scenarios)], dagger_seed(seed, r, k), beta, expert, 4, max_cycles) for k in range(episodes_per_round)]
-                outs = parallel_map(_dagger_job, jobs, workers)
+                outs = (mapper or parallel_map)(_dagger_job, jobs, workers)
             new = Demonstrations.concat([Demonstrations(features=o["features"], actions=o["actions"], episode=np.zeros(len(o["actions"]), int)) for o in outs])
             if store is not None:
                 store.put(part, new)
@@ -289,10 +300,10 @@ def _dagger_job(args):
     return dagger_rollout(*args)
 
 
-def _expert_data(scenarios: list[str], episodes: int, seed: int, workers: int | None, max_cycles: int | None) -> Demonstrations:
+def _expert_data(scenarios: list[str], episodes: int, seed: int, workers: int | None, max_cycles: int | None, mapper: Mapper | None = None) -> Demonstrations:
     """``episodes`` expert episodes, seeds ``seed .. seed + episodes - 1`` dealt round-robin
     over ``scenarios`` (with two scenarios: even seeds on the first, odd on the second)."""
-    return Demonstrations.concat(collect_demonstrations([sc], range(seed + k, seed + episodes, len(scenarios)), workers=workers, max_cycles=max_cycles)
+    return Demonstrations.concat(collect_demonstrations([sc], range(seed + k, seed + episodes, len(scenarios)), workers=workers, max_cycles=max_cycles, mapper=mapper)
                                  for k, sc in enumerate(scenarios))
 
 
@@ -303,15 +314,15 @@ def _model_for(scenario: str, num_robots: int, seed: int, settings: PPOSettings)
 
 def train_bc(
     scenarios: list[str], episodes: int = 20, seed: int = 0, out: str | Path = "models/bc_corridor", epochs: int = 30, workers: int | None = None,
-    settings: PPOSettings = PPOSettings(), max_cycles: int | None = None, log=print,
+    settings: PPOSettings = PPOSettings(), max_cycles: int | None = None, log=print, mapper: Mapper | None = None,
 ) -> Path:
-    """Collect ``episodes`` expert episodes (see :func:`_expert_data`) and behaviour-clone;
-    writes ``OUT.zip`` (a PPO model) and ``OUT.json``."""
+    """Collect ``episodes`` expert episodes (see :func:`_expert_data`; ``mapper`` as in
+    :func:`collect_demonstrations`) and behaviour-clone; writes ``OUT.zip`` (a PPO model) and ``OUT.json``."""
     out = Path(out).with_suffix("")
     out.parent.mkdir(parents=True, exist_ok=True)
     set_random_seed(seed)
     t0 = time.perf_counter()
-    demos = _expert_data(scenarios, episodes, seed, workers, max_cycles)
+    demos = _expert_data(scenarios, episodes, seed, workers, max_cycles, mapper)
     t_collect = time.perf_counter() - t0
     model = _model_for(scenarios[0], 4, seed, settings)
     losses = behaviour_clone(model, demos, epochs=epochs, seed=seed)
@@ -327,7 +338,7 @@ def train_bc(
 def train_dagger(
     scenarios: list[str], rounds: int = 3, episodes_per_round: int = 4, seed: int = 0, out: str | Path = "models/dagger_corridor", init_from: str | None = None,
     bc_episodes: int = 8, epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print,
-    schedule: str = "exponential", beta0: float = 0.5, data: str | Path | None = None,
+    schedule: str = "exponential", beta0: float = 0.5, data: str | Path | None = None, mapper: Mapper | None = None,
 ) -> Path:
     """DAgger from a BC model (``init_from``, or a fresh BC on ``bc_episodes`` expert episodes).
 
@@ -345,7 +356,7 @@ def train_dagger(
         demos = store.get("bc")
         log(f"dagger: {demos.samples} demonstration samples reused from {store.path('bc')}")
     else:
-        demos = _expert_data(scenarios, bc_episodes, seed, workers, max_cycles)
+        demos = _expert_data(scenarios, bc_episodes, seed, workers, max_cycles, mapper)
         store.put("bc", demos)
     if init_from:
         model = PPO.load(init_from, device="cpu")
@@ -353,7 +364,7 @@ def train_dagger(
         model = _model_for(scenarios[0], 4, seed, PPOSettings())
         behaviour_clone(model, demos, epochs=30, seed=seed)
     model, demos, history = dagger(model, demos, scenarios, rounds, episodes_per_round, seed, beta0=beta0, epochs=epochs, workers=workers,
-                                   max_cycles=max_cycles, log=log, schedule=schedule, store=store)
+                                   max_cycles=max_cycles, log=log, schedule=schedule, store=store, mapper=mapper)
     wall = time.perf_counter() - t0
     path = out.with_suffix(".zip")
     model.save(path)
