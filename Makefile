@@ -10,7 +10,7 @@ export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: install run test test-fast lint bench scenarios clean constraints
+.PHONY: install run test test-fast lint bench scenarios results clean constraints
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -42,6 +42,24 @@ bench: install
 
 scenarios: install
 	$(VENV)/bin/deform scenarios --render docs/scenarios
+
+# Regenerate docs/results, in order: Table II and Table III (20 seeds for every method), the
+# documents' table blocks, the robustness sweep, the figures and the learning results.  Every
+# step resumes where the last run stopped (finished runs are on disk as they end; only runs
+# missing for the running code version are made), so rerun `make results` until it is done;
+# the README's "Paper reproductions" gives an estimated runtime per step.  The learning step
+# runs every stage of benchmarks/learning.py (train, eval, report): training all five models
+# took about 30 min here (the wall times in docs/results/learning_measured.md), not hours, so
+# it is part of the run; a model whose models/NAME.zip exists is not trained again, and eval
+# keeps the rows made by this code version from the same model file.
+results: install
+	$(VENV)/bin/deform bench table2 --repeats 20 --out docs/results --resume
+	$(VENV)/bin/deform bench table3 --episodes 20 --out docs/results --resume
+	$(VENV)/bin/deform bench table2 --render-only --out docs/results
+	$(VENV)/bin/deform bench table3 --render-only --out docs/results
+	$(PY) benchmarks/expert_robustness.py --reuse
+	$(VENV)/bin/deform bench figures --out docs/results --resume
+	$(PY) benchmarks/learning.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

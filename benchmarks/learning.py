@@ -13,7 +13,13 @@ Stages (each reads what the previous wrote, so they can be re-run one at a time)
   recorded in ``models/*.json``.
 * ``eval``: every learned model and the expert on ``corridor`` (seeds 0-9), ``random_corridor``
   on held-out seeds 100-109 (training used seeds below 100) and ``obstacle_rich`` (seeds 0-9),
-  through :func:`deform_lab.evaluation.evaluate`; rows in ``docs/results/learning_rows.json``.
+  through :func:`deform_lab.evaluation.evaluate`; rows in ``docs/results/learning_rows.json``,
+  rewritten after each method and scenario.  A rerun evaluates only what is missing: a row is
+  kept when the running code version made it and, for a model, from the same model file (its
+  sha256 in the row), so a retrained model is evaluated again.
+
+``train`` skips a model whose ``.zip`` exists, so the whole script resumes model by model (a
+model interrupted while training starts again).
 * ``report``: the Markdown table and ``learning_curve.png``.
 """
 
@@ -60,30 +66,64 @@ def train(models: Path, ppo_timesteps: int, bcppo_timesteps: int) -> None:
         print(f"bc+ppo (per-robot reward) done {time.perf_counter() - t:.0f} s", flush=True)
 
 
+def _model_sha256(policy: str) -> str:
+    """The sha256 of an ``sb3:PATH.zip`` policy's model file."""
+    import hashlib
+
+    return hashlib.sha256(Path(policy.split(":", 1)[1]).read_bytes()).hexdigest()
+
+
 def evaluate_all(models: Path, out: Path, episodes: int, reuse_expert: Path | None) -> None:
+    """Evaluate every model of ``models`` and the expert; resumable.
+
+    ``OUT/learning_rows.json`` is rewritten after every (method, scenario), and a rerun keeps a
+    row only when the running code version and row schema made it and, for a model, from the
+    model file it was evaluated on (``model_sha256``): a retrained model is evaluated again.
+    An older row stays in the file until its episode has run again; rows of a model whose file
+    is absent are kept as they are (they cannot be checked).
+    """
+    from deform_env.provenance import ROW_SCHEMA, code_version
     from deform_lab.evaluation import evaluate
 
     rows_path = out / "learning_rows.json"
-    rows = json.loads(rows_path.read_text()) if rows_path.exists() else []  # models evaluated before keep their rows
-    rows = [r for r in rows if r["policy"] != "deform"]
-    done = {r["policy"] for r in rows}
-    pols = [f"sb3:{models / m}.zip" for m in MODELS if (models / f"{m}.zip").exists() and f"sb3:{models / m}.zip" not in done]
-    expert_rows = []
-    if reuse_expert and reuse_expert.exists():
-        expert_rows = [r for r in json.loads(reuse_expert.read_text()) if r["policy"] == "deform" and r["scenario"] in SCENARIOS and r["seed"] in SCENARIOS[r["scenario"]]]
+    old = json.loads(rows_path.read_text()) if rows_path.exists() else []
+    pols = [f"sb3:{models / m}.zip" for m in MODELS if (models / f"{m}.zip").exists()]
+    sha = {p: _model_sha256(p) for p in pols}
+
+    def current(r: dict) -> bool:
+        made_here = r.get("code_version") == code_version() and r.get("row_schema") == ROW_SCHEMA
+        return made_here and (r["policy"] == "deform" or (r["policy"] in sha and r.get("model_sha256") == sha[r["policy"]]))
+
+    absent = [r for r in old if r["policy"] != "deform" and r["policy"] not in sha]  # models evaluated before and not here now
+    have = {(r["policy"], r["scenario"], r["seed"]): r for r in old if current(r)}
+    if reuse_expert and reuse_expert.exists():  # expert rows already measured (Table III's), of this code version only
+        for r in json.loads(reuse_expert.read_text()):
+            if r["policy"] == "deform" and r["scenario"] in SCENARIOS and current(r):
+                have.setdefault(("deform", r["scenario"], r["seed"]), r)
+    earlier = {(r["policy"], r["scenario"], r["seed"]): r for r in old if r["policy"] == "deform" or r["policy"] in sha}  # kept until replaced
+    plan = [(p, sc, k) for sc, seeds in SCENARIOS.items() for p in [*pols, "deform"] for k in list(seeds)[:episodes]]
+    out.mkdir(parents=True, exist_ok=True)
+
+    def save() -> None:
+        rows = [*absent, *(have.get(k) or earlier[k] for k in plan if k in have or k in earlier)]
+        tmp = rows_path.with_name(rows_path.name + ".tmp")
+        tmp.write_text(json.dumps(rows, indent=1, default=str))
+        tmp.replace(rows_path)
+
     for sc, seeds in SCENARIOS.items():
         seeds = list(seeds)[:episodes]
-        rows += evaluate(pols, [sc], seeds, progress=False)
-        have = {(r["scenario"], r["seed"]) for r in expert_rows}
-        missing = [k for k in seeds if (sc, k) not in have]
-        if missing:
-            expert_rows += evaluate(["deform"], [sc], missing, progress=False)
+        for pol in [*pols, "deform"]:
+            missing = [k for k in seeds if (pol, sc, k) not in have]
+            if not missing:
+                continue
+            for r in evaluate([pol], [sc], missing, progress=False):
+                r.pop("demo", None)
+                if pol != "deform":
+                    r["model_sha256"] = sha[pol]
+                have[(pol, sc, r["seed"])] = r
+            save()
         print(f"eval {sc} done", flush=True)
-    rows += [r for r in expert_rows if r["seed"] in list(SCENARIOS[r["scenario"]])[:episodes]]
-    out.mkdir(parents=True, exist_ok=True)
-    for r in rows:
-        r.pop("demo", None)
-    (out / "learning_rows.json").write_text(json.dumps(rows, indent=1, default=str))
+    save()
 
 
 def _name(policy: str) -> str:

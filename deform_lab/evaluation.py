@@ -82,6 +82,12 @@ class RowsFile:
         if not self.path.exists() or self.path.stat().st_size == 0:
             self._write({"provenance": record})
 
+    def start_session(self, record: dict) -> None:
+        """Append a provenance line for the rows that follow (one per session that runs into
+        the file; a new file starts with it)."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._write({"provenance": record})
+
     def append(self, row: dict[str, Any]) -> None:
         self._write({k: v for k, v in row.items() if k != "demo"})
 
@@ -162,9 +168,10 @@ def evaluate(
         record: keep each episode's observations and actions in ``row["demo"]`` (see
             :func:`run_episode_row`; not written to ``rows_file``).
         rows_file: append every finished row to this JSON-lines file (see the module docstring).
-        resume: run only the episodes ``rows_file`` does not hold yet (of this code version).
+        resume: run only the episodes ``rows_file`` does not hold yet (of this code version;
+            of an episode written more than once, the last row counts).
         allow_stale: with ``resume``, also reuse rows of another code version or schema
-            (marked ``stale``).
+            (marked ``stale``) for the episodes that have no row of this version.
         backend: ``"local"`` (a process pool on this machine) or ``"ray"`` (one Ray task per
             episode, :mod:`deform_lab.ray_backend`; the same rows).
         ray_address: with ``backend="ray"``: None starts a local Ray, ``"auto"`` joins this
@@ -184,13 +191,19 @@ def evaluate(
         if old and not resume:
             raise ValueError(f"{store.path} already holds {len(old)} rows: resume them (--resume) or remove the file")
         wanted = {episode_key({"policy": p, "scenario": s, "seed": k, "num_robots": n, "max_cycles": m}) for p, s, k, n, m, _ in jobs}
+        current: dict[tuple, dict[str, Any]] = {}  # per episode: its last row of this code version and schema
+        other: dict[tuple, dict[str, Any]] = {}  # and its last row of another
         for r in old:
-            if episode_key(r) not in wanted or (not r.get("ok", True) and str(r.get("error", "")).startswith("WorkerLost")):
+            k = episode_key(r)
+            if k not in wanted or (not r.get("ok", True) and str(r.get("error", "")).startswith("WorkerLost")):
                 continue
-            current = r.get("code_version") == code_version() and r.get("row_schema") == ROW_SCHEMA
-            if current or allow_stale:
-                kept.append({**r, "stale": not current} if not current else r)
-        done = {episode_key(r) for r in kept}
+            if r.get("code_version") == code_version() and r.get("row_schema") == ROW_SCHEMA:
+                current[k] = {key: v for key, v in r.items() if key != "stale"}
+            else:
+                other[k] = {**r, "stale": True}
+        latest = {**other, **current} if allow_stale else current  # one row per episode, of this version where there is one
+        kept = list(latest.values())
+        done = set(latest)
         jobs = [j for j in jobs if episode_key({"policy": j[0], "scenario": j[1], "seed": j[2], "num_robots": j[3], "max_cycles": j[4]}) not in done]
         store.start({**provenance(default_workers(len(jobs), workers)), "backend": backend if backend == "local" or ray_address is None else f"ray {ray_address}"})
     rows = list(kept)

@@ -24,14 +24,27 @@ generated blocks of ``DIR/table2.md`` / ``DIR/table3.md`` (between ``<!-- table2
 and ``<!-- table2:end -->``, and likewise for table3) from ``DIR/table2_rows.json`` /
 ``DIR/table3_rows.json`` without running anything (:func:`render_doc_table`);
 ``tests/test_paper_tables_render.py`` checks that the committed documents match their rows.
+
+**Resumable sweeps of stamped rows.**  Every row carries the ``code_version`` and ``row_schema``
+(:mod:`deform_env.provenance`) that made it.  With ``--out DIR`` each finished run is appended
+at once to ``DIR/table2_rows.jsonl`` / ``DIR/table3_rows.jsonl`` (a
+:class:`~deform_lab.evaluation.RowsFile`; a provenance line first per session that runs
+anything); ``--resume`` runs only the runs the file lacks for the running code version and row
+schema, and ``--allow-stale`` also reuses rows of other versions (marked ``stale``; the rendered
+table's footnote counts them by version).  Ctrl-C leaves every finished run on disk.  After the
+sweep ``DIR/table2_rows.json`` / ``table3_rows.json`` hold the plan's rows (the file's last row
+per run), which the render functions and the documents use.  ``--reuse FILE.json`` (deprecated,
+for one release) refuses rows of another code version unless ``--allow-stale``.
 """
 
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import platform
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -39,10 +52,13 @@ import numpy as np
 
 from deform_env import parallel_env
 from deform_env.metrics import convergence_time, formation_distance_error, similarity_error
-from deform_env.parallel import process_pool
+from deform_env.parallel import WorkerLost, default_workers, iter_parallel
+from deform_env.provenance import ROW_SCHEMA, code_version, provenance
 from deform_env.registry import make_policy
 from deform_env.rollout import rollout
 from deform_env.scenarios import builtin_scenario
+
+from .evaluation import RowsFile
 
 __all__ = [
     "TRANSITION_POLICIES", "TABLE3_POLICIES", "TABLE2_SHOWN", "TABLE2_LABELS", "TABLE3_LABELS", "run_transition", "table2", "table3",
@@ -156,6 +172,7 @@ def run_transition(policy: str, start: str, target: str, seed: int, t_max: float
         "t_conv_sim": errors.converged("e_sim", 0.02),
         "collisions": int(sum(i["collision_count"] for i in ep.infos.values())),
         "wall_s": time.perf_counter() - t0,
+        "code_version": code_version(), "row_schema": ROW_SCHEMA,
     }
 
 
@@ -232,7 +249,7 @@ def render_table2(rows: list[dict[str, Any]], policies: list[str] | tuple[str, .
         note += "; not shown, with the convergence times of `deform`'s run of the same start, target and seed: " + ", ".join(parts)
     elif hidden:
         note += "; not shown: " + ", ".join(f"`{p}`" for p in hidden)
-    return "\n".join(lines) + "\n\n" + note + "."
+    return "\n".join(lines) + "\n\n" + note + "." + _stale_note(rows)
 
 
 def render_table3(rows: list[dict[str, Any]], policies: list[str] | tuple[str, ...] | None = None) -> str:
@@ -267,7 +284,7 @@ def render_table3(rows: list[dict[str, Any]], policies: list[str] | tuple[str, .
     for p in shown:
         by_seeds.setdefault(_seed_list([r["seed"] for r in rows if r["policy"] == p]), []).append(f"`{p}`")
     note = f"{len(rows)} episodes in the rows; " + "; ".join(f"seeds {k}: {', '.join(v)}" for k, v in by_seeds.items())
-    return "\n".join(lines) + "\n\n" + note + "."
+    return "\n".join(lines) + "\n\n" + note + "." + _stale_note(rows)
 
 
 #: the renderer of each table: rows -> Markdown
@@ -282,8 +299,6 @@ def render_doc_table(which: str, directory: str | os.PathLike = "docs/results", 
     block; a document without the markers is a ``ValueError`` (nothing is written).  Returns
     the document's path, the rendered table and whether the file changed.
     """
-    import json
-
     from .doc_blocks import markers, write_block
 
     directory = Path(directory)
@@ -296,74 +311,218 @@ def render_doc_table(which: str, directory: str | os.PathLike = "docs/results", 
     return doc, text, write_block(doc, which, text)
 
 
-def _reused(path: str | None, policies: list[str], key) -> tuple[list[dict], set]:
-    """Rows of ``policies`` from an earlier run's rows file, and the job keys they cover."""
-    if not path:
-        return [], set()
-    import json
+#: the sweeps' rows files in ``--out DIR``: every finished run appended at once (JSON lines)
+TABLE2_ROWS, TABLE3_ROWS = "table2_rows.jsonl", "table3_rows.jsonl"
 
-    rows = [r for r in json.loads(Path(path).read_text()) if r["policy"] in policies]
-    return rows, {key(r) for r in rows}
+#: which code version made each figure of :func:`figures` (``OUT/figures_versions.json``)
+FIGURE_VERSIONS = "figures_versions.json"
+
+
+def transition_key(row: dict[str, Any]) -> tuple:
+    """What identifies a Table II run: policy, start shape, target shape and seed."""
+    return (row["policy"], row["start"], row["target"], int(row["seed"]))
+
+
+def _current(row: dict[str, Any]) -> bool:
+    """Whether ``row`` was made by the running code version and row schema."""
+    return row.get("code_version") == code_version() and row.get("row_schema") == ROW_SCHEMA
+
+
+def _versions(rows: list[dict[str, Any]]) -> str:
+    """``"0.4.0+gabc (row schema 3): 12, no code version: 3"``: how many of ``rows`` each code version made."""
+    def label(r: dict[str, Any]) -> str:
+        v = r.get("code_version") or "no code version"
+        return f"{v} (row schema {r['row_schema']})" if r.get("row_schema") is not None else v
+
+    return ", ".join(f"{v}: {n}" for v, n in Counter(label(r) for r in rows).most_common())
+
+
+def _stale_note(rows: list[dict[str, Any]]) -> str:
+    """The footnote of a table some of whose rows were reused from other code versions (their
+    ``stale`` mark, set by ``--allow-stale``); empty when there are none."""
+    stale = [r for r in rows if r.get("stale")]
+    if not stale:
+        return ""
+    return f"\n\n{len(stale)} of {len(rows)} rows from other code versions (reused with --allow-stale): {_versions(stale)}."
+
+
+def _reused(path: str | None, policies: list[str], allow_stale: bool, keep=lambda r: True) -> list[dict]:
+    """Rows of ``policies`` (and ``keep``) from an earlier run's rows JSON (``--reuse``, kept for
+    one release; ``--out DIR --resume`` replaces it).
+
+    Raises:
+        ValueError: some of them were made by another code version or row schema (a row
+            without a ``code_version`` counts as another version) and not ``allow_stale``;
+            with it they are reused, marked ``stale``.
+    """
+    if not path:
+        return []
+    rows = [r for r in json.loads(Path(path).read_text()) if r["policy"] in policies and keep(r)]
+    other = [r for r in rows if not _current(r)]
+    if other and not allow_stale:
+        raise ValueError(
+            f"--reuse {path}: {len(other)} of the {len(rows)} rows to reuse were made by other code ({_versions(other)}; a row without "
+            f"a code_version counts as another version), the running code is {code_version()} (row schema {ROW_SCHEMA}), so they are "
+            "not reused. Run without --reuse (--out DIR --resume completes a sweep from DIR's rows file), or pass --allow-stale "
+            "to reuse them (the table marks them)")
+    return [{k: v for k, v in r.items() if k != "stale"} if _current(r) else {**r, "stale": True} for r in rows]
+
+
+def _open_rows(out: str | os.PathLike | None, name: str, resume: bool) -> tuple[RowsFile | None, list[dict]]:
+    """The sweep's rows file ``OUT/NAME`` and the rows it holds (``(None, [])`` without ``out``).
+
+    Raises:
+        ValueError: ``resume`` without ``out``, or the file holds rows and not ``resume``.
+    """
+    if out is None:
+        if resume:
+            raise ValueError(f"--resume needs --out DIR (the sweep's rows are in DIR/{name})")
+        return None, []
+    store = RowsFile(Path(out) / name)
+    _, rows = store.read()
+    if rows and not resume:
+        raise ValueError(f"{store.path} already holds {len(rows)} rows: complete the sweep with --resume, or remove the file")
+    return store, rows
+
+
+def _latest(rows: list[dict], key, wanted: set, allow_stale: bool) -> tuple[dict[tuple, dict], int]:
+    """Per run of ``wanted``: its last row of the running code version, else (``allow_stale``)
+    its last row, marked ``stale``; and how many runs have rows of other versions only (not
+    reused without ``allow_stale``: they run again).  Rows of a lost worker never count."""
+    current: dict[tuple, dict] = {}
+    other: dict[tuple, dict] = {}
+    for r in rows:
+        try:
+            k = key(r)
+        except (KeyError, TypeError, ValueError):
+            continue
+        if k not in wanted or (not r.get("ok", True) and str(r.get("error", "")).startswith("WorkerLost")):
+            continue
+        if _current(r):
+            current[k] = {f: v for f, v in r.items() if f != "stale"}
+        else:
+            other[k] = {**r, "stale": True}
+    if allow_stale:
+        return {**other, **current}, 0
+    return current, len(set(other) - set(current))
+
+
+def _write_json(path: Path, rows: list[dict], **options: Any) -> None:
+    """``rows`` as a JSON list, through a temporary file (a killed run never leaves half a file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(rows, indent=1, **options))
+    tmp.replace(path)
 
 
 def table2(
-    policies: list[str] = tuple(TRANSITION_POLICIES), repeats: int = 5, workers: int | None = None, out: str | None = None, reuse: str | None = None
+    policies: list[str] = tuple(TRANSITION_POLICIES), repeats: int = 5, workers: int | None = None, out: str | None = None, reuse: str | None = None,
+    resume: bool = False, allow_stale: bool = False, transitions: list[tuple[str, str]] | None = None, progress: bool = False,
 ) -> str:
     """Table II: convergence time of the 12 transitions, ``repeats`` seeded runs each.
 
-    ``reuse``: a ``table2_rows.json`` of an earlier run; the runs it holds are not repeated.
+    Args:
+        out: a directory: every finished run is appended at once to ``OUT/table2_rows.jsonl``
+            (a provenance line first per session that runs anything); after the sweep
+            ``OUT/table2_rows.json`` holds the plan's rows (the file's last row per run), which
+            :func:`render_doc_table` reads.
+        resume: run only the runs ``OUT/table2_rows.jsonl`` lacks for the running code version
+            and row schema.
+        allow_stale: also reuse rows of other versions (marked ``stale``; the table says so).
+        reuse: (deprecated, for one release) a ``table2_rows.json`` of an earlier run; the runs
+            it holds are not repeated.  Rows of another code version are refused (ValueError)
+            unless ``allow_stale``.
+        transitions: ``(start, target)`` pairs of shape codes (``("P1", "P2")``; default all 12).
+        progress: a progress bar.
+
+    Raises:
+        ValueError: see ``resume`` and ``reuse``; the rows file holds rows and not ``resume``.
+        RuntimeError: a worker process died; the finished runs are on disk (``--resume``).
+        KeyboardInterrupt: Ctrl-C; every finished run is on disk.
     """
     names = list(SHAPES)
-    pairs = [(a, b) for a, b in itertools.product(names, names) if a != b]
-    key = lambda r: (r["policy"], r["start"], r["target"], r["seed"])  # noqa: E731
-    old, done = _reused(reuse, list(policies), key)
-    jobs = [(p, SHAPES[a], SHAPES[b], seed) for p in policies for a, b in pairs for seed in range(repeats)]
-    jobs = [j for j in jobs if j not in done]
-    old = [r for r in old if r["seed"] < repeats]
+    pairs = list(transitions) if transitions is not None else [(a, b) for a, b in itertools.product(names, names) if a != b]
+    plan = [(p, SHAPES[a], SHAPES[b], seed) for p in policies for a, b in pairs for seed in range(repeats)]
+    wanted = set(plan)
+    old = {transition_key(r): r for r in _reused(reuse, list(policies), allow_stale, keep=lambda r: transition_key(r) in wanted)}
+    store, on_disk = _open_rows(out, TABLE2_ROWS, resume)
+    kept, skipped = _latest(on_disk, transition_key, wanted - set(old), allow_stale)
+    jobs = [j for j in plan if j not in old and j not in kept]
+    if store is not None and jobs:
+        store.start_session({**provenance(default_workers(len(jobs), workers)), "sweep": "table2"})
     t0 = time.perf_counter()
-    with process_pool(workers or os.cpu_count() or 1) as pool:
-        rows = old + list(pool.map(_job, jobs))
+    new, lost = [], []
+    for job, r in iter_parallel(_job, jobs, workers, progress=progress, desc="runs"):
+        if isinstance(r, WorkerLost):
+            lost.append(job)
+            continue
+        new.append(r)
+        if store is not None:
+            store.append(r)
     wall = time.perf_counter() - t0
+    if lost:
+        where = f"the {len(new)} finished ones are in {store.path}: run again with --resume" if store is not None else "run again"
+        raise RuntimeError(f"{len(lost)} of {len(jobs)} runs lost their worker process (first: {lost[0]}); {where}")
+    if store is not None:  # the file's last row per run: what a resumed sweep ends with too
+        kept, _ = _latest(store.read()[1], transition_key, wanted - set(old), allow_stale)
+        rows = [*old.values(), *kept.values()]
+    else:
+        rows = [*old.values(), *new]
+    order = {j: i for i, j in enumerate(plan)}
+    rows.sort(key=lambda r: order[transition_key(r)])
     table = render_table2(rows, list(policies))
-    meta = (f"{len(jobs)} runs, {wall:.0f} s wall on {os.cpu_count()} cores ({platform.processor() or platform.machine()}), seeds 0-{repeats - 1}"
-            + (f"; {len(old)} runs reused from {reuse}" if old else ""))
+    meta = f"{len(new)} runs now, {wall:.0f} s wall on {os.cpu_count()} cores ({platform.processor() or platform.machine()}), seeds 0-{repeats - 1}"
+    if store is not None and len(rows) - len(old) > len(new):
+        meta += f"; {len(rows) - len(old) - len(new)} runs from {store.path} (--resume)"
+    if skipped:
+        meta += f"; {skipped} runs whose rows there were made by other code versions ran again"
+    if old:
+        meta += f"; {len(old)} runs reused from {reuse}"
     if out:
-        Path(out).mkdir(parents=True, exist_ok=True)
-        import json
-
-        (Path(out) / "table2_rows.json").write_text(json.dumps(rows, indent=1))
+        _write_json(Path(out) / "table2_rows.json", rows)
     return table + "\n\n" + meta
-
 
 
 def table3(
     policies: list[str] = TABLE3_POLICIES, episodes: int = 20, workers: int | None = None, out: str | None = None, reuse: str | None = None,
-    backend: str = "local", ray_address: str | None = None,
+    backend: str = "local", ray_address: str | None = None, resume: bool = False, allow_stale: bool = False, max_cycles: int | None = None,
 ) -> str:
     """Table III: ``corridor`` and ``obstacle_rich``, ``episodes`` seeded runs per method.
 
-    ``reuse``: a ``table3_rows.json`` of an earlier run; a method found there keeps its rows
-    (and its number of seeds, shown in the ``n`` column) and is not run again.  ``backend`` and
-    ``ray_address``: where the episodes run (:func:`~deform_lab.evaluation.evaluate`).
+    ``out``, ``resume`` and ``allow_stale`` as for :func:`table2`, with ``OUT/table3_rows.jsonl``
+    (the episodes go through :func:`~deform_lab.evaluation.evaluate` with ``rows_file=``) and
+    ``OUT/table3_rows.json``.  ``reuse`` (deprecated, for one release): a ``table3_rows.json``
+    of an earlier run; a method found there keeps its rows (and its number of seeds, shown in
+    the ``n`` column) and is not run again; rows of another code version are refused unless
+    ``allow_stale``.  ``backend`` and ``ray_address``: where the episodes run (:func:`evaluate`).
+    ``max_cycles``: an episode cap (smoke tests; None: the scenarios' own).
     """
-    from .evaluation import evaluate
+    from .evaluation import episode_key, evaluate
 
     scenarios = ["corridor", "obstacle_rich"]
-    key = lambda r: (r["policy"], r["scenario"], r["seed"])  # noqa: E731
-    old, _ = _reused(reuse, list(policies), key)
-    old = [r for r in old if r["scenario"] in scenarios]
+    old = _reused(reuse, list(policies), allow_stale, keep=lambda r: r["scenario"] in scenarios)
     todo = [p for p in policies if not any(r["policy"] == p for r in old)]  # a reused method keeps its own seeds
+    wanted = {episode_key({"policy": p, "scenario": s, "seed": k, "num_robots": 4, "max_cycles": max_cycles}) for p in todo for s in scenarios for k in range(episodes)}
+    store, on_disk = _open_rows(out, TABLE3_ROWS, resume)
+    kept, skipped = _latest(on_disk, episode_key, wanted, allow_stale)
+    missing = len(wanted) - len(kept)
+    if store is not None and missing:
+        store.start_session({**provenance(default_workers(missing, workers)), "sweep": "table3",
+                             "backend": backend if backend == "local" or ray_address is None else f"ray {ray_address}"})
     t0 = time.perf_counter()
-    new = evaluate(todo, scenarios, range(episodes), workers=workers, backend=backend, ray_address=ray_address) if todo else []
+    new = evaluate(todo, scenarios, range(episodes), workers=workers, max_cycles=max_cycles, rows_file=store.path if store else None,
+                   resume=resume, allow_stale=allow_stale, backend=backend, ray_address=ray_address) if todo else []
     wall = time.perf_counter() - t0
+    if store is not None:  # the file's last row per episode: what a resumed sweep ends with too
+        new = list(_latest(store.read()[1], episode_key, wanted, allow_stale)[0].values())
     rows = sorted(old + new, key=lambda r: (list(policies).index(r["policy"]), r["scenario"], r["seed"]))
     if out:
-        import json
-
-        Path(out).mkdir(parents=True, exist_ok=True)
-        (Path(out) / "table3_rows.json").write_text(json.dumps(rows, indent=1, default=str))
-    note = f"; {len(old)} reused from {reuse}" if old else ""
-    return render_table3(rows, list(policies)) + f"\n\n{len(rows)} episodes ({len(new)} run now, seeds 0-{episodes - 1}, {wall:.0f} s wall on {os.cpu_count()} cores{note})"
+        _write_json(Path(out) / "table3_rows.json", rows, default=str)
+    note = f"; {len(kept)} from {store.path} (--resume)" if kept else ""
+    note += f"; {skipped} episodes whose rows there were made by other code versions ran again" if skipped else ""
+    note += f"; {len(old)} reused from {reuse}" if old else ""
+    return (render_table3(rows, list(policies)) + f"\n\n{len(rows)} episodes ({len(new) - len(kept) if store else len(new)} run now, seeds 0-{episodes - 1}, "
+            f"{wall:.0f} s wall on {os.cpu_count()} cores{note})")
 
 
 def _record(policy: str, scenario: Any, seed: int, max_cycles: int | None = None, **options: Any):
@@ -377,10 +536,14 @@ def _record(policy: str, scenario: Any, seed: int, max_cycles: int | None = None
 BASELINE_FIGURE_POLICIES = ("park", "quan", "convex-region", "orca", "deform-no-reconfig", "deform-no-assign", "deform-no-refine")
 
 
-def figures(out: str = "docs/results", baselines: bool = True) -> list[Path]:
+def figures(out: str = "docs/results", baselines: bool = True, resume: bool = False) -> list[Path]:
     """Fig. 6 (e_sim during P1 -> P2, every method of Table II), Fig. 8 (trajectories in
     obstacle_rich), Fig. 9b (e_dist in the corridor with the formation switches marked) and,
-    with ``baselines``, each baseline's corridor run (seed 0) in ``baselines/corridor_<key>.png``."""
+    with ``baselines``, each baseline's corridor run (seed 0) in ``baselines/corridor_<key>.png``.
+
+    Every figure made is recorded at once in ``OUT/figures_versions.json`` (file -> the code
+    version that made it); with ``resume`` a figure whose file exists and was made by the
+    running code version is not made again.  Returns the paths written."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -390,40 +553,58 @@ def figures(out: str = "docs/results", baselines: bool = True) -> list[Path]:
 
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)
-    paths = []
-    sc = _open_start("line")
-    fig, ax = plt.subplots(figsize=(6, 3.2))
-    for key in ("deform", "deform-released", "deform-no-assign", "park", "quan", "orca"):  # the others equal the expert here
-        _, rec = _record(key, sc, 0, max_cycles=300, target_formation="triangle")
-        ax.plot(rec["t"], rec["e_sim"], label=key)
-    ax.axhline(0.02, color="0.5", ls=":", lw=1, label="threshold 0.02")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("e_sim (squared weights)")
-    ax.set_title("Fig. 6: formation similarity error during P1 -> P2", fontsize=9)
-    ax.legend(fontsize=8)
-    paths.append(outdir / "fig6_esim_p1_p2.png")
-    fig.savefig(paths[-1], dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    versions_path = outdir / FIGURE_VERSIONS
+    made = json.loads(versions_path.read_text()) if versions_path.exists() else {}
+    now = code_version()
+    paths: list[Path] = []
 
-    env, _ = _record("deform", "obstacle_rich", 0)
-    paths.append(plot_episode(env, outdir / "fig8_obstacle_rich.png", title="Fig. 8: DEFORM in obstacle_rich, seed 0"))
+    def todo(path: Path) -> bool:
+        return not (resume and path.exists() and made.get(path.relative_to(outdir).as_posix()) == now)
 
-    env, rec = _record("deform", "corridor", 0)
-    fig, ax = plt.subplots(figsize=(6, 3.2))
-    ax.plot(rec["t"], rec["e_dist"], color="tab:blue")
-    for k in range(1, len(rec["t"])):
-        if rec["formation"][k] != rec["formation"][k - 1]:
-            ax.axvline(rec["t"][k], color="tab:red", ls="--", lw=0.8)
-            ax.text(rec["t"][k], ax.get_ylim()[1] * 0.92, rec["formation"][k], fontsize=7, rotation=90, va="top")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("e_dist (m)")
-    ax.set_title("Fig. 9b: formation distance error in the corridor (switches dashed)", fontsize=9)
-    paths.append(outdir / "fig9b_edist_corridor.png")
-    fig.savefig(paths[-1], dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    def done(path: Path) -> None:
+        made[Path(path).relative_to(outdir).as_posix()] = now
+        tmp = versions_path.with_name(versions_path.name + ".tmp")
+        tmp.write_text(json.dumps(made, indent=1, sort_keys=True) + "\n")
+        tmp.replace(versions_path)
+        paths.append(Path(path))
+
+    if todo(path := outdir / "fig6_esim_p1_p2.png"):
+        sc = _open_start("line")
+        fig, ax = plt.subplots(figsize=(6, 3.2))
+        for key in ("deform", "deform-released", "deform-no-assign", "park", "quan", "orca"):  # the others equal the expert here
+            _, rec = _record(key, sc, 0, max_cycles=300, target_formation="triangle")
+            ax.plot(rec["t"], rec["e_sim"], label=key)
+        ax.axhline(0.02, color="0.5", ls=":", lw=1, label="threshold 0.02")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("e_sim (squared weights)")
+        ax.set_title("Fig. 6: formation similarity error during P1 -> P2", fontsize=9)
+        ax.legend(fontsize=8)
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+        plt.close(fig)
+        done(path)
+
+    if todo(path := outdir / "fig8_obstacle_rich.png"):
+        env, _ = _record("deform", "obstacle_rich", 0)
+        done(plot_episode(env, path, title="Fig. 8: DEFORM in obstacle_rich, seed 0"))
+
+    if todo(path := outdir / "fig9b_edist_corridor.png"):
+        env, rec = _record("deform", "corridor", 0)
+        fig, ax = plt.subplots(figsize=(6, 3.2))
+        ax.plot(rec["t"], rec["e_dist"], color="tab:blue")
+        for k in range(1, len(rec["t"])):
+            if rec["formation"][k] != rec["formation"][k - 1]:
+                ax.axvline(rec["t"][k], color="tab:red", ls="--", lw=0.8)
+                ax.text(rec["t"][k], ax.get_ylim()[1] * 0.92, rec["formation"][k], fontsize=7, rotation=90, va="top")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("e_dist (m)")
+        ax.set_title("Fig. 9b: formation distance error in the corridor (switches dashed)", fontsize=9)
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+        plt.close(fig)
+        done(path)
     if baselines:
         (outdir / "baselines").mkdir(exist_ok=True)
         for key in BASELINE_FIGURE_POLICIES:
-            env, _ = _record(key, "corridor", 0)
-            paths.append(plot_episode(env, outdir / "baselines" / f"corridor_{key}.png", title=f"{key} in the corridor, seed 0 ({env.steps * 0.1:.0f} s)"))
+            if todo(path := outdir / "baselines" / f"corridor_{key}.png"):
+                env, _ = _record(key, "corridor", 0)
+                done(plot_episode(env, path, title=f"{key} in the corridor, seed 0 ({env.steps * 0.1:.0f} s)"))
     return paths
