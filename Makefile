@@ -10,7 +10,7 @@ export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: install run test test-fast lint bench scenarios results clean constraints
+.PHONY: install run test test-fast lint bench scenarios results clean constraints rllib-venv test-rllib
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -67,3 +67,20 @@ clean:
 # rewrite constraints.txt from the venv (after an upgrade you mean to publish results with)
 constraints: install
 	{ head -3 constraints.txt; $(PY) -m pip freeze | grep -v -e "^-e" -e "^deform" | sed 's/+cpu$$//'; } > constraints.txt.new && mv constraints.txt.new constraints.txt
+
+# RLlib pins an exact Gymnasium (ray 2.61: gymnasium 1.2.2, older than constraints.txt's), so it
+# gets its own environment, with this package installed in it (editable) against that Gymnasium
+RLLIB_VENV ?= .venv-rllib
+RLLIB_STAMP := $(RLLIB_VENV)/.installed
+$(RLLIB_STAMP): pyproject.toml constraints-rllib.txt
+	test -x $(RLLIB_VENV)/bin/python || $(PYTHON) -m venv $(RLLIB_VENV)
+	$(RLLIB_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(RLLIB_VENV)/bin/python -m pip install --quiet torch==2.13.0
+	$(RLLIB_VENV)/bin/python -m pip install --quiet -c constraints-rllib.txt "ray[rllib]==2.61.0" -e ".[train,dev]"
+	touch $(RLLIB_STAMP)
+
+rllib-venv: $(RLLIB_STAMP)
+
+# the RLlib tests, in the RLlib environment
+test-rllib: rllib-venv
+	$(RLLIB_VENV)/bin/python -m pytest -q tests/test_rllib.py

@@ -23,6 +23,7 @@ key                        policy
 ``sb3:PATH.zip``           a trained stable-baselines3 model
 ``pretrained:NAME``        a shipped model, e.g. ``pretrained:corridor``
 ``safe:KEY``               any of these behind the safety filter, e.g. ``safe:pretrained:corridor``
+``rllib:DIR``              an RLlib checkpoint of ``deform train rllib`` (the separate RLlib install)
 ``package.module:name``    a user's own factory (anything with ``reset`` and ``act``)
 =========================  ===================================================================
 
@@ -151,3 +152,4 @@ register_policy("random", "deform_policies.random_policy:RandomPolicy", "uniform
 register_policy("sb3", "deform_policies.learned:SB3Policy", "a trained stable-baselines3 model: sb3:PATH.zip", takes_argument=True)
 register_policy("pretrained", "deform_policies.learned:pretrained_policy", "a shipped model: pretrained:NAME", takes_argument=True)
 register_policy("safe", "deform_policies.safety:safe_policy", "any policy behind the safety filter: safe:KEY (e.g. safe:pretrained:corridor)", takes_argument=True)
+register_policy("rllib", "deform_train.rllib:RLlibPolicy", "an RLlib checkpoint of deform train rllib: rllib:DIR (needs the RLlib install)", takes_argument=True)

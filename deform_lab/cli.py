@@ -40,7 +40,7 @@
 ``deform diagnose --scenario S --seed K [--policy P] [--out DIR]``
     runs one episode and prints where the team stalled and why (:mod:`deform_lab.diagnose`).
 
-``deform train ppo|bc|dagger --scenario S [--scenario T ...] --seed K --out models/NAME ...``
+``deform train ppo|bc|dagger|rllib --scenario S [--scenario T ...] --seed K --out models/NAME ...``
     trains a shared-policy network (:mod:`deform_train.ppo`, :mod:`deform_train.imitation`) and writes
     ``models/NAME.zip`` (evaluate it with ``--policy sb3:models/NAME.zip``) and ``NAME.json``.
 """
@@ -350,6 +350,16 @@ def _cmd_train(a: argparse.Namespace) -> int:
                          tensorboard=a.tensorboard, init_from=a.init_from, checkpoint_every=int(float(a.checkpoint_every)),
                          progress_bar=not a.no_progress, max_cycles=a.max_cycles,
                          rewards=RewardConfig(per_robot=a.per_robot_reward, w_collision=a.collision_penalty))
+    elif a.algo == "rllib":
+        try:
+            from deform_train.rllib import train_rllib
+
+            path = train_rllib(scenarios[0], a.iterations, a.seed, a.out, max_cycles=a.max_cycles, batch=a.batch, num_cpus=a.workers)
+        except ImportError as e:
+            print(f"deform train rllib: RLlib is not importable here ({e}); it needs its own environment: make rllib-venv (README, 'RLlib')", file=sys.stderr)
+            return 2
+        print(f"wrote {path} (evaluate it with --policy rllib:{path})")
+        return 0
     elif a.algo == "bc":
         from deform_train.imitation import train_bc
 
@@ -442,7 +452,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="table2/table3: run nothing; rewrite the generated block of OUT/WHICH.md from OUT/WHICH_rows.json (OUT: --out, default docs/results)")
     b.set_defaults(func=_cmd_bench)
     t = sub.add_parser("train", help="train a shared policy: PPO, behaviour cloning or DAgger")
-    t.add_argument("algo", choices=["ppo", "bc", "dagger"])
+    t.add_argument("algo", choices=["ppo", "bc", "dagger", "rllib"])
     t.add_argument("--scenario", action="append", default=None, help="scenario (repeatable for bc/dagger; default random_corridor)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", required=True, help="model path without .zip, e.g. models/ppo_corridor")
@@ -461,6 +471,8 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--episodes-per-round", type=int, default=4, help="dagger: learner episodes per round")
     t.add_argument("--beta-schedule", default="exponential", choices=["exponential", "linear", "constant", "none"], help="dagger: how the expert's share of the driving falls over the rounds")
     t.add_argument("--beta0", type=float, default=0.5, help="dagger: the schedule's first value")
+    t.add_argument("--iterations", type=int, default=10, help="rllib: PPO iterations")
+    t.add_argument("--batch", type=int, default=4000, help="rllib: env steps per iteration")
     t.add_argument("--data", default=None, help="dagger: directory of the aggregated data set (default OUT_data/); a rerun resumes from it")
     t.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help="bc/dagger: the expert and learner episodes as Ray tasks (see deform eval --ray)")
     t.add_argument("--workers", type=int, default=None, help="bc/dagger: processes for the episodes")
