@@ -229,7 +229,13 @@ _TABLE_METRICS = ("time", "collisions", "e_dist_own", "e_sim_own", "e_dist_nomin
 
 def aggregate(rows: list[dict[str, Any]], metrics: Iterable[str] = _TABLE_METRICS) -> list[dict[str, Any]]:
     """Per (policy, scenario): episodes, success rate with its Wilson 95 % interval, mean and
-    std of each metric.  Time is averaged over successful episodes only (as the paper)."""
+    std of each metric.  Time is averaged over successful episodes only (as the paper).
+
+    Also the rates the safe-learning literature reports apart (e.g. GCBF+): ``safety_rate``
+    (episodes without a contact), ``goal_rate`` (episodes in which every robot reached the
+    goal, contacts or not) and ``success_rate`` (both, within the time limit), each with
+    its Wilson interval (``*_ci_low``, ``*_ci_high``), and the mean contacts per episode split
+    into ``robot_robot_mean`` and ``robot_obstacle_mean`` (events)."""
     groups: dict[tuple, list] = {}
     for r in rows:
         groups.setdefault((r["policy"], r["scenario"]), []).append(r)
@@ -240,6 +246,13 @@ def aggregate(rows: list[dict[str, Any]], metrics: Iterable[str] = _TABLE_METRIC
         lo, hi = wilson_interval(k, n)
         agg: dict[str, Any] = {"policy": pol, "scenario": sc, "episodes": n, "failed_runs": sum(not r.get("ok", True) for r in rs),
                                "success_rate": k / n if n else float("nan"), "sr_ci_low": lo, "sr_ci_high": hi}
+        for name, ok in (("safety", lambda r: r.get("ok", True) and (r.get("collisions") or 0) == 0), ("goal", lambda r: bool(r.get("reached_goal")))):
+            kk = sum(bool(ok(r)) for r in rs)
+            lo_k, hi_k = wilson_interval(kk, n)
+            agg.update({f"{name}_rate": kk / n if n else float("nan"), f"{name}_ci_low": lo_k, f"{name}_ci_high": hi_k})
+        for key, col in (("robot_robot_collisions", "robot_robot_mean"), ("robot_obstacle_collisions", "robot_obstacle_mean")):
+            vals = [r[key] for r in rs if isinstance(r.get(key), (int, float))]
+            agg[col] = float(np.mean(vals)) if vals else float("nan")
         for m in metrics:
             src = [r for r in rs if r.get("success")] if m == "time" else rs
             vals = np.array([r[m] for r in src if isinstance(r.get(m), (int, float)) and np.isfinite(r[m])], float)
@@ -250,12 +263,20 @@ def aggregate(rows: list[dict[str, Any]], metrics: Iterable[str] = _TABLE_METRIC
 
 
 def format_table(table: list[dict[str, Any]], metrics: Iterable[str] = _TABLE_METRICS) -> str:
-    """A Markdown table of :func:`aggregate`'s output."""
+    """A Markdown table of :func:`aggregate`'s output: success, safety and goal-reaching rates
+    (%, with their Wilson 95 % intervals), contacts per episode split robot-robot /
+    robot-obstacle, then ``metrics`` (mean ± std)."""
     metrics = list(metrics)
-    head = ["policy", "scenario", "n", "SR % [95 % CI]"] + metrics
+    head = ["policy", "scenario", "n", "SR % [95 % CI]", "safe % [CI]", "goal % [CI]", "contacts r-r / r-o"] + metrics
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def rate(a: dict, name: str, lo: str, hi: str) -> str:
+        return f"{100 * a[name]:.0f} [{100 * a[lo]:.0f}, {100 * a[hi]:.0f}]"
+
     for a in table:
-        cells = [a["policy"], a["scenario"], str(a["episodes"]), f"{100 * a['success_rate']:.0f} [{100 * a['sr_ci_low']:.0f}, {100 * a['sr_ci_high']:.0f}]"]
+        cells = [a["policy"], a["scenario"], str(a["episodes"]), rate(a, "success_rate", "sr_ci_low", "sr_ci_high"),
+                 rate(a, "safety_rate", "safety_ci_low", "safety_ci_high"), rate(a, "goal_rate", "goal_ci_low", "goal_ci_high"),
+                 f"{a['robot_robot_mean']:.2g} / {a['robot_obstacle_mean']:.2g}"]
         for m in metrics:
             mu, sd = a[f"{m}_mean"], a[f"{m}_std"]
             cells.append("–" if not np.isfinite(mu) else f"{mu:.3g} ± {sd:.2g}")

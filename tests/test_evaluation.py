@@ -132,3 +132,17 @@ def test_episode_metrics_from_the_env_include_every_target_and_effort():
     assert ep["rms_dw"] == pytest.approx(float(np.sqrt((dw**2).mean(axis=1).sum() / 199)), rel=1e-9)
     assert ep["oracle_formations"][0] == "line"  # 3.47 m at the mouth: the line fits
     assert 0.2 < ep["path_length_ratio"] < 0.6  # truncated after 20 s, about a third of the way
+
+
+def test_the_safe_learning_rates_are_counted_apart():
+    """Safety (no contact), goal reaching (contacts or not) and success (both) from known rows."""
+    rows = [
+        {"policy": "p", "scenario": "s", "seed": 0, "success": True, "reached_goal": True, "collisions": 0, "robot_robot_collisions": 0, "robot_obstacle_collisions": 0},
+        {"policy": "p", "scenario": "s", "seed": 1, "success": False, "reached_goal": True, "collisions": 3, "robot_robot_collisions": 1, "robot_obstacle_collisions": 2},
+        {"policy": "p", "scenario": "s", "seed": 2, "success": False, "reached_goal": False, "collisions": 0, "robot_robot_collisions": 0, "robot_obstacle_collisions": 0},
+        {"policy": "p", "scenario": "s", "seed": 3, "success": False, "reached_goal": False, "collisions": 1, "robot_robot_collisions": 0, "robot_obstacle_collisions": 1},
+    ]
+    (a,) = aggregate(rows)
+    assert (a["success_rate"], a["safety_rate"], a["goal_rate"]) == (0.25, 0.5, 0.5)
+    assert (a["robot_robot_mean"], a["robot_obstacle_mean"]) == (0.25, 0.75)
+    assert "| p | s | 4 | 25 [" in format_table([a]) and "0.25 / 0.75" in format_table([a])
