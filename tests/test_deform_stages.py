@@ -223,3 +223,27 @@ def test_the_hard_rows_hold_on_the_first_steps(solver):
     if solver == "ipopt":  # the paper's problem without them: its first step closes in
         free = UnicycleMPC(replace(cfg, hard_steps=0), 2).solve(x0, np.array([3.0, 0.0, 0.0]), np.array([0.22, 0.0]), nbrs)
         assert planes[0, :2] @ free.x[1, :2] < planes[0, 2]
+
+
+def test_a_solve_stopped_at_its_cap_is_applied_only_if_its_first_step_keeps_the_hard_rows():
+    """MPCConfig.accept_at_cap with a cap of 1 iteration: the unconverged first input is used
+    when it keeps the half-plane, refused (ok False) when it does not."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from deform_policies.deform.config import MPCConfig
+    from deform_policies.deform.mpc import UnicycleMPC, separating_half_plane
+
+    cfg = replace(MPCConfig(), max_iter=1, accept_at_cap=True)
+    mpc = UnicycleMPC(cfg, 1)
+    x0 = np.array([0.0, 0.0, 0.0])
+    far = np.array([[5.0, 5.0, 0.0, 0.0]])
+    sol = mpc.solve(x0, np.array([2.0, 0.0, 0.0]), np.array([0.22, 0.0]), far, separating_half_plane(x0[:2], far[0, :2], 0.3)[None])
+    assert sol.capped and sol.ok and sol.iterations == 1
+    # the row x <= 0 (a = (-1, 0), b = 0): driving along +x breaks it, standing keeps it; x >= 0 is kept by both
+    assert not mpc._first_step_keeps(x0, np.array([0.22, 0.0]), np.array([[-1.0, 0.0, 0.0]]))
+    assert mpc._first_step_keeps(x0, np.array([0.0, 0.0]), np.array([[-1.0, 0.0, 0.0]]))
+    assert mpc._first_step_keeps(x0, np.array([0.22, 0.0]), np.array([[1.0, 0.0, 0.0]]))
+    strict = UnicycleMPC(replace(cfg, accept_at_cap=False), 1)
+    assert not strict.solve(x0, np.array([2.0, 0.0, 0.0]), np.array([0.22, 0.0]), far, None).ok  # the paper's reading: a capped solve failed

@@ -221,6 +221,10 @@ class MPCConfig:
         tol: IPOPT tolerance (1e-4: the applied input then differs from a 1e-8 solve by 1e-5
             in the median, and the solve is 30 % faster than at 1e-6; benchmarks/expert_step.py).
         max_iter: IPOPT iteration cap.
+        accept_at_cap: a solve stopped by ``max_iter`` is applied when its first step keeps
+            every hard row (``hard_steps``; it also keeps its warm start), instead of counting
+            as failed (ours; a real-time option for a low ``max_iter``, e.g. 25: the few solves
+            that need 100+ iterations set the team's worst step times).  Off by default.
     """
 
     horizon: int = 40
@@ -246,6 +250,7 @@ class MPCConfig:
     solver: str = "ipopt"
     tol: float = 1e-4
     max_iter: int = 200
+    accept_at_cap: bool = False
 
 
 @dataclass(frozen=True)

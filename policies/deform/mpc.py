@@ -55,8 +55,10 @@ class MPCSolution:
         u: ``(M, 2)`` planned inputs (the first is applied).
         x: ``(M + 1, 3)`` predicted states.
         eps: slack.
-        ok: the solver reported success.
+        ok: the solver reported success, or (``MPCConfig.accept_at_cap``) stopped at its
+            iteration cap with a first step that keeps every hard row.
         iterations: solver iterations.
+        capped: stopped at the iteration cap (and accepted).
     """
 
     u: np.ndarray
@@ -64,6 +66,7 @@ class MPCSolution:
     eps: float
     ok: bool
     iterations: int
+    capped: bool = False
 
 
 @lru_cache(maxsize=8)
@@ -315,6 +318,9 @@ class UnicycleMPC:
             self._w0 = None
             return fallback
         xs, us, eps = w[self.ix], w[self.iu], w[self.ie]
+        capped = False
+        if not ok and cfg.accept_at_cap and stats.get("return_status") == "Maximum_Iterations_Exceeded":
+            ok = capped = self._first_step_keeps(x0, us[0], hp)
         # shift by one step for the next warm start
         self._w0 = self._pack(np.vstack([xs[1:], xs[-1:]]), np.vstack([us[1:], us[-1:]]), np.r_[eps[1:], eps[-1:]])
         self._lam_x = np.asarray(sol["lam_x"]).ravel()
@@ -322,4 +328,15 @@ class UnicycleMPC:
         if not ok:
             self._w0 = None
         us = np.clip(us, [0.0, -cfg.w_max], [cfg.v_max, cfg.w_max])
-        return MPCSolution(us, xs, float(eps.min()), ok, iters)
+        return MPCSolution(us, xs, float(eps.min()), ok, iters, capped)
+
+    def _first_step_keeps(self, x0: np.ndarray, u0: np.ndarray, planes: np.ndarray) -> bool:
+        """Whether the first input ``u0`` (clipped to its bounds) keeps every hard row ``a . p_1
+        >= b`` on the model's first step from ``x0`` (to 1e-9 m): then an unconverged solve is
+        as safe to apply as a converged one (``MPCConfig.accept_at_cap``)."""
+        cfg = self.config
+        v = float(np.clip(u0[0], 0.0, cfg.v_max))
+        p1 = x0[:2] + cfg.dt * v * np.array([np.cos(x0[2]), np.sin(x0[2])])
+        if cfg.hard_steps <= 0 or not len(planes):
+            return True
+        return bool(np.all(planes[:, :2] @ p1 - planes[:, 2] >= -1e-9))

@@ -213,7 +213,7 @@ class MPCController:
 
     def __init__(self, config: DeformConfig) -> None:
         self.config = config
-        self.diagnostics = {"mpc_solves": 0, "mpc_failures": 0}
+        self.diagnostics = {"mpc_solves": 0, "mpc_failures": 0, "mpc_capped": 0}
         self._pool: _SolverPool | None = None
 
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
@@ -230,7 +230,7 @@ class MPCController:
         self._last_k = [self.k_ladder[-1]] * n
         self._slots: list[list[int]] = [[-1] * self.k_ladder[-1] for _ in range(n)]
         self._small_for = [0] * n
-        self.diagnostics = {"mpc_solves": 0, "mpc_failures": 0}
+        self.diagnostics = {"mpc_solves": 0, "mpc_failures": 0, "mpc_capped": 0}
         if c.workers > 1 and n > 1:
             if self._pool is None:
                 self._pool = _SolverPool(self.config, c.workers - 1)
@@ -286,6 +286,7 @@ class MPCController:
                 planes[k] = separating_half_plane(view.pos[i], view.pos[j], c.d_safe, c.hard_margin)
         sol = mpc.solve(state, x_ref, np.array([v_r, w_r]), nbrs, planes)
         self.diagnostics["mpc_solves"] += 1
+        self.diagnostics["mpc_capped"] += int(sol.capped)
         if sol.ok:
             v, w = sol.u[0]
         else:
