@@ -18,7 +18,7 @@
 
 ``deform bench table2|table3|figures [--out DIR [--resume [--allow-stale]]] [--repeats 5] [--episodes 20] [--ray [ADDRESS]]``
     reproduces the paper's Table II / III and Figs. 6, 8, 9b (:mod:`deform_lab.paper_tables`);
-    ``--ray``: Table III's episodes as Ray tasks.  With ``--out DIR`` every finished run is
+    ``--ray``: Table II's runs or Table III's episodes as Ray tasks.  With ``--out DIR`` every finished run is
     appended at once to ``DIR/table2_rows.jsonl`` (``table3_rows.jsonl``; a provenance line
     first per session) and after the sweep ``DIR/table2_rows.json`` (the rows the documents
     are rendered from) and ``table2_measured.md`` are written.  Ctrl-C leaves the finished
@@ -318,7 +318,7 @@ def _cmd_bench(a: argparse.Namespace) -> int:
                 if unknown:
                     raise SystemExit(f"deform bench table2: unknown --policy {unknown}; known: {', '.join(paper_tables.TRANSITION_POLICIES)}")
                 text = paper_tables.table2(pols, repeats=a.repeats, workers=a.workers, out=a.out, reuse=a.reuse, resume=a.resume,
-                                           allow_stale=a.allow_stale, progress=sys.stderr.isatty())
+                                           allow_stale=a.allow_stale, progress=sys.stderr.isatty(), **_backend(a))
             else:
                 text = paper_tables.table3(a.policy or paper_tables.TABLE3_POLICIES, episodes=a.episodes, workers=a.workers, out=a.out,
                                            reuse=a.reuse, resume=a.resume, allow_stale=a.allow_stale, **_backend(a))
@@ -447,7 +447,7 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--reuse", default=None,
                    help="table2/table3 (deprecated: use --out DIR --resume): rows JSON of an earlier run; runs it holds are not repeated "
                         "(rows of another code version only with --allow-stale)")
-    b.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help="table3: " + _RAY_HELP)
+    b.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS", help="table2/table3: " + _RAY_HELP)
     b.add_argument("--render-only", action="store_true",
                    help="table2/table3: run nothing; rewrite the generated block of OUT/WHICH.md from OUT/WHICH_rows.json (OUT: --out, default docs/results)")
     b.set_defaults(func=_cmd_bench)

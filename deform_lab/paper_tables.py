@@ -418,6 +418,7 @@ def _write_json(path: Path, rows: list[dict], **options: Any) -> None:
 def table2(
     policies: list[str] = tuple(TRANSITION_POLICIES), repeats: int = 5, workers: int | None = None, out: str | None = None, reuse: str | None = None,
     resume: bool = False, allow_stale: bool = False, transitions: list[tuple[str, str]] | None = None, progress: bool = False,
+    backend: str = "local", ray_address: str | None = None,
 ) -> str:
     """Table II: convergence time of the 12 transitions, ``repeats`` seeded runs each.
 
@@ -434,9 +435,12 @@ def table2(
             unless ``allow_stale``.
         transitions: ``(start, target)`` pairs of shape codes (``("P1", "P2")``; default all 12).
         progress: a progress bar.
+        backend, ray_address: ``"ray"`` runs each transition as a Ray task
+            (:mod:`deform_lab.ray_backend`; ``ray_address`` as in :func:`~deform_lab.evaluation.evaluate`).
 
     Raises:
-        ValueError: see ``resume`` and ``reuse``; the rows file holds rows and not ``resume``.
+        ValueError: see ``resume`` and ``reuse``; the rows file holds rows and not ``resume``;
+            an unknown ``backend``.
         RuntimeError: a worker process died; the finished runs are on disk (``--resume``).
         KeyboardInterrupt: Ctrl-C; every finished run is on disk.
     """
@@ -452,7 +456,15 @@ def table2(
         store.start_session({**provenance(default_workers(len(jobs), workers)), "sweep": "table2"})
     t0 = time.perf_counter()
     new, lost = [], []
-    for job, r in iter_parallel(_job, jobs, workers, progress=progress, desc="runs"):
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
+    if backend == "ray":
+        from .ray_backend import iter_ray
+
+        results = iter_ray(_job, jobs, address=ray_address, num_cpus=workers, progress=progress, desc="runs")
+    else:
+        results = iter_parallel(_job, jobs, workers, progress=progress, desc="runs")
+    for job, r in results:
         if isinstance(r, WorkerLost):
             lost.append(job)
             continue

@@ -70,3 +70,19 @@ def test_expert_demonstrations_as_ray_tasks_are_the_local_ones(local_ray):
     assert on_ray.samples == local.samples == 2 * 15 * 4
     for k in ("features", "actions", "episode"):
         assert on_ray[k].tobytes() == local[k].tobytes()
+
+
+@pytest.mark.slow
+def test_table2_runs_as_ray_tasks_give_the_local_rows(local_ray, tmp_path):
+    import json
+
+    from deform_lab.paper_tables import table2
+
+    kw = {"policies": ["deform"], "repeats": 1, "transitions": [("P1", "P2"), ("P3", "P4")], "workers": 2}
+    table2(out=str(tmp_path / "local"), **kw)
+    table2(out=str(tmp_path / "ray"), backend="ray", **kw)
+
+    def rows(d):
+        return sorted(({k: v for k, v in r.items() if k != "wall_s"} for r in json.loads((tmp_path / d / "table2_rows.json").read_text())), key=str)
+
+    assert rows("ray") == rows("local") and len(rows("ray")) == 2
