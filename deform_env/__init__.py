@@ -27,7 +27,7 @@ from .rollout import Episode, rollout
 from .scenarios import SCENARIO_NAMES, Scenario, ScenarioError, load_scenario_file
 from .spec import TeamSpec
 
-__version__ = "0.4.0"
+__version__ = "0.4.1"
 
 __all__ = [
     "FormationParallelEnv",

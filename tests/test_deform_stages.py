@@ -14,7 +14,7 @@ from deform_policies.deform.config import DeformConfig, MPCConfig
 from deform_policies.deform.consensus import consensus_reference, formation_bias, reference_input
 from deform_policies.deform.goals import avoidance_goal, refine_local_goal
 from deform_policies.deform.mpc import UnicycleMPC
-from deform_policies.deform.selection import FormationSelector
+from deform_policies.deform.selection import FormationSelector, NarrowTrail
 from deform_policies.deform.width import find_max_feasible_width, width_check, width_check_casadi
 
 
@@ -165,6 +165,24 @@ def test_selection_shrinks_at_once_and_expands_with_hysteresis():
     for _ in range(40):
         sel.update(3.0, 1.0, 0.1)  # not converged: stays
     assert sel.current == "triangle"
+
+
+def test_the_team_widens_only_once_its_tail_has_left_the_neck():
+    """``SelectionConfig.tail_clear``: the leader has left a 0.6 m neck and measures 3 m; the
+    wider formation waits until no robot is on the neck's band any more."""
+    lib = deform_env.FormationLibrary.generated(4)
+    trail = NarrowTrail(reach=lib.gap)
+    for x in np.arange(0.0, 3.0, 0.1):  # the leader's look-ahead bands span the neck, x = 0 .. 4.2
+        trail.add(np.array([x, 0.0]), np.array([x + 1.3, 0.0]), 0.6)
+    column = np.array([[5.0, 0.0], [4.5, 0.0], [4.0, 0.0], [3.5, 0.0]])  # the tail still in the neck
+    assert trail.under(column) == 0.6
+    assert trail.under(column + [2.5, 0.0]) == float("inf")  # every robot 1.8 m past its end: clear
+    sel = FormationSelector(lib, "column", margin=0.25, expand_hold_s=2.0, converged_bias=0.4)
+    for _ in range(40):
+        assert not sel.update(3.0, 0.0, 0.1, expand_width=trail.under(column))
+    for _ in range(40):
+        sel.update(3.0, 0.0, 0.1, expand_width=None)  # the paper's rule: the leader's width alone
+    assert sel.current != "column"
 
 
 def test_obstacle_memory_forgets_after_its_horizon():

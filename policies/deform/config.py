@@ -10,7 +10,10 @@ chosen here and marked "ours"; each switch's docstring says what its off value d
 
 Version history: 0.4.0 made the robustness switches the default (before, off by default and on
 in ``DeformConfig.robust()``), measured theta* from the centroid by default, and replaced
-``MPCConfig.reach_both`` by ``reach_predicts``.
+``MPCConfig.reach_both`` by ``reach_predicts``.  0.4.1: theta* from the centroid never faces
+back down the path (with 12 robots in ``corridor`` the formation turned round behind a leader at
+the rear and held itself there), and ``SelectionConfig.tail_clear`` (a team widens only once its
+last robot has left the neck).
 """
 
 from __future__ import annotations
@@ -46,7 +49,10 @@ class WidthConfig:
         cell: resolution of the obstacle memory, m (the authors' map: 0.1).
         heading_from: where theta* is measured from: ``"centroid"`` (ours, the default: from the
             team's centroid to the refined goal, so theta* does not depend on which robot leads,
-            and the line and square shapes, whose leader sits off-centre, are not turned) or
+            and the line and square shapes, whose leader sits off-centre, are not turned; when
+            the refined goal lies behind the centroid — the leader is behind it — from the
+            centroid along the team's mean look-ahead point instead, so the formation never
+            faces back down the path) or
             ``"leader"`` (the paper and the code: from the leader, who runs the width check).
             ``docs/results/robustness.md`` compares the two over 20 seeds of the paper's worlds.
     """
@@ -115,6 +121,10 @@ class SelectionConfig:
             code: nothing, so one avoiding robot holds the whole team's formation).
         reconfigure: change formation with the width (False: the ablation "no reconfiguration",
             the team keeps its starting formation).
+        tail_clear: a wider formation must also fit the narrowest width the leader measured on
+            a band some robot is still on (ours, :class:`~.selection.NarrowTrail`; False: the
+            paper, the leader's present width alone, so the team widens as soon as its leader
+            has left a neck, with the rest of the team still in it).
     """
 
     margin: float = 0.25
@@ -123,6 +133,7 @@ class SelectionConfig:
     avoid_shrink: bool = False
     while_avoiding: str = "shrink_only"
     reconfigure: bool = True
+    tail_clear: bool = True
 
 
 @dataclass(frozen=True)
@@ -352,7 +363,7 @@ class DeformConfig:
             profile="paper_literal",
             width=replace(base.width, heading_from="leader"),
             goals=replace(base.goals, avoid_progress=0.0),
-            selection=replace(base.selection, while_avoiding="frozen"),
+            selection=replace(base.selection, while_avoiding="frozen", tail_clear=False),
             mpc=replace(base.mpc, hard_steps=0, fallback="reference", guard_predicts=False, guard_turn_away=False, reach_predicts=False),
             recovery=replace(base.recovery, planner=False, consensus_attached=False, enabled=False, yield_s=0.0),
         )

@@ -38,7 +38,7 @@ from .config import DeformConfig
 from .consensus import formation_bias
 from .goals import refine_local_goal
 from .mpc import UnicycleMPC, separating_half_plane
-from .selection import FormationSelector
+from .selection import FormationSelector, NarrowTrail
 from .width import find_max_feasible_width
 
 __all__ = ["ExpertState", "ShapeDecision", "ShapeStage", "Controller", "WidthSelection", "MPCController", "slot_offsets"]
@@ -131,6 +131,7 @@ class WidthSelection:
         self.spec = spec
         self.selector = FormationSelector(spec.library, spec.library[state.formation].name, c.margin, c.expand_hold_s, c.converged_bias)
         self.width_log: list[float] = []
+        self.trail = NarrowTrail(spec.library.gap) if c.tail_clear else None
         self._avoid_clock = 0.0
         self.diagnostics = {"avoid_shrinks": 0} if c.avoid_shrink else {}
 
@@ -161,9 +162,19 @@ class WidthSelection:
         else:
             d = det.refined_goal - origin
             heading = float(np.arctan2(d[1], d[0]))
+            ahead = view.lookahead.mean(axis=0) - origin  # the team's way along the path
+            if float(d @ ahead) < 0.0:
+                # the leader is behind the centroid, so its refined goal is too: a formation
+                # turned to face it would put its front (slot 0, the leader's) at the rear and
+                # hold itself there; face along the path instead
+                heading = float(np.arctan2(ahead[1], ahead[0]))
         bias = formation_bias(view.pos, slot_offsets(spec, self.selector.current, heading)[state.perm])
+        expand_width = None
+        if self.trail is not None:
+            self.trail.add(p_c, p_g, det.width)
+            expand_width = self.trail.under(view.pos)
         if c.selection.reconfigure and not any(state.avoid):
-            self.selector.update(det.width, bias, spec.dt)
+            self.selector.update(det.width, bias, spec.dt, expand_width=expand_width)
         elif c.selection.reconfigure and c.selection.while_avoiding == "shrink_only":
             self.selector.update(det.width, bias, spec.dt, allow_expand=False)
         if c.selection.reconfigure and c.selection.avoid_shrink:
