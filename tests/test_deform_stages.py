@@ -15,6 +15,7 @@ from deform_policies.deform.consensus import consensus_reference, formation_bias
 from deform_policies.deform.goals import avoidance_goal, refine_local_goal
 from deform_policies.deform.mpc import UnicycleMPC
 from deform_policies.deform.selection import FormationSelector, NarrowTrail
+from deform_policies.deform.stages import centroid_heading
 from deform_policies.deform.width import find_max_feasible_width, width_check, width_check_casadi
 
 
@@ -183,6 +184,16 @@ def test_the_team_widens_only_once_its_tail_has_left_the_neck():
     for _ in range(40):
         sel.update(3.0, 0.0, 0.1, expand_width=None)  # the paper's rule: the leader's width alone
     assert sel.current != "column"
+
+
+def test_theta_from_the_centroid_never_faces_back_down_the_path():
+    """0.4.1: a leader behind the centroid has its refined goal behind it too; theta* then points
+    along the team's mean look-ahead point, not back at the goal (12 robots in ``corridor``)."""
+    centroid = np.array([3.4, 0.0])
+    ahead = np.array([4.7, 0.1])  # the team's mean look-ahead point: the path runs to +x
+    assert abs(centroid_heading(centroid, np.array([2.4, 0.1]), ahead) - np.arctan2(0.1, 1.3)) < 1e-12
+    # a refined goal ahead of the centroid keeps the paper-style direction to it
+    assert abs(centroid_heading(centroid, np.array([4.4, 0.5]), ahead) - np.arctan2(0.5, 1.0)) < 1e-12
 
 
 def test_obstacle_memory_forgets_after_its_horizon():

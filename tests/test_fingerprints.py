@@ -1,6 +1,6 @@
 """Every shipped policy still acts as recorded: the corridor cases of the stored fingerprints.
 
-The whole set (every built-in scenario, 105 cases) is checked by
+The whole set (every built-in scenario, 150 cases) is checked by
 ``python tests/action_fingerprints.py --check tests/data/action_fingerprints.json``; a change
 meant to alter behaviour rewrites the file with ``--write`` and says so in its commit.
 """

@@ -41,7 +41,7 @@ from .mpc import UnicycleMPC, separating_half_plane
 from .selection import FormationSelector, NarrowTrail
 from .width import find_max_feasible_width
 
-__all__ = ["ExpertState", "ShapeDecision", "ShapeStage", "Controller", "WidthSelection", "MPCController", "slot_offsets"]
+__all__ = ["ExpertState", "ShapeDecision", "ShapeStage", "Controller", "WidthSelection", "MPCController", "slot_offsets", "centroid_heading"]
 
 
 @dataclass
@@ -106,6 +106,22 @@ def slot_offsets(spec: TeamSpec, name: str, heading: float) -> np.ndarray:
     return rotate(slots - slots.mean(axis=0), heading)
 
 
+def centroid_heading(centroid: np.ndarray, refined_goal: np.ndarray, lookahead_mean: np.ndarray) -> float:
+    """theta* from the team's centroid (``WidthConfig.heading_from="centroid"``, ours), rad.
+
+    The direction from the centroid ``(2,)`` to the leader's refined goal ``(2,)`` (Algorithm 1's
+    p_ig,r), unless that points back down the path — away from the team's mean look-ahead point
+    ``(2,)`` — which happens when the leader is behind the centroid: a formation turned to face
+    it would put its front (slot 0, the leader's) at the rear and hold itself there (12 robots in
+    ``corridor``); then the direction from the centroid to the mean look-ahead point.
+    """
+    d = np.asarray(refined_goal, float) - centroid
+    ahead = np.asarray(lookahead_mean, float) - centroid
+    if float(d @ ahead) < 0.0:
+        return float(np.arctan2(ahead[1], ahead[0]))
+    return float(np.arctan2(d[1], d[0]))
+
+
 class WidthSelection:
     """DEFORM's shape stage: the leader's width detection (Algorithm 1 with the width check of
     Eq. 3 and the refined goal of Eq. 4) on its look-ahead point, then formation selection with
@@ -160,14 +176,7 @@ class WidthSelection:
         elif c.width.heading_from == "leader":
             heading = det.heading
         else:
-            d = det.refined_goal - origin
-            heading = float(np.arctan2(d[1], d[0]))
-            ahead = view.lookahead.mean(axis=0) - origin  # the team's way along the path
-            if float(d @ ahead) < 0.0:
-                # the leader is behind the centroid, so its refined goal is too: a formation
-                # turned to face it would put its front (slot 0, the leader's) at the rear and
-                # hold itself there; face along the path instead
-                heading = float(np.arctan2(ahead[1], ahead[0]))
+            heading = centroid_heading(origin, det.refined_goal, view.lookahead.mean(axis=0))
         bias = formation_bias(view.pos, slot_offsets(spec, self.selector.current, heading)[state.perm])
         expand_width = None
         if self.trail is not None:
