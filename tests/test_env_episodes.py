@@ -1,0 +1,21 @@
+"""The env's whole output on recorded episodes is bit for bit what it was (``tests/env_episodes.py``).
+
+The digests in ``tests/data/env_episodes.json`` were written before the env's step was fused
+into compiled kernels (issue 15); every later change must keep them.
+"""
+
+import json
+from pathlib import Path
+
+import pytest
+from env_episodes import CASES, run_case
+
+_WANT = json.loads((Path(__file__).parent / "data" / "env_episodes.json").read_text())
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_recorded_episode_is_unchanged(case):
+    got = run_case(case)
+    want = _WANT[case[0]]
+    assert got["episode"] == want["episode"]
+    assert got == want
