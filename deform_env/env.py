@@ -35,21 +35,22 @@ import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
+from . import kernels
 from .actions import action_to_command, parse_actions
 from .episode import EpisodeLog
-from .formations import FormationLibrary, mean_heading
-from .geometry import ObstacleSet, wrap_angle
+from .formations import FormationLibrary
+from .geometry import ObstacleSet
 from .guidance import GuidanceConfig, GuidancePath, OccupancyGrid, plan_path
 from .observations import POSITION_LIMIT, SPEED_LIMIT, TURN_LIMIT, ObservationLayout
 from .physics import PhysicsConfig, RobotConfig, World
-from .rewards import RewardConfig, compute_rewards
+from .rewards import TERMS, RewardConfig
 from .scenarios import Scenario, ScenarioError, ScenarioSource, place_team
 from .sensors import DepthCamera, DepthCameraConfig, Lidar, LidarConfig, SensorSuite
 from .spec import TeamSpec
 
 __all__ = ["FormationParallelEnv"]
 
-_REWARD_TERMS = ("progress", "formation", "collision", "goal", "time")
+_REWARD_TERMS = TERMS
 
 
 class FormationParallelEnv(ParallelEnv):
@@ -178,6 +179,9 @@ class FormationParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         # spaces: one Box per robot for its observation vector and its normalised (speed, turn)
         self._obs_space = self.layout.space()
+        self._obs_lo, self._obs_hi = self.layout.bounds()
+        self._no_rays = np.zeros((n, 0))
+        self._reward_w = rewards.weights()
         self._act_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
         self.action_spaces = {a: self._act_space for a in self.possible_agents}
@@ -277,9 +281,11 @@ class FormationParallelEnv(ParallelEnv):
             scenario=sc.name,
         )
         self._pose = (positions.copy(), headings.copy())
-        obs, clipped, facts = self._observe(positions, headings)
+        lidar, depth = self.sensors.scan(self.obstacles, positions, headings, self.robot.radius, self._np_random)
+        look = self.path.point_at(self._s + self.guidance_config.lookahead)
+        obs, clipped, facts = self._observe(positions, headings, look, lidar, depth)
         zeros = np.zeros(self.num_robots, np.int64)
-        infos = {a: self._info(i, facts, clipped, zeros, None) for i, a in enumerate(self.agents)}
+        infos = self._infos(facts, clipped, zeros, zeros, zeros, None, None)
         if self.render_mode == "human":
             self.render()
         return obs, infos
@@ -321,39 +327,36 @@ class FormationParallelEnv(ParallelEnv):
         p0, h0 = self._pose
         ev_o, ev_r = self.world.step(v, w)
         self.steps += 1
-        p1, h1 = self.world.positions, self.world.headings
+        p1, h1 = self.world.pose()
         self._pose = (p1, h1)
-        dh = wrap_angle(h1 - h0)
-        mid = h0 + 0.5 * dh
         dp = p1 - p0
-        dt = self.physics_config.dt
-        self._velocities = np.column_stack([(dp[:, 0] * np.cos(mid) + dp[:, 1] * np.sin(mid)) / dt, dh / dt])
-
+        g, sensors = self.guidance_config, self.sensors
         s_old = self._s
-        self._s = self.path.project(p1, s_old, self.guidance_config.window_back, self.guidance_config.window_ahead)
-        obs, obs_clipped, facts = self._observe(p1, h1)
+        self._velocities, self._s, look, ranges = kernels.sense(
+            p0, h0, p1, h1, self.physics_config.dt, s_old, self.path.points, self.path.s, g.window_back, g.window_ahead, g.lookahead,
+            sensors.offsets, self.obstacles.segments, self.obstacles.discs, self.robot.radius, sensors.range_max, sensors.n_lidar,
+            sensors.limits, sensors.no_return,
+        )
+        lidar, depth = sensors.split(ranges) if len(sensors.offsets) else (None, None)
+        if sensors.noisy:
+            lidar, depth = sensors.add_noise(lidar, depth, self._np_random)
+        obs, obs_clipped, facts = self._observe(p1, h1, look, lidar, depth)
         log = self.log
         log.record(v, w, p1, h1, dp, (ev_o, ev_r), clipped_now, facts, self._intended)
+        events = ev_o + ev_r
         reached = bool(np.all(facts["goal_dist"] <= self.goal_radius))
-        collided = bool((ev_o + ev_r).sum() > 0)
-        rew, terms = compute_rewards(self.reward_config, self._s - s_old, facts["formation_error"], ev_o + ev_r, reached)
+        collided = bool(events.sum() > 0)
+        rew, terms = kernels.rewards(self._reward_w, self._s - s_old, facts["formation_error"], events, reached, self.reward_config.per_robot)
         log.returns += rew
         terminated = reached or (self.terminate_on_collision and collided)
         truncated = (not terminated) and self.steps >= self.max_cycles
         done = terminated or truncated
         agents = list(self.agents)
-        rewards = {a: float(rew[i]) for i, a in enumerate(agents)}
-        terms_d = {a: terminated for a in agents}
-        truncs_d = {a: truncated for a in agents}
+        rewards = dict(zip(agents, rew.tolist()))
+        terms_d = dict.fromkeys(agents, terminated)
+        truncs_d = dict.fromkeys(agents, truncated)
         episode = log.summary(self.scenario.name, reached, truncated) if done else None
-        infos = {}
-        for i, a in enumerate(agents):
-            # r, l, t: the episode record of Gymnasium/SB3 monitors (this robot's return, steps, s)
-            ep_i = None if episode is None else {**episode, "r": float(log.returns[i]), "l": int(self.steps), "t": episode["time"]}
-            info = self._info(i, facts, obs_clipped, clipped_now, ep_i)
-            info["collisions"] = {"obstacle": int(ev_o[i]), "robot": int(ev_r[i])}
-            info["reward_terms"] = {k: float(t[i]) for k, t in terms.items()}
-            infos[a] = info
+        infos = self._infos(facts, obs_clipped, clipped_now, ev_o, ev_r, terms, episode)
         if done:
             self.agents = []
         if self.render_mode == "human":
@@ -361,47 +364,66 @@ class FormationParallelEnv(ParallelEnv):
         return obs, rewards, terms_d, truncs_d, infos
 
     # ---------------------------------------------------------------------------- helpers
-    def _observe(self, p: np.ndarray, h: np.ndarray) -> tuple[dict, np.ndarray, dict]:
-        r = self.robot.radius
-        lidar, depth = self.sensors.scan(self.obstacles, p, h, r, self._np_random)
+    def _observe(self, p: np.ndarray, h: np.ndarray, look: np.ndarray, lidar: np.ndarray | None, depth: np.ndarray | None) -> tuple[dict, np.ndarray, dict]:
+        """Observations ``{agent: (size,) float32}``, clipped counts ``(N,)`` and the step's facts
+        at poses ``p (N, 2)``, ``h (N,)`` with look-ahead points ``(N, 2)`` and the readings."""
         self._scans = (lidar, depth)
-        look = self.path.point_at(self._s + self.guidance_config.lookahead)
         self.lookahead_points = look
-        obs_arr, clipped = self.layout.build(p, h, self._velocities, look, self.goal, lidar, depth)
-        obs = {a: obs_arr[i] for i, a in enumerate(self.agents)}
-        clear, clear_r = self.obstacles.clearances(p, r)
+        lid = np.ascontiguousarray(lidar, dtype=np.float64) if lidar is not None and self.layout.lidar_rays else self._no_rays
+        dep = np.ascontiguousarray(depth, dtype=np.float64) if depth is not None and self.layout.depth_rays else self._no_rays
+        shapes = self.log.shapes
+        cand = shapes.candidates(self.steps)
+        obs_arr, clipped, clear, clear_r, goal_dist, _, errors = kernels.observe(
+            p, h, self._velocities, look, self.goal, lid, dep, self._obs_lo, self._obs_hi,
+            self.obstacles.capsules, self.obstacles.boxes, self.obstacles.bounds, self.robot.radius, self.library._stacked, cand,
+        )
+        obs = dict(zip(self.agents, obs_arr))
         self.log.clearances(clear, clear_r)
-        heading = float(mean_heading(np.ascontiguousarray(h, dtype=np.float64)))
-        name, err = self.log.shapes.observe(p, heading, self.steps)
+        name, err = shapes.take(errors, cand)
         obst, mate = self.world.in_contact()
         facts = {
             "contact": obst | mate,
             "clearance": clear,
             "robot_clearance": clear_r,
-            "goal_dist": np.sqrt(((p - self.goal) ** 2).sum(axis=1)),
+            "goal_dist": goal_dist,
             "formation_error": err,
             "formation": name,
         }
         return obs, clipped, facts
 
-    def _info(self, i: int, facts: dict, obs_clipped: np.ndarray, act_clipped: np.ndarray, episode: dict | None) -> dict:
-        info = {
-            "collisions": {"obstacle": 0, "robot": 0},
-            "collision_count": self.log.collision_count(i),
-            "in_contact": bool(facts["contact"][i]),
-            "clearance": float(facts["clearance"][i]),
-            "robot_clearance": float(facts["robot_clearance"][i]),
-            "formation": facts["formation"],
-            "formation_error": facts["formation_error"],
-            "arrived": bool(facts["goal_dist"][i] <= self.goal_radius),
-            "action_clipped": int(act_clipped[i]),
-            "action_clipped_total": int(self.log.action_clipped[i]),
-            "obs_clipped": int(obs_clipped[i]),
-            "reward_terms": dict.fromkeys(_REWARD_TERMS, 0.0),
-        }
-        if episode is not None:
-            info["episode"] = episode
-        return info
+    def _infos(self, facts: dict, obs_clipped: np.ndarray, act_clipped: np.ndarray, ev_o: np.ndarray, ev_r: np.ndarray,
+               terms: np.ndarray | None, episode: dict | None) -> dict[str, dict]:
+        """``infos`` of every live agent (see the class docstring); ``terms`` ``(5, N)`` or None
+        (all zero, at reset), ``episode`` the summary on the last step or None."""
+        log = self.log
+        contact, clear, clear_r = facts["contact"].tolist(), facts["clearance"].tolist(), facts["robot_clearance"].tolist()
+        arrived = (facts["goal_dist"] <= self.goal_radius).tolist()
+        count = (log.events_obstacle + log.events_robot).tolist()
+        a_clip, a_total, o_clip = act_clipped.tolist(), log.action_clipped.tolist(), obs_clipped.tolist()
+        e_o, e_r = ev_o.tolist(), ev_r.tolist()
+        cols = list(zip(*terms.tolist())) if terms is not None else None
+        name, err = facts["formation"], facts["formation_error"]
+        infos = {}
+        for i, a in enumerate(self.agents):
+            info = {
+                "collisions": {"obstacle": e_o[i], "robot": e_r[i]},
+                "collision_count": count[i],
+                "in_contact": contact[i],
+                "clearance": clear[i],
+                "robot_clearance": clear_r[i],
+                "formation": name,
+                "formation_error": err,
+                "arrived": arrived[i],
+                "action_clipped": a_clip[i],
+                "action_clipped_total": a_total[i],
+                "obs_clipped": o_clip[i],
+                "reward_terms": dict(zip(_REWARD_TERMS, cols[i])) if cols is not None else dict.fromkeys(_REWARD_TERMS, 0.0),
+            }
+            if episode is not None:
+                # r, l, t: the episode record of Gymnasium/SB3 monitors (this robot's return, steps, s)
+                info["episode"] = {**episode, "r": float(log.returns[i]), "l": int(self.steps), "t": episode["time"]}
+            infos[a] = info
+        return infos
 
     # ---------------------------------------------------------------------------- extras
     def state(self) -> np.ndarray:

@@ -39,14 +39,12 @@ from scipy.optimize import linear_sum_assignment
 from .formations import FormationLibrary, label_free_error, label_free_errors, mean_heading
 from .geometry import ObstacleSet, cast_rays, rotate
 from .guidance import GuidancePath
+from .kernels import D_SAFE, SETTLE_S
+from .kernels import record as _record_kernel
 from .metrics import EpisodeMetrics
 
-__all__ = ["EpisodeLog", "ShapeObserver", "D_SAFE"]
+__all__ = ["EpisodeLog", "ShapeObserver", "D_SAFE", "SETTLE_S"]
 
-#: the centre distance below which a pair counts as closer than d_safe, m (Table I)
-D_SAFE = 0.3
-#: the start-up time excluded from ``min_pair_distance_settled``, s
-SETTLE_S = 2.0
 #: a shape must be the closest for this many steps (2 s) to enter the observed formation sequence
 FORMATION_HOLD = 20
 #: and fit it this well (label-free RMS error, m)
@@ -68,27 +66,37 @@ class ShapeObserver:
         self.run = (start_formation, FORMATION_HOLD)
         self.sequence: list[str] = [start_formation]
 
-    def observe(self, positions: np.ndarray, heading: float, step: int) -> tuple[str, float]:
-        """Name and label-free error (m) of the closest shape at ``step``; updates the sequence."""
+    def candidates(self, step: int) -> np.ndarray:
+        """Indices of the library shapes whose errors :meth:`take` needs at ``step``."""
         lib = self.library
         last = self.closest
         if len(lib) <= 8 or last is None or step % 10 == 0:
-            errors = label_free_errors(positions, lib, heading)
-            k = int(np.argmin(errors))
-        else:
-            cand = [j for j in (last - 1, last, last + 1) if 0 <= j < len(lib)]
-            errs = np.array([label_free_error(positions, lib.formations[j], heading) for j in cand])
-            k = cand[int(np.argmin(errs))]
-            errors = dict(zip(cand, errs))
+            return np.arange(len(lib))
+        return np.array([j for j in (last - 1, last, last + 1) if 0 <= j < len(lib)], np.int64)
+
+    def take(self, errors: np.ndarray, cand: np.ndarray) -> tuple[str, float]:
+        """Name and label-free error (m) of the closest shape, given the errors ``(len(cand),)``
+        of the :meth:`candidates`; updates the sequence."""
+        j = int(np.argmin(errors))
+        k, err = int(cand[j]), float(errors[j])
         self.closest = k
-        err = float(errors[k])
-        name = lib.formations[k].name
+        name = self.library.formations[k].name
         prev, count = self.run
         count = count + 1 if name == prev and err <= FORMATION_FIT else (1 if err <= FORMATION_FIT else 0)
         self.run = (name, count)
         if count >= FORMATION_HOLD and self.sequence[-1] != name:
             self.sequence.append(name)
         return name, err
+
+    def observe(self, positions: np.ndarray, heading: float, step: int) -> tuple[str, float]:
+        """Name and label-free error (m) of the closest shape at ``step``; updates the sequence."""
+        cand = self.candidates(step)
+        lib = self.library
+        if len(cand) == len(lib):
+            errors = label_free_errors(positions, lib, heading)
+        else:
+            errors = np.array([label_free_error(positions, lib.formations[j], heading) for j in cand])
+        return self.take(errors, cand)
 
 
 class EpisodeLog:
@@ -133,11 +141,10 @@ class EpisodeLog:
         self.min_clear_robot = np.inf
         self.shape_error_sum = 0.0
         self.effort = np.zeros(4)  # integral of v^2 + w^2, integral of |w|, sum dv^2, sum dw^2
-        self.last_cmd: np.ndarray | None = None
+        self._last_cmd = np.zeros((n, 2))  # the previous step's commands (v, w)
         self.arrival = np.full(n, np.nan)
-        self.below_safe = 0
-        self.min_pair = np.inf
-        self.min_pair_settled = np.inf
+        # steps with the closest pair below d_safe, the closest pair, the same after SETTLE_S
+        self._pairs = np.array([0.0, np.inf, np.inf])
         self.oracle_formations: list[str] = []
         self.trajectory: list[np.ndarray] = [np.column_stack([positions, headings])]
 
@@ -162,30 +169,16 @@ class EpisodeLog:
         """One control step: commands (m/s, rad/s), new positions and headings, displacements
         ``(N, 2)``, collision events (obstacle, robot) per robot, clipped action components, the
         env's facts and the policy's own target (or None)."""
-        dt = self.dt
         self.steps += 1
         self.action_clipped += clipped
-        self.path_length += np.linalg.norm(moved, axis=1)
         self.events_obstacle += events[0]
         self.events_robot += events[1]
-        self.trajectory.append(np.column_stack([p, h]))
         self.shape_error_sum += facts["formation_error"]
-        self.effort[0] += float(np.mean(v**2 + w**2)) * dt
-        self.effort[1] += float(np.mean(np.abs(w))) * dt
-        cmd = np.column_stack([v, w])
-        if self.last_cmd is not None:
-            d = (cmd - self.last_cmd) / dt
-            self.effort[2] += float(np.mean(d[:, 0] ** 2))
-            self.effort[3] += float(np.mean(d[:, 1] ** 2))
-        self.last_cmd = cmd
-        t = self.steps * dt
-        new = np.isnan(self.arrival) & (facts["goal_dist"] <= self.goal_radius)
-        self.arrival[new] = t
-        pair = float(facts["robot_clearance"].min()) + 2 * self.radius
-        self.below_safe += int(pair < D_SAFE)
-        self.min_pair = min(self.min_pair, pair)
-        if t > SETTLE_S + 1e-9:
-            self.min_pair_settled = min(self.min_pair_settled, pair)
+        self.trajectory.append(_record_kernel(
+            v, w, p, h, moved, facts["goal_dist"], facts["robot_clearance"], self.steps, self.dt, self.radius, self.goal_radius,
+            self.path_length, self.effort, self._last_cmd, self.steps > 1, self.arrival, self._pairs,
+        ))
+        t = self.steps * self.dt
         if not self.metrics.due(t):
             return
         heading = float(mean_heading(np.ascontiguousarray(h, dtype=np.float64)))
@@ -211,6 +204,21 @@ class EpisodeLog:
         return cent[cols]
 
     # ------------------------------------------------------------------------------ reading
+    @property
+    def below_safe(self) -> int:
+        """Steps so far with some pair of robots closer than d_safe (centre to centre)."""
+        return int(self._pairs[0])
+
+    @property
+    def min_pair(self) -> float:
+        """The closest two robots came so far, centre to centre, m (inf before the first step)."""
+        return float(self._pairs[1])
+
+    @property
+    def min_pair_settled(self) -> float:
+        """The same after the first ``SETTLE_S`` seconds, m."""
+        return float(self._pairs[2])
+
     def collision_count(self, i: int) -> int:
         """Robot i's collision events so far (obstacle + teammate)."""
         return int(self.events_obstacle[i] + self.events_robot[i])

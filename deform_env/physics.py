@@ -139,6 +139,10 @@ class World:
         self.robot_events = np.zeros(n, np.int64)
         self.space.on_collision(_ROBOT, _OBSTACLE, begin=self._begin, separate=self._separate)
         self.space.on_collision(_ROBOT, _ROBOT, begin=self._begin, separate=self._separate)
+        # the Chipmunk handles of the hot path (pymunk 7.x)
+        self._cspace = self.space._space
+        self._cbodies = [b._body for b in self.bodies]
+        self._ccontrols = [c._body for c in self.controls]
 
     # -- construction -------------------------------------------------------------------------
     def _add_static(self, obstacles: list, bounds: np.ndarray) -> None:
@@ -220,6 +224,17 @@ class World:
                 obst[key[1]] = True
         return obst, mate
 
+    def pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(positions (N, 2) m, headings (N,) rad wrapped to [-pi, pi))`` in one pass."""
+        get_p, get_a = _cp.cpBodyGetPosition, _cp.cpBodyGetAngle
+        out = np.empty((self.num_robots, 2))
+        ang = np.empty(self.num_robots)
+        for i, b in enumerate(self._cbodies):
+            q = get_p(b)
+            out[i, 0], out[i, 1] = q.x, q.y
+            ang[i] = get_a(b)
+        return out, wrap_angle(ang)
+
     def step(self, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Drive every robot with its unicycle command for one control period.
 
@@ -233,13 +248,21 @@ class World:
         self.obstacle_events = np.zeros(self.num_robots, np.int64)
         self.robot_events = np.zeros(self.num_robots, np.int64)
         h = self.config.dt / self.config.substeps
-        drives = [(b._body, c._body, float(vi), float(wi)) for b, c, vi, wi in zip(self.bodies, self.controls, v, w)]
         get_angle, set_vel, set_avel = _cp.cpBodyGetAngle, _cp.cpBodySetVelocity, _cp.cpBodySetAngularVelocity
+        drives = list(zip(self._cbodies, self._ccontrols, v.tolist()))
+        # a kinematic body keeps the angular velocity it is given (Chipmunk integrates only
+        # dynamic bodies' velocities, and joint impulses scale by its zero inverse moment), so
+        # the turn rate is set once per period; the linear velocity follows the heading
+        for control, wi in zip(self._ccontrols, w.tolist()):
+            set_avel(control, wi)
+        space = self.space
         for _ in range(self.config.substeps):
-            for body, control, vi, wi in drives:
+            for body, control, vi in drives:
                 th = get_angle(body)
                 set_vel(control, (vi * math.cos(th), vi * math.sin(th)))
-                set_avel(control, wi)
-            self.space.step(h)
+            if space._bodies_to_check:  # pymunk validates new bodies in its own step once
+                space.step(h)
+            else:  # the same Chipmunk call without pymunk's bookkeeping of deferred changes
+                _cp.cpSpaceStep(self._cspace, h)
             self.time += h
         return self.obstacle_events.copy(), self.robot_events.copy()

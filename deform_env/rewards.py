@@ -41,6 +41,10 @@ class RewardConfig:
     w_time: float = 0.01
     per_robot: bool = False
 
+    def weights(self) -> np.ndarray:
+        """``(5,)`` the weights in the order of :data:`TERMS` (the compiled kernel's input)."""
+        return np.array([self.w_progress, self.w_formation, self.w_collision, self.w_goal, self.w_time], np.float64)
+
 
 def compute_rewards(
     config: RewardConfig,

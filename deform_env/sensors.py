@@ -161,15 +161,38 @@ class SensorSuite:
         p = np.ascontiguousarray(positions, dtype=np.float64)
         h = np.ascontiguousarray(headings, dtype=np.float64)
         r = _scan(p, h, self.offsets, world.segments, world.discs, float(radius), self.range_max, self.n_lidar, *self._limits, self._no_return)
-        lid = r[:, : self.n_lidar] if self.lidar is not None else None
-        dep = r[:, self.n_lidar :] if self.depth is not None else None
-        if rng is not None:
-            if lid is not None and self.lidar.config.noise_std > 0:
-                c = self.lidar.config
-                lid = np.clip(lid + rng.normal(0.0, c.noise_std, lid.shape), c.range_min, c.range_max)
-            if dep is not None and self.depth.config.noise_std > 0:
-                c = self.depth.config
-                dep = np.clip(dep + rng.normal(0.0, c.noise_std, dep.shape), c.range_min, c.range_max)
+        lid, dep = self.split(r)
+        return self.add_noise(lid, dep, rng) if rng is not None else (lid, dep)
+
+    @property
+    def limits(self) -> np.ndarray:
+        """``(4,)`` lidar range_min, range_max, depth range_min, range_max, m (the scan kernel's)."""
+        return np.array(self._limits, np.float64)
+
+    @property
+    def no_return(self) -> bool:
+        """Whether a depth ray whose first hit is a teammate reports no return."""
+        return self._no_return
+
+    @property
+    def noisy(self) -> bool:
+        """Whether either sensor adds range noise."""
+        return any(x is not None and x.config.noise_std > 0 for x in (self.lidar, self.depth))
+
+    def split(self, ranges: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The kernel's ranges ``(N, L + D)`` as ``(lidar (N, L) or None, depth (N, D) or None)`` (views)."""
+        lid = ranges[:, : self.n_lidar] if self.lidar is not None else None
+        dep = ranges[:, self.n_lidar :] if self.depth is not None else None
+        return lid, dep
+
+    def add_noise(self, lid: np.ndarray | None, dep: np.ndarray | None, rng: np.random.Generator) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The readings with each sensor's Gaussian noise (lidar drawn first), clipped to its range."""
+        if lid is not None and self.lidar.config.noise_std > 0:
+            c = self.lidar.config
+            lid = np.clip(lid + rng.normal(0.0, c.noise_std, lid.shape), c.range_min, c.range_max)
+        if dep is not None and self.depth.config.noise_std > 0:
+            c = self.depth.config
+            dep = np.clip(dep + rng.normal(0.0, c.noise_std, dep.shape), c.range_min, c.range_max)
         return lid, dep
 
 

@@ -1,0 +1,297 @@
+"""The env's control step as a few compiled calls, for one world or many.
+
+The env's Python layer (:mod:`deform_env.env`) and the batched one (:mod:`deform_env.vector`)
+call these kernels once per control step instead of a few dozen numpy calls.  Each kernel is a
+composition of the compiled pieces the modules already have (the ray cast of
+:mod:`.sensors`, the observation packing of :mod:`.observations`, the clearance queries of
+:mod:`.geometry`, the path projection of :mod:`.guidance`, the label-free shape errors of
+:mod:`.formations`), so every value is computed by the same floating-point operations in the
+same order as before, bit for bit:
+
+=========================  ======================================================================
+kernel                     what it does (shapes for N robots, L + D rays, F formations)
+=========================  ======================================================================
+:func:`sense`              velocities ``(N, 2)`` (v m/s, w rad/s) measured over the period, the
+                           arc lengths ``(N,)`` on the guidance path (windowed projection), the
+                           look-ahead points ``(N, 2)`` and the raw ranges ``(N, L + D)`` (m)
+:func:`observe`            observations ``(N, size)`` float32 and the clipped counts ``(N,)``,
+                           the gaps to obstacles and teammates ``(N,)`` (m), the goal distances
+                           ``(N,)`` (m), the team's mean heading (rad) and the label-free errors
+                           (m) of the candidate formations
+:func:`rewards`            the five reward terms ``(5, N)`` and their sums ``(N,)``
+:func:`record`             the per-step episode bookkeeping (path lengths, effort integrals,
+                           arrivals, closest pair)
+:func:`sense_observe_many` :func:`sense` then :func:`observe` for B worlds in one call
+                           (worlds packed end to end, see :class:`deform_env.vector.VectorFormationEnv`)
+=========================  ======================================================================
+
+Means over robots use :func:`pairwise_sum`, numpy's own summation order, so a mean taken here
+equals ``np.mean`` of the same values exactly (numpy sums 8 interleaved partial sums for 8 or
+more values, which a plain loop does not reproduce).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from .formations import _label_free_errors, mean_heading
+from .geometry import _clearances
+from .guidance import _point_at, _project
+from .observations import _build
+from .sensors import _scan
+
+__all__ = ["pairwise_sum", "sense", "observe", "rewards", "record", "sense_observe_many"]
+
+#: the centre distance below which a pair counts as closer than d_safe, m (Table I)
+D_SAFE = 0.3
+#: the start-up time excluded from ``min_pair_distance_settled``, s
+SETTLE_S = 2.0
+
+
+@nb.njit(cache=True)
+def pairwise_sum(a):  # pragma: no cover - compiled
+    """Sum of a 1-D float64 array in numpy's order (``np.add.reduce``'s pairwise summation)."""
+    n = a.shape[0]
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[i]
+        return res
+    if n <= 128:
+        r0, r1, r2, r3, r4, r5, r6, r7 = a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]
+        i = 8
+        stop = n - (n % 8)
+        while i < stop:
+            r0 += a[i]
+            r1 += a[i + 1]
+            r2 += a[i + 2]
+            r3 += a[i + 3]
+            r4 += a[i + 4]
+            r5 += a[i + 5]
+            r6 += a[i + 6]
+            r7 += a[i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return pairwise_sum(a[:n2]) + pairwise_sum(a[n2:])
+
+
+@nb.njit(cache=True)
+def sense(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, offsets, segs, discs, radius, rmax, n_lidar, limits, no_return):  # pragma: no cover
+    """Velocities, path arc lengths, look-ahead points and raw ranges after a step.
+
+    Args:
+        p0, h0: ``(N, 2)``, ``(N,)`` poses before the step (m, rad); p1, h1: after it.
+        dt: control period, s.
+        s_old: ``(N,)`` arc lengths before the step (the projection window's centre), m.
+        path_pts, path_s: the guidance polyline ``(K, 2)`` and its arc lengths ``(K,)``.
+        back, ahead: the projection window, m; lookahead: the look-ahead distance, m.
+        offsets: ``(L + D,)`` ray offsets from the heading, rad (empty: no sensor).
+        segs, discs: the ray-cast primitives of the world (:class:`~deform_env.geometry.ObstacleSet`).
+        radius: robot radius, m; rmax: the longest sensor range, m; n_lidar: L.
+        limits: ``(4,)`` lidar min/max and depth min/max range, m; no_return: the camera's
+            teammate rule.
+
+    Returns:
+        ``(vel (N, 2), s (N,), look (N, 2), ranges (N, L + D))``.
+    """
+    n = p1.shape[0]
+    vel = np.empty((n, 2))
+    for i in range(n):
+        dh = (h1[i] - h0[i] + np.pi) % (2 * np.pi) - np.pi
+        mid = h0[i] + 0.5 * dh
+        dx, dy = p1[i, 0] - p0[i, 0], p1[i, 1] - p0[i, 1]
+        vel[i, 0] = (dx * np.cos(mid) + dy * np.sin(mid)) / dt
+        vel[i, 1] = dh / dt
+    s = _project(p1, path_pts, path_s, s_old, back, ahead)
+    look = _point_at(s + lookahead, path_pts, path_s)
+    if offsets.shape[0] > 0:
+        ranges = _scan(p1, h1, offsets, segs, discs, radius, rmax, n_lidar, limits[0], limits[1], limits[2], limits[3], no_return)
+    else:
+        ranges = np.zeros((n, 0))
+    return vel, s, look, ranges
+
+
+@nb.njit(cache=True)
+def observe(p, h, vel, look, goal, lidar, depth, lo, hi, caps, boxes, bounds, radius, slots, cand):  # pragma: no cover
+    """Observations and the facts of the observation step.
+
+    Args:
+        p, h, vel, look: ``(N, 2)``, ``(N,)``, ``(N, 2)``, ``(N, 2)``; goal: ``(2,)``.
+        lidar, depth: ``(N, L)``, ``(N, D)`` ranges, m (zero columns when a sensor is off).
+        lo, hi: the observation bounds ``(size,)``.
+        caps, boxes, bounds: the obstacle solids and the bounds rectangle.
+        radius: robot radius, m.
+        slots: ``(F, N, 2)`` the library's slot offsets; cand: indices of the formations whose
+            error is wanted.
+
+    Returns:
+        ``(obs (N, size) float32, clipped (N,), clearance (N,), robot_clearance (N,),
+        goal_dist (N,), heading, errors (len(cand),))``.
+    """
+    obs, clipped = _build(p, h, vel, look, goal, lidar, depth, lo, hi)
+    clear, clear_r = _clearances(p, caps, boxes, bounds, radius)
+    n = p.shape[0]
+    gd = np.empty(n)
+    for i in range(n):
+        dx, dy = p[i, 0] - goal[0], p[i, 1] - goal[1]
+        gd[i] = np.sqrt(dx * dx + dy * dy)
+    heading = mean_heading(h)
+    errors = _label_free_errors(p, slots[cand], heading)
+    return obs, clipped, clear, clear_r, gd, heading, errors
+
+
+@nb.njit(cache=True)
+def rewards(w, progress, formation_error, events, reached, per_robot):  # pragma: no cover
+    """The reward terms of :func:`deform_env.rewards.compute_rewards`, compiled.
+
+    Args:
+        w: ``(5,)`` weights: progress, formation, collision, goal, time.
+        progress: ``(N,)`` arc-length gains, m; formation_error: m; events: ``(N,)`` int.
+        reached: the team reached the goal; per_robot: per-robot progress and collision.
+
+    Returns:
+        ``(rewards (N,), terms (5, N))`` in the order of :data:`deform_env.rewards.TERMS`.
+    """
+    n = progress.shape[0]
+    terms = np.empty((5, n))
+    form = -w[1] * formation_error
+    goal = w[3] if reached else 0.0
+    time = -w[4]
+    if per_robot:
+        for i in range(n):
+            terms[0, i] = w[0] * progress[i]
+            terms[2, i] = -w[2] * float(events[i])
+    else:
+        prog = w[0] * (pairwise_sum(progress) / n)
+        total = 0
+        for i in range(n):
+            total += events[i]
+        coll = -w[2] * float(total)
+        for i in range(n):
+            terms[0, i] = prog
+            terms[2, i] = coll
+    out = np.empty(n)
+    for i in range(n):
+        terms[1, i] = form
+        terms[3, i] = goal
+        terms[4, i] = time
+        out[i] = (((terms[0, i] + form) + terms[2, i]) + goal) + time
+    return out, terms
+
+
+@nb.njit(cache=True)
+def record(v, w, p, h, dp, goal_dist, robot_clearance, steps, dt, radius, goal_radius, path_length, effort, last_cmd, has_last, arrival, pair_stats):  # pragma: no cover
+    """One step of :meth:`deform_env.episode.EpisodeLog.record`'s arithmetic, in place.
+
+    Args:
+        v, w: ``(N,)`` commands, m/s and rad/s; p, h: the new poses; dp: ``(N, 2)`` displacements, m.
+        goal_dist, robot_clearance: ``(N,)``, m; steps: the step count after this step.
+        dt: control period, s; radius: robot radius, m; goal_radius: m.
+        path_length: ``(N,)``; effort: ``(4,)`` (integral of v^2 + w^2, of |w|, sums of dv^2
+            and dw^2); last_cmd: ``(N, 2)`` the previous commands; has_last: whether there are;
+            arrival: ``(N,)`` first arrival times, s (NaN before); pair_stats: ``(3,)``
+            steps below d_safe, closest pair, closest pair after the settling time (m).
+
+    Returns:
+        the pose ``(N, 3)`` (x, y, heading) of the trajectory.
+    """
+    n = v.shape[0]
+    tmp = np.empty(n)
+    for i in range(n):
+        path_length[i] += np.sqrt(dp[i, 0] * dp[i, 0] + dp[i, 1] * dp[i, 1])
+        tmp[i] = v[i] * v[i] + w[i] * w[i]
+    effort[0] += (pairwise_sum(tmp) / n) * dt
+    for i in range(n):
+        tmp[i] = abs(w[i])
+    effort[1] += (pairwise_sum(tmp) / n) * dt
+    if has_last:
+        for i in range(n):
+            d = (v[i] - last_cmd[i, 0]) / dt
+            tmp[i] = d * d
+        effort[2] += pairwise_sum(tmp) / n
+        for i in range(n):
+            d = (w[i] - last_cmd[i, 1]) / dt
+            tmp[i] = d * d
+        effort[3] += pairwise_sum(tmp) / n
+    t = steps * dt
+    pair = np.inf
+    pose = np.empty((n, 3))
+    for i in range(n):
+        last_cmd[i, 0], last_cmd[i, 1] = v[i], w[i]
+        if np.isnan(arrival[i]) and goal_dist[i] <= goal_radius:
+            arrival[i] = t
+        if robot_clearance[i] < pair:
+            pair = robot_clearance[i]
+        pose[i, 0], pose[i, 1], pose[i, 2] = p[i, 0], p[i, 1], h[i]
+    pair = pair + 2 * radius
+    if pair < D_SAFE:
+        pair_stats[0] += 1
+    if pair < pair_stats[1]:
+        pair_stats[1] = pair
+    if t > SETTLE_S + 1e-9 and pair < pair_stats[2]:
+        pair_stats[2] = pair
+    return pose
+
+
+@nb.njit(cache=True, parallel=True)
+def sense_observe_many(
+    p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, segs, seg_off, discs, disc_off,
+    caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, n_robots,
+):  # pragma: no cover
+    """:func:`sense` and :func:`observe` (every formation a candidate) for B worlds of N robots.
+
+    The per-robot arrays are the worlds' arrays end to end (``(B * N, ...)``); the per-world
+    static arrays likewise, world b's rows being ``off[b]:off[b + 1]`` of each; ``bounds`` is
+    ``(B, 2, 2)`` and ``goal`` ``(B, 2)``.  The worlds run in parallel threads (numba
+    ``prange``).
+
+    Returns:
+        ``(vel, s, look, obs, clipped, clear, clear_r, goal_dist)`` end to end, and
+        ``heading (B,)``, ``errors (B, F)``.
+    """
+    m = p1.shape[0]
+    b_count = m // n_robots
+    size = lo.shape[0]
+    vel = np.empty((m, 2))
+    s = np.empty(m)
+    look = np.empty((m, 2))
+    obs = np.empty((m, size), np.float32)
+    clipped = np.empty(m, np.int64)
+    clear = np.empty(m)
+    clear_r = np.empty(m)
+    gd = np.empty(m)
+    heading = np.empty(b_count)
+    errors = np.empty((b_count, slots.shape[0]))
+    cand = np.arange(slots.shape[0])
+    for b in nb.prange(b_count):
+        r0, r1 = b * n_robots, (b + 1) * n_robots
+        pts = path_pts[path_off[b] : path_off[b + 1]]
+        ps = path_s[path_off[b] : path_off[b + 1]]
+        vb, sb, lb, ranges = sense(
+            p0[r0:r1], h0[r0:r1], p1[r0:r1], h1[r0:r1], dt, s_old[r0:r1], pts, ps, back, ahead, lookahead, offsets,
+            segs[seg_off[b] : seg_off[b + 1]], discs[disc_off[b] : disc_off[b + 1]], radius, rmax, n_lidar, limits, no_return,
+        )
+        lid = ranges[:, :n_lidar] if lidar_on else ranges[:, :0]
+        dep = ranges[:, n_lidar:] if depth_on else ranges[:, :0]
+        ob, cb, clb, crb, gb, hb, eb = observe(
+            p1[r0:r1], h1[r0:r1], vb, lb, goal[b], np.ascontiguousarray(lid), np.ascontiguousarray(dep), lo, hi,
+            caps[cap_off[b] : cap_off[b + 1]], boxes[box_off[b] : box_off[b + 1]], bounds[b], radius, slots, cand,
+        )
+        vel[r0:r1] = vb
+        s[r0:r1] = sb
+        look[r0:r1] = lb
+        obs[r0:r1] = ob
+        clipped[r0:r1] = cb
+        clear[r0:r1] = clb
+        clear_r[r0:r1] = crb
+        gd[r0:r1] = gb
+        heading[b] = hb
+        errors[b] = eb
+    return vel, s, look, obs, clipped, clear, clear_r, gd, heading, errors
