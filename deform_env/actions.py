@@ -15,9 +15,10 @@ from __future__ import annotations
 
 from typing import Any
 
+import numba as nb
 import numpy as np
 
-__all__ = ["parse_actions", "action_to_command", "command_to_action"]
+__all__ = ["parse_actions", "action_to_command", "command_to_action", "commands"]
 
 
 def action_to_command(action: np.ndarray, v_max: float, w_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -65,3 +66,41 @@ def parse_actions(actions: Any, agents: list[str], possible_agents: list[str]) -
             raise ValueError(f"action for {a!r} contains NaN or inf: {v.tolist()}")
         out[i] = v
     return out
+
+
+@nb.njit(cache=True)
+def _commands(act, v_max, w_max):  # pragma: no cover - compiled
+    """``(finite, v (N,), w (N,), clipped components (N,))`` of actions ``(N, 2)``, as
+    :func:`action_to_command` computes them."""
+    n = act.shape[0]
+    v = np.empty(n)
+    w = np.empty(n)
+    clipped = np.zeros(n, np.int64)
+    for i in range(n):
+        a0, a1 = act[i, 0], act[i, 1]
+        if not (np.isfinite(a0) and np.isfinite(a1)):
+            return False, v, w, clipped
+        clipped[i] = (a0 < -1.0 or a0 > 1.0) + (a1 < -1.0 or a1 > 1.0)
+        a0, a1 = min(max(a0, -1.0), 1.0), min(max(a1, -1.0), 1.0)
+        v[i] = 0.5 * (a0 + 1.0) * v_max
+        w[i] = a1 * w_max
+    return True, v, w, clipped
+
+
+def commands(actions: Any, agents: list[str], possible_agents: list[str], v_max: float, w_max: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The env's step input: ``(v (N,) m/s, w (N,) rad/s, clipped (N,))`` for an action dict,
+    the values :func:`parse_actions`, :func:`action_to_command` and the count of out-of-range
+    components give (and the same ``ValueError`` for bad input); a full, well-formed dict takes
+    a compiled fast path."""
+    if isinstance(actions, dict) and len(actions) == len(agents) == len(possible_agents):
+        try:
+            out = np.array([actions[a] for a in possible_agents], dtype=np.float64)
+        except (KeyError, TypeError, ValueError):
+            out = None
+        if out is not None and out.shape == (len(possible_agents), 2):
+            finite, v, w, clipped = _commands(out, float(v_max), float(w_max))
+            if finite:
+                return v, w, clipped
+    act = parse_actions(actions, agents, possible_agents)
+    v, w = action_to_command(act, v_max, w_max)
+    return v, w, ((act < -1.0) | (act > 1.0)).sum(axis=1)

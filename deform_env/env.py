@@ -36,7 +36,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from . import kernels
-from .actions import action_to_command, parse_actions
+from .actions import commands
 from .episode import EpisodeLog
 from .formations import FormationLibrary
 from .geometry import ObstacleSet
@@ -320,9 +320,7 @@ class FormationParallelEnv(ParallelEnv):
     def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        act = parse_actions(actions, self.agents, self.possible_agents)
-        clipped_now = ((act < -1.0) | (act > 1.0)).sum(axis=1)
-        v, w = action_to_command(act, self.robot.v_max, self.robot.w_max)
+        v, w, clipped_now = commands(actions, self.agents, self.possible_agents, self.robot.v_max, self.robot.w_max)
 
         p0, h0 = self._pose
         ev_o, ev_r = self.world.step(v, w)

@@ -37,9 +37,11 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from .formations import FormationLibrary, label_free_error, label_free_errors, mean_heading
-from .geometry import ObstacleSet, cast_rays, rotate
+from .geometry import ObstacleSet, rotate
 from .guidance import GuidancePath
 from .kernels import D_SAFE, SETTLE_S
+from .kernels import oracle_fit as _oracle_fit
+from .kernels import oracle_path as _oracle_path
 from .kernels import record as _record_kernel
 from .metrics import EpisodeMetrics
 
@@ -129,6 +131,7 @@ class EpisodeLog:
         self.library, self.goal_radius, self.radius, self.dt = library, goal_radius, radius, dt
         self.obstacles, self.path = obstacles, path
         self.nominal_slots = library[start_formation].slots
+        self._widths = np.array([f.width for f in library.formations], np.float64)
         self.shapes = ShapeObserver(library, start_formation)
         self.metrics = EpisodeMetrics()
         self.steps = 0
@@ -188,19 +191,14 @@ class EpisodeLog:
 
     def oracle_target(self, p: np.ndarray) -> np.ndarray:
         """Target positions ``(N, 2)`` in robot order of the oracle formation at the team's position."""
-        c = p.mean(axis=0)
-        s = float(self.path.project(c[None], None, 0.0, 0.0)[0])
-        a, b = self.path.point_at(max(0.0, s - 0.2)), self.path.point_at(min(self.path.length, s + 0.2))
-        tangent = float(np.arctan2(*(b - a)[::-1])) if np.hypot(*(b - a)) > 1e-9 else 0.0
-        q = self.path.point_at(s)
-        hits, _ = cast_rays(self.obstacles, q[None], np.array([[tangent + np.pi / 2, tangent - np.pi / 2]]), 20.0)
-        width = float(np.minimum(hits[0], 20.0).sum())
-        form = self.library.widest_fitting(width, clearance=2 * self.radius + 0.04)
-        if not self.oracle_formations or self.oracle_formations[-1] != form.name:
-            self.oracle_formations.append(form.name)
-        slots = rotate(form.slots, tangent)
-        cent = slots - slots.mean(axis=0) + c
-        _, cols = linear_sum_assignment(((p[:, None] - cent[None]) ** 2).sum(-1))
+        c, a, b, q = _oracle_path(p, self.path.points, self.path.s)
+        tangent = float(np.arctan2(*(b - a)[::-1])) if np.hypot(*(b - a)) > 1e-9 else 0.0  # numpy's arctan2, as before
+        lib = self.library
+        k, cent, cost = _oracle_fit(p, c, q, tangent, self.obstacles.segments, self.obstacles.discs, self._widths, 2 * self.radius + 0.04, lib._stacked)
+        name = lib.formations[k].name
+        if not self.oracle_formations or self.oracle_formations[-1] != name:
+            self.oracle_formations.append(name)
+        _, cols = linear_sum_assignment(cost)
         return cent[cols]
 
     # ------------------------------------------------------------------------------ reading

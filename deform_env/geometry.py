@@ -190,6 +190,7 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
     obst = np.full((n_r, n_k), np.inf)
     mate = np.full((n_r, n_k), np.inf)
     seg_keep = np.empty(segs.shape[0], np.int64)
+    rel = np.empty((segs.shape[0], 4))  # kept segments: start relative to the origin, direction
     disc_keep = np.empty(discs.shape[0], np.int64)
     for i in range(n_r):
         ox, oy = origins[i, 0], origins[i, 1]
@@ -201,6 +202,8 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
             dy = max(min(y0, y1) - oy, 0.0, oy - max(y0, y1))
             if dx * dx + dy * dy <= max_range * max_range:
                 seg_keep[ns] = k
+                rel[ns, 0], rel[ns, 1] = segs[k, 0] - ox, segs[k, 1] - oy
+                rel[ns, 2], rel[ns, 3] = segs[k, 2] - segs[k, 0], segs[k, 3] - segs[k, 1]
                 ns += 1
         nd = 0
         for k in range(discs.shape[0]):
@@ -213,13 +216,16 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
             dxr, dyr = np.cos(angles[i, j]), np.sin(angles[i, j])
             best = np.inf
             for q in range(ns):
-                k = seg_keep[q]
-                px, py = segs[k, 0] - ox, segs[k, 1] - oy
-                ex, ey = segs[k, 2] - segs[k, 0], segs[k, 3] - segs[k, 1]
+                px, py, ex, ey = rel[q, 0], rel[q, 1], rel[q, 2], rel[q, 3]
                 den = dxr * ey - dyr * ex
                 if den != 0.0:
-                    t = (px * ey - py * ex) / den
-                    s = (px * dyr - py * dxr) / den
+                    # t = nt / den and s = nu / den; a quotient has the sign of its numerator
+                    # times the denominator's, so the hit can be ruled out before dividing
+                    nt, nu = px * ey - py * ex, px * dyr - py * dxr
+                    if (den > 0.0 and (nt < 0.0 or nu < 0.0)) or (den < 0.0 and (nt > 0.0 or nu > 0.0)):
+                        continue
+                    t = nt / den
+                    s = nu / den
                     if t >= 0.0 and s >= 0.0 and s <= 1.0 and t < best:
                         best = t
             for q in range(nd):

@@ -204,26 +204,45 @@ def _point_at(q, pts, s):  # pragma: no cover - compiled
     return out
 
 
+@nb.njit(cache=True, inline="always")
+def _closest_on(p, r, pts, s, k):  # pragma: no cover - compiled
+    """Squared distance from ``p[r]`` to segment k of the path and the arc length of its closest point."""
+    ax, ay = pts[k, 0], pts[k, 1]
+    ex, ey = pts[k + 1, 0] - ax, pts[k + 1, 1] - ay
+    ll = max(ex * ex + ey * ey, 1e-18)
+    t = min(1.0, max(0.0, ((p[r, 0] - ax) * ex + (p[r, 1] - ay) * ey) / ll))
+    dx, dy = p[r, 0] - (ax + t * ex), p[r, 1] - (ay + t * ey)
+    return dx * dx + dy * dy, s[k] + t * np.sqrt(ll)
+
+
 @nb.njit(cache=True)
 def _project(p, pts, s, hint, back, ahead):  # pragma: no cover - compiled
+    """Arc length of each point's closest path point within ``[hint - back, hint + ahead]``
+    (the first closest segment in path order), else of its closest point on the whole path.
+
+    A segment's closest point lies between its end arc lengths, so only the segments whose arc
+    lengths meet the window (with 1 um of margin) are measured; the result is the one a scan
+    of every segment gives."""
     out = np.empty(p.shape[0])
+    m = pts.shape[0] - 1
     for r in range(p.shape[0]):
         lo_s, hi_s = hint[r] - back, hint[r] + ahead
+        k0 = min(max(np.searchsorted(s, lo_s - 1e-6, side="left") - 1, 0), m)
+        k1 = min(np.searchsorted(s, hi_s + 1e-6, side="right"), m)
         best, best_s = np.inf, 0.0
-        any_best, any_s = np.inf, 0.0
-        for k in range(pts.shape[0] - 1):
-            ax, ay = pts[k, 0], pts[k, 1]
-            ex, ey = pts[k + 1, 0] - ax, pts[k + 1, 1] - ay
-            ll = max(ex * ex + ey * ey, 1e-18)
-            t = min(1.0, max(0.0, ((p[r, 0] - ax) * ex + (p[r, 1] - ay) * ey) / ll))
-            dx, dy = p[r, 0] - (ax + t * ex), p[r, 1] - (ay + t * ey)
-            d2 = dx * dx + dy * dy
-            sk = s[k] + t * np.sqrt(ll)
-            if d2 < any_best:
-                any_best, any_s = d2, sk
+        for k in range(k0, k1):
+            d2, sk = _closest_on(p, r, pts, s, k)
             if sk >= lo_s and sk <= hi_s and d2 < best:
                 best, best_s = d2, sk
-        out[r] = best_s if best < np.inf else any_s
+        if best < np.inf:
+            out[r] = best_s
+            continue
+        any_best, any_s = np.inf, 0.0
+        for k in range(m):
+            d2, sk = _closest_on(p, r, pts, s, k)
+            if d2 < any_best:
+                any_best, any_s = d2, sk
+        out[r] = any_s
     return out
 
 

@@ -21,6 +21,8 @@ kernel                     what it does (shapes for N robots, L + D rays, F form
 :func:`rewards`            the five reward terms ``(5, N)`` and their sums ``(N,)``
 :func:`record`             the per-step episode bookkeeping (path lengths, effort integrals,
                            arrivals, closest pair)
+:func:`oracle_path`,       the oracle formation target of the episode metrics (the tangent between
+:func:`oracle_fit`         them is numpy's ``arctan2``, which differs from the C library's)
 :func:`sense_observe_many` :func:`sense` then :func:`observe` for B worlds in one call
                            (worlds packed end to end, see :class:`deform_env.vector.VectorFormationEnv`)
 =========================  ======================================================================
@@ -36,12 +38,12 @@ import numba as nb
 import numpy as np
 
 from .formations import _label_free_errors, mean_heading
-from .geometry import _clearances
+from .geometry import _cast, _clearances
 from .guidance import _point_at, _project
 from .observations import _build
 from .sensors import _scan
 
-__all__ = ["pairwise_sum", "sense", "observe", "rewards", "record", "sense_observe_many"]
+__all__ = ["pairwise_sum", "sense", "observe", "rewards", "record", "sense_observe_many", "oracle_path", "oracle_fit"]
 
 #: the centre distance below which a pair counts as closer than d_safe, m (Table I)
 D_SAFE = 0.3
@@ -295,3 +297,72 @@ def sense_observe_many(
         heading[b] = hb
         errors[b] = eb
     return vel, s, look, obs, clipped, clear, clear_r, gd, heading, errors
+
+
+@nb.njit(cache=True)
+def oracle_path(p, path_pts, path_s):  # pragma: no cover - compiled
+    """The oracle target's path geometry at the team's centroid.
+
+    Args:
+        p: ``(N, 2)`` positions, m; path_pts, path_s: the guidance polyline and its arc lengths.
+
+    Returns:
+        ``(centroid (2,), a (2,), b (2,), q (2,))``: the path points 0.2 m behind and ahead of
+        the centroid's closest path point q (the tangent is ``b - a``).
+    """
+    n = p.shape[0]
+    sx, sy = 0.0, 0.0
+    for i in range(n):  # numpy's order for a mean over the first axis
+        sx += p[i, 0]
+        sy += p[i, 1]
+    c = np.empty((1, 2))
+    c[0, 0], c[0, 1] = sx / n, sy / n
+    s = _project(c, path_pts, path_s, np.zeros(1), np.inf, np.inf)[0]
+    q = np.empty(3)
+    q[0], q[1], q[2] = max(0.0, s - 0.2), min(path_s[-1], s + 0.2), s
+    pts = _point_at(q, path_pts, path_s)
+    return c[0], pts[0], pts[1], pts[2]
+
+
+@nb.njit(cache=True)
+def oracle_fit(p, c, q, tangent, segs, discs, widths, clearance, slots):  # pragma: no cover - compiled
+    """The oracle formation and its placement: the free width across the path at ``q`` (two rays
+    of 20 m at ``tangent +- pi / 2``), the widest library shape that fits it, turned to the
+    tangent and centred on the centroid ``c``.
+
+    Args:
+        p: ``(N, 2)`` positions; c, q: ``(2,)``; tangent: rad; segs, discs: the ray-cast
+            primitives; widths: ``(F,)`` the library's widths (widest first), m;
+            clearance: the margin the width must leave, m; slots: ``(F, N, 2)``.
+
+    Returns:
+        ``(index of the shape, placed slots (N, 2), squared distances robot x slot (N, N))``.
+    """
+    ang = np.empty((1, 2))
+    ang[0, 0], ang[0, 1] = tangent + np.pi / 2, tangent - np.pi / 2
+    hits, _ = _cast(q.reshape(1, 2), ang, segs, discs, np.zeros((0, 3)), np.full(1, -1, np.int64), 20.0)
+    width = min(hits[0, 0], 20.0) + min(hits[0, 1], 20.0)
+    k = widths.shape[0] - 1
+    for f in range(widths.shape[0]):
+        if widths[f] + clearance <= width:
+            k = f
+            break
+    n = p.shape[0]
+    co, si = np.cos(tangent), np.sin(tangent)
+    rot = np.empty((n, 2))
+    mx, my = 0.0, 0.0
+    for j in range(n):
+        x, y = slots[k, j, 0], slots[k, j, 1]
+        rot[j, 0], rot[j, 1] = co * x - si * y, si * x + co * y
+        mx += rot[j, 0]
+        my += rot[j, 1]
+    mx, my = mx / n, my / n
+    cent = np.empty((n, 2))
+    for j in range(n):
+        cent[j, 0], cent[j, 1] = (rot[j, 0] - mx) + c[0], (rot[j, 1] - my) + c[1]
+    cost = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            dx, dy = p[i, 0] - cent[j, 0], p[i, 1] - cent[j, 1]
+            cost[i, j] = dx * dx + dy * dy
+    return k, cent, cost

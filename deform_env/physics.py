@@ -30,6 +30,7 @@ import numpy as np
 import pymunk
 from pymunk._chipmunk import lib as _cp  # direct Chipmunk calls on the hot path (pymunk 7.x)
 
+from . import chipmunk
 from .geometry import box_corners, wrap_angle
 
 __all__ = ["RobotConfig", "PhysicsConfig", "World"]
@@ -89,6 +90,8 @@ class World:
         headings: ``(N,)`` start headings, rad.
         robot: robot model.
         config: integration settings.
+        compiled: drive the robots from compiled code (:mod:`deform_env.chipmunk`; the same C
+            calls in the same order, so the same result) where the platform allows.
     """
 
     def __init__(
@@ -99,6 +102,7 @@ class World:
         headings: np.ndarray,
         robot: RobotConfig = RobotConfig(),
         config: PhysicsConfig = PhysicsConfig(),
+        compiled: bool = True,
     ) -> None:
         self.robot = robot
         self.config = config
@@ -132,7 +136,7 @@ class World:
             self.bodies.append(body)
             self.controls.append(control)
             self._shape_index[id(shape)] = i
-        self.time = 0.0
+        self._clock = np.zeros(1)  # simulated time, s (an array: the compiled drive loop advances it)
         self._last_apart: dict[tuple, float] = {}
         self._touching: set[tuple] = set()
         self.obstacle_events = np.zeros(n, np.int64)
@@ -143,6 +147,24 @@ class World:
         self._cspace = self.space._space
         self._cbodies = [b._body for b in self.bodies]
         self._ccontrols = [c._body for c in self.controls]
+        self.addresses = (
+            chipmunk.address(self._cspace),
+            np.array([chipmunk.address(b) for b in self._cbodies], np.int64),
+            np.array([chipmunk.address(c) for c in self._ccontrols], np.int64),
+        )
+        self._compiled = compiled and chipmunk.AVAILABLE
+        self._fns = chipmunk.functions() if self._compiled else None
+
+    @property
+    def time(self) -> float:
+        """Simulated time since the world was built, s."""
+        return float(self._clock[0])
+
+    @property
+    def validated(self) -> bool:
+        """Whether pymunk has validated the bodies (its own first step does); the compiled drive
+        loop is used from then on."""
+        return not self.space._bodies_to_check
 
     # -- construction -------------------------------------------------------------------------
     def _add_static(self, obstacles: list, bounds: np.ndarray) -> None:
@@ -227,13 +249,13 @@ class World:
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         """``(positions (N, 2) m, headings (N,) rad wrapped to [-pi, pi))`` in one pass."""
         get_p, get_a = _cp.cpBodyGetPosition, _cp.cpBodyGetAngle
-        out = np.empty((self.num_robots, 2))
-        ang = np.empty(self.num_robots)
-        for i, b in enumerate(self._cbodies):
+        xy, ang = [], []
+        pi, tau = math.pi, 2 * math.pi
+        for b in self._cbodies:
             q = get_p(b)
-            out[i, 0], out[i, 1] = q.x, q.y
-            ang[i] = get_a(b)
-        return out, wrap_angle(ang)
+            xy.append((q.x, q.y))
+            ang.append((get_a(b) + pi) % tau - pi)  # Python's float % is numpy's: wrap_angle exactly
+        return np.array(xy), np.array(ang)
 
     def step(self, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Drive every robot with its unicycle command for one control period.
@@ -248,21 +270,19 @@ class World:
         self.obstacle_events = np.zeros(self.num_robots, np.int64)
         self.robot_events = np.zeros(self.num_robots, np.int64)
         h = self.config.dt / self.config.substeps
+        v = np.ascontiguousarray(v, dtype=np.float64)
+        w = np.ascontiguousarray(w, dtype=np.float64)
+        if self._compiled and self.validated:
+            space, bodies, controls = self.addresses
+            chipmunk.drive(self._fns, np.array([space], np.int64), bodies, controls, v, w, h, self.config.substeps, self._clock)
+            return self.obstacle_events.copy(), self.robot_events.copy()
         get_angle, set_vel, set_avel = _cp.cpBodyGetAngle, _cp.cpBodySetVelocity, _cp.cpBodySetAngularVelocity
-        drives = list(zip(self._cbodies, self._ccontrols, v.tolist()))
-        # a kinematic body keeps the angular velocity it is given (Chipmunk integrates only
-        # dynamic bodies' velocities, and joint impulses scale by its zero inverse moment), so
-        # the turn rate is set once per period; the linear velocity follows the heading
-        for control, wi in zip(self._ccontrols, w.tolist()):
-            set_avel(control, wi)
-        space = self.space
+        drives = list(zip(self._cbodies, self._ccontrols, v.tolist(), w.tolist()))
         for _ in range(self.config.substeps):
-            for body, control, vi in drives:
+            for body, control, vi, wi in drives:
                 th = get_angle(body)
                 set_vel(control, (vi * math.cos(th), vi * math.sin(th)))
-            if space._bodies_to_check:  # pymunk validates new bodies in its own step once
-                space.step(h)
-            else:  # the same Chipmunk call without pymunk's bookkeeping of deferred changes
-                _cp.cpSpaceStep(self._cspace, h)
-            self.time += h
+                set_avel(control, wi)
+            self.space.step(h)
+            self._clock[0] += h
         return self.obstacle_events.copy(), self.robot_events.copy()

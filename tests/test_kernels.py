@@ -1,0 +1,135 @@
+"""The compiled step kernels (deform_env/kernels.py, chipmunk.py) against the numpy / Python paths they replace."""
+
+import numpy as np
+import pytest
+
+import deform_env
+from deform_env import kernels
+from deform_env.actions import action_to_command, commands, parse_actions
+from deform_env.geometry import _cast
+from deform_env.guidance import GuidancePath, _project
+from deform_env.rewards import RewardConfig, compute_rewards
+
+
+@pytest.mark.parametrize("n", [1, 2, 4, 7, 8, 9, 12, 15, 16, 17, 50, 127, 128, 129, 300, 1000])
+def test_pairwise_sum_is_numpys_sum(n):
+    rng = np.random.default_rng(n)
+    for _ in range(20):
+        x = rng.standard_normal(n) * 10 ** rng.uniform(-3, 3, n)
+        assert kernels.pairwise_sum(x) == np.sum(x)
+        assert kernels.pairwise_sum(x) / n == np.mean(x)
+
+
+def _project_reference(p, pts, s, hint, back, ahead):
+    """The projection as it was: every segment measured, in path order."""
+    out = np.empty(len(p))
+    for r in range(len(p)):
+        lo, hi = hint[r] - back, hint[r] + ahead
+        best, best_s, any_best, any_s = np.inf, 0.0, np.inf, 0.0
+        for k in range(len(pts) - 1):
+            a, e = pts[k], pts[k + 1] - pts[k]
+            ll = max(e[0] * e[0] + e[1] * e[1], 1e-18)
+            t = min(1.0, max(0.0, ((p[r, 0] - a[0]) * e[0] + (p[r, 1] - a[1]) * e[1]) / ll))
+            dx, dy = p[r, 0] - (a[0] + t * e[0]), p[r, 1] - (a[1] + t * e[1])
+            d2, sk = dx * dx + dy * dy, s[k] + t * np.sqrt(ll)
+            if d2 < any_best:
+                any_best, any_s = d2, sk
+            if lo <= sk <= hi and d2 < best:
+                best, best_s = d2, sk
+        out[r] = best_s if best < np.inf else any_s
+    return out
+
+
+def test_windowed_projection_equals_measuring_every_segment():
+    rng = np.random.default_rng(0)
+    for trial in range(40):
+        pts = np.cumsum(rng.normal(0, 0.3, (rng.integers(2, 80), 2)), axis=0)
+        if trial % 5 == 0:
+            pts[3:5] = pts[3]  # a zero-length segment
+        path = GuidancePath.from_points(pts)
+        p = pts[rng.integers(0, len(pts), 6)] + rng.normal(0, 0.5, (6, 2))
+        hint = rng.uniform(-2, path.length + 2, 6)
+        for back, ahead in ((1.0, 3.0), (0.0, 0.0), (np.inf, np.inf), (0.05, 0.1)):
+            got = _project(p, path.points, path.s, hint, back, ahead)
+            assert np.array_equal(got, _project_reference(p, path.points, path.s, hint, back, ahead))
+
+
+def _cast_reference(origins, angles, segs):
+    """Ray-segment hits as they were computed: both quotients, then the tests."""
+    out = np.full(angles.shape, np.inf)
+    for i in range(len(origins)):
+        for j in range(angles.shape[1]):
+            dxr, dyr = np.cos(angles[i, j]), np.sin(angles[i, j])
+            for k in range(len(segs)):
+                px, py = segs[k, 0] - origins[i, 0], segs[k, 1] - origins[i, 1]
+                ex, ey = segs[k, 2] - segs[k, 0], segs[k, 3] - segs[k, 1]
+                den = dxr * ey - dyr * ex
+                if den != 0.0:
+                    t, s = (px * ey - py * ex) / den, (px * dyr - py * dxr) / den
+                    if t >= 0.0 and 0.0 <= s <= 1.0 and t < out[i, j]:
+                        out[i, j] = t
+    return out
+
+
+def test_ray_segment_hits_are_unchanged():
+    rng = np.random.default_rng(1)
+    segs = rng.uniform(-3, 3, (30, 4))
+    segs[:4] = [[-1, -1, 1, -1], [1, -1, 1, 1], [1, 1, -1, 1], [-1, 1, -1, -1]]  # rays through the corners too
+    origins = np.vstack([rng.uniform(-2, 2, (5, 2)), np.zeros((1, 2))])
+    angles = np.vstack([rng.uniform(-np.pi, np.pi, (5, 40)), np.arange(40)[None] * np.pi / 4])
+    got, _ = _cast(origins, angles, segs, np.zeros((0, 3)), np.zeros((0, 3)), np.full(len(origins), -1), 100.0)
+    assert np.array_equal(got, _cast_reference(origins, angles, segs))
+
+
+@pytest.mark.parametrize("per_robot", [False, True])
+@pytest.mark.parametrize("n", [2, 4, 9, 50])
+def test_compiled_rewards_are_compute_rewards(per_robot, n):
+    rng = np.random.default_rng(n)
+    cfg = RewardConfig(per_robot=per_robot, w_collision=2.5, w_formation=0.07)
+    for reached in (False, True):
+        prog, err, ev = rng.normal(0, 0.02, n), float(rng.uniform(0, 2)), rng.integers(0, 3, n)
+        want, want_terms = compute_rewards(cfg, prog, err, ev, reached)
+        got, got_terms = kernels.rewards(cfg.weights(), prog, err, ev, reached, per_robot)
+        assert np.array_equal(got, want)
+        assert np.array_equal(got_terms, np.stack([want_terms[k] for k in ("progress", "formation", "collision", "goal", "time")]))
+
+
+def test_commands_are_parse_and_convert():
+    agents = [f"robot_{i}" for i in range(3)]
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        acts = {a: rng.uniform(-1.5, 1.5, 2).astype(np.float32) for a in agents}
+        v, w, clipped = commands(acts, agents, agents, 0.22, 1.5)
+        act = parse_actions(acts, agents, agents)
+        v0, w0 = action_to_command(act, 0.22, 1.5)
+        assert np.array_equal(v, v0) and np.array_equal(w, w0)
+        assert np.array_equal(clipped, ((act < -1) | (act > 1)).sum(axis=1))
+    for bad, msg in (({**acts, "robot_1": np.array([np.nan, 0.0])}, "NaN or inf"), ({"robot_0": [0, 0]}, "missing action"),
+                     ({**acts, "robot_2": np.zeros(3)}, "shape"), ({**acts, "robot_9": np.zeros(2)}, "unknown agent")):
+        with pytest.raises(ValueError, match=msg):
+            commands(bad, agents, agents, 0.22, 1.5)
+
+
+def _drive(compiled: bool):
+    env = deform_env.parallel_env(scenario="corridor", num_robots=4, max_cycles=150)
+    env.reset(seed=3)
+    env.world._compiled = compiled
+    poses, events = [], []
+    for k in range(150):  # full speed, turning into the walls and each other
+        acts = {a: np.array([1.0, np.sin(0.05 * k + i)], np.float32) for i, a in enumerate(env.agents)}
+        _, _, _, _, infos = env.step(acts)
+        poses.append(np.column_stack(env.world.pose()))
+        events.append([i["collision_count"] for i in infos.values()])
+    return np.array(poses), np.array(events), env.world.time
+
+
+def test_compiled_drive_loop_is_pymunks_python_loop():
+    pytest.importorskip("numba")
+    from deform_env import chipmunk
+
+    if not chipmunk.AVAILABLE:
+        pytest.skip("the compiled drive loop is not available on this platform")
+    p1, e1, t1 = _drive(True)
+    p0, e0, t0 = _drive(False)
+    assert e0[-1].sum() > 0  # the episode has contacts
+    assert np.array_equal(p1, p0) and np.array_equal(e1, e0) and t1 == t0
