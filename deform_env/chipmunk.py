@@ -27,7 +27,7 @@ from numba.extending import intrinsic
 from pymunk._chipmunk import ffi
 from pymunk._chipmunk import lib as _cp
 
-__all__ = ["AVAILABLE", "address", "functions", "drive"]
+__all__ = ["AVAILABLE", "address", "functions", "drive", "poses"]
 
 #: whether the compiled drive loop can be used on this platform (see the module docstring)
 AVAILABLE = sys.platform != "win32" and platform.machine().lower() in ("x86_64", "amd64", "aarch64", "arm64")
@@ -39,9 +39,9 @@ def address(cdata) -> int:
 
 
 def functions() -> np.ndarray:
-    """``(4,)`` int64 addresses of cpBodyGetAngle, cpBodySetVelocity, cpBodySetAngularVelocity
-    and cpSpaceStep."""
-    names = ("cpBodyGetAngle", "cpBodySetVelocity", "cpBodySetAngularVelocity", "cpSpaceStep")
+    """``(5,)`` int64 addresses of cpBodyGetAngle, cpBodySetVelocity, cpBodySetAngularVelocity,
+    cpSpaceStep and cpBodyGetPosition."""
+    names = ("cpBodyGetAngle", "cpBodySetVelocity", "cpBodySetAngularVelocity", "cpSpaceStep", "cpBodyGetPosition")
     return np.array([address(ffi.addressof(_cp, n)) for n in names], np.int64)
 
 
@@ -78,6 +78,32 @@ def _set_vect(typingctx, fn, ptr, x, y):  # void f(void *, cpVect) with cpVect =
         return context.get_dummy_value()
 
     return types.void(types.int64, types.int64, types.float64, types.float64), codegen
+
+
+@intrinsic
+def _get_vect(typingctx, fn, ptr):  # cpVect f(void *), returned as {double, double}
+    def codegen(context, builder, signature, args):
+        vect = ir.LiteralStructType([ir.DoubleType(), ir.DoubleType()])
+        fnty = ir.FunctionType(vect, [_VOIDP])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        r = builder.call(f, [builder.inttoptr(args[1], _VOIDP)])
+        return context.make_tuple(builder, signature.return_type, [builder.extract_value(r, 0), builder.extract_value(r, 1)])
+
+    return types.UniTuple(types.float64, 2)(types.int64, types.int64), codegen
+
+
+@nb.njit(cache=True)
+def poses(fns, bodies):  # pragma: no cover - compiled
+    """``(positions (M, 2) m, headings (M,) rad wrapped to [-pi, pi))`` of bodies ``(M,)``
+    (``cpBody *`` addresses), as :meth:`deform_env.physics.World.pose` reads them."""
+    m = bodies.shape[0]
+    p = np.empty((m, 2))
+    h = np.empty(m)
+    for i in range(m):
+        x, y = _get_vect(fns[4], bodies[i])
+        p[i, 0], p[i, 1] = x, y
+        h[i] = (_get_double(fns[0], bodies[i]) + np.pi) % (2 * np.pi) - np.pi
+    return p, h
 
 
 @nb.njit(cache=True)

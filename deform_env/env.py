@@ -28,7 +28,7 @@ perturbation, sensor noise) comes from the generator seeded by ``reset(seed=...)
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium
 import numpy as np
@@ -48,9 +48,51 @@ from .scenarios import Scenario, ScenarioError, ScenarioSource, place_team
 from .sensors import DepthCamera, DepthCameraConfig, Lidar, LidarConfig, SensorSuite
 from .spec import TeamSpec
 
-__all__ = ["FormationParallelEnv"]
+__all__ = ["FormationParallelEnv", "KernelArrays", "StepResult"]
 
 _REWARD_TERMS = TERMS
+
+
+class KernelArrays(NamedTuple):
+    """One world's static arrays as the compiled kernels take them (:mod:`deform_env.kernels`).
+
+    Attributes:
+        path_points: ``(K, 2)`` the guidance polyline, m; path_s: ``(K,)`` its arc lengths, m.
+        segments, discs: the ray-cast primitives ``(S, 4)``, ``(D, 3)``; capsules, boxes: the
+            solids ``(C, 5)``, ``(B, 6)`` (:class:`~deform_env.geometry.ObstacleSet`).
+        bounds: ``(2, 2)`` the bounds rectangle, m; goal: ``(2,)`` the team goal, m.
+    """
+
+    path_points: np.ndarray
+    path_s: np.ndarray
+    segments: np.ndarray
+    discs: np.ndarray
+    capsules: np.ndarray
+    boxes: np.ndarray
+    bounds: np.ndarray
+    goal: np.ndarray
+
+
+class StepResult(NamedTuple):
+    """One world's step as arrays (:meth:`FormationParallelEnv.advance`).
+
+    Attributes:
+        obs: ``(N, size)`` float32 observations; obs_clipped: ``(N,)`` values clipped per robot.
+        rewards: ``(N,)``; terms: ``(5, N)`` the reward terms in the order of
+            :data:`deform_env.rewards.TERMS`.
+        terminated, truncated: the episode's end (all robots together).
+        facts: contact, clearances, goal distances (``(N,)`` arrays), formation name and error.
+        episode: the episode metrics on the last step, else None.
+    """
+
+    obs: np.ndarray
+    obs_clipped: np.ndarray
+    rewards: np.ndarray
+    terms: np.ndarray
+    terminated: bool
+    truncated: bool
+    facts: dict
+    episode: dict | None
 
 
 class FormationParallelEnv(ParallelEnv):
@@ -199,6 +241,7 @@ class FormationParallelEnv(ParallelEnv):
         self._modes: tuple[str, ...] | None = None
         self._scans: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
         self._renderer = None
+        self._kernel_arrays: KernelArrays | None = None
         self.team_spec: TeamSpec | None = None
         self.scenario: Scenario | None = None
 
@@ -281,9 +324,14 @@ class FormationParallelEnv(ParallelEnv):
             scenario=sc.name,
         )
         self._pose = (positions.copy(), headings.copy())
+        self._kernel_arrays = KernelArrays(
+            self.path.points, self.path.s, self.obstacles.segments, self.obstacles.discs, self.obstacles.capsules, self.obstacles.boxes,
+            self.obstacles.bounds, self.goal,
+        )
         lidar, depth = self.sensors.scan(self.obstacles, positions, headings, self.robot.radius, self._np_random)
         look = self.path.point_at(self._s + self.guidance_config.lookahead)
-        obs, clipped, facts = self._observe(positions, headings, look, lidar, depth)
+        obs_arr, clipped, facts = self._observe(positions, headings, look, lidar, depth)
+        obs = dict(zip(self.agents, obs_arr))
         zeros = np.zeros(self.num_robots, np.int64)
         infos = self._infos(facts, clipped, zeros, zeros, zeros, None, None)
         if self.render_mode == "human":
@@ -321,61 +369,116 @@ class FormationParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         v, w, clipped_now = commands(actions, self.agents, self.possible_agents, self.robot.v_max, self.robot.w_max)
-
         p0, h0 = self._pose
-        ev_o, ev_r = self.world.step(v, w)
-        self.steps += 1
+        events = self.world.step(v, w)
         p1, h1 = self.world.pose()
-        self._pose = (p1, h1)
-        dp = p1 - p0
-        g, sensors = self.guidance_config, self.sensors
-        s_old = self._s
-        self._velocities, self._s, look, ranges = kernels.sense(
-            p0, h0, p1, h1, self.physics_config.dt, s_old, self.path.points, self.path.s, g.window_back, g.window_ahead, g.lookahead,
-            sensors.offsets, self.obstacles.segments, self.obstacles.discs, self.robot.radius, sensors.range_max, sensors.n_lidar,
-            sensors.limits, sensors.no_return,
+        g, sensors, k = self.guidance_config, self.sensors, self.kernel_arrays
+        sensed = kernels.sense(
+            p0, h0, p1, h1, self.physics_config.dt, self._s, k.path_points, k.path_s, g.window_back, g.window_ahead, g.lookahead,
+            sensors.offsets, k.segments, k.discs, self.robot.radius, sensors.range_max, sensors.n_lidar, sensors.limits, sensors.no_return,
         )
-        lidar, depth = sensors.split(ranges) if len(sensors.offsets) else (None, None)
-        if sensors.noisy:
-            lidar, depth = sensors.add_noise(lidar, depth, self._np_random)
-        obs, obs_clipped, facts = self._observe(p1, h1, look, lidar, depth)
-        log = self.log
-        log.record(v, w, p1, h1, dp, (ev_o, ev_r), clipped_now, facts, self._intended)
-        events = ev_o + ev_r
-        reached = bool(np.all(facts["goal_dist"] <= self.goal_radius))
-        collided = bool(events.sum() > 0)
-        rew, terms = kernels.rewards(self._reward_w, self._s - s_old, facts["formation_error"], events, reached, self.reward_config.per_robot)
-        log.returns += rew
-        terminated = reached or (self.terminate_on_collision and collided)
-        truncated = (not terminated) and self.steps >= self.max_cycles
-        done = terminated or truncated
+        res = self.advance(v, w, clipped_now, events, (p1, h1), sensed)
         agents = list(self.agents)
-        rewards = dict(zip(agents, rew.tolist()))
-        terms_d = dict.fromkeys(agents, terminated)
-        truncs_d = dict.fromkeys(agents, truncated)
-        episode = log.summary(self.scenario.name, reached, truncated) if done else None
-        infos = self._infos(facts, obs_clipped, clipped_now, ev_o, ev_r, terms, episode)
-        if done:
+        obs = dict(zip(agents, res.obs))
+        rewards = dict(zip(agents, res.rewards.tolist()))
+        terms_d = dict.fromkeys(agents, res.terminated)
+        truncs_d = dict.fromkeys(agents, res.truncated)
+        infos = self._infos(res.facts, res.obs_clipped, clipped_now, events[0], events[1], res.terms, res.episode)
+        if res.terminated or res.truncated:
             self.agents = []
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms_d, truncs_d, infos
 
+    # ---------------------------------------------------------------------------- the step's parts
+    @property
+    def kernel_arrays(self) -> KernelArrays:
+        """The current world's static arrays as the compiled kernels take them (set by ``reset``)."""
+        if self._kernel_arrays is None:
+            raise RuntimeError("kernel_arrays before reset()")
+        return self._kernel_arrays
+
+    @property
+    def pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(positions (N, 2) m, headings (N,) rad)`` after the last step (or the reset)."""
+        return self._pose
+
+    @property
+    def arc_lengths(self) -> np.ndarray:
+        """``(N,)`` each robot's arc length on the guidance path, m (the projection's window centre)."""
+        return self._s
+
+    def advance(
+        self,
+        v: np.ndarray,
+        w: np.ndarray,
+        clipped: np.ndarray,
+        events: tuple[np.ndarray, np.ndarray],
+        pose: tuple[np.ndarray, np.ndarray],
+        sensed: tuple,
+        observed: tuple | None = None,
+    ) -> StepResult:
+        """Everything of a step after the physics and the sensing kernel; ``step`` and
+        :class:`deform_env.vector.VectorFormationEnv` (once per world) both end a step with it.
+
+        Args:
+            v, w: ``(N,)`` the commands the world was driven with (m/s, rad/s); clipped: ``(N,)``
+                out-of-range action components.
+            events: ``(obstacle, robot)`` collision events ``(N,)`` of the period.
+            pose: ``(positions (N, 2), headings (N,))`` after it.
+            sensed: :func:`deform_env.kernels.sense`'s result for this world.
+            observed: :func:`deform_env.kernels.observe`'s result with the errors of *every*
+                library shape, if computed already (a batch does); None computes it.
+        """
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        ev_o, ev_r = events
+        p0 = self._pose[0]
+        p1, h1 = pose
+        self.steps += 1
+        self._pose = (p1, h1)
+        s_old = self._s
+        self._velocities, self._s, look, ranges = sensed
+        sensors = self.sensors
+        lidar, depth = sensors.split(ranges) if len(sensors.offsets) else (None, None)
+        if sensors.noisy:
+            if observed is not None:
+                raise ValueError("advance: precomputed observations cannot take sensor noise")
+            lidar, depth = sensors.add_noise(lidar, depth, self._np_random)
+        obs_arr, obs_clipped, facts = self._observe(p1, h1, look, lidar, depth, observed)
+        log = self.log
+        log.record(v, w, p1, h1, p1 - p0, (ev_o, ev_r), clipped, facts, self._intended)
+        ev = ev_o + ev_r
+        reached = bool(np.all(facts["goal_dist"] <= self.goal_radius))
+        collided = bool(ev.sum() > 0)
+        rew, terms = kernels.rewards(self._reward_w, self._s - s_old, facts["formation_error"], ev, reached, self.reward_config.per_robot)
+        log.returns += rew
+        terminated = reached or (self.terminate_on_collision and collided)
+        truncated = (not terminated) and self.steps >= self.max_cycles
+        episode = log.summary(self.scenario.name, reached, truncated) if terminated or truncated else None
+        return StepResult(obs_arr, obs_clipped, rew, terms, terminated, truncated, facts, episode)
+
     # ---------------------------------------------------------------------------- helpers
-    def _observe(self, p: np.ndarray, h: np.ndarray, look: np.ndarray, lidar: np.ndarray | None, depth: np.ndarray | None) -> tuple[dict, np.ndarray, dict]:
-        """Observations ``{agent: (size,) float32}``, clipped counts ``(N,)`` and the step's facts
-        at poses ``p (N, 2)``, ``h (N,)`` with look-ahead points ``(N, 2)`` and the readings."""
+    def _observe(self, p: np.ndarray, h: np.ndarray, look: np.ndarray, lidar: np.ndarray | None, depth: np.ndarray | None,
+                 observed: tuple | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+        """Observations ``(N, size) float32``, clipped counts ``(N,)`` and the step's facts at
+        poses ``p (N, 2)``, ``h (N,)`` with look-ahead points ``(N, 2)`` and the readings
+        (``observed``: see :meth:`advance`)."""
         self._scans = (lidar, depth)
         self.lookahead_points = look
-        lid = np.ascontiguousarray(lidar, dtype=np.float64) if lidar is not None and self.layout.lidar_rays else self._no_rays
-        dep = np.ascontiguousarray(depth, dtype=np.float64) if depth is not None and self.layout.depth_rays else self._no_rays
         shapes = self.log.shapes
         cand = shapes.candidates(self.steps)
-        obs_arr, clipped, clear, clear_r, goal_dist, _, errors = kernels.observe(
-            p, h, self._velocities, look, self.goal, lid, dep, self._obs_lo, self._obs_hi,
-            self.obstacles.capsules, self.obstacles.boxes, self.obstacles.bounds, self.robot.radius, self.library._stacked, cand,
-        )
-        obs = dict(zip(self.agents, obs_arr))
+        if observed is None:
+            lid = np.ascontiguousarray(lidar, dtype=np.float64) if lidar is not None and self.layout.lidar_rays else self._no_rays
+            dep = np.ascontiguousarray(depth, dtype=np.float64) if depth is not None and self.layout.depth_rays else self._no_rays
+            k = self.kernel_arrays
+            obs_arr, clipped, clear, clear_r, goal_dist, _, errors = kernels.observe(
+                p, h, self._velocities, look, k.goal, lid, dep, self._obs_lo, self._obs_hi, k.capsules, k.boxes, k.bounds,
+                self.robot.radius, self.library._stacked, cand,
+            )
+        else:
+            obs_arr, clipped, clear, clear_r, goal_dist, _, errors = observed
+            errors = errors[cand]
         self.log.clearances(clear, clear_r)
         name, err = shapes.take(errors, cand)
         obst, mate = self.world.in_contact()
@@ -387,7 +490,7 @@ class FormationParallelEnv(ParallelEnv):
             "formation_error": err,
             "formation": name,
         }
-        return obs, clipped, facts
+        return obs_arr, clipped, facts
 
     def _infos(self, facts: dict, obs_clipped: np.ndarray, act_clipped: np.ndarray, ev_o: np.ndarray, ev_r: np.ndarray,
                terms: np.ndarray | None, episode: dict | None) -> dict[str, dict]:

@@ -33,7 +33,7 @@ from pymunk._chipmunk import lib as _cp  # direct Chipmunk calls on the hot path
 from . import chipmunk
 from .geometry import box_corners, wrap_angle
 
-__all__ = ["RobotConfig", "PhysicsConfig", "World"]
+__all__ = ["RobotConfig", "PhysicsConfig", "World", "step_worlds"]
 
 _ROBOT, _OBSTACLE = 1, 2
 
@@ -257,6 +257,17 @@ class World:
             ang.append((get_a(b) + pi) % tau - pi)  # Python's float % is numpy's: wrap_angle exactly
         return np.array(xy), np.array(ang)
 
+    def bind_clock(self, buffer: np.ndarray) -> None:
+        """Keep the simulated time in ``buffer`` (a ``(1,)`` float64 view, e.g. one row of a
+        batch's clocks that :func:`step_worlds` advances), starting from the current time."""
+        buffer[0] = self._clock[0]
+        self._clock = buffer
+
+    def begin_period(self) -> None:
+        """Zero the period's collision event counters (the collision handlers count into them)."""
+        self.obstacle_events = np.zeros(self.num_robots, np.int64)
+        self.robot_events = np.zeros(self.num_robots, np.int64)
+
     def step(self, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Drive every robot with its unicycle command for one control period.
 
@@ -267,8 +278,7 @@ class World:
         Returns:
             ``(obstacle_events, robot_events)``: ``(N,)`` new collision events this period.
         """
-        self.obstacle_events = np.zeros(self.num_robots, np.int64)
-        self.robot_events = np.zeros(self.num_robots, np.int64)
+        self.begin_period()
         h = self.config.dt / self.config.substeps
         v = np.ascontiguousarray(v, dtype=np.float64)
         w = np.ascontiguousarray(w, dtype=np.float64)
@@ -286,3 +296,34 @@ class World:
             self.space.step(h)
             self._clock[0] += h
         return self.obstacle_events.copy(), self.robot_events.copy()
+
+
+def step_worlds(worlds: list[World], v: np.ndarray, w: np.ndarray, addresses: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                clocks: np.ndarray | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """One control period of several worlds of N robots each, world by world, as each world's
+    :meth:`World.step` would; one compiled call when every world allows it.
+
+    Args:
+        worlds: W worlds of the same N, config and robot model.
+        v, w: ``(W * N,)`` commands, world by world (m/s, rad/s).
+        addresses: ``(spaces (W,), bodies (W * N,), controls (W * N,))`` the worlds'
+            :attr:`World.addresses` end to end (built here if None).
+        clocks: ``(W,)`` the array the worlds' clocks are bound to (:meth:`World.bind_clock`), or
+            None to step world by world.
+
+    Returns:
+        each world's ``(obstacle_events, robot_events)``.
+    """
+    n = worlds[0].num_robots
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    w = np.ascontiguousarray(w, dtype=np.float64)
+    if clocks is None or not all(x._compiled and x.validated for x in worlds):
+        return [x.step(v[k * n : (k + 1) * n], w[k * n : (k + 1) * n]) for k, x in enumerate(worlds)]
+    if addresses is None:
+        addresses = (np.array([x.addresses[0] for x in worlds], np.int64), np.concatenate([x.addresses[1] for x in worlds]),
+                     np.concatenate([x.addresses[2] for x in worlds]))
+    for x in worlds:
+        x.begin_period()
+    cfg = worlds[0].config
+    chipmunk.drive(worlds[0]._fns, *addresses, v, w, cfg.dt / cfg.substeps, cfg.substeps, clocks)
+    return [(x.obstacle_events.copy(), x.robot_events.copy()) for x in worlds]
