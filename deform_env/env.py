@@ -474,7 +474,7 @@ class FormationParallelEnv(ParallelEnv):
             k = self.kernel_arrays
             obs_arr, clipped, clear, clear_r, goal_dist, _, errors = kernels.observe(
                 p, h, self._velocities, look, k.goal, lid, dep, self._obs_lo, self._obs_hi, k.capsules, k.boxes, k.bounds,
-                self.robot.radius, self.library._stacked, cand,
+                self.robot.radius, self.library.slot_array, cand,
             )
         else:
             obs_arr, clipped, clear, clear_r, goal_dist, _, errors = observed

@@ -194,7 +194,7 @@ class EpisodeLog:
         c, a, b, q = _oracle_path(p, self.path.points, self.path.s)
         tangent = float(np.arctan2(*(b - a)[::-1])) if np.hypot(*(b - a)) > 1e-9 else 0.0  # numpy's arctan2, as before
         lib = self.library
-        k, cent, cost = _oracle_fit(p, c, q, tangent, self.obstacles.segments, self.obstacles.discs, self._widths, 2 * self.radius + 0.04, lib._stacked)
+        k, cent, cost = _oracle_fit(p, c, q, tangent, self.obstacles.segments, self.obstacles.discs, self._widths, 2 * self.radius + 0.04, lib.slot_array)
         name = lib.formations[k].name
         if not self.oracle_formations or self.oracle_formations[-1] != name:
             self.oracle_formations.append(name)

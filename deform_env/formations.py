@@ -182,6 +182,11 @@ class FormationLibrary:
         return self.formations[0].num_robots
 
     @property
+    def slot_array(self) -> np.ndarray:
+        """``(F, N, 2)`` float64 the formations' slots, widest first (the compiled kernels' input)."""
+        return self._stacked
+
+    @property
     def names(self) -> list[str]:
         return [f.name for f in self.formations]
 

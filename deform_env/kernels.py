@@ -21,6 +21,8 @@ kernel                     what it does (shapes for N robots, L + D rays, F form
 :func:`rewards`            the five reward terms ``(5, N)`` and their sums ``(N,)``
 :func:`record`             the per-step episode bookkeeping (path lengths, effort integrals,
                            arrivals, closest pair)
+:func:`finish_many`        the closest shape's error, rewards, returns and episode ends of B
+                           worlds without the episode metrics
 :func:`oracle_path`,       the oracle formation target of the episode metrics (the tangent between
 :func:`oracle_fit`         them is numpy's ``arctan2``, which differs from the C library's)
 :func:`sense_observe_many` :func:`sense` then :func:`observe` for B worlds in one call
@@ -43,7 +45,7 @@ from .guidance import _point_at, _project
 from .observations import _build
 from .sensors import _scan
 
-__all__ = ["pairwise_sum", "sense", "observe", "rewards", "record", "sense_observe_many", "oracle_path", "oracle_fit"]
+__all__ = ["pairwise_sum", "sense", "observe", "rewards", "record", "sense_observe_many", "finish_many", "oracle_path", "oracle_fit"]
 
 #: the centre distance below which a pair counts as closer than d_safe, m (Table I)
 D_SAFE = 0.3
@@ -255,7 +257,7 @@ def sense_observe_many(
     ``prange``).
 
     Returns:
-        ``(vel, s, look, obs, clipped, clear, clear_r, goal_dist)`` end to end, and
+        ``(vel, s, look, ranges, obs, clipped, clear, clear_r, goal_dist)`` end to end, and
         ``heading (B,)``, ``errors (B, F)``.
     """
     m = p1.shape[0]
@@ -264,6 +266,7 @@ def sense_observe_many(
     vel = np.empty((m, 2))
     s = np.empty(m)
     look = np.empty((m, 2))
+    rng = np.empty((m, offsets.shape[0]))
     obs = np.empty((m, size), np.float32)
     clipped = np.empty(m, np.int64)
     clear = np.empty(m)
@@ -289,6 +292,7 @@ def sense_observe_many(
         vel[r0:r1] = vb
         s[r0:r1] = sb
         look[r0:r1] = lb
+        rng[r0:r1] = ranges
         obs[r0:r1] = ob
         clipped[r0:r1] = cb
         clear[r0:r1] = clb
@@ -296,7 +300,7 @@ def sense_observe_many(
         gd[r0:r1] = gb
         heading[b] = hb
         errors[b] = eb
-    return vel, s, look, obs, clipped, clear, clear_r, gd, heading, errors
+    return vel, s, look, rng, obs, clipped, clear, clear_r, gd, heading, errors
 
 
 @nb.njit(cache=True)
@@ -366,3 +370,61 @@ def oracle_fit(p, c, q, tangent, segs, discs, widths, clearance, slots):  # prag
             dx, dy = p[i, 0] - cent[j, 0], p[i, 1] - cent[j, 1]
             cost[i, j] = dx * dx + dy * dy
     return k, cent, cost
+
+
+@nb.njit(cache=True)
+def finish_many(w, per_robot, s_old, s, goal_dist, errors, closest, steps, events, goal_radius, stop_on_collision, max_cycles, returns):  # pragma: no cover
+    """The rest of a step of B worlds of N robots without the episode metrics: the closest
+    library shape's error (as :class:`deform_env.episode.ShapeObserver` picks it), the rewards
+    (:func:`rewards`), the returns and the episode ends.
+
+    Args:
+        w: ``(5,)`` reward weights; per_robot: the reward mode.
+        s_old, s: ``(B * N,)`` arc lengths before and after the step, m; goal_dist: ``(B * N,)``, m.
+        errors: ``(B, F)`` every library shape's label-free error, m.
+        closest: ``(B,)`` each world's last closest shape (-1: none), updated.
+        steps: ``(B,)`` each world's step count before this step, incremented.
+        events: ``(B * N,)`` collision events of the step; goal_radius: m.
+        stop_on_collision: terminate at the first collision; max_cycles: ``(B,)`` episode lengths.
+        returns: ``(B, N)`` the episode returns so far, updated.
+
+    Returns:
+        ``(rewards (B, N), terms (B, 5, N), formation_error (B,), terminated (B,), truncated (B,))``.
+    """
+    b_count, n = returns.shape
+    f_count = errors.shape[1]
+    rew = np.empty((b_count, n))
+    terms = np.empty((b_count, 5, n))
+    err = np.empty(b_count)
+    terminated = np.zeros(b_count, np.bool_)
+    truncated = np.zeros(b_count, np.bool_)
+    for b in range(b_count):
+        steps[b] += 1
+        last = closest[b]
+        if f_count <= 8 or last < 0 or steps[b] % 10 == 0:
+            j0, j1 = 0, f_count
+        else:
+            j0, j1 = max(last - 1, 0), min(last + 2, f_count)
+        k = j0
+        for j in range(j0 + 1, j1):  # np.argmin: the first minimum, a NaN first of all
+            if np.isnan(errors[b, k]):
+                break
+            if errors[b, j] < errors[b, k] or np.isnan(errors[b, j]):
+                k = j
+        closest[b] = k
+        err[b] = errors[b, k]
+        r0, r1 = b * n, (b + 1) * n
+        reached = True
+        total = 0
+        for i in range(r0, r1):
+            if not goal_dist[i] <= goal_radius:
+                reached = False
+            total += events[i]
+        rb, tb = rewards(w, s[r0:r1] - s_old[r0:r1], err[b], events[r0:r1], reached, per_robot)
+        for i in range(n):
+            rew[b, i] = rb[i]
+            returns[b, i] += rb[i]
+        terms[b] = tb
+        terminated[b] = reached or (stop_on_collision and total > 0)
+        truncated[b] = (not terminated[b]) and steps[b] >= max_cycles[b]
+    return rew, terms, err, terminated, truncated

@@ -154,6 +154,8 @@ class World:
         )
         self._compiled = compiled and chipmunk.AVAILABLE
         self._fns = chipmunk.functions() if self._compiled else None
+        if self._compiled:
+            self.space.step(0.0)  # pymunk validates the new bodies; Chipmunk returns at once for dt = 0
 
     @property
     def time(self) -> float:
@@ -263,10 +265,21 @@ class World:
         buffer[0] = self._clock[0]
         self._clock = buffer
 
+    def bind_events(self, obstacle: np.ndarray, robot: np.ndarray) -> None:
+        """Count the collision events into ``obstacle`` and ``robot`` (``(N,)`` int64 views,
+        e.g. rows of a batch's arrays that :func:`step_worlds` zeroes all at once)."""
+        obstacle[:], robot[:] = self.obstacle_events, self.robot_events
+        self.obstacle_events, self.robot_events = obstacle, robot
+
+    @property
+    def touching(self) -> bool:
+        """Whether some robot touches something now (see :meth:`in_contact`)."""
+        return bool(self._touching)
+
     def begin_period(self) -> None:
         """Zero the period's collision event counters (the collision handlers count into them)."""
-        self.obstacle_events = np.zeros(self.num_robots, np.int64)
-        self.robot_events = np.zeros(self.num_robots, np.int64)
+        self.obstacle_events[:] = 0
+        self.robot_events[:] = 0
 
     def step(self, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Drive every robot with its unicycle command for one control period.
@@ -298,8 +311,8 @@ class World:
         return self.obstacle_events.copy(), self.robot_events.copy()
 
 
-def step_worlds(worlds: list[World], v: np.ndarray, w: np.ndarray, addresses: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-                clocks: np.ndarray | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+def step_worlds(worlds: list[World], v: np.ndarray, w: np.ndarray, addresses: tuple[np.ndarray, np.ndarray, np.ndarray],
+                clocks: np.ndarray, events: tuple[np.ndarray, np.ndarray]) -> None:
     """One control period of several worlds of N robots each, world by world, as each world's
     :meth:`World.step` would; one compiled call when every world allows it.
 
@@ -307,23 +320,19 @@ def step_worlds(worlds: list[World], v: np.ndarray, w: np.ndarray, addresses: tu
         worlds: W worlds of the same N, config and robot model.
         v, w: ``(W * N,)`` commands, world by world (m/s, rad/s).
         addresses: ``(spaces (W,), bodies (W * N,), controls (W * N,))`` the worlds'
-            :attr:`World.addresses` end to end (built here if None).
-        clocks: ``(W,)`` the array the worlds' clocks are bound to (:meth:`World.bind_clock`), or
-            None to step world by world.
-
-    Returns:
-        each world's ``(obstacle_events, robot_events)``.
+            :attr:`World.addresses` end to end.
+        clocks: ``(W,)`` the array the worlds' clocks are bound to (:meth:`World.bind_clock`).
+        events: ``(obstacle (W, N), robot (W, N))`` the arrays the worlds' event counters are
+            bound to (:meth:`World.bind_events`); they hold the period's events afterwards.
     """
     n = worlds[0].num_robots
     v = np.ascontiguousarray(v, dtype=np.float64)
     w = np.ascontiguousarray(w, dtype=np.float64)
-    if clocks is None or not all(x._compiled and x.validated for x in worlds):
-        return [x.step(v[k * n : (k + 1) * n], w[k * n : (k + 1) * n]) for k, x in enumerate(worlds)]
-    if addresses is None:
-        addresses = (np.array([x.addresses[0] for x in worlds], np.int64), np.concatenate([x.addresses[1] for x in worlds]),
-                     np.concatenate([x.addresses[2] for x in worlds]))
-    for x in worlds:
-        x.begin_period()
+    if not all(x._compiled and x.validated for x in worlds):  # world by world, a Python loop each
+        for k, x in enumerate(worlds):
+            x.step(v[k * n : (k + 1) * n], w[k * n : (k + 1) * n])
+        return
+    events[0][:] = 0
+    events[1][:] = 0
     cfg = worlds[0].config
     chipmunk.drive(worlds[0]._fns, *addresses, v, w, cfg.dt / cfg.substeps, cfg.substeps, clocks)
-    return [(x.obstacle_events.copy(), x.robot_events.copy()) for x in worlds]

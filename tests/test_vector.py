@@ -1,0 +1,91 @@
+"""VectorFormationEnv: each of B worlds is exactly a parallel_env with its seed and actions."""
+
+import numpy as np
+import pytest
+
+import deform_env
+from deform_env.vector import VectorFormationEnv
+
+
+def _steer(layout, obs):
+    """Full speed toward the observed look-ahead point, ``(..., N, 2)`` actions from ``(..., N, size)``."""
+    rel = obs[..., layout.slices["lookahead_rel"]]
+    return np.stack([np.ones(rel.shape[:-1]), np.clip(1.5 * np.arctan2(rel[..., 1], rel[..., 0]), -1, 1)], -1).astype(np.float32)
+
+
+def _compare(b, n, scenario, metrics, steps, max_cycles, actions="random", seed=10):
+    venv = VectorFormationEnv(b, scenario=scenario, num_robots=n, max_cycles=max_cycles, metrics=metrics)
+    obs, _ = venv.reset(seed=seed)
+    envs = [deform_env.parallel_env(scenario=scenario, num_robots=n, max_cycles=max_cycles) for _ in range(b)]
+    for k, e in enumerate(envs):
+        o, _ = e.reset(seed=seed + k)
+        assert np.array_equal(obs[k], np.stack([o[a] for a in e.possible_agents]))
+    rng = np.random.default_rng(0)
+    ended = []
+    for t in range(steps):
+        act = rng.uniform(-1.2, 1.2, (b, n, 2)).astype(np.float32) if actions == "random" else _steer(venv.layout, obs)
+        obs, rew, term, trunc, info = venv.step(act)
+        for k, e in enumerate(envs):
+            o, r, te, tr, inf = e.step({a: act[k, i] for i, a in enumerate(e.possible_agents)})
+            done = bool(term[k] or trunc[k])
+            last = info["final_obs"][k] if done else obs[k]
+            assert np.array_equal(last, np.stack([o[a] for a in e.possible_agents])), (t, k)
+            assert np.array_equal(rew[k], np.array([r[a] for a in e.possible_agents])), (t, k)
+            assert (term[k], trunc[k]) == (te["robot_0"], tr["robot_0"]), (t, k)
+            assert info["formation_error"][k] == inf["robot_0"]["formation_error"]
+            assert np.array_equal(info["clearance"][k], [inf[a]["clearance"] for a in e.possible_agents])
+            assert np.array_equal(info["collisions_obstacle"][k], [inf[a]["collisions"]["obstacle"] for a in e.possible_agents])
+            if done:
+                ref, got = inf["robot_0"]["episode"], info["episode"][k]
+                assert got["returns"] == [inf[a]["episode"]["r"] for a in e.possible_agents]
+                keys = ref.keys() - {"r"} if metrics else ("l", "t", "reached_goal", "truncated", "collisions", "success")
+                assert {key: got[key] for key in keys} == {key: ref[key] for key in keys}
+                ended.append((k, t, bool(term[k])))
+                o, _ = e.reset()  # the world goes on with its own random stream
+                assert np.array_equal(obs[k], np.stack([o[a] for a in e.possible_agents]))
+    return ended
+
+
+@pytest.mark.parametrize("metrics", [True, False])
+def test_three_worlds_are_three_parallel_envs_over_whole_episodes(metrics):
+    ended = _compare(3, 4, "random_forest", metrics, 130, 60)
+    assert len(ended) == 6  # two whole episodes per world, the second in a new generated world
+
+
+@pytest.mark.parametrize("metrics", [True, False])
+def test_three_worlds_reach_the_goal_as_parallel_envs_do(metrics):
+    ended = _compare(3, 4, "corridor", metrics, 520, None, actions="steer", seed=1)
+    assert any(terminated for _, _, terminated in ended)
+
+
+def test_twelve_robots_pick_the_same_formation_candidates():
+    assert len(_compare(3, 12, "corridor", False, 50, 25)) == 6
+
+
+def test_bad_input_is_named():
+    venv = VectorFormationEnv(2, scenario="corridor", num_robots=3)
+    with pytest.raises(RuntimeError, match="before reset"):
+        venv.step(np.zeros((2, 3, 2)))
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(2, 3, 2\)"):
+        venv.step(np.zeros((2, 4, 2)))
+    a = np.zeros((2, 3, 2))
+    a[1, 2, 0] = np.nan
+    with pytest.raises(ValueError, match=r"world 1, robot_2"):
+        venv.step(a)
+    with pytest.raises(ValueError, match="num_envs"):
+        VectorFormationEnv(0)
+    from deform_env.sensors import LidarConfig
+
+    with pytest.raises(ValueError, match="noise"):
+        VectorFormationEnv(2, lidar=LidarConfig(noise_std=0.01))
+
+
+def test_spaces_and_gymnasium_api():
+    venv = VectorFormationEnv(4, scenario="corridor", num_robots=3)
+    obs, _ = venv.reset(seed=0)
+    assert obs.shape == venv.observation_space.shape == (4, 3, venv.layout.size) and obs.dtype == np.float32
+    assert venv.action_space.shape == (4, 3, 2)
+    obs, rew, term, trunc, info = venv.step(venv.action_space.sample())
+    assert rew.shape == (4, 3) and term.shape == trunc.shape == (4,) and info["reward_terms"].shape == (4, 5, 3)
+    assert venv.observation_space.contains(obs)
