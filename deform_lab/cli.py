@@ -346,7 +346,10 @@ def _cmd_train(a: argparse.Namespace) -> int:
 
         if len(scenarios) != 1:
             raise SystemExit("deform train ppo: give one --scenario (a generated family such as random_corridor varies the world)")
-        path = train_ppo(scenarios[0], int(float(a.timesteps)), a.seed, a.out, copies=a.copies, subprocess=a.subprocess,
+        engine = a.engine or ("copies" if a.subprocess else "vector")
+        if a.subprocess and engine == "vector":
+            raise SystemExit("deform train ppo: --subprocess runs env copies in child processes; it needs --engine copies")
+        path = train_ppo(scenarios[0], int(float(a.timesteps)), a.seed, a.out, copies=a.copies, subprocess=a.subprocess, engine=engine,
                          tensorboard=a.tensorboard, init_from=a.init_from, checkpoint_every=int(float(a.checkpoint_every)),
                          progress_bar=not a.no_progress, max_cycles=a.max_cycles,
                          rewards=RewardConfig(per_robot=a.per_robot_reward, w_collision=a.collision_penalty))
@@ -458,7 +461,9 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--out", required=True, help="model path without .zip, e.g. models/ppo_corridor")
     t.add_argument("--timesteps", default="1e6", help="ppo: robot-steps to train")
     t.add_argument("--copies", type=int, default=4, help="ppo: env copies (each gives N slots)")
-    t.add_argument("--subprocess", action="store_true", help="ppo: run each env copy in its own process")
+    t.add_argument("--subprocess", action="store_true", help="ppo: run each env copy in its own process (--engine copies)")
+    t.add_argument("--engine", choices=["vector", "copies"], default=None,
+                   help="ppo: the copies as the worlds of one vector env in this process (vector, the default) or as separate envs (copies)")
     t.add_argument("--tensorboard", default=None, help="ppo: TensorBoard log directory")
     t.add_argument("--checkpoint-every", default="1e5", help="ppo: robot-steps between checkpoints (0: none)")
     t.add_argument("--init-from", default=None, help="ppo/dagger: start from this model (e.g. a BC model)")

@@ -1,7 +1,11 @@
 """Multi-agent PPO with one shared policy (stable-baselines3) — ``deform train ppo``.
 
-Every robot of every env copy is one slot of :class:`deform_train.vec_env.PettingZooVecEnv`, and one
-``MlpPolicy`` acts for all of them (parameter sharing).  ``train_ppo`` writes::
+Every robot of every env copy is one slot of the vector env, and one ``MlpPolicy`` acts for all
+of them (parameter sharing).  The copies are the worlds of one
+:class:`deform_train.vec_env.VectorVecEnv` (``engine="vector"``, the default: all worlds step
+together in this process) or separate envs of :class:`deform_train.vec_env.PettingZooVecEnv`
+(``engine="copies"``, optionally in subprocesses); both give the same slots, seeds and
+experience, step for step.  ``train_ppo`` writes::
 
     OUT.zip                 the final model (SB3 format; ``deform eval --policy sb3:OUT.zip``)
     OUT.json                how it was made: scenario, robots, features, seed, timesteps, wall time
@@ -32,7 +36,7 @@ from stable_baselines3.common.utils import set_random_seed
 from deform_env.rewards import RewardConfig
 from deform_policies.features import FEATURES
 
-from .vec_env import PettingZooVecEnv
+from .vec_env import PettingZooVecEnv, VectorVecEnv
 
 __all__ = ["PPOSettings", "build_ppo", "train_ppo", "CurveCallback", "FEATURES"]
 
@@ -60,7 +64,7 @@ class PPOSettings:
         return {"net_arch": {"pi": list(self.net_arch), "vf": list(self.net_arch)}, "log_std_init": self.log_std_init}
 
 
-def build_ppo(venv: PettingZooVecEnv, settings: PPOSettings = PPOSettings(), seed: int = 0, tensorboard_log: str | None = None, verbose: int = 0) -> PPO:
+def build_ppo(venv: PettingZooVecEnv | VectorVecEnv, settings: PPOSettings = PPOSettings(), seed: int = 0, tensorboard_log: str | None = None, verbose: int = 0) -> PPO:
     """A fresh PPO model on ``venv`` (CPU)."""
     s = settings
     return PPO(
@@ -129,6 +133,7 @@ def train_ppo(
     settings: PPOSettings = PPOSettings(),
     max_cycles: int | None = None,
     rewards: RewardConfig | None = None,
+    engine: str = "vector",
 ) -> Path:
     """Train PPO with a shared policy; returns the path of the final model (``OUT.zip``).
 
@@ -136,8 +141,14 @@ def train_ppo(
     team-shared); e.g. ``RewardConfig(per_robot=True, w_collision=5.0)`` gives each robot its
     own progress and a heavier collision term.  The env copies start from seeds ``seed ..
     seed + copies - 1`` (later episodes draw their worlds from the copies' generators), none of
-    which may be an evaluation seed (:mod:`deform_train.seeds`).
+    which may be an evaluation seed (:mod:`deform_train.seeds`).  ``engine``: ``"vector"``
+    (:class:`VectorVecEnv`) or ``"copies"`` (:class:`PettingZooVecEnv`, which ``subprocess``
+    needs).
     """
+    if engine not in ("vector", "copies"):
+        raise ValueError(f"engine must be 'vector' or 'copies', got {engine!r}")
+    if subprocess and engine == "vector":
+        raise ValueError("subprocess=True runs copies in child processes: it needs engine='copies'")
     from .seeds import check_training_seeds
 
     check_training_seeds(range(seed, seed + copies), "PPO")
@@ -151,7 +162,7 @@ def train_ppo(
         kw["max_cycles"] = max_cycles
     if rewards is not None:
         kw["rewards"] = rewards
-    venv = PettingZooVecEnv(kw, copies=copies, seed=seed, subprocess=subprocess)
+    venv = VectorVecEnv(kw, copies=copies, seed=seed) if engine == "vector" else PettingZooVecEnv(kw, copies=copies, seed=seed, subprocess=subprocess)
     if init_from:
         model = PPO.load(init_from, env=venv, device="cpu", tensorboard_log=tensorboard)
         model.set_random_seed(seed)
@@ -171,7 +182,7 @@ def train_ppo(
     venv.close()
     write_sidecar(out, {
         "algo": "PPO", "features": FEATURES, "scenario": scenario, "num_robots": num_robots, "seed": seed,
-        "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "copies": copies, "init_from": init_from,
+        "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "copies": copies, "engine": engine, "init_from": init_from,
         "settings": asdict(settings) if not init_from else None, "rewards": asdict(rewards) if rewards else None, "command": " ".join(sys.argv),
     })
     return path

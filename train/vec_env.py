@@ -15,6 +15,13 @@ Info             ``TimeLimit.truncated``, and ``episode`` (the env's metrics) pl
                  ``{"r", "l"}`` episode record on the last step
 ===============  ==========================================================================
 
+:class:`VectorVecEnv` is the same adapter over :class:`deform_env.vector.VectorFormationEnv`:
+the B worlds step together in this process (one compiled call for all rays and observations,
+the features of all B x N robots in one numpy call), with the same slots, seeds, observations,
+rewards, dones and episode records as ``PettingZooVecEnv`` with ``copies = B`` (tested), and
+``metrics=False`` by default (an episode record then has ``r``, ``l``, ``t``, ``success``,
+``reached_goal``, ``truncated`` and ``collisions``; ``metrics=True`` gives all the env's).
+
 Seeding: ``PettingZooVecEnv(..., seed=s)`` or SB3's ``venv.seed(s)`` (``PPO(seed=s)`` calls it)
 gives copy k the seed ``s + k`` at the next reset; later episodes continue each copy's own
 random stream, so a seeded adapter replays bit for bit.  ``subprocess=True`` runs each copy in
@@ -33,9 +40,10 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from deform_env.env import FormationParallelEnv
 from deform_env.parallel import single_threaded_libraries
+from deform_env.vector import VectorFormationEnv
 from deform_policies.features import ego_features, feature_size
 
-__all__ = ["TeamCopy", "PettingZooVecEnv", "make_vec_env"]
+__all__ = ["TeamCopy", "PettingZooVecEnv", "VectorVecEnv", "make_vec_env"]
 
 
 class TeamCopy:
@@ -233,6 +241,113 @@ class PettingZooVecEnv(VecEnv):
         env = FormationParallelEnv(**self.env_kwargs)
         env.reset(seed=0)
         return env.team_spec
+
+
+class VectorVecEnv(VecEnv):
+    """The parameter-sharing vector env over :class:`VectorFormationEnv` (see the module docstring).
+
+    Args:
+        env_kwargs: arguments of :class:`FormationParallelEnv` for every world.
+        copies: number of worlds B.
+        seed: seed of world 0 at the first reset (world k gets ``seed + k``); None: unseeded.
+        metrics: keep the worlds' episode metrics (see :class:`VectorFormationEnv`).
+    """
+
+    def __init__(self, env_kwargs: dict[str, Any] | None = None, copies: int = 1, seed: int | None = None, metrics: bool = False) -> None:
+        if copies < 1:
+            raise ValueError(f"copies must be >= 1, got {copies}")
+        self.env_kwargs = dict(env_kwargs or {})
+        self.copies = copies
+        kw = dict(self.env_kwargs)
+        scenario, n = kw.pop("scenario", "corridor"), kw.pop("num_robots", None)
+        self.venv = VectorFormationEnv(copies, scenario=scenario, num_robots=n, metrics=metrics, **kw)
+        self.venv.reset(seed=0)  # the spaces, as PettingZooVecEnv's copies do it
+        self.num_robots = n = self.venv.num_robots
+        self.spec = self.venv.team_spec
+        obs_space = gym.spaces.Box(-np.inf, np.inf, (feature_size(self.spec),), np.float32)
+        act_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        super().__init__(copies * n, obs_space, act_space)
+        self._ret = np.zeros(copies)
+        self._len = np.zeros(copies, np.int64)
+        if seed is not None:
+            self.seed(seed)
+        self._actions: np.ndarray | None = None
+
+    def _features(self, obs: np.ndarray) -> np.ndarray:
+        return ego_features(self.spec, obs.reshape(-1, obs.shape[-1]))
+
+    # -------------------------------------------------------------------------- VecEnv API
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seeds for the next reset: world k gets ``seed + k`` (all its slots report it)."""
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+        self._seeds = [seed + k for k in range(self.copies) for _ in range(self.num_robots)]
+        return self._seeds
+
+    def reset(self) -> np.ndarray:
+        seeds = [self._seeds[k * self.num_robots] for k in range(self.copies)]
+        obs, _ = self.venv.reset(seed=seeds)
+        self._ret[:], self._len[:] = 0.0, 0
+        self._reset_seeds()
+        self._reset_options()
+        return self._features(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        a = np.asarray(actions, np.float32)
+        if a.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
+        self._actions = a.reshape(self.copies, self.num_robots, 2)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._actions is None:
+            raise RuntimeError("step_wait() without step_async()")
+        obs, rew, term, trunc, info = self.venv.step(self._actions)
+        self._actions = None
+        n = self.num_robots
+        r = rew.astype(np.float32)
+        self._ret += r.mean(axis=1)
+        self._len += 1
+        done = term | trunc
+        feats = self._features(obs)
+        infos: list[dict] = [{"TimeLimit.truncated": False} for _ in range(self.num_envs)]
+        if done.any():
+            final = self._features(info["final_obs"])
+            for k in np.flatnonzero(done):
+                k = int(k)
+                ep = dict(info["episode"][k])
+                returns = ep.pop("returns")
+                # the record PettingZooVecEnv gives: r and l first, then the env's robot_0 record without its lists
+                ep = {**{key: v for key, v in ep.items() if key not in ("l", "t")}, "r": returns[0], "l": ep["l"], "t": ep["t"]}
+                record = {"r": float(self._ret[k]), "l": int(self._len[k]), **{key: v for key, v in ep.items() if not isinstance(v, list)}}
+                for i in range(k * n, (k + 1) * n):
+                    infos[i] = {"TimeLimit.truncated": bool(trunc[k] and not term[k]), "terminal_observation": final[i], "episode": dict(record)}
+                self._ret[k], self._len[k] = 0.0, 0
+        return feats, r.reshape(-1), np.repeat(done, n), infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def _world_of(self, indices: VecEnvIndices) -> list[int]:
+        idx = range(self.num_envs) if indices is None else ([indices] if isinstance(indices, int) else indices)
+        return [i // self.num_robots for i in idx]
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        if attr_name == "render_mode":
+            return [None] * len(self._world_of(indices))
+        return [getattr(self.venv.envs[k], attr_name) for k in self._world_of(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise NotImplementedError("VectorVecEnv worlds are configured through env_kwargs")
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        raise NotImplementedError("VectorVecEnv does not forward method calls")
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False] * len(self._world_of(indices))
+
+    def team_spec(self):
+        """The :class:`TeamSpec` of the worlds."""
+        return self.spec
 
 
 def make_vec_env(scenario: Any = "random_corridor", num_robots: int | None = None, copies: int = 4, seed: int | None = 0, subprocess: bool = False, **env_kwargs: Any) -> PettingZooVecEnv:

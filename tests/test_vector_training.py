@@ -1,0 +1,53 @@
+"""VectorVecEnv (deform_train) is PettingZooVecEnv step for step; PPO on either engine learns the same model."""
+
+import json
+
+import numpy as np
+import pytest
+
+from deform_train.vec_env import PettingZooVecEnv, VectorVecEnv
+
+
+@pytest.mark.parametrize("metrics", [True, False])
+def test_vector_adapter_is_the_copies_adapter(metrics):
+    kw = {"scenario": "random_corridor", "num_robots": 4, "max_cycles": 40}
+    a, b = PettingZooVecEnv(kw, copies=3, seed=7), VectorVecEnv(kw, copies=3, seed=7, metrics=metrics)
+    assert a.observation_space == b.observation_space and a.num_envs == b.num_envs == 12
+    assert np.array_equal(a.reset(), b.reset())
+    rng = np.random.default_rng(0)
+    ended = 0
+    for t in range(90):  # two whole episodes per world and the start of a third
+        act = rng.uniform(-1, 1, (12, 2)).astype(np.float32)
+        (oa, ra, da, ia), (ob, rb, db, ib) = a.step(act), b.step(act)
+        assert np.array_equal(oa, ob) and np.array_equal(ra, rb) and ra.dtype == rb.dtype and np.array_equal(da, db), t
+        for x, y in zip(ia, ib):
+            assert x["TimeLimit.truncated"] == y["TimeLimit.truncated"]
+            assert ("episode" in x) == ("episode" in y)
+            if "episode" in x:
+                ended += 1
+                assert np.array_equal(x["terminal_observation"], y["terminal_observation"])
+                if metrics:
+                    assert list(x["episode"].items()) == list(y["episode"].items())
+                else:
+                    assert {k: x["episode"][k] for k in y["episode"]} == y["episode"]
+    assert ended == 3 * 4 * 2
+
+
+@pytest.mark.slow
+def test_ppo_learns_the_same_model_on_either_engine(tmp_path):
+    import torch
+
+    from deform_train.ppo import PPOSettings, train_ppo
+
+    small = PPOSettings(n_steps=64, batch_size=128, n_epochs=2, net_arch=(16, 16))
+    params = {}
+    for engine in ("vector", "copies"):
+        out = tmp_path / engine
+        train_ppo("corridor", timesteps=512, seed=0, out=out, copies=2, checkpoint_every=0, progress_bar=False, settings=small, max_cycles=50, engine=engine)
+        assert json.loads(out.with_suffix(".json").read_text())["engine"] == engine
+        from stable_baselines3 import PPO
+
+        params[engine] = PPO.load(out.with_suffix(".zip"), device="cpu").policy.state_dict()
+    assert all(torch.equal(params["vector"][k], params["copies"][k]) for k in params["copies"])
+    with pytest.raises(ValueError, match="engine='copies'"):
+        train_ppo("corridor", timesteps=64, out=tmp_path / "x", subprocess=True, engine="vector")
