@@ -1,20 +1,36 @@
-"""Environment steps per second with random actions, beside PettingZoo MPE2's ``simple_spread``.
+"""Simulation throughput beside its peers, in one run: the single env against PettingZoo MPE2's
+``simple_spread``, the vector env against VMAS ``navigation``, and PPO on both vector adapters.
 
-MPE2 renamed the env in 1.2 (``simple_spread_v4``; ``simple_spread_v3`` before): the newest
-version the installed MPE2 has is used, and its name is printed.
+Sections (``--sections single,vector,ppo``, all by default):
 
-Both envs run in this one process, interleaved in rounds so machine noise hits both alike.
-Actions are drawn from each env's action spaces before timing (a pool of 256 joint actions,
-reused cyclically), so the figure is the env's own cost; episodes reset as they end, so reset
-cost is included at each env's natural episode length (MPE2: 25 steps; ours: the scenario's).
+* **single**: env-steps/s of ``deform_env.parallel_env`` (both sensors: 72 lidar + 64 depth
+  rays per robot; the episode metrics on, as always) at N = 4 and 12 (``corridor``) and 50
+  (``open``), and of MPE2 ``simple_spread`` at the same N and at its default N = 3.  MPE2
+  renamed the env in 1.2 (``simple_spread_v4``; ``simple_spread_v3`` before): the newest the
+  installed MPE2 has is used, and its name is printed.  Random actions from a pool of 256 joint
+  actions drawn before timing; episodes reset as they end (reset cost included at each env's
+  natural episode length).
+* **vector**: env-steps/s (and robot-steps/s) of ``deform_env.vector.VectorFormationEnv``
+  (``corridor``, N = 4, both sensors; metrics off and on; one thread, its default) against VMAS
+  ``navigation`` (4 agents with 12-ray lidar, CPU, continuous actions) at B = 1, 64, 1024 and
+  4096 worlds.  The work per world differs: ours casts 136 rays per robot and steps a pymunk
+  space with 5 sub-steps; VMAS casts 12 and integrates its own simple physics in torch.  VMAS runs on torch,
+  whose default thread count and single thread give very different figures on a busy machine:
+  both are measured.
+* **ppo**: SB3 PPO with the same network and hyper-parameters (``PPOSettings``) on today's
+  ``PettingZooVecEnv`` (env copies stepped one after another) and on ``VectorVecEnv``
+  (``--ppo-copies`` worlds stepped together): robot-steps/s of rollout collection alone and of
+  end-to-end training (collection plus the update), and the update's share.
+
+Every figure interleaves the measured things in rounds so machine noise hits them alike; each
+round's time is split into chunks, and the median and 95th percentile over the chunks are
+printed (steps/s at the median, step time at p95).  Quote ratios measured in the same run.
 
 Usage::
 
-    python benchmarks/env_throughput.py [--steps 3000] [--rounds 3] [--json]
+    python benchmarks/env_throughput.py [--steps 3000] [--rounds 3] [--sections single,vector,ppo] [--json] [--tiny]
 
-Prints steps/s (median over rounds) for MPE2 (N = 3, its default) and for our env at N = 4, 12
-and 50 robots with both sensors on (72 lidar + 64 depth rays per robot), and the ratio of ours
-at N = 4 to MPE2 (goal: >= 1.0).
+``--tiny`` shrinks every section (B up to 8, a few hundred steps) for a smoke test.
 """
 
 from __future__ import annotations
@@ -23,23 +39,44 @@ import argparse
 import json
 import os
 import statistics
+import sys
 import time
+from collections.abc import Callable
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
+import numpy as np  # noqa: E402
 
-def _steps_per_second(env, steps: int, seed: int = 0) -> float:
+
+def _stats(chunks: list[tuple[int, float]]) -> dict:
+    """``{"median": steps/s, "p95_us": step time at the 95th percentile, "chunks": k}`` of (steps, seconds) chunks."""
+    per_step = sorted(t / n for n, t in chunks)
+    rates = [n / t for n, t in chunks]
+    p95 = per_step[min(len(per_step) - 1, int(np.ceil(0.95 * len(per_step))) - 1)]
+    return {"median": statistics.median(rates), "p95_us": p95 * 1e6, "chunks": len(chunks)}
+
+
+def _pz_runner(env, seed: int = 0) -> Callable[[int], float]:
+    """A function timing ``k`` steps of a PettingZoo parallel env with pooled random actions."""
     env.reset(seed=seed)
     for a in env.possible_agents:
         env.action_space(a).seed(seed)
     pool = [{a: env.action_space(a).sample() for a in env.possible_agents} for _ in range(256)]
-    t0 = time.perf_counter()
-    for k in range(steps):
-        if not env.agents:
-            env.reset()
-        acts = pool[k % 256]
-        env.step({a: acts[a] for a in env.agents})
-    return steps / (time.perf_counter() - t0)
+    state = {"k": 0}
+
+    def run(steps: int) -> float:
+        t0 = time.perf_counter()
+        k = state["k"]
+        for _ in range(steps):
+            if not env.agents:
+                env.reset()
+            acts = pool[k % 256]
+            env.step({a: acts[a] for a in env.agents})
+            k += 1
+        state["k"] = k
+        return time.perf_counter() - t0
+
+    return run
 
 
 def mpe2_simple_spread():
@@ -54,42 +91,237 @@ def mpe2_simple_spread():
     raise ImportError("mpe2 has neither simple_spread_v4 nor simple_spread_v3; install the dev extra (pip install -e '.[dev]')")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=3000)
-    ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--json", action="store_true")
-    args = ap.parse_args()
+def _interleave(runners: dict[str, Callable[[int], float]], budget: dict[str, int], rounds: int, chunk: dict[str, int]) -> dict[str, dict]:
+    """Each runner for ``budget[name]`` steps per round in chunks, the rounds interleaved."""
+    chunks: dict[str, list] = {k: [] for k in runners}
+    for _ in range(rounds):
+        for name, run in runners.items():
+            left = budget[name]
+            while left > 0:
+                c = min(chunk[name], left)
+                chunks[name].append((c, run(c)))
+                left -= c
+    return {k: _stats(v) for k, v in chunks.items()}
 
+
+# ---------------------------------------------------------------------------------- single
+def single_section(steps: int, rounds: int, tiny: bool) -> dict:
     import deform_env
 
     name, spread = mpe2_simple_spread()
-    peer = f"mpe2_{name}_N3"
-    cases = {
-        peer: lambda: spread.parallel_env(),
-        "deform_corridor_N4": lambda: deform_env.parallel_env(scenario="corridor", num_robots=4),
-        "deform_corridor_N12": lambda: deform_env.parallel_env(scenario="corridor", num_robots=12),
-        "deform_open_N50": lambda: deform_env.parallel_env(scenario="open", num_robots=50),
+    sizes = (4,) if tiny else (4, 12, 50)
+    runners, budget, chunk, robots = {}, {}, {}, {}
+    runners[f"mpe2_{name}_N3"] = _pz_runner(spread.parallel_env())
+    robots[f"mpe2_{name}_N3"] = 3
+    for n in sizes:
+        scen = "open" if n >= 50 else "corridor"
+        runners[f"mpe2_{name}_N{n}"] = _pz_runner(spread.parallel_env(N=n))
+        runners[f"deform_{scen}_N{n}"] = _pz_runner(deform_env.parallel_env(scenario=scen, num_robots=n))
+        robots[f"mpe2_{name}_N{n}"] = robots[f"deform_{scen}_N{n}"] = n
+    for k in runners:
+        n = robots[k]
+        budget[k] = steps if n <= 4 else max(100, steps // (2 if n <= 12 else 10))
+        chunk[k] = max(10, budget[k] // 10)
+        runners[k](20)  # warm-up: numba compilation, caches
+    res = _interleave(runners, budget, rounds, chunk)
+    for k, v in res.items():
+        v["num_robots"] = robots[k]
+        v["robot_steps_per_s"] = v["median"] * robots[k]
+    ratios = {f"N{n}": res[f"deform_{'open' if n >= 50 else 'corridor'}_N{n}"]["median"] / res[f"mpe2_{name}_N{n}"]["median"] for n in sizes}
+    ratios["N4_vs_mpe2_N3"] = res["deform_corridor_N4"]["median"] / res[f"mpe2_{name}_N3"]["median"]
+    return {"peer": f"mpe2_{name}", "results": res, "ratios": ratios}
+
+
+# ---------------------------------------------------------------------------------- vector
+def _vector_runner(b: int, metrics: bool, threads: int, seed: int = 0) -> Callable[[int], float]:
+    from deform_env.vector import VectorFormationEnv
+
+    venv = VectorFormationEnv(b, scenario="corridor", num_robots=4, metrics=metrics, threads=threads)
+    venv.reset(seed=seed)
+    pool = np.random.default_rng(seed).uniform(-1, 1, (8, b, 4, 2)).astype(np.float32)
+    state = {"k": 0}
+
+    def run(steps: int) -> float:
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            venv.step(pool[state["k"] % 8])
+            state["k"] += 1
+        return time.perf_counter() - t0
+
+    return run
+
+
+def _vmas_runner(b: int, seed: int = 0) -> Callable[[int], float]:
+    import torch
+    import vmas
+
+    env = vmas.make_env("navigation", num_envs=b, device="cpu", continuous_actions=True, n_agents=4, seed=seed)
+    env.reset()
+    gen = torch.Generator().manual_seed(seed)
+    pool = [[torch.rand((b, 2), generator=gen) * 2 - 1 for _ in env.agents] for _ in range(8)]
+    state = {"k": 0}
+
+    def run(steps: int) -> float:
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            _, _, dones, _ = env.step(pool[state["k"] % 8])
+            state["k"] += 1
+            if bool(dones.any()):  # VMAS resets by hand: the ended worlds
+                for i in torch.nonzero(dones).flatten().tolist():
+                    env.reset_at(i)
+        return time.perf_counter() - t0
+
+    return run
+
+
+def vector_section(rounds: int, tiny: bool, torch_threads: int) -> dict:
+    """Per B, two groups interleaved on their own: torch on one thread, and on ``torch_threads``
+    (its default unless given); ours is measured in each group (it does not use torch)."""
+    import torch
+
+    sizes = (1, 8) if tiny else (1, 64, 1024, 4096)
+    groups = [1] if torch_threads == 1 else [1, torch_threads]
+    out: dict = {"sizes": list(sizes), "torch_threads": groups, "results": {}}
+    for b in sizes:
+        steps = max(6, min(2000, 40_000 // b)) if not tiny else 20
+        ours = {"deform_metrics_off": _vector_runner(b, False, 1), "deform_metrics_on": _vector_runner(b, True, 1)}
+        res_b = {}
+        for th in groups:
+            torch.set_num_threads(th)
+            runners = {"deform_metrics_off": ours["deform_metrics_off"], f"vmas_navigation_torch{th}": _vmas_runner(b)}
+            if th == 1:
+                runners["deform_metrics_on"] = ours["deform_metrics_on"]
+            for r in runners.values():
+                r(2)
+            res = _interleave(runners, dict.fromkeys(runners, steps), rounds, dict.fromkeys(runners, max(1, steps // 5)))
+            for v in res.values():
+                v["env_steps_per_s"] = v["median"] * b
+                v["robot_steps_per_s"] = v["median"] * b * 4
+                v["p95_us_per_world_step"] = v["p95_us"] / b
+            res[f"ratio_vs_vmas_torch{th}"] = res["deform_metrics_off"]["env_steps_per_s"] / res[f"vmas_navigation_torch{th}"]["env_steps_per_s"]
+            res_b[f"torch{th}"] = res
+        out["results"][f"B{b}"] = res_b
+        del ours
+    return out
+
+
+# ---------------------------------------------------------------------------------- ppo
+def ppo_section(copies: int, rounds: int, tiny: bool) -> dict:
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from deform_train.ppo import PPOSettings, build_ppo
+    from deform_train.vec_env import PettingZooVecEnv, VectorVecEnv
+
+    torch.set_num_threads(1)
+    settings = PPOSettings(n_steps=16, batch_size=256, n_epochs=1) if tiny else PPOSettings()
+    kw = {"scenario": "random_corridor", "num_robots": 4}
+    engines = {"copies (PettingZooVecEnv)": lambda: PettingZooVecEnv(kw, copies=copies, seed=0),
+               "vector (VectorVecEnv)": lambda: VectorVecEnv(kw, copies=copies, seed=0)}
+
+    class _Clock(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.collect = 0.0
+
+        def _on_rollout_start(self) -> None:
+            self._t0 = time.perf_counter()
+
+        def _on_rollout_end(self) -> None:
+            self.collect += time.perf_counter() - self._t0
+
+        def _on_step(self) -> bool:
+            return True
+
+    models = {}
+    for name, make in engines.items():
+        model = build_ppo(make(), settings, seed=0)
+        model.learn(model.n_steps * model.n_envs)  # warm-up: compilation, the first update
+        models[name] = model
+    stats: dict[str, dict] = {k: {"collect_s": 0.0, "total_s": 0.0, "robot_steps": 0} for k in engines}
+    for _ in range(rounds):
+        for name, model in models.items():
+            clock = _Clock()
+            steps = model.n_steps * model.n_envs * (1 if tiny else 2)
+            t0 = time.perf_counter()
+            model.learn(steps, callback=clock, reset_num_timesteps=False)
+            s = stats[name]
+            s["total_s"] += time.perf_counter() - t0
+            s["collect_s"] += clock.collect
+            s["robot_steps"] += steps
+    for s in stats.values():
+        s["collect_robot_steps_per_s"] = s["robot_steps"] / s["collect_s"]
+        s["train_robot_steps_per_s"] = s["robot_steps"] / s["total_s"]
+        s["update_share"] = 1.0 - s["collect_s"] / s["total_s"]
+    a, b = stats["copies (PettingZooVecEnv)"], stats["vector (VectorVecEnv)"]
+    return {
+        "copies": copies, "robots": 4, "settings": {k: getattr(settings, k) for k in ("n_steps", "batch_size", "n_epochs", "net_arch")},
+        "results": stats, "rollout_ratio": b["collect_robot_steps_per_s"] / a["collect_robot_steps_per_s"],
+        "train_ratio": b["train_robot_steps_per_s"] / a["train_robot_steps_per_s"],
     }
-    budget = {"deform_open_N50": max(200, args.steps // 10), "deform_corridor_N12": max(500, args.steps // 2)}
-    envs = {k: f() for k, f in cases.items()}
-    for e in envs.values():  # warm-up: numba compilation, caches
-        _steps_per_second(e, 50)
-    results: dict[str, list[float]] = {k: [] for k in cases}
-    for _ in range(args.rounds):
-        for k, e in envs.items():
-            results[k].append(_steps_per_second(e, budget.get(k, args.steps)))
-    med = {k: statistics.median(v) for k, v in results.items()}
-    ratio = med["deform_corridor_N4"] / med[peer]
+
+
+# ---------------------------------------------------------------------------------- main
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=3000, help="single env: steps per round at N <= 4 (fewer for larger N)")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--sections", default="single,vector,ppo")
+    ap.add_argument("--ppo-copies", type=int, default=32, help="ppo: env copies / worlds (x 4 robots = slots)")
+    ap.add_argument("--vmas-threads", type=int, default=None, help="vector: torch threads of VMAS's second group (default: torch's own default); one thread is always measured")
+    ap.add_argument("--tiny", action="store_true", help="every section at a tiny size (a smoke test)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    sections = {s.strip() for s in args.sections.split(",") if s.strip()}
+    unknown = sections - {"single", "vector", "ppo"}
+    if unknown:
+        ap.error(f"unknown sections {sorted(unknown)}; choose from single, vector, ppo")
+    steps = min(args.steps, 200) if args.tiny else args.steps
+    out: dict = {"load_average": os.getloadavg(), "cpus": os.cpu_count()}
+    if "single" in sections:
+        s = single_section(steps, args.rounds, args.tiny)
+        out["single"] = s
+        out["peer"] = s["peer"]  # the keys of earlier versions
+        out["ratio_N4_vs_mpe2"] = s["ratios"]["N4"]
+    if "vector" in sections:
+        import torch
+
+        out["vector"] = vector_section(args.rounds, args.tiny, args.vmas_threads or torch.get_num_threads())
+    if "ppo" in sections:
+        out["ppo"] = ppo_section(4 if args.tiny else args.ppo_copies, 1 if args.tiny else args.rounds, args.tiny)
+    out["load_average_end"] = os.getloadavg()
     if args.json:
-        print(json.dumps({"steps_per_second": med, "ratio_N4_vs_mpe2": ratio, "peer": peer}))
+        print(json.dumps(out))
         return
-    print(f"{'env':<28}{'steps/s (median)':>18}{'robot-steps/s':>16}")
-    for k, v in med.items():
-        n = int(k.rsplit("N", 1)[1])
-        print(f"{k:<28}{v:>18,.0f}{v * n:>16,.0f}")
-    print(f"\nratio deform N=4 / MPE2 {name}: {ratio:.2f}  (goal >= 1.0)")
+    _print(out)
+
+
+def _print(out: dict) -> None:
+    print(f"load average at start {tuple(round(x, 2) for x in out['load_average'])}, end {tuple(round(x, 2) for x in out['load_average_end'])} on {out['cpus']} cpus")
+    if "single" in out:
+        s = out["single"]
+        print(f"\nsingle env ({s['peer']} peer)\n{'env':<30}{'steps/s median':>16}{'p95 step us':>13}{'robot-steps/s':>15}")
+        for k, v in s["results"].items():
+            print(f"{k:<30}{v['median']:>16,.0f}{v['p95_us']:>13,.0f}{v['robot_steps_per_s']:>15,.0f}")
+        print("ratios deform / MPE2 at the same N: " + ", ".join(f"{k} {v:.2f}" for k, v in s["ratios"].items()))
+    if "vector" in out:
+        v = out["vector"]
+        print(f"\nvector env vs VMAS navigation (torch threads {v['torch_threads']}; ours: one thread)")
+        print(f"{'B':>6} {'group':<8}{'what':<28}{'env-steps/s':>14}{'robot-steps/s':>15}{'p95 us/world-step':>19}")
+        for b, groups in v["results"].items():
+            for g, res in groups.items():
+                for k, x in res.items():
+                    if not k.startswith("ratio"):
+                        print(f"{b[1:]:>6} {g:<8}{k:<28}{x['env_steps_per_s']:>14,.0f}{x['robot_steps_per_s']:>15,.0f}{x['p95_us_per_world_step']:>19,.1f}")
+                ratio = next(x for k, x in res.items() if k.startswith("ratio"))
+                print(f"{'':>6} {g:<8}ratio deform (metrics off) / VMAS: {ratio:.2f}")
+    if "ppo" in out:
+        p = out["ppo"]
+        print(f"\nPPO, {p['copies']} copies x {p['robots']} robots, settings {p['settings']}")
+        for k, x in p["results"].items():
+            print(f"{k:<28} rollout {x['collect_robot_steps_per_s']:>9,.0f} robot-steps/s   end-to-end {x['train_robot_steps_per_s']:>9,.0f}   update share {x['update_share']:.0%}")
+        print(f"ratios vector / copies: rollout {p['rollout_ratio']:.2f}, end-to-end {p['train_ratio']:.2f}")
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

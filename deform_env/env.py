@@ -235,7 +235,9 @@ class FormationParallelEnv(ParallelEnv):
             dtype=np.float32,
         )
         self._np_random: np.random.Generator | None = None
-        self._guidance_cache: dict = {}
+        #: planned guidance of fixed scenarios, ``(name, start, goal) -> (grid, path)``; envs of
+        #: the same robot and guidance settings may share one dict (the vector env's worlds do)
+        self.guidance_cache: dict = {}
         self._intended: np.ndarray | None = None
         self._intended_name: str | None = None
         self._modes: tuple[str, ...] | None = None
@@ -351,9 +353,9 @@ class FormationParallelEnv(ParallelEnv):
 
     def _guidance_path(self, sc: Scenario, start: np.ndarray) -> GuidancePath:
         key = (sc.name, tuple(np.round(start, 6)), tuple(self.goal)) if self.source.fixed is not None else None
-        if key is not None and key in self._guidance_cache:
-            self.grid = self._guidance_cache[key][0]
-            return self._guidance_cache[key][1]
+        if key is not None and key in self.guidance_cache:
+            self.grid = self.guidance_cache[key][0]
+            return self.guidance_cache[key][1]
         g = self.guidance_config
         self.grid = OccupancyGrid.build(self.obstacles, self.robot.radius + g.margin, g.resolution)
         try:
@@ -361,7 +363,7 @@ class FormationParallelEnv(ParallelEnv):
         except ValueError as e:
             raise ScenarioError(f"goal: no guidance path for scenario {sc.name!r}: {e}") from None
         if key is not None:
-            self._guidance_cache[key] = (self.grid, path)
+            self.guidance_cache[key] = (self.grid, path)
         return path
 
     # ---------------------------------------------------------------------------- step

@@ -45,7 +45,7 @@ from .guidance import _point_at, _project
 from .observations import _build
 from .sensors import _scan
 
-__all__ = ["pairwise_sum", "sense", "observe", "rewards", "record", "sense_observe_many", "finish_many", "oracle_path", "oracle_fit"]
+__all__ = ["pairwise_sum", "sense", "observe", "rewards", "record", "sense_observe_many", "sense_observe_many_parallel", "finish_many", "oracle_path", "oracle_fit"]
 
 #: the centre distance below which a pair counts as closer than d_safe, m (Table I)
 D_SAFE = 0.3
@@ -244,7 +244,44 @@ def record(v, w, p, h, dp, goal_dist, robot_clearance, steps, dt, radius, goal_r
     return pose
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True)
+def _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, segs, seg_off, discs, disc_off,
+           caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, cand):  # pragma: no cover
+    """World b of :func:`sense_observe_many`, written into ``outs``."""
+    vel, s, look, rng, obs, clipped, clear, clear_r, gd, heading, errors = outs
+    r0, r1 = b * n_robots, (b + 1) * n_robots
+    pts = path_pts[path_off[b] : path_off[b + 1]]
+    ps = path_s[path_off[b] : path_off[b + 1]]
+    vb, sb, lb, ranges = sense(
+        p0[r0:r1], h0[r0:r1], p1[r0:r1], h1[r0:r1], dt, s_old[r0:r1], pts, ps, back, ahead, lookahead, offsets,
+        segs[seg_off[b] : seg_off[b + 1]], discs[disc_off[b] : disc_off[b + 1]], radius, rmax, n_lidar, limits, no_return,
+    )
+    lid = ranges[:, :n_lidar] if lidar_on else ranges[:, :0]
+    dep = ranges[:, n_lidar:] if depth_on else ranges[:, :0]
+    ob, cb, clb, crb, gb, hb, eb = observe(
+        p1[r0:r1], h1[r0:r1], vb, lb, goal[b], np.ascontiguousarray(lid), np.ascontiguousarray(dep), lo, hi,
+        caps[cap_off[b] : cap_off[b + 1]], boxes[box_off[b] : box_off[b + 1]], bounds[b], radius, slots, cand,
+    )
+    vel[r0:r1] = vb
+    s[r0:r1] = sb
+    look[r0:r1] = lb
+    rng[r0:r1] = ranges
+    obs[r0:r1] = ob
+    clipped[r0:r1] = cb
+    clear[r0:r1] = clb
+    clear_r[r0:r1] = crb
+    gd[r0:r1] = gb
+    heading[b] = hb
+    errors[b] = eb
+
+
+@nb.njit(cache=True)
+def _outputs(m, b_count, n_rays, size, n_forms):  # pragma: no cover - compiled
+    return (np.empty((m, 2)), np.empty(m), np.empty((m, 2)), np.empty((m, n_rays)), np.empty((m, size), np.float32), np.empty(m, np.int64),
+            np.empty(m), np.empty(m), np.empty(m), np.empty(b_count), np.empty((b_count, n_forms)))
+
+
+@nb.njit(cache=True)
 def sense_observe_many(
     p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, segs, seg_off, discs, disc_off,
     caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, n_robots,
@@ -253,8 +290,8 @@ def sense_observe_many(
 
     The per-robot arrays are the worlds' arrays end to end (``(B * N, ...)``); the per-world
     static arrays likewise, world b's rows being ``off[b]:off[b + 1]`` of each; ``bounds`` is
-    ``(B, 2, 2)`` and ``goal`` ``(B, 2)``.  The worlds run in parallel threads (numba
-    ``prange``).
+    ``(B, 2, 2)`` and ``goal`` ``(B, 2)``.  :func:`sense_observe_many_parallel` shares the
+    worlds among numba's threads.
 
     Returns:
         ``(vel, s, look, ranges, obs, clipped, clear, clear_r, goal_dist)`` end to end, and
@@ -262,45 +299,28 @@ def sense_observe_many(
     """
     m = p1.shape[0]
     b_count = m // n_robots
-    size = lo.shape[0]
-    vel = np.empty((m, 2))
-    s = np.empty(m)
-    look = np.empty((m, 2))
-    rng = np.empty((m, offsets.shape[0]))
-    obs = np.empty((m, size), np.float32)
-    clipped = np.empty(m, np.int64)
-    clear = np.empty(m)
-    clear_r = np.empty(m)
-    gd = np.empty(m)
-    heading = np.empty(b_count)
-    errors = np.empty((b_count, slots.shape[0]))
+    outs = _outputs(m, b_count, offsets.shape[0], lo.shape[0], slots.shape[0])
+    cand = np.arange(slots.shape[0])
+    for b in range(b_count):
+        _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, segs, seg_off, discs,
+               disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, cand)
+    return outs
+
+
+@nb.njit(cache=True, parallel=True)
+def sense_observe_many_parallel(
+    p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, segs, seg_off, discs, disc_off,
+    caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, n_robots,
+):  # pragma: no cover
+    """:func:`sense_observe_many` with the worlds on numba's threads (``prange``)."""
+    m = p1.shape[0]
+    b_count = m // n_robots
+    outs = _outputs(m, b_count, offsets.shape[0], lo.shape[0], slots.shape[0])
     cand = np.arange(slots.shape[0])
     for b in nb.prange(b_count):
-        r0, r1 = b * n_robots, (b + 1) * n_robots
-        pts = path_pts[path_off[b] : path_off[b + 1]]
-        ps = path_s[path_off[b] : path_off[b + 1]]
-        vb, sb, lb, ranges = sense(
-            p0[r0:r1], h0[r0:r1], p1[r0:r1], h1[r0:r1], dt, s_old[r0:r1], pts, ps, back, ahead, lookahead, offsets,
-            segs[seg_off[b] : seg_off[b + 1]], discs[disc_off[b] : disc_off[b + 1]], radius, rmax, n_lidar, limits, no_return,
-        )
-        lid = ranges[:, :n_lidar] if lidar_on else ranges[:, :0]
-        dep = ranges[:, n_lidar:] if depth_on else ranges[:, :0]
-        ob, cb, clb, crb, gb, hb, eb = observe(
-            p1[r0:r1], h1[r0:r1], vb, lb, goal[b], np.ascontiguousarray(lid), np.ascontiguousarray(dep), lo, hi,
-            caps[cap_off[b] : cap_off[b + 1]], boxes[box_off[b] : box_off[b + 1]], bounds[b], radius, slots, cand,
-        )
-        vel[r0:r1] = vb
-        s[r0:r1] = sb
-        look[r0:r1] = lb
-        rng[r0:r1] = ranges
-        obs[r0:r1] = ob
-        clipped[r0:r1] = cb
-        clear[r0:r1] = clb
-        clear_r[r0:r1] = crb
-        gd[r0:r1] = gb
-        heading[b] = hb
-        errors[b] = eb
-    return vel, s, look, rng, obs, clipped, clear, clear_r, gd, heading, errors
+        _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, segs, seg_off, discs,
+               disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, cand)
+    return outs
 
 
 @nb.njit(cache=True)

@@ -85,6 +85,8 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         self.num_envs = int(num_envs)
         self.envs = [FormationParallelEnv(scenario, num_robots, **env_kwargs) for _ in range(self.num_envs)]
         e0 = self.envs[0]
+        for e in self.envs[1:]:  # one guidance plan per fixed world, not one per copy
+            e.guidance_cache = e0.guidance_cache
         if e0.sensors.noisy:
             raise ValueError("VectorFormationEnv does not support sensor noise (noise_std > 0); use FormationParallelEnv")
         self.num_robots = n = e0.num_robots
@@ -221,17 +223,21 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
             p1, h1 = np.concatenate([q[0] for q in poses]), np.concatenate([q[1] for q in poses])
         g, se = e0.guidance_config, e0.sensors
         lo, hi = self._obs_bounds
-        prev = nb.get_num_threads()
-        nb.set_num_threads(self.threads or nb.config.NUMBA_NUM_THREADS)
-        try:
-            out = kernels.sense_observe_many(
-                self._p, self._h, p1, h1, e0.physics_config.dt, self._s, self._pts, self._ps, self._pts_off, g.window_back, g.window_ahead,
-                g.lookahead, se.offsets, self._segs, self._seg_off, self._discs, self._disc_off, self._caps, self._cap_off, self._boxes,
-                self._box_off, self._bounds, self._goal, e0.robot.radius, se.range_max, se.n_lidar, se.limits, se.no_return, lo, hi,
-                e0.layout.lidar_rays > 0, e0.layout.depth_rays > 0, e0.library.slot_array, n,
-            )
-        finally:
-            nb.set_num_threads(prev)
+        args = (
+            self._p, self._h, p1, h1, e0.physics_config.dt, self._s, self._pts, self._ps, self._pts_off, g.window_back, g.window_ahead,
+            g.lookahead, se.offsets, self._segs, self._seg_off, self._discs, self._disc_off, self._caps, self._cap_off, self._boxes,
+            self._box_off, self._bounds, self._goal, e0.robot.radius, se.range_max, se.n_lidar, se.limits, se.no_return, lo, hi,
+            e0.layout.lidar_rays > 0, e0.layout.depth_rays > 0, e0.library.slot_array, n,
+        )
+        if self.threads == 1:
+            out = kernels.sense_observe_many(*args)
+        else:
+            prev = nb.get_num_threads()
+            nb.set_num_threads(self.threads or nb.config.NUMBA_NUM_THREADS)
+            try:
+                out = kernels.sense_observe_many_parallel(*args)
+            finally:
+                nb.set_num_threads(prev)
         vel, s, look, ranges, obs, ob_clip, clear, clear_r, gd, heading, errors = out
         self._last_gd = gd.reshape(b, n)
         if self.metrics:

@@ -60,16 +60,22 @@ def test_per_robot_rewards():
 
 
 def test_the_throughput_benchmark_runs_against_the_installed_mpe2():
-    """``make bench`` must survive MPE2 renaming its env (v3 -> v4 in 1.2)."""
+    """``make bench`` must survive MPE2 renaming its env (v3 -> v4 in 1.2); the other sections
+    (VMAS, PPO) run at their tiny size when their peers are installed."""
+    import importlib.util
     import json
     import subprocess
     import sys
     from pathlib import Path
 
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "env_throughput.py"
-    out = subprocess.run([sys.executable, str(script), "--steps", "60", "--rounds", "1", "--json"], capture_output=True, text=True, check=True).stdout
-    res = json.loads(out.strip().splitlines()[-1])
+    sections = "single,vector,ppo" if importlib.util.find_spec("vmas") is not None else "single,ppo"
+    cmd = [sys.executable, str(script), "--steps", "60", "--rounds", "1", "--tiny", "--sections", sections, "--json"]
+    res = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1])
     assert res["peer"].startswith("mpe2_simple_spread_v") and res["ratio_N4_vs_mpe2"] > 0
+    assert res["ppo"]["rollout_ratio"] > 0 and set(res["ppo"]["settings"]) == {"n_steps", "batch_size", "n_epochs", "net_arch"}
+    if "vector" in res:
+        assert res["vector"]["results"]["B8"]["torch1"]["ratio_vs_vmas_torch1"] > 0
 
 
 @pytest.mark.slow
