@@ -11,6 +11,8 @@ Registered three ways:
 
 * ``deform_env.formation_v0.{env, parallel_env, raw_env}``;
 * PettingZoo's registry: ``pettingzoo.make("parallel", "deform/Corridor-v0")`` (and ``"aec"``);
+* many worlds in one process: :class:`deform_env.vector.VectorFormationEnv` (B worlds
+  stepped together, Gymnasium ``VectorEnv``-style);
 * Gymnasium: ``gymnasium.make("deform_env/Corridor-v0")`` — joint control of the team
   (:class:`deform_env.wrappers.JointControlEnv`), and ``"deform_env/CorridorSingle-v0"`` — one
   robot learns among expert teammates (``deform_lab.single_learner.SingleLearnerEnv``).
@@ -26,6 +28,7 @@ from .registry import make_policy, register_policy, registered_policies
 from .rollout import Episode, rollout
 from .scenarios import SCENARIO_NAMES, Scenario, ScenarioError, load_scenario_file
 from .spec import TeamSpec
+from .vector import VectorFormationEnv
 
 __version__ = "0.4.0"
 
@@ -40,6 +43,7 @@ __all__ = [
     "ScenarioError",
     "SCENARIO_NAMES",
     "TeamSpec",
+    "VectorFormationEnv",
     "env",
     "parallel_env",
     "raw_env",

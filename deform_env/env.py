@@ -147,7 +147,11 @@ class FormationParallelEnv(ParallelEnv):
       observation, reward and metric value unchanged, bit for bit.  Package 0.3.0 adds two
       episode metrics, ``min_pair_distance`` and ``min_pair_distance_settled`` (centre to
       centre, m), and the ``random_maze`` / ``random_funnel`` families; every existing value is
-      unchanged.
+      unchanged.  Package 0.5.0 runs a step as a few compiled calls (:mod:`deform_env.kernels`,
+      :mod:`deform_env.chipmunk`; recorded whole episodes unchanged bit for bit: observations,
+      rewards, infos and metrics) and opens the step's parts (:meth:`advance`,
+      :attr:`kernel_arrays`, :attr:`pose`, :attr:`arc_lengths`, ``guidance_cache``) to
+      :class:`deform_env.vector.VectorFormationEnv`.
     """
 
     metadata = {
