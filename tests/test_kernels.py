@@ -133,3 +133,27 @@ def test_compiled_drive_loop_is_pymunks_python_loop():
     p0, e0, t0 = _drive(False)
     assert e0[-1].sum() > 0  # the episode has contacts
     assert np.array_equal(p1, p0) and np.array_equal(e1, e0) and t1 == t0
+
+
+@pytest.mark.parametrize("forms", [4, 12])
+def test_batched_shape_choice_is_the_shape_observers(forms):
+    """finish_many picks each world's closest shape as ShapeObserver does (a window of three
+    shapes around the last one between full scans, for libraries of more than 8)."""
+    from deform_env.episode import ShapeObserver
+    from deform_env.formations import FormationLibrary
+
+    lib = FormationLibrary.generated(forms)
+    rng = np.random.default_rng(forms)
+    b, n = 3, forms
+    observers = [ShapeObserver(lib, lib.widest.name) for _ in range(b)]
+    closest, steps = np.full(b, -1, np.int64), np.zeros(b, np.int64)
+    returns = np.zeros((b, n))
+    for step in range(1, 40):
+        errors = rng.uniform(0, 1, (b, len(lib)))
+        s0, s1 = np.zeros(b * n), rng.uniform(0, 0.01, b * n)
+        _, _, err, _, _ = kernels.finish_many(RewardConfig().weights(), False, s0, s1, np.full(b * n, 9.0), errors, closest, steps,
+                                              np.zeros(b * n, np.int64), 1.0, False, np.full(b, 1000), returns)
+        for k, ob in enumerate(observers):
+            cand = ob.candidates(step)
+            _, want = ob.take(errors[k][cand], cand)
+            assert err[k] == want and closest[k] == ob.closest, (step, k)
