@@ -192,6 +192,7 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
     seg_keep = np.empty(segs.shape[0], np.int64)
     rel = np.empty((segs.shape[0], 4))  # kept segments: start relative to the origin, direction
     disc_keep = np.empty(discs.shape[0], np.int64)
+    mate_keep = np.empty(robots.shape[0], np.int64)
     for i in range(n_r):
         ox, oy = origins[i, 0], origins[i, 1]
         # cull primitives whose bounding box lies beyond the range
@@ -212,6 +213,16 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
             if dx * dx + dy * dy <= rr * rr:
                 disc_keep[nd] = k
                 nd += 1
+        # teammates: those whose disc comes within the range (1 um of margin for rounding)
+        nm = 0
+        for m in range(robots.shape[0]):
+            if m == self_index[i]:
+                continue
+            dx, dy = robots[m, 0] - ox, robots[m, 1] - oy
+            rr = max_range + robots[m, 2] + 1e-6
+            if dx * dx + dy * dy <= rr * rr:
+                mate_keep[nm] = m
+                nm += 1
         for j in range(n_k):
             dxr, dyr = np.cos(angles[i, j]), np.sin(angles[i, j])
             best = np.inf
@@ -235,9 +246,8 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
                     best = t
             obst[i, j] = best
             bm = np.inf
-            for m in range(robots.shape[0]):
-                if m == self_index[i]:
-                    continue
+            for q in range(nm):
+                m = mate_keep[q]
                 t = _ray_disc(ox, oy, dxr, dyr, robots[m, 0], robots[m, 1], robots[m, 2])
                 if t < bm:
                     bm = t
@@ -274,7 +284,8 @@ def cast_rays(
         obstacles: the static world.
         origins: ``(R, 2)`` ray origins (robot centres), metres.
         angles: ``(R, K)`` world-frame ray angles, radians.
-        max_range: primitives farther than this are culled (hits beyond it may still be reported).
+        max_range: primitives (teammate discs too) farther than this are culled (hits beyond it
+            may still be reported, or not).
         robots: ``(M, 3)`` teammate discs ``[x, y, radius]`` (optional).
         self_index: ``(R,)`` index into ``robots`` of the casting robot itself (skipped), or -1.
 
