@@ -20,7 +20,9 @@ Sections (``--sections single,vector,ppo``, all by default):
 * **ppo**: SB3 PPO with the same network and hyper-parameters (``PPOSettings``) on today's
   ``PettingZooVecEnv`` (env copies stepped one after another) and on ``VectorVecEnv``
   (``--ppo-copies`` worlds stepped together): robot-steps/s of rollout collection alone and of
-  end-to-end training (collection plus the update), and the update's share.
+  end-to-end training (collection plus the update), and the update's share.  ``--ppo-baseline
+  DIR`` also times ``PettingZooVecEnv`` of another checkout (e.g. the commit before the speed
+  work) in a child process, interleaved round by round.
 
 Every figure interleaves the measured things in rounds so machine noise hits them alike; each
 round's time is split into chunks, and the median and 95th percentile over the chunks are
@@ -36,6 +38,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import statistics
@@ -206,7 +209,60 @@ def vector_section(rounds: int, tiny: bool, torch_threads: int) -> dict:
 
 
 # ---------------------------------------------------------------------------------- ppo
-def ppo_section(copies: int, rounds: int, tiny: bool) -> dict:
+_PPO_WORKER = r"""
+import json, sys, time
+import torch
+from stable_baselines3.common.callbacks import BaseCallback
+from deform_train.ppo import PPOSettings, build_ppo
+from deform_train.vec_env import PettingZooVecEnv
+torch.set_num_threads(1)
+cfg = json.loads(sys.argv[1])
+class Clock(BaseCallback):
+    def __init__(self):
+        super().__init__(); self.collect = 0.0
+    def _on_rollout_start(self): self._t0 = time.perf_counter()
+    def _on_rollout_end(self): self.collect += time.perf_counter() - self._t0
+    def _on_step(self): return True
+st = cfg["settings"]
+settings = PPOSettings(n_steps=st["n_steps"], batch_size=st["batch_size"], n_epochs=st["n_epochs"], net_arch=tuple(st["net_arch"]))
+model = build_ppo(PettingZooVecEnv(cfg["env"], copies=cfg["copies"], seed=0), settings, seed=0)
+model.learn(model.n_steps * model.n_envs)
+print("ready", flush=True)
+for line in sys.stdin:
+    steps = int(line)
+    clock = Clock(); t0 = time.perf_counter()
+    model.learn(steps, callback=clock, reset_num_timesteps=False)
+    print(json.dumps({"total_s": time.perf_counter() - t0, "collect_s": clock.collect}), flush=True)
+"""
+
+
+class _BaselinePPO:
+    """Today's ``deform train ppo`` (``PettingZooVecEnv``) from another checkout's packages, in a
+    child process driven round by round."""
+
+    def __init__(self, pkgs: str, copies: int, settings, env: dict) -> None:
+        import subprocess
+
+        cfg = {"copies": copies, "env": env,
+               "settings": {k: getattr(settings, k) for k in ("n_steps", "batch_size", "n_epochs")} | {"net_arch": list(settings.net_arch)}}
+        envv = dict(os.environ, PYTHONPATH=pkgs)
+        self.proc = subprocess.Popen([sys.executable, "-c", _PPO_WORKER, json.dumps(cfg)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=envv)
+        line = self.proc.stdout.readline()
+        if line.strip() != "ready":
+            raise RuntimeError(f"the baseline PPO worker ({pkgs}) did not start: {line!r}")
+
+    def learn(self, steps: int) -> tuple[float, float]:
+        self.proc.stdin.write(f"{steps}\n")
+        self.proc.stdin.flush()
+        r = json.loads(self.proc.stdout.readline())
+        return r["collect_s"], r["total_s"]
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait(timeout=30)
+
+
+def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = None, epochs: int | None = None, batch: int | None = None) -> dict:
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -215,6 +271,8 @@ def ppo_section(copies: int, rounds: int, tiny: bool) -> dict:
 
     torch.set_num_threads(1)
     settings = PPOSettings(n_steps=16, batch_size=256, n_epochs=1) if tiny else PPOSettings()
+    if epochs is not None or batch is not None:  # the update's own hyper-parameters, to show their effect
+        settings = dataclasses.replace(settings, n_epochs=epochs or settings.n_epochs, batch_size=batch or settings.batch_size)
     kw = {"scenario": "random_corridor", "num_robots": 4}
     engines = {"copies (PettingZooVecEnv)": lambda: PettingZooVecEnv(kw, copies=copies, seed=0),
                "vector (VectorVecEnv)": lambda: VectorVecEnv(kw, copies=copies, seed=0)}
@@ -238,8 +296,19 @@ def ppo_section(copies: int, rounds: int, tiny: bool) -> dict:
         model = build_ppo(make(), settings, seed=0)
         model.learn(model.n_steps * model.n_envs)  # warm-up: compilation, the first update
         models[name] = model
-    stats: dict[str, dict] = {k: {"collect_s": 0.0, "total_s": 0.0, "robot_steps": 0} for k in engines}
+    base = None
+    if baseline:
+        base = _BaselinePPO(baseline, copies, settings, kw)
+    names = list(engines) + (["copies, baseline checkout"] if base else [])
+    stats: dict[str, dict] = {k: {"collect_s": 0.0, "total_s": 0.0, "robot_steps": 0} for k in names}
     for _ in range(rounds):
+        if base is not None:
+            steps = settings.n_steps * copies * 4 * (1 if tiny else 2)
+            c, t = base.learn(steps)
+            s = stats["copies, baseline checkout"]
+            s["collect_s"] += c
+            s["total_s"] += t
+            s["robot_steps"] += steps
         for name, model in models.items():
             clock = _Clock()
             steps = model.n_steps * model.n_envs * (1 if tiny else 2)
@@ -253,12 +322,20 @@ def ppo_section(copies: int, rounds: int, tiny: bool) -> dict:
         s["collect_robot_steps_per_s"] = s["robot_steps"] / s["collect_s"]
         s["train_robot_steps_per_s"] = s["robot_steps"] / s["total_s"]
         s["update_share"] = 1.0 - s["collect_s"] / s["total_s"]
+    if base is not None:
+        base.close()
     a, b = stats["copies (PettingZooVecEnv)"], stats["vector (VectorVecEnv)"]
-    return {
+    out = {
         "copies": copies, "robots": 4, "settings": {k: getattr(settings, k) for k in ("n_steps", "batch_size", "n_epochs", "net_arch")},
         "results": stats, "rollout_ratio": b["collect_robot_steps_per_s"] / a["collect_robot_steps_per_s"],
         "train_ratio": b["train_robot_steps_per_s"] / a["train_robot_steps_per_s"],
     }
+    if base is not None:
+        c = stats["copies, baseline checkout"]
+        out["baseline"] = baseline
+        out["rollout_ratio_vs_baseline"] = b["collect_robot_steps_per_s"] / c["collect_robot_steps_per_s"]
+        out["train_ratio_vs_baseline"] = b["train_robot_steps_per_s"] / c["train_robot_steps_per_s"]
+    return out
 
 
 # ---------------------------------------------------------------------------------- main
@@ -269,6 +346,10 @@ def main() -> None:
     ap.add_argument("--sections", default="single,vector,ppo")
     ap.add_argument("--ppo-copies", type=int, default=32, help="ppo: env copies / worlds (x 4 robots = slots)")
     ap.add_argument("--vmas-threads", type=int, default=None, help="vector: torch threads of VMAS's second group (default: torch's own default); one thread is always measured")
+    ap.add_argument("--ppo-baseline", default=None, metavar="PKGS",
+                    help="ppo: also time PettingZooVecEnv of another checkout (a directory holding its deform_* packages) in a child process, interleaved")
+    ap.add_argument("--ppo-epochs", type=int, default=None, help="ppo: n_epochs of the update (default: PPOSettings')")
+    ap.add_argument("--ppo-batch", type=int, default=None, help="ppo: batch_size of the update (default: PPOSettings')")
     ap.add_argument("--tiny", action="store_true", help="every section at a tiny size (a smoke test)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -288,7 +369,7 @@ def main() -> None:
 
         out["vector"] = vector_section(args.rounds, args.tiny, args.vmas_threads or torch.get_num_threads())
     if "ppo" in sections:
-        out["ppo"] = ppo_section(4 if args.tiny else args.ppo_copies, 1 if args.tiny else args.rounds, args.tiny)
+        out["ppo"] = ppo_section(4 if args.tiny else args.ppo_copies, 1 if args.tiny else args.rounds, args.tiny, args.ppo_baseline, args.ppo_epochs, args.ppo_batch)
     out["load_average_end"] = os.getloadavg()
     if args.json:
         print(json.dumps(out))
@@ -321,6 +402,8 @@ def _print(out: dict) -> None:
         for k, x in p["results"].items():
             print(f"{k:<28} rollout {x['collect_robot_steps_per_s']:>9,.0f} robot-steps/s   end-to-end {x['train_robot_steps_per_s']:>9,.0f}   update share {x['update_share']:.0%}")
         print(f"ratios vector / copies: rollout {p['rollout_ratio']:.2f}, end-to-end {p['train_ratio']:.2f}")
+        if "baseline" in p:
+            print(f"ratios vector / copies of {p['baseline']}: rollout {p['rollout_ratio_vs_baseline']:.2f}, end-to-end {p['train_ratio_vs_baseline']:.2f}")
 
 
 if __name__ == "__main__":
