@@ -26,7 +26,8 @@ kernel                     what it does (shapes for N robots, L + D rays, F form
 :func:`oracle_path`,       the oracle formation target of the episode metrics (the tangent between
 :func:`oracle_fit`         them is numpy's ``arctan2``, which differs from the C library's)
 :func:`sense_observe_many` :func:`sense` then :func:`observe` for B worlds in one call
-                           (worlds packed end to end, see :class:`deform_env.vector.VectorFormationEnv`)
+                           (worlds packed end to end, see :class:`deform_env.vector.VectorFormationEnv`);
+                           ``sense_observe_many_parallel`` shares the worlds among numba's threads
 =========================  ======================================================================
 
 Means over robots use :func:`pairwise_sum`, numpy's own summation order, so a mean taken here

@@ -157,3 +157,20 @@ def test_batched_shape_choice_is_the_shape_observers(forms):
             cand = ob.candidates(step)
             _, want = ob.take(errors[k][cand], cand)
             assert err[k] == want and closest[k] == ob.closest, (step, k)
+
+
+def test_culling_by_range_changes_no_reading():
+    """Obstacles and teammates beyond the range are skipped; the readings equal a scan that skips nothing."""
+    from deform_env.sensors import DepthCamera, Lidar, SensorSuite, _scan
+
+    env = deform_env.parallel_env(scenario="random_forest", num_robots=30)
+    env.reset(seed=4)
+    rng = np.random.default_rng(3)
+    suite = SensorSuite(Lidar(), DepthCamera())
+    (x0, y0), (x1, y1) = env.obstacles.bounds
+    for _ in range(5):
+        p = np.column_stack([rng.uniform(x0 + 1, x0 + 9, 30), rng.uniform(y0 + 1, y1 - 1, 30)])
+        h = rng.uniform(-np.pi, np.pi, 30)
+        args = (p, h, suite.offsets, env.obstacles.segments, env.obstacles.discs, 0.105)
+        tail = (suite.n_lidar, *suite.limits, suite.no_return)
+        assert np.array_equal(_scan(*args, suite.range_max, *tail), _scan(*args, 1e9, *tail))
