@@ -10,7 +10,7 @@ export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: install run test test-fast lint bench scenarios results clean constraints rllib-venv test-rllib
+.PHONY: install run test test-fast lint bench scenarios results clean clean-numba constraints rllib-venv test-rllib
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -63,6 +63,11 @@ results: install
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
+	find . -path ./.venv -prune -o \( -name "*.nbi" -o -name "*.nbc" \) -print | xargs rm -f
+
+# numba's on-disk caches: a cached kernel does not notice a changed compiled callee in another file
+clean-numba:
+	find . -path ./.venv -prune -o \( -name "*.nbi" -o -name "*.nbc" \) -print | xargs rm -f
 
 # rewrite constraints.txt from the venv (after an upgrade you mean to publish results with)
 constraints: install

@@ -143,19 +143,33 @@ class World:
         self.robot_events = np.zeros(n, np.int64)
         self.space.on_collision(_ROBOT, _OBSTACLE, begin=self._begin, separate=self._separate)
         self.space.on_collision(_ROBOT, _ROBOT, begin=self._begin, separate=self._separate)
-        # the Chipmunk handles of the hot path (pymunk 7.x)
+        self._bind_handles()
+        self._compiled = compiled and chipmunk.AVAILABLE
+        self._fns = chipmunk.functions() if self._compiled else None
+        if self._compiled:
+            self.space.step(0.0)  # pymunk validates the new bodies; Chipmunk returns at once for dt = 0
+
+    _HANDLES = ("_cspace", "_cbodies", "_ccontrols", "addresses")
+
+    def _bind_handles(self) -> None:
+        """The Chipmunk handles and addresses of the hot path (pymunk 7.x), from the pymunk objects."""
         self._cspace = self.space._space
         self._cbodies = [b._body for b in self.bodies]
         self._ccontrols = [c._body for c in self.controls]
+        #: ``(cpSpace *, cpBody * of the robots (N,), of their control bodies (N,))`` as ints
         self.addresses = (
             chipmunk.address(self._cspace),
             np.array([chipmunk.address(b) for b in self._cbodies], np.int64),
             np.array([chipmunk.address(c) for c in self._ccontrols], np.int64),
         )
-        self._compiled = compiled and chipmunk.AVAILABLE
-        self._fns = chipmunk.functions() if self._compiled else None
-        if self._compiled:
-            self.space.step(0.0)  # pymunk validates the new bodies; Chipmunk returns at once for dt = 0
+
+    def __getstate__(self) -> dict:
+        """Picklable (pymunk pickles its objects): the C handles are left out and rebuilt."""
+        return {k: v for k, v in self.__dict__.items() if k not in self._HANDLES}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_handles()
 
     @property
     def time(self) -> float:

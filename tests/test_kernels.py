@@ -174,3 +174,19 @@ def test_culling_by_range_changes_no_reading():
         args = (p, h, suite.offsets, env.obstacles.segments, env.obstacles.discs, 0.105)
         tail = (suite.n_lidar, *suite.limits, suite.no_return)
         assert np.array_equal(_scan(*args, suite.range_max, *tail), _scan(*args, 1e9, *tail))
+
+
+def test_an_env_pickles_and_goes_on_the_same():
+    """SuperSuit and worker pools copy envs by pickling; the C handles are rebuilt."""
+    import pickle
+
+    env = deform_env.parallel_env(scenario="corridor", num_robots=4, max_cycles=60)
+    env.reset(seed=2)
+    acts = {a: np.array([1.0, 0.4], np.float32) for a in env.possible_agents}
+    for _ in range(10):
+        env.step(acts)
+    twin = pickle.loads(pickle.dumps(env))
+    for _ in range(30):
+        o1, r1, _, _, _ = env.step(acts)
+        o2, r2, _, _, _ = twin.step(acts)
+        assert all(np.array_equal(o1[a], o2[a]) for a in o1) and r1 == r2
