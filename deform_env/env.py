@@ -28,28 +28,71 @@ perturbation, sensor noise) comes from the generator seeded by ``reset(seed=...)
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium
 import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .actions import action_to_command, parse_actions
+from . import kernels
+from .actions import commands
 from .episode import EpisodeLog
-from .formations import FormationLibrary, mean_heading
-from .geometry import ObstacleSet, wrap_angle
+from .formations import FormationLibrary
+from .geometry import ObstacleSet
 from .guidance import GuidanceConfig, GuidancePath, OccupancyGrid, plan_path
 from .observations import POSITION_LIMIT, SPEED_LIMIT, TURN_LIMIT, ObservationLayout
 from .physics import PhysicsConfig, RobotConfig, World
-from .rewards import RewardConfig, compute_rewards
+from .rewards import TERMS, RewardConfig
 from .scenarios import Scenario, ScenarioError, ScenarioSource, place_team
 from .sensors import DepthCamera, DepthCameraConfig, Lidar, LidarConfig, SensorSuite
 from .spec import TeamSpec
 
-__all__ = ["FormationParallelEnv"]
+__all__ = ["FormationParallelEnv", "KernelArrays", "StepResult"]
 
-_REWARD_TERMS = ("progress", "formation", "collision", "goal", "time")
+_REWARD_TERMS = TERMS
+
+
+class KernelArrays(NamedTuple):
+    """One world's static arrays as the compiled kernels take them (:mod:`deform_env.kernels`).
+
+    Attributes:
+        path_points: ``(K, 2)`` the guidance polyline, m; path_s: ``(K,)`` its arc lengths, m.
+        segments, discs: the ray-cast primitives ``(S, 4)``, ``(D, 3)``; capsules, boxes: the
+            solids ``(C, 5)``, ``(B, 6)`` (:class:`~deform_env.geometry.ObstacleSet`).
+        bounds: ``(2, 2)`` the bounds rectangle, m; goal: ``(2,)`` the team goal, m.
+    """
+
+    path_points: np.ndarray
+    path_s: np.ndarray
+    segments: np.ndarray
+    discs: np.ndarray
+    capsules: np.ndarray
+    boxes: np.ndarray
+    bounds: np.ndarray
+    goal: np.ndarray
+
+
+class StepResult(NamedTuple):
+    """One world's step as arrays (:meth:`FormationParallelEnv.advance`).
+
+    Attributes:
+        obs: ``(N, size)`` float32 observations; obs_clipped: ``(N,)`` values clipped per robot.
+        rewards: ``(N,)``; terms: ``(5, N)`` the reward terms in the order of
+            :data:`deform_env.rewards.TERMS`.
+        terminated, truncated: the episode's end (all robots together).
+        facts: contact, clearances, goal distances (``(N,)`` arrays), formation name and error.
+        episode: the episode metrics on the last step, else None.
+    """
+
+    obs: np.ndarray
+    obs_clipped: np.ndarray
+    rewards: np.ndarray
+    terms: np.ndarray
+    terminated: bool
+    truncated: bool
+    facts: dict
+    episode: dict | None
 
 
 class FormationParallelEnv(ParallelEnv):
@@ -104,7 +147,11 @@ class FormationParallelEnv(ParallelEnv):
       observation, reward and metric value unchanged, bit for bit.  Package 0.3.0 adds two
       episode metrics, ``min_pair_distance`` and ``min_pair_distance_settled`` (centre to
       centre, m), and the ``random_maze`` / ``random_funnel`` families; every existing value is
-      unchanged.
+      unchanged.  Package 0.5.0 runs a step as a few compiled calls (:mod:`deform_env.kernels`,
+      :mod:`deform_env.chipmunk`; recorded whole episodes unchanged bit for bit: observations,
+      rewards, infos and metrics) and opens the step's parts (:meth:`advance`,
+      :attr:`kernel_arrays`, :attr:`pose`, :attr:`arc_lengths`, ``guidance_cache``) to
+      :class:`deform_env.vector.VectorFormationEnv`.
     """
 
     metadata = {
@@ -178,6 +225,9 @@ class FormationParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         # spaces: one Box per robot for its observation vector and its normalised (speed, turn)
         self._obs_space = self.layout.space()
+        self._obs_lo, self._obs_hi = self.layout.bounds()
+        self._no_rays = np.zeros((n, 0))
+        self._reward_w = rewards.weights()
         self._act_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
         self.action_spaces = {a: self._act_space for a in self.possible_agents}
@@ -189,12 +239,15 @@ class FormationParallelEnv(ParallelEnv):
             dtype=np.float32,
         )
         self._np_random: np.random.Generator | None = None
-        self._guidance_cache: dict = {}
+        #: planned guidance of fixed scenarios, ``(name, start, goal) -> (grid, path)``; envs of
+        #: the same robot and guidance settings may share one dict (the vector env's worlds do)
+        self.guidance_cache: dict = {}
         self._intended: np.ndarray | None = None
         self._intended_name: str | None = None
         self._modes: tuple[str, ...] | None = None
         self._scans: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
         self._renderer = None
+        self._kernel_arrays: KernelArrays | None = None
         self.team_spec: TeamSpec | None = None
         self.scenario: Scenario | None = None
 
@@ -277,9 +330,16 @@ class FormationParallelEnv(ParallelEnv):
             scenario=sc.name,
         )
         self._pose = (positions.copy(), headings.copy())
-        obs, clipped, facts = self._observe(positions, headings)
+        self._kernel_arrays = KernelArrays(
+            self.path.points, self.path.s, self.obstacles.segments, self.obstacles.discs, self.obstacles.capsules, self.obstacles.boxes,
+            self.obstacles.bounds, self.goal,
+        )
+        lidar, depth = self.sensors.scan(self.obstacles, positions, headings, self.robot.radius, self._np_random)
+        look = self.path.point_at(self._s + self.guidance_config.lookahead)
+        obs_arr, clipped, facts = self._observe(positions, headings, look, lidar, depth)
+        obs = dict(zip(self.agents, obs_arr))
         zeros = np.zeros(self.num_robots, np.int64)
-        infos = {a: self._info(i, facts, clipped, zeros, None) for i, a in enumerate(self.agents)}
+        infos = self._infos(facts, clipped, zeros, zeros, zeros, None, None)
         if self.render_mode == "human":
             self.render()
         return obs, infos
@@ -297,9 +357,9 @@ class FormationParallelEnv(ParallelEnv):
 
     def _guidance_path(self, sc: Scenario, start: np.ndarray) -> GuidancePath:
         key = (sc.name, tuple(np.round(start, 6)), tuple(self.goal)) if self.source.fixed is not None else None
-        if key is not None and key in self._guidance_cache:
-            self.grid = self._guidance_cache[key][0]
-            return self._guidance_cache[key][1]
+        if key is not None and key in self.guidance_cache:
+            self.grid = self.guidance_cache[key][0]
+            return self.guidance_cache[key][1]
         g = self.guidance_config
         self.grid = OccupancyGrid.build(self.obstacles, self.robot.radius + g.margin, g.resolution)
         try:
@@ -307,101 +367,170 @@ class FormationParallelEnv(ParallelEnv):
         except ValueError as e:
             raise ScenarioError(f"goal: no guidance path for scenario {sc.name!r}: {e}") from None
         if key is not None:
-            self._guidance_cache[key] = (self.grid, path)
+            self.guidance_cache[key] = (self.grid, path)
         return path
 
     # ---------------------------------------------------------------------------- step
     def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        act = parse_actions(actions, self.agents, self.possible_agents)
-        clipped_now = ((act < -1.0) | (act > 1.0)).sum(axis=1)
-        v, w = action_to_command(act, self.robot.v_max, self.robot.w_max)
-
+        v, w, clipped_now = commands(actions, self.agents, self.possible_agents, self.robot.v_max, self.robot.w_max)
         p0, h0 = self._pose
-        ev_o, ev_r = self.world.step(v, w)
-        self.steps += 1
-        p1, h1 = self.world.positions, self.world.headings
-        self._pose = (p1, h1)
-        dh = wrap_angle(h1 - h0)
-        mid = h0 + 0.5 * dh
-        dp = p1 - p0
-        dt = self.physics_config.dt
-        self._velocities = np.column_stack([(dp[:, 0] * np.cos(mid) + dp[:, 1] * np.sin(mid)) / dt, dh / dt])
-
-        s_old = self._s
-        self._s = self.path.project(p1, s_old, self.guidance_config.window_back, self.guidance_config.window_ahead)
-        obs, obs_clipped, facts = self._observe(p1, h1)
-        log = self.log
-        log.record(v, w, p1, h1, dp, (ev_o, ev_r), clipped_now, facts, self._intended)
-        reached = bool(np.all(facts["goal_dist"] <= self.goal_radius))
-        collided = bool((ev_o + ev_r).sum() > 0)
-        rew, terms = compute_rewards(self.reward_config, self._s - s_old, facts["formation_error"], ev_o + ev_r, reached)
-        log.returns += rew
-        terminated = reached or (self.terminate_on_collision and collided)
-        truncated = (not terminated) and self.steps >= self.max_cycles
-        done = terminated or truncated
+        events = self.world.step(v, w)
+        p1, h1 = self.world.pose()
+        g, sensors, k = self.guidance_config, self.sensors, self.kernel_arrays
+        sensed = kernels.sense(
+            p0, h0, p1, h1, self.physics_config.dt, self._s, k.path_points, k.path_s, g.window_back, g.window_ahead, g.lookahead,
+            sensors.offsets, k.segments, k.discs, self.robot.radius, sensors.range_max, sensors.n_lidar, sensors.limits, sensors.no_return,
+        )
+        res = self.advance(v, w, clipped_now, events, (p1, h1), sensed)
         agents = list(self.agents)
-        rewards = {a: float(rew[i]) for i, a in enumerate(agents)}
-        terms_d = {a: terminated for a in agents}
-        truncs_d = {a: truncated for a in agents}
-        episode = log.summary(self.scenario.name, reached, truncated) if done else None
-        infos = {}
-        for i, a in enumerate(agents):
-            # r, l, t: the episode record of Gymnasium/SB3 monitors (this robot's return, steps, s)
-            ep_i = None if episode is None else {**episode, "r": float(log.returns[i]), "l": int(self.steps), "t": episode["time"]}
-            info = self._info(i, facts, obs_clipped, clipped_now, ep_i)
-            info["collisions"] = {"obstacle": int(ev_o[i]), "robot": int(ev_r[i])}
-            info["reward_terms"] = {k: float(t[i]) for k, t in terms.items()}
-            infos[a] = info
-        if done:
+        obs = dict(zip(agents, res.obs))
+        rewards = dict(zip(agents, res.rewards.tolist()))
+        terms_d = dict.fromkeys(agents, res.terminated)
+        truncs_d = dict.fromkeys(agents, res.truncated)
+        infos = self._infos(res.facts, res.obs_clipped, clipped_now, events[0], events[1], res.terms, res.episode)
+        if res.terminated or res.truncated:
             self.agents = []
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms_d, truncs_d, infos
 
+    # ---------------------------------------------------------------------------- the step's parts
+    @property
+    def kernel_arrays(self) -> KernelArrays:
+        """The current world's static arrays as the compiled kernels take them (set by ``reset``)."""
+        if self._kernel_arrays is None:
+            raise RuntimeError("kernel_arrays before reset()")
+        return self._kernel_arrays
+
+    @property
+    def pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(positions (N, 2) m, headings (N,) rad)`` after the last step (or the reset)."""
+        return self._pose
+
+    @property
+    def arc_lengths(self) -> np.ndarray:
+        """``(N,)`` each robot's arc length on the guidance path, m (the projection's window centre)."""
+        return self._s
+
+    def advance(
+        self,
+        v: np.ndarray,
+        w: np.ndarray,
+        clipped: np.ndarray,
+        events: tuple[np.ndarray, np.ndarray],
+        pose: tuple[np.ndarray, np.ndarray],
+        sensed: tuple,
+        observed: tuple | None = None,
+    ) -> StepResult:
+        """Everything of a step after the physics and the sensing kernel; ``step`` and
+        :class:`deform_env.vector.VectorFormationEnv` (once per world) both end a step with it.
+
+        Args:
+            v, w: ``(N,)`` the commands the world was driven with (m/s, rad/s); clipped: ``(N,)``
+                out-of-range action components.
+            events: ``(obstacle, robot)`` collision events ``(N,)`` of the period.
+            pose: ``(positions (N, 2), headings (N,))`` after it.
+            sensed: :func:`deform_env.kernels.sense`'s result for this world.
+            observed: :func:`deform_env.kernels.observe`'s result with the errors of *every*
+                library shape, if computed already (a batch does); None computes it.
+        """
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        ev_o, ev_r = events
+        p0 = self._pose[0]
+        p1, h1 = pose
+        self.steps += 1
+        self._pose = (p1, h1)
+        s_old = self._s
+        self._velocities, self._s, look, ranges = sensed
+        sensors = self.sensors
+        lidar, depth = sensors.split(ranges) if len(sensors.offsets) else (None, None)
+        if sensors.noisy:
+            if observed is not None:
+                raise ValueError("advance: precomputed observations cannot take sensor noise")
+            lidar, depth = sensors.add_noise(lidar, depth, self._np_random)
+        obs_arr, obs_clipped, facts = self._observe(p1, h1, look, lidar, depth, observed)
+        log = self.log
+        log.record(v, w, p1, h1, p1 - p0, (ev_o, ev_r), clipped, facts, self._intended)
+        ev = ev_o + ev_r
+        reached = bool(np.all(facts["goal_dist"] <= self.goal_radius))
+        collided = bool(ev.sum() > 0)
+        rew, terms = kernels.rewards(self._reward_w, self._s - s_old, facts["formation_error"], ev, reached, self.reward_config.per_robot)
+        log.returns += rew
+        terminated = reached or (self.terminate_on_collision and collided)
+        truncated = (not terminated) and self.steps >= self.max_cycles
+        episode = log.summary(self.scenario.name, reached, truncated) if terminated or truncated else None
+        return StepResult(obs_arr, obs_clipped, rew, terms, terminated, truncated, facts, episode)
+
     # ---------------------------------------------------------------------------- helpers
-    def _observe(self, p: np.ndarray, h: np.ndarray) -> tuple[dict, np.ndarray, dict]:
-        r = self.robot.radius
-        lidar, depth = self.sensors.scan(self.obstacles, p, h, r, self._np_random)
+    def _observe(self, p: np.ndarray, h: np.ndarray, look: np.ndarray, lidar: np.ndarray | None, depth: np.ndarray | None,
+                 observed: tuple | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+        """Observations ``(N, size) float32``, clipped counts ``(N,)`` and the step's facts at
+        poses ``p (N, 2)``, ``h (N,)`` with look-ahead points ``(N, 2)`` and the readings
+        (``observed``: see :meth:`advance`)."""
         self._scans = (lidar, depth)
-        look = self.path.point_at(self._s + self.guidance_config.lookahead)
         self.lookahead_points = look
-        obs_arr, clipped = self.layout.build(p, h, self._velocities, look, self.goal, lidar, depth)
-        obs = {a: obs_arr[i] for i, a in enumerate(self.agents)}
-        clear, clear_r = self.obstacles.clearances(p, r)
+        shapes = self.log.shapes
+        cand = shapes.candidates(self.steps)
+        if observed is None:
+            lid = np.ascontiguousarray(lidar, dtype=np.float64) if lidar is not None and self.layout.lidar_rays else self._no_rays
+            dep = np.ascontiguousarray(depth, dtype=np.float64) if depth is not None and self.layout.depth_rays else self._no_rays
+            k = self.kernel_arrays
+            obs_arr, clipped, clear, clear_r, goal_dist, _, errors = kernels.observe(
+                p, h, self._velocities, look, k.goal, lid, dep, self._obs_lo, self._obs_hi, k.capsules, k.boxes, k.bounds,
+                self.robot.radius, self.library.slot_array, cand,
+            )
+        else:
+            obs_arr, clipped, clear, clear_r, goal_dist, _, errors = observed
+            errors = errors[cand]
         self.log.clearances(clear, clear_r)
-        heading = float(mean_heading(np.ascontiguousarray(h, dtype=np.float64)))
-        name, err = self.log.shapes.observe(p, heading, self.steps)
+        name, err = shapes.take(errors, cand)
         obst, mate = self.world.in_contact()
         facts = {
             "contact": obst | mate,
             "clearance": clear,
             "robot_clearance": clear_r,
-            "goal_dist": np.sqrt(((p - self.goal) ** 2).sum(axis=1)),
+            "goal_dist": goal_dist,
             "formation_error": err,
             "formation": name,
         }
-        return obs, clipped, facts
+        return obs_arr, clipped, facts
 
-    def _info(self, i: int, facts: dict, obs_clipped: np.ndarray, act_clipped: np.ndarray, episode: dict | None) -> dict:
-        info = {
-            "collisions": {"obstacle": 0, "robot": 0},
-            "collision_count": self.log.collision_count(i),
-            "in_contact": bool(facts["contact"][i]),
-            "clearance": float(facts["clearance"][i]),
-            "robot_clearance": float(facts["robot_clearance"][i]),
-            "formation": facts["formation"],
-            "formation_error": facts["formation_error"],
-            "arrived": bool(facts["goal_dist"][i] <= self.goal_radius),
-            "action_clipped": int(act_clipped[i]),
-            "action_clipped_total": int(self.log.action_clipped[i]),
-            "obs_clipped": int(obs_clipped[i]),
-            "reward_terms": dict.fromkeys(_REWARD_TERMS, 0.0),
-        }
-        if episode is not None:
-            info["episode"] = episode
-        return info
+    def _infos(self, facts: dict, obs_clipped: np.ndarray, act_clipped: np.ndarray, ev_o: np.ndarray, ev_r: np.ndarray,
+               terms: np.ndarray | None, episode: dict | None) -> dict[str, dict]:
+        """``infos`` of every live agent (see the class docstring); ``terms`` ``(5, N)`` or None
+        (all zero, at reset), ``episode`` the summary on the last step or None."""
+        log = self.log
+        contact, clear, clear_r = facts["contact"].tolist(), facts["clearance"].tolist(), facts["robot_clearance"].tolist()
+        arrived = (facts["goal_dist"] <= self.goal_radius).tolist()
+        count = (log.events_obstacle + log.events_robot).tolist()
+        a_clip, a_total, o_clip = act_clipped.tolist(), log.action_clipped.tolist(), obs_clipped.tolist()
+        e_o, e_r = ev_o.tolist(), ev_r.tolist()
+        cols = list(zip(*terms.tolist())) if terms is not None else None
+        name, err = facts["formation"], facts["formation_error"]
+        infos = {}
+        for i, a in enumerate(self.agents):
+            info = {
+                "collisions": {"obstacle": e_o[i], "robot": e_r[i]},
+                "collision_count": count[i],
+                "in_contact": contact[i],
+                "clearance": clear[i],
+                "robot_clearance": clear_r[i],
+                "formation": name,
+                "formation_error": err,
+                "arrived": arrived[i],
+                "action_clipped": a_clip[i],
+                "action_clipped_total": a_total[i],
+                "obs_clipped": o_clip[i],
+                "reward_terms": dict(zip(_REWARD_TERMS, cols[i])) if cols is not None else dict.fromkeys(_REWARD_TERMS, 0.0),
+            }
+            if episode is not None:
+                # r, l, t: the episode record of Gymnasium/SB3 monitors (this robot's return, steps, s)
+                info["episode"] = {**episode, "r": float(log.returns[i]), "l": int(self.steps), "t": episode["time"]}
+            infos[a] = info
+        return infos
 
     # ---------------------------------------------------------------------------- extras
     def state(self) -> np.ndarray:

@@ -190,7 +190,9 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
     obst = np.full((n_r, n_k), np.inf)
     mate = np.full((n_r, n_k), np.inf)
     seg_keep = np.empty(segs.shape[0], np.int64)
+    rel = np.empty((segs.shape[0], 4))  # kept segments: start relative to the origin, direction
     disc_keep = np.empty(discs.shape[0], np.int64)
+    mate_keep = np.empty(robots.shape[0], np.int64)
     for i in range(n_r):
         ox, oy = origins[i, 0], origins[i, 1]
         # cull primitives whose bounding box lies beyond the range
@@ -201,6 +203,8 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
             dy = max(min(y0, y1) - oy, 0.0, oy - max(y0, y1))
             if dx * dx + dy * dy <= max_range * max_range:
                 seg_keep[ns] = k
+                rel[ns, 0], rel[ns, 1] = segs[k, 0] - ox, segs[k, 1] - oy
+                rel[ns, 2], rel[ns, 3] = segs[k, 2] - segs[k, 0], segs[k, 3] - segs[k, 1]
                 ns += 1
         nd = 0
         for k in range(discs.shape[0]):
@@ -209,17 +213,30 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
             if dx * dx + dy * dy <= rr * rr:
                 disc_keep[nd] = k
                 nd += 1
+        # teammates: those whose disc comes within the range (1 um of margin for rounding)
+        nm = 0
+        for m in range(robots.shape[0]):
+            if m == self_index[i]:
+                continue
+            dx, dy = robots[m, 0] - ox, robots[m, 1] - oy
+            rr = max_range + robots[m, 2] + 1e-6
+            if dx * dx + dy * dy <= rr * rr:
+                mate_keep[nm] = m
+                nm += 1
         for j in range(n_k):
             dxr, dyr = np.cos(angles[i, j]), np.sin(angles[i, j])
             best = np.inf
             for q in range(ns):
-                k = seg_keep[q]
-                px, py = segs[k, 0] - ox, segs[k, 1] - oy
-                ex, ey = segs[k, 2] - segs[k, 0], segs[k, 3] - segs[k, 1]
+                px, py, ex, ey = rel[q, 0], rel[q, 1], rel[q, 2], rel[q, 3]
                 den = dxr * ey - dyr * ex
                 if den != 0.0:
-                    t = (px * ey - py * ex) / den
-                    s = (px * dyr - py * dxr) / den
+                    # t = nt / den and s = nu / den; a quotient has the sign of its numerator
+                    # times the denominator's, so the hit can be ruled out before dividing
+                    nt, nu = px * ey - py * ex, px * dyr - py * dxr
+                    if (den > 0.0 and (nt < 0.0 or nu < 0.0)) or (den < 0.0 and (nt > 0.0 or nu > 0.0)):
+                        continue
+                    t = nt / den
+                    s = nu / den
                     if t >= 0.0 and s >= 0.0 and s <= 1.0 and t < best:
                         best = t
             for q in range(nd):
@@ -229,9 +246,8 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
                     best = t
             obst[i, j] = best
             bm = np.inf
-            for m in range(robots.shape[0]):
-                if m == self_index[i]:
-                    continue
+            for q in range(nm):
+                m = mate_keep[q]
                 t = _ray_disc(ox, oy, dxr, dyr, robots[m, 0], robots[m, 1], robots[m, 2])
                 if t < bm:
                     bm = t
@@ -268,7 +284,8 @@ def cast_rays(
         obstacles: the static world.
         origins: ``(R, 2)`` ray origins (robot centres), metres.
         angles: ``(R, K)`` world-frame ray angles, radians.
-        max_range: primitives farther than this are culled (hits beyond it may still be reported).
+        max_range: primitives (teammate discs too) farther than this are culled (hits beyond it
+            may still be reported, or not).
         robots: ``(M, 3)`` teammate discs ``[x, y, radius]`` (optional).
         self_index: ``(R,)`` index into ``robots`` of the casting robot itself (skipped), or -1.
 

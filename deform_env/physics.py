@@ -30,9 +30,10 @@ import numpy as np
 import pymunk
 from pymunk._chipmunk import lib as _cp  # direct Chipmunk calls on the hot path (pymunk 7.x)
 
+from . import chipmunk
 from .geometry import box_corners, wrap_angle
 
-__all__ = ["RobotConfig", "PhysicsConfig", "World"]
+__all__ = ["RobotConfig", "PhysicsConfig", "World", "step_worlds"]
 
 _ROBOT, _OBSTACLE = 1, 2
 
@@ -89,6 +90,8 @@ class World:
         headings: ``(N,)`` start headings, rad.
         robot: robot model.
         config: integration settings.
+        compiled: drive the robots from compiled code (:mod:`deform_env.chipmunk`; the same C
+            calls in the same order, so the same result) where the platform allows.
     """
 
     def __init__(
@@ -99,6 +102,7 @@ class World:
         headings: np.ndarray,
         robot: RobotConfig = RobotConfig(),
         config: PhysicsConfig = PhysicsConfig(),
+        compiled: bool = True,
     ) -> None:
         self.robot = robot
         self.config = config
@@ -132,13 +136,51 @@ class World:
             self.bodies.append(body)
             self.controls.append(control)
             self._shape_index[id(shape)] = i
-        self.time = 0.0
+        self._clock = np.zeros(1)  # simulated time, s (an array: the compiled drive loop advances it)
         self._last_apart: dict[tuple, float] = {}
         self._touching: set[tuple] = set()
         self.obstacle_events = np.zeros(n, np.int64)
         self.robot_events = np.zeros(n, np.int64)
         self.space.on_collision(_ROBOT, _OBSTACLE, begin=self._begin, separate=self._separate)
         self.space.on_collision(_ROBOT, _ROBOT, begin=self._begin, separate=self._separate)
+        self._bind_handles()
+        self._compiled = compiled and chipmunk.AVAILABLE
+        self._fns = chipmunk.functions() if self._compiled else None
+        if self._compiled:
+            self.space.step(0.0)  # pymunk validates the new bodies; Chipmunk returns at once for dt = 0
+
+    _HANDLES = ("_cspace", "_cbodies", "_ccontrols", "addresses")
+
+    def _bind_handles(self) -> None:
+        """The Chipmunk handles and addresses of the hot path (pymunk 7.x), from the pymunk objects."""
+        self._cspace = self.space._space
+        self._cbodies = [b._body for b in self.bodies]
+        self._ccontrols = [c._body for c in self.controls]
+        #: ``(cpSpace *, cpBody * of the robots (N,), of their control bodies (N,))`` as ints
+        self.addresses = (
+            chipmunk.address(self._cspace),
+            np.array([chipmunk.address(b) for b in self._cbodies], np.int64),
+            np.array([chipmunk.address(c) for c in self._ccontrols], np.int64),
+        )
+
+    def __getstate__(self) -> dict:
+        """Picklable (pymunk pickles its objects): the C handles are left out and rebuilt."""
+        return {k: v for k, v in self.__dict__.items() if k not in self._HANDLES}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_handles()
+
+    @property
+    def time(self) -> float:
+        """Simulated time since the world was built, s."""
+        return float(self._clock[0])
+
+    @property
+    def validated(self) -> bool:
+        """Whether pymunk has validated the bodies (its own first step does); the compiled drive
+        loop is used from then on."""
+        return not self.space._bodies_to_check
 
     # -- construction -------------------------------------------------------------------------
     def _add_static(self, obstacles: list, bounds: np.ndarray) -> None:
@@ -220,6 +262,39 @@ class World:
                 obst[key[1]] = True
         return obst, mate
 
+    def pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(positions (N, 2) m, headings (N,) rad wrapped to [-pi, pi))`` in one pass."""
+        get_p, get_a = _cp.cpBodyGetPosition, _cp.cpBodyGetAngle
+        xy, ang = [], []
+        pi, tau = math.pi, 2 * math.pi
+        for b in self._cbodies:
+            q = get_p(b)
+            xy.append((q.x, q.y))
+            ang.append((get_a(b) + pi) % tau - pi)  # Python's float % is numpy's: wrap_angle exactly
+        return np.array(xy), np.array(ang)
+
+    def bind_clock(self, buffer: np.ndarray) -> None:
+        """Keep the simulated time in ``buffer`` (a ``(1,)`` float64 view, e.g. one row of a
+        batch's clocks that :func:`step_worlds` advances), starting from the current time."""
+        buffer[0] = self._clock[0]
+        self._clock = buffer
+
+    def bind_events(self, obstacle: np.ndarray, robot: np.ndarray) -> None:
+        """Count the collision events into ``obstacle`` and ``robot`` (``(N,)`` int64 views,
+        e.g. rows of a batch's arrays that :func:`step_worlds` zeroes all at once)."""
+        obstacle[:], robot[:] = self.obstacle_events, self.robot_events
+        self.obstacle_events, self.robot_events = obstacle, robot
+
+    @property
+    def touching(self) -> bool:
+        """Whether some robot touches something now (see :meth:`in_contact`)."""
+        return bool(self._touching)
+
+    def begin_period(self) -> None:
+        """Zero the period's collision event counters (the collision handlers count into them)."""
+        self.obstacle_events[:] = 0
+        self.robot_events[:] = 0
+
     def step(self, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Drive every robot with its unicycle command for one control period.
 
@@ -230,16 +305,48 @@ class World:
         Returns:
             ``(obstacle_events, robot_events)``: ``(N,)`` new collision events this period.
         """
-        self.obstacle_events = np.zeros(self.num_robots, np.int64)
-        self.robot_events = np.zeros(self.num_robots, np.int64)
+        self.begin_period()
         h = self.config.dt / self.config.substeps
-        drives = [(b._body, c._body, float(vi), float(wi)) for b, c, vi, wi in zip(self.bodies, self.controls, v, w)]
+        v = np.ascontiguousarray(v, dtype=np.float64)
+        w = np.ascontiguousarray(w, dtype=np.float64)
+        if self._compiled and self.validated:
+            space, bodies, controls = self.addresses
+            chipmunk.drive(self._fns, np.array([space], np.int64), bodies, controls, v, w, h, self.config.substeps, self._clock)
+            return self.obstacle_events.copy(), self.robot_events.copy()
         get_angle, set_vel, set_avel = _cp.cpBodyGetAngle, _cp.cpBodySetVelocity, _cp.cpBodySetAngularVelocity
+        drives = list(zip(self._cbodies, self._ccontrols, v.tolist(), w.tolist()))
         for _ in range(self.config.substeps):
             for body, control, vi, wi in drives:
                 th = get_angle(body)
                 set_vel(control, (vi * math.cos(th), vi * math.sin(th)))
                 set_avel(control, wi)
             self.space.step(h)
-            self.time += h
+            self._clock[0] += h
         return self.obstacle_events.copy(), self.robot_events.copy()
+
+
+def step_worlds(worlds: list[World], v: np.ndarray, w: np.ndarray, addresses: tuple[np.ndarray, np.ndarray, np.ndarray],
+                clocks: np.ndarray, events: tuple[np.ndarray, np.ndarray]) -> None:
+    """One control period of several worlds of N robots each, world by world, as each world's
+    :meth:`World.step` would; one compiled call when every world allows it.
+
+    Args:
+        worlds: W worlds of the same N, config and robot model.
+        v, w: ``(W * N,)`` commands, world by world (m/s, rad/s).
+        addresses: ``(spaces (W,), bodies (W * N,), controls (W * N,))`` the worlds'
+            :attr:`World.addresses` end to end.
+        clocks: ``(W,)`` the array the worlds' clocks are bound to (:meth:`World.bind_clock`).
+        events: ``(obstacle (W, N), robot (W, N))`` the arrays the worlds' event counters are
+            bound to (:meth:`World.bind_events`); they hold the period's events afterwards.
+    """
+    n = worlds[0].num_robots
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    w = np.ascontiguousarray(w, dtype=np.float64)
+    if not all(x._compiled and x.validated for x in worlds):  # world by world, a Python loop each
+        for k, x in enumerate(worlds):
+            x.step(v[k * n : (k + 1) * n], w[k * n : (k + 1) * n])
+        return
+    events[0][:] = 0
+    events[1][:] = 0
+    cfg = worlds[0].config
+    chipmunk.drive(worlds[0]._fns, *addresses, v, w, cfg.dt / cfg.substeps, cfg.substeps, clocks)
