@@ -363,12 +363,14 @@ def _cmd_train(a: argparse.Namespace) -> int:
     elif a.algo == "bc":
         from deform_train.imitation import train_bc
 
-        path = train_bc(scenarios, a.episodes, a.seed, a.out, epochs=a.epochs, workers=a.workers, max_cycles=a.max_cycles, mapper=_mapper(a))
+        path = train_bc(scenarios, a.episodes, a.seed, a.out, epochs=a.epochs, workers=a.workers, max_cycles=a.max_cycles, mapper=_mapper(a),
+                        net=a.net, near_weight=a.near_weight)
     else:
         from deform_train.imitation import train_dagger
 
         path = train_dagger(scenarios, a.rounds, a.episodes_per_round, a.seed, a.out, init_from=a.init_from, bc_episodes=a.episodes,
-                            workers=a.workers, max_cycles=a.max_cycles, schedule=a.beta_schedule, beta0=a.beta0, data=a.data, mapper=_mapper(a))
+                            workers=a.workers, max_cycles=a.max_cycles, schedule=a.beta_schedule, beta0=a.beta0, data=a.data, mapper=_mapper(a),
+                            net=a.net, near_weight=a.near_weight, bc_epochs=a.epochs, epochs=a.round_epochs)
     print(f"wrote {path} and {Path(path).with_suffix('.json')}")
     return 0
 
@@ -466,7 +468,10 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--collision-penalty", type=float, default=1.0, help="ppo: reward weight of a collision event")
     t.add_argument("--per-robot-reward", action="store_true", help="ppo: each robot its own progress and collision terms")
     t.add_argument("--episodes", type=int, default=20, help="bc/dagger: expert episodes for behaviour cloning")
-    t.add_argument("--epochs", type=int, default=30, help="bc: passes over the demonstrations")
+    t.add_argument("--epochs", type=int, default=30, help="bc/dagger: passes over the demonstrations (dagger: of the first fit)")
+    t.add_argument("--round-epochs", type=int, default=10, help="dagger: passes over the aggregated data after each round")
+    t.add_argument("--net", default="mlp", choices=["mlp", "deepsets"], help="bc/dagger: the learner network (deform_policies.encoders; dagger: unless --init-from)")
+    t.add_argument("--near-weight", type=float, default=0.0, help="bc/dagger: extra weight of samples within 0.6 m of a teammate or an obstacle (0: none)")
     t.add_argument("--rounds", type=int, default=3, help="dagger: rounds")
     t.add_argument("--episodes-per-round", type=int, default=4, help="dagger: learner episodes per round")
     t.add_argument("--beta-schedule", default="exponential", choices=["exponential", "linear", "constant", "none"], help="dagger: how the expert's share of the driving falls over the rounds")

@@ -44,6 +44,7 @@ from deform_env.policy import Policy
 from deform_env.registry import make_policy
 from deform_env.rollout import RecordTeam, rollout
 from deform_env.spec import TeamSpec
+from deform_policies.encoders import team_policy_kwargs
 from deform_policies.features import FEATURES, ego_features
 
 from .ppo import PPOSettings, build_ppo, write_sidecar
@@ -167,13 +168,40 @@ def action_error(model: PPO, demos: Demonstrations) -> float:
     return float(np.mean((np.clip(act, -1, 1) - demos["actions"]) ** 2))
 
 
-def behaviour_clone(model: PPO, demos: Demonstrations, epochs: int = 20, batch_size: int = 512, lr: float = 1e-3, seed: int = 0, ent_coef: float = 1e-3) -> list[float]:
-    """Fit ``model.policy`` to the demonstrations (negative log-likelihood); returns the loss per epoch."""
+def proximity_weights(spec: TeamSpec, features: np.ndarray, near: float = 0.6, factor: float = 1.0) -> np.ndarray:
+    """Per-sample weights ``(M,)`` for :func:`behaviour_clone`: ``1 + factor`` where a teammate
+    or a ray return (lidar or depth) is nearer than ``near`` m to the robot's centre, else 1.
+
+    These are the states where an imitation error turns into a contact, so ``factor > 0`` buys
+    precision there at the cost of precision in open space.  ``features``: ``(M, F)`` rows of
+    :func:`~deform_policies.features.ego_features` for ``spec``'s layout.
+    """
+    f = np.atleast_2d(features)
+    n, lay = spec.num_robots, spec.layout
+    mates = f[:, 2 : 2 + 5 * (n - 1)].reshape(len(f), n - 1, 5)
+    d_team = 3.0 * np.hypot(mates[..., 0], mates[..., 1]).min(axis=1)
+    k = 2 + 5 * (n - 1) + 5
+    d_ray = np.full(len(f), np.inf)
+    if lay.lidar_rays:
+        d_ray = np.minimum(d_ray, f[:, k : k + lay.lidar_rays].min(axis=1) * spec.lidar.range_max)
+    if lay.depth_rays:
+        k2 = k + lay.lidar_rays
+        d_ray = np.minimum(d_ray, f[:, k2 : k2 + lay.depth_rays].min(axis=1) * spec.depth.range_max)
+    return np.where((d_team < near) | (d_ray < near), 1.0 + factor, 1.0).astype(np.float32)
+
+
+def behaviour_clone(model: PPO, demos: Demonstrations, epochs: int = 20, batch_size: int = 512, lr: float = 1e-3, seed: int = 0, ent_coef: float = 1e-3,
+                    weights: np.ndarray | None = None) -> list[float]:
+    """Fit ``model.policy`` to the demonstrations (negative log-likelihood, each sample weighted
+    by ``weights`` ``(M,)`` if given, e.g. :func:`proximity_weights`); returns the loss per epoch."""
     policy = model.policy
     policy.set_training_mode(True)
     gen = th.Generator().manual_seed(seed)
     x = th.as_tensor(demos["features"], dtype=th.float32)
     y = th.as_tensor(np.clip(demos["actions"], -1.0, 1.0), dtype=th.float32)
+    wt = None if weights is None else th.as_tensor(np.asarray(weights, np.float32) / float(np.mean(weights)))
+    if wt is not None and len(wt) != len(x):
+        raise ValueError(f"behaviour_clone: {len(wt)} weights for {len(x)} samples")
     opt = th.optim.Adam(policy.parameters(), lr=lr)
     losses = []
     for _ in range(epochs):
@@ -182,7 +210,8 @@ def behaviour_clone(model: PPO, demos: Demonstrations, epochs: int = 20, batch_s
         for k in range(0, len(x), batch_size):
             idx = perm[k : k + batch_size]
             _, logp, ent = policy.evaluate_actions(x[idx], y[idx])
-            loss = -logp.mean() - ent_coef * (ent.mean() if ent is not None else 0.0)
+            nll = -(logp * wt[idx]).mean() if wt is not None else -logp.mean()
+            loss = nll - ent_coef * (ent.mean() if ent is not None else 0.0)
             opt.zero_grad()
             loss.backward()
             th.nn.utils.clip_grad_norm_(policy.parameters(), 1.0)
@@ -234,7 +263,7 @@ def dagger_rollout(model_path: str, scenario: str, seed: int, beta: float, exper
     mix = DAggerMixture(PPO.load(model_path, device="cpu"), make_policy(expert), beta)
     ep = rollout(_env(scenario, num_robots, max_cycles), mix, seed)
     return {"features": np.concatenate(mix.features), "actions": np.concatenate(mix.labels).astype(np.float32),
-            "success": bool(ep.metrics.get("success")), "time": ep.metrics.get("time")}
+            "success": bool(ep.metrics.get("success")), "time": ep.metrics.get("time"), "collisions": float(ep.metrics.get("collisions") or 0.0)}
 
 
 def beta_schedule(kind: str, beta0: float, round_: int, rounds: int) -> float:
@@ -258,7 +287,8 @@ def beta_schedule(kind: str, beta0: float, round_: int, rounds: int) -> float:
 def dagger(
     model: PPO, demos: Demonstrations, scenarios: list[str], rounds: int = 3, episodes_per_round: int = 4, seed: int = 0, beta0: float = 0.5,
     epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print, schedule: str = "exponential",
-    store: DemonstrationStore | None = None, expert: str = "deform", mapper: Mapper | None = None,
+    store: DemonstrationStore | None = None, expert: str = "deform", mapper: Mapper | None = None, weigh: Callable[[Demonstrations], np.ndarray] | None = None,
+    first_epochs: int | None = None,
 ) -> tuple[PPO, Demonstrations, list[dict]]:
     """DAgger rounds starting from ``model`` (usually behaviour-cloned on ``demos``).
 
@@ -268,7 +298,11 @@ def dagger(
     900-999); the learner episodes run in ``workers`` processes (or through ``mapper``, as in
     :func:`collect_demonstrations`), each labelled by its own copy of the expert.  With ``store``, each round's labelled data is written there as it is made and
     a round already stored is not run again (the run resumes); the network is retrained on all
-    the data after every round.  Returns the model, the aggregated data and one summary per round.
+    the data after every round (a run of stored rounds is trained on once, after its last one).
+    ``weigh(demos)``: the per-sample weights of the fit (:func:`proximity_weights`), or None.
+    ``first_epochs``: the passes of this call's first fit (default ``epochs``; more for a
+    model that has not been fitted yet).
+    Returns the model, the aggregated data and one summary per round.
     """
     history = []
     for r in range(1, rounds + 1):
@@ -287,11 +321,20 @@ def dagger(
             if store is not None:
                 store.put(part, new)
         demos = Demonstrations.concat([demos, new])
-        losses = behaviour_clone(model, demos, epochs=epochs, seed=seed + r)
+        next_stored = store is not None and r < rounds and store.has(f"round_{r + 1:03d}")
+        if next_stored:
+            losses = [float("nan")]
+        else:
+            n_ep = first_epochs if first_epochs is not None else epochs
+            first_epochs = None
+            losses = behaviour_clone(model, demos, epochs=n_ep, seed=seed + r, weights=weigh(demos) if weigh else None)
         success = float(np.mean([o["success"] for o in outs])) if outs else float("nan")
         summary = {"round": r, "beta": beta, "samples": demos.samples, "learner_success": success, "loss": losses[-1], "reused": outs is None}
+        if outs:
+            summary["learner_collisions"] = float(np.mean([o["collisions"] for o in outs]))
         history.append(summary)
-        log(f"dagger round {r}: beta {beta:.3f}, {summary['samples']} samples, learner success in its rollouts {success:.2f}, loss {summary['loss']:.3f}"
+        log(f"dagger round {r}: beta {beta:.3f}, {summary['samples']} samples, learner success in its rollouts {success:.2f}"
+            + (f", collisions {summary['learner_collisions']:.2f}" if outs else "") + f", loss {summary['loss']:.3f}"
             + (" (data reused from the store)" if outs is None else ""))
     return model, demos, history
 
@@ -307,30 +350,51 @@ def _expert_data(scenarios: list[str], episodes: int, seed: int, workers: int | 
                                  for k, sc in enumerate(scenarios))
 
 
-def _model_for(scenario: str, num_robots: int, seed: int, settings: PPOSettings) -> PPO:
+def _model_for(scenario: str, num_robots: int, seed: int, settings: PPOSettings, net: str = "mlp") -> PPO:
+    """A fresh learner: PPO (``settings``) with the network ``net`` (:mod:`deform_policies.encoders`)."""
     venv = PettingZooVecEnv({"scenario": scenario, "num_robots": num_robots}, copies=1, seed=seed)
-    return build_ppo(venv, settings, seed)
+    if net == "mlp":
+        return build_ppo(venv, settings, seed)
+    spec = venv.team_spec()
+    s = settings
+    kw = team_policy_kwargs(net, spec.num_robots, spec.layout.lidar_rays, spec.layout.depth_rays, s.net_arch, s.log_std_init)
+    return PPO("MlpPolicy", venv, n_steps=s.n_steps, batch_size=s.batch_size, n_epochs=s.n_epochs, learning_rate=s.learning_rate, gamma=s.gamma,
+               gae_lambda=s.gae_lambda, clip_range=s.clip_range, ent_coef=s.ent_coef, vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm,
+               policy_kwargs=kw, seed=seed, device="cpu")
+
+
+def _weigher(near_weight: float, scenario: str, num_robots: int) -> Callable[[Demonstrations], np.ndarray] | None:
+    if not near_weight:
+        return None
+    env = _env(scenario, num_robots, None)
+    env.reset(seed=0)
+    spec = env.team_spec
+    return lambda d: proximity_weights(spec, d["features"], factor=near_weight)
 
 
 def train_bc(
     scenarios: list[str], episodes: int = 20, seed: int = 0, out: str | Path = "models/bc_corridor", epochs: int = 30, workers: int | None = None,
-    settings: PPOSettings = PPOSettings(), max_cycles: int | None = None, log=print, mapper: Mapper | None = None,
+    settings: PPOSettings = PPOSettings(), max_cycles: int | None = None, log=print, mapper: Mapper | None = None, net: str = "mlp",
+    near_weight: float = 0.0,
 ) -> Path:
     """Collect ``episodes`` expert episodes (see :func:`_expert_data`; ``mapper`` as in
-    :func:`collect_demonstrations`) and behaviour-clone; writes ``OUT.zip`` (a PPO model) and ``OUT.json``."""
+    :func:`collect_demonstrations`) and behaviour-clone the network ``net`` (``"mlp"`` or
+    ``"deepsets"``, :mod:`deform_policies.encoders`), samples near a teammate or an obstacle
+    weighted ``1 + near_weight`` (:func:`proximity_weights`); writes ``OUT.zip`` (a PPO model) and ``OUT.json``."""
     out = Path(out).with_suffix("")
     out.parent.mkdir(parents=True, exist_ok=True)
     set_random_seed(seed)
     t0 = time.perf_counter()
     demos = _expert_data(scenarios, episodes, seed, workers, max_cycles, mapper)
     t_collect = time.perf_counter() - t0
-    model = _model_for(scenarios[0], 4, seed, settings)
-    losses = behaviour_clone(model, demos, epochs=epochs, seed=seed)
+    model = _model_for(scenarios[0], 4, seed, settings, net)
+    weigh = _weigher(near_weight, scenarios[0], 4)
+    losses = behaviour_clone(model, demos, epochs=epochs, seed=seed, weights=weigh(demos) if weigh else None)
     wall = time.perf_counter() - t0
     log(f"bc: {demos.samples} samples from {episodes} expert episodes ({t_collect:.0f} s), {epochs} epochs, final loss {losses[-1]:.3f}, action MSE {action_error(model, demos):.4f}")
     path = out.with_suffix(".zip")
     model.save(path)
-    write_sidecar(out, {"algo": "BC", "features": FEATURES, "scenarios": scenarios, "num_robots": 4, "seed": seed, "expert_episodes": episodes,
+    write_sidecar(out, {"algo": "BC", "features": FEATURES, "net": net, "near_weight": near_weight, "scenarios": scenarios, "num_robots": 4, "seed": seed, "expert_episodes": episodes,
                         "samples": demos.samples, "epochs": epochs, "wall_s": round(wall, 1), "collect_s": round(t_collect, 1), "losses": losses, "command": " ".join(sys.argv)})
     return path
 
@@ -339,13 +403,16 @@ def train_dagger(
     scenarios: list[str], rounds: int = 3, episodes_per_round: int = 4, seed: int = 0, out: str | Path = "models/dagger_corridor", init_from: str | None = None,
     bc_episodes: int = 8, epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print,
     schedule: str = "exponential", beta0: float = 0.5, data: str | Path | None = None, mapper: Mapper | None = None,
+    net: str = "mlp", near_weight: float = 0.0, bc_epochs: int = 30,
 ) -> Path:
     """DAgger from a BC model (``init_from``, or a fresh BC on ``bc_episodes`` expert episodes).
 
     ``data``: the directory of the aggregated data set (:class:`DemonstrationStore`; default
     ``OUT_data/``): the expert demonstrations and each round's labels are written there as they
     are made, and found there again when the same command runs a second time, so an interrupted
-    run resumes and no episode is collected twice.
+    run resumes and no episode is collected twice.  ``net``, ``near_weight``: as in
+    :func:`train_bc` (``net`` only for a fresh model, fitted ``bc_epochs`` passes; with
+    ``init_from`` the network is that model's).
     """
     out = Path(out).with_suffix("")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -358,17 +425,23 @@ def train_dagger(
     else:
         demos = _expert_data(scenarios, bc_episodes, seed, workers, max_cycles, mapper)
         store.put("bc", demos)
+    weigh = _weigher(near_weight, scenarios[0], 4)
+    first = None
     if init_from:
         model = PPO.load(init_from, device="cpu")
     else:
-        model = _model_for(scenarios[0], 4, seed, PPOSettings())
-        behaviour_clone(model, demos, epochs=30, seed=seed)
+        model = _model_for(scenarios[0], 4, seed, PPOSettings(), net)
+        if store.has("round_001"):  # the rounds are stored: the first fit is on them, from scratch
+            first = bc_epochs
+        else:
+            behaviour_clone(model, demos, epochs=bc_epochs, seed=seed, weights=weigh(demos) if weigh else None)
     model, demos, history = dagger(model, demos, scenarios, rounds, episodes_per_round, seed, beta0=beta0, epochs=epochs, workers=workers,
-                                   max_cycles=max_cycles, log=log, schedule=schedule, store=store, mapper=mapper)
+                                   max_cycles=max_cycles, log=log, schedule=schedule, store=store, mapper=mapper, weigh=weigh, first_epochs=first)
     wall = time.perf_counter() - t0
     path = out.with_suffix(".zip")
     model.save(path)
-    write_sidecar(out, {"algo": "DAgger", "features": FEATURES, "scenarios": scenarios, "num_robots": 4, "seed": seed, "rounds": history, "bc_episodes": bc_episodes,
+    write_sidecar(out, {"algo": "DAgger", "features": FEATURES, "net": net if not init_from else None, "near_weight": near_weight,
+                        "scenarios": scenarios, "num_robots": 4, "seed": seed, "rounds": history, "bc_episodes": bc_episodes,
                         "schedule": schedule, "beta0": beta0, "data": str(store.directory), "samples": demos.samples, "init_from": init_from,
                         "wall_s": round(wall, 1), "command": " ".join(sys.argv)})
     return path

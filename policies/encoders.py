@@ -1,0 +1,111 @@
+"""The learner's network: a permutation-invariant team encoder as an SB3 features extractor.
+
+:func:`~deform_policies.features.ego_features` gives each robot one flat vector (layout in
+that module).  A plain MLP on it has to learn the same "where is a teammate, how close is it"
+function three times over, once per teammate slot, and ties each teammate to a fixed input
+position.  :class:`TeamEncoder` instead reads the vector in its blocks:
+
+* **teammates** (DeepSets, Zaheer et al. 2017): each teammate's row — its position in the
+  robot's frame (/3 m), cos/sin of the relative heading, its speed (/v_max), its distance
+  (/3 m, computed here) and a one-hot of *which* robot it is (recovered from the robot's own
+  index: the block lists the other robots in index order) — goes through one shared MLP
+  ``phi``; the team is the sum and the max over teammates of ``phi``.  The result does not
+  depend on the order of the teammates in the block, and what is learned about one teammate
+  serves every other;
+* **rays** (lidar and depth, ranges / range_max): an MLP;
+* **self** (velocity, look-ahead point, goal direction and distance, own index): passed through.
+
+The concatenation ``[self, sum phi, max phi, rays]`` is the features vector on which SB3's
+policy and value heads (``net_arch``) act, so behaviour cloning, DAgger and PPO fine-tuning
+train the same network (a BC model's ``.zip`` is a PPO model: ``deform train ppo --init-from``).
+The input is exactly the features every learned policy sees; only the network differs.
+
+Import cost: torch and stable-baselines3 are imported with this module, which only the
+training code and :class:`~deform_policies.learned.SB3Policy` (through ``PPO.load``) need.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import torch as th
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+__all__ = ["TeamEncoder", "team_policy_kwargs", "NETWORKS"]
+
+#: the learner networks ``deform train bc|dagger --net`` knows
+NETWORKS = ("mlp", "deepsets")
+
+
+class TeamEncoder(BaseFeaturesExtractor):
+    """DeepSets over teammates, an MLP over the rays (see the module docstring).
+
+    Args:
+        observation_space: the ``(F,)`` Box of :func:`~deform_policies.features.ego_features`.
+        num_robots: N (the teammates block has ``5 (N - 1)`` values, the index block N).
+        lidar_rays: L; depth_rays: D.
+        mate_dim: width of ``phi``'s layers and of each pooled vector.
+        ray_dim: width of the ray MLP's layers.
+
+    Raises:
+        ValueError: ``F`` is not the ego-v1 size for (N, L, D).
+
+    Input ``(B, F)`` float32, output ``(B, 11 + 2 mate_dim + ray_dim)`` (for N = 4: 11 self values).
+    """
+
+    def __init__(self, observation_space: gym.spaces.Box, num_robots: int, lidar_rays: int, depth_rays: int,
+                 mate_dim: int = 64, ray_dim: int = 64) -> None:
+        n, f = int(num_robots), int(observation_space.shape[0])
+        want = 2 + 5 * (n - 1) + 2 + 3 + lidar_rays + depth_rays + n
+        if f != want:
+            raise ValueError(f"TeamEncoder: {f} features, the ego-v1 layout for {n} robots, {lidar_rays} lidar and {depth_rays} depth rays has {want}")
+        self_dim = 2 + 2 + 3 + n
+        super().__init__(observation_space, features_dim=self_dim + 2 * mate_dim + ray_dim)
+        self.n, self.rays = n, lidar_rays + depth_rays
+        self.mates = slice(2, 2 + 5 * (n - 1))
+        self.goal = slice(self.mates.stop, self.mates.stop + 5)
+        self.ray_slice = slice(self.goal.stop, self.goal.stop + self.rays)
+        self.index = slice(self.ray_slice.stop, f)
+        # others[i] = the robots in robot i's teammates block, in block order
+        others = th.tensor([[j for j in range(n) if j != i] for i in range(n)], dtype=th.long)
+        self.register_buffer("mate_ids", nn.functional.one_hot(others, n).float(), persistent=False)  # (N, N-1, N)
+        self.phi = nn.Sequential(nn.Linear(5 + 1 + n, mate_dim), nn.ReLU(), nn.Linear(mate_dim, mate_dim), nn.ReLU())
+        self.ray_net = nn.Sequential(nn.Linear(self.rays, 2 * ray_dim), nn.ReLU(), nn.Linear(2 * ray_dim, ray_dim), nn.ReLU()) if self.rays else None
+
+    def team(self, mates: th.Tensor, ids: th.Tensor) -> th.Tensor:
+        """The teammates' set code ``(B, 2 mate_dim)``: ``[sum_j phi(m_j, id_j), max_j phi(m_j, id_j)]``.
+
+        Args:
+            mates: ``(B, N-1, 6)`` per-teammate rows (the 5 ego-v1 values and the distance / 3 m).
+            ids: ``(B, N-1, N)`` one-hot of which robot each row is.
+        """
+        h = self.phi(th.cat([mates, ids], dim=-1))  # (B, N-1, mate_dim)
+        return th.cat([h.sum(dim=1), h.max(dim=1).values], dim=1)
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        """Features ``(B, F)`` -> codes ``(B, features_dim)``."""
+        b, n = x.shape[0], self.n
+        own = x[:, self.index]  # (B, N) one-hot
+        mates = x[:, self.mates].reshape(b, n - 1, 5)
+        dist = th.sqrt(mates[..., 0] ** 2 + mates[..., 1] ** 2 + 1e-12).unsqueeze(-1)
+        ids = th.einsum("bi,ijk->bjk", own, self.mate_ids)  # (B, N-1, N): which robot each teammate is
+        parts = [x[:, 0:2], x[:, self.goal], own, self.team(th.cat([mates, dist], dim=-1), ids)]
+        if self.ray_net is not None:
+            parts.append(self.ray_net(x[:, self.ray_slice]))
+        return th.cat(parts, dim=1)
+
+
+def team_policy_kwargs(net: str, num_robots: int, lidar_rays: int, depth_rays: int, net_arch: tuple[int, ...] = (128, 128),
+                       log_std_init: float = -0.5) -> dict[str, Any]:
+    """SB3 ``policy_kwargs`` for the learner network ``net`` (``"mlp"``: SB3's flat MLP on the
+    features; ``"deepsets"``: :class:`TeamEncoder` under the same ``net_arch`` heads)."""
+    kw: dict[str, Any] = {"net_arch": {"pi": list(net_arch), "vf": list(net_arch)}, "log_std_init": log_std_init}
+    if net == "mlp":
+        return kw
+    if net == "deepsets":
+        kw["features_extractor_class"] = TeamEncoder
+        kw["features_extractor_kwargs"] = {"num_robots": int(num_robots), "lidar_rays": int(lidar_rays), "depth_rays": int(depth_rays)}
+        return kw
+    raise ValueError(f"learner network must be one of {', '.join(NETWORKS)}, got {net!r}")

@@ -1,0 +1,101 @@
+"""The learner's network (deform_policies.encoders.TeamEncoder) and the proximity weights of
+behaviour cloning: the teammate code is a function of the set of teammates, each teammate is
+tagged with the robot it is, and a DeepSets learner saves, loads and acts as an ``sb3:`` policy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+
+import deform_env
+from deform_policies.encoders import TeamEncoder, team_policy_kwargs
+from deform_policies.features import ego_features, feature_size
+
+
+@pytest.fixture(scope="module")
+def team():
+    env = deform_env.parallel_env(scenario="corridor")
+    obs, _ = env.reset(seed=0)
+    spec = env.team_spec
+    return spec, ego_features(spec, np.stack([obs[a] for a in spec.agents]))
+
+
+def _encoder(spec) -> TeamEncoder:
+    import gymnasium as gym
+
+    th.manual_seed(0)
+    space = gym.spaces.Box(-np.inf, np.inf, (feature_size(spec),), np.float32)
+    return TeamEncoder(space, spec.num_robots, spec.layout.lidar_rays, spec.layout.depth_rays)
+
+
+def test_the_teammate_code_does_not_depend_on_the_teammates_order(team):
+    spec, _ = team
+    enc = _encoder(spec)
+    gen = th.Generator().manual_seed(1)
+    mates = th.randn(5, spec.num_robots - 1, 6, generator=gen)
+    ids = th.nn.functional.one_hot(th.stack([th.randperm(spec.num_robots, generator=gen)[: spec.num_robots - 1] for _ in range(5)]), spec.num_robots).float()
+    code = enc.team(mates, ids)
+    for perm in ([1, 0, 2], [2, 1, 0], [1, 2, 0]):
+        th.testing.assert_close(enc.team(mates[:, perm], ids[:, perm]), code)
+    # a teammate's identity matters: the same rows tagged as other robots give another code
+    assert not th.allclose(enc.team(mates, ids[:, [1, 2, 0]]), code)
+
+
+def test_each_teammate_is_tagged_with_the_robot_it_is(team):
+    spec, feats = team
+    enc = _encoder(spec)
+    n = spec.num_robots
+    own = th.as_tensor(feats[:, -n:])
+    ids = th.einsum("bi,ijk->bjk", own, enc.mate_ids).argmax(-1).numpy()
+    for i, agent in enumerate(spec.agents):
+        assert [spec.agents[j] for j in ids[i]] == spec.teammates_of(agent)
+    out = enc(th.as_tensor(feats))
+    assert out.shape == (n, enc.features_dim) and th.isfinite(out).all()
+
+
+def test_the_encoder_refuses_another_layout(team):
+    import gymnasium as gym
+
+    spec, _ = team
+    with pytest.raises(ValueError, match="ego-v1 layout"):
+        TeamEncoder(gym.spaces.Box(-1, 1, (feature_size(spec) + 1,), np.float32), spec.num_robots, spec.layout.lidar_rays, spec.layout.depth_rays)
+    with pytest.raises(ValueError, match="learner network"):
+        team_policy_kwargs("transformer", 4, 72, 64)
+
+
+def test_a_deepsets_learner_saves_loads_and_acts_as_an_sb3_policy(tmp_path):
+    import json
+
+    from deform_env.registry import make_policy
+    from deform_train.imitation import _model_for
+    from deform_train.ppo import PPOSettings
+
+    model = _model_for("corridor", 4, 0, PPOSettings(), "deepsets")
+    assert isinstance(model.policy.features_extractor, TeamEncoder)
+    model.save(tmp_path / "ds.zip")
+    (tmp_path / "ds.json").write_text(json.dumps({"features": "ego-v1", "net": "deepsets"}))
+    pol = make_policy(f"sb3:{tmp_path / 'ds.zip'}")
+    assert isinstance(pol.model.policy.features_extractor, TeamEncoder)
+    env = deform_env.parallel_env(scenario="corridor", max_cycles=5)
+    obs, _ = env.reset(seed=3)
+    pol.reset(env.team_spec, seed=3)
+    act = pol.act(obs)
+    feats = ego_features(env.team_spec, np.stack([obs[a] for a in env.team_spec.agents]))
+    want, _ = model.predict(feats, deterministic=True)
+    np.testing.assert_array_equal(np.stack([act[a] for a in env.team_spec.agents]), np.clip(want, -1, 1).astype(np.float32))
+
+
+def test_proximity_weights_mark_samples_near_a_teammate_or_an_obstacle(team):
+    from deform_train.imitation import proximity_weights
+
+    spec, feats = team
+    f = np.repeat(feats[:1], 3, axis=0).copy()
+    k = 2 + 5 * (spec.num_robots - 1) + 5
+    f[:, k : k + spec.layout.lidar_rays + spec.layout.depth_rays] = 1.0  # nothing seen within range
+    f[:, 2:5] = [2.0, 0.0, 1.0]  # first teammate 6 m ahead
+    f[:, 7:17:5] = 2.0
+    f[1, 2] = 0.1  # sample 1: a teammate 0.3 m ahead
+    f[2, k + 5] = 0.1  # sample 2: a lidar return at 0.35 m
+    w = proximity_weights(spec, f, near=0.6, factor=2.0)
+    np.testing.assert_array_equal(w, [1.0, 3.0, 3.0])
