@@ -288,7 +288,7 @@ def dagger(
     model: PPO, demos: Demonstrations, scenarios: list[str], rounds: int = 3, episodes_per_round: int = 4, seed: int = 0, beta0: float = 0.5,
     epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print, schedule: str = "exponential",
     store: DemonstrationStore | None = None, expert: str = "deform", mapper: Mapper | None = None, weigh: Callable[[Demonstrations], np.ndarray] | None = None,
-    first_epochs: int | None = None,
+    first_epochs: int | None = None, checkpoint: Callable[[int, PPO], None] | None = None,
 ) -> tuple[PPO, Demonstrations, list[dict]]:
     """DAgger rounds starting from ``model`` (usually behaviour-cloned on ``demos``).
 
@@ -301,7 +301,7 @@ def dagger(
     the data after every round (a run of stored rounds is trained on once, after its last one).
     ``weigh(demos)``: the per-sample weights of the fit (:func:`proximity_weights`), or None.
     ``first_epochs``: the passes of this call's first fit (default ``epochs``; more for a
-    model that has not been fitted yet).
+    model that has not been fitted yet).  ``checkpoint(r, model)`` is called after each fit.
     Returns the model, the aggregated data and one summary per round.
     """
     history = []
@@ -328,6 +328,8 @@ def dagger(
             n_ep = first_epochs if first_epochs is not None else epochs
             first_epochs = None
             losses = behaviour_clone(model, demos, epochs=n_ep, seed=seed + r, weights=weigh(demos) if weigh else None)
+            if checkpoint is not None:
+                checkpoint(r, model)
         success = float(np.mean([o["success"] for o in outs])) if outs else float("nan")
         summary = {"round": r, "beta": beta, "samples": demos.samples, "learner_success": success, "loss": losses[-1], "reused": outs is None}
         if outs:
@@ -412,7 +414,8 @@ def train_dagger(
     are made, and found there again when the same command runs a second time, so an interrupted
     run resumes and no episode is collected twice.  ``net``, ``near_weight``: as in
     :func:`train_bc` (``net`` only for a fresh model, fitted ``bc_epochs`` passes; with
-    ``init_from`` the network is that model's).
+    ``init_from`` the network is that model's).  The model after each round's fit is kept as
+    ``OUT_rounds/round_NNN.zip``.
     """
     out = Path(out).with_suffix("")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -436,7 +439,8 @@ def train_dagger(
         else:
             behaviour_clone(model, demos, epochs=bc_epochs, seed=seed, weights=weigh(demos) if weigh else None)
     model, demos, history = dagger(model, demos, scenarios, rounds, episodes_per_round, seed, beta0=beta0, epochs=epochs, workers=workers,
-                                   max_cycles=max_cycles, log=log, schedule=schedule, store=store, mapper=mapper, weigh=weigh, first_epochs=first)
+                                   max_cycles=max_cycles, log=log, schedule=schedule, store=store, mapper=mapper, weigh=weigh, first_epochs=first,
+                                   checkpoint=lambda r, m: m.save(out.parent / f"{out.name}_rounds" / f"round_{r:03d}.zip"))
     wall = time.perf_counter() - t0
     path = out.with_suffix(".zip")
     model.save(path)
