@@ -29,11 +29,12 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 import torch as th
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-__all__ = ["TeamEncoder", "team_policy_kwargs", "NETWORKS"]
+__all__ = ["TeamEncoder", "team_policy_kwargs", "NETWORKS", "NumpyActor"]
 
 #: the learner networks ``deform train bc|dagger --net`` knows
 NETWORKS = ("mlp", "deepsets")
@@ -109,3 +110,76 @@ def team_policy_kwargs(net: str, num_robots: int, lidar_rays: int, depth_rays: i
         kw["features_extractor_kwargs"] = {"num_robots": int(num_robots), "lidar_rays": int(lidar_rays), "depth_rays": int(depth_rays)}
         return kw
     raise ValueError(f"learner network must be one of {', '.join(NETWORKS)}, got {net!r}")
+
+
+def _layers(seq: nn.Module) -> list[tuple[np.ndarray, np.ndarray, str]]:
+    """``[(W (out, in), b (out,), activation)]`` of a Sequential of Linear / ReLU / Tanh layers."""
+    out: list[tuple[np.ndarray, np.ndarray, str]] = []
+    for m in seq.children() if isinstance(seq, nn.Sequential) else [seq]:
+        if isinstance(m, nn.Linear):
+            out.append((m.weight.detach().numpy().astype(np.float32).T.copy(), m.bias.detach().numpy().astype(np.float32).copy(), "linear"))
+        elif isinstance(m, (nn.ReLU, nn.Tanh)) and out:
+            w, b, _ = out[-1]
+            out[-1] = (w, b, "relu" if isinstance(m, nn.ReLU) else "tanh")
+        else:
+            raise TypeError(f"NumpyActor: cannot run layer {type(m).__name__}")
+    return out
+
+
+def _run(layers: list[tuple[np.ndarray, np.ndarray, str]], x: np.ndarray) -> np.ndarray:
+    for w, b, act in layers:
+        x = x @ w + b
+        if act == "relu":
+            np.maximum(x, 0.0, out=x)
+        elif act == "tanh":
+            np.tanh(x, out=x)
+    return x
+
+
+class NumpyActor:
+    """The deterministic action (the Gaussian's mean) of an SB3 ``ActorCriticPolicy`` in float32
+    numpy: the same layers as ``policy.predict(x, deterministic=True)`` (to float32 rounding),
+    without torch's per-operation overhead, which dominates for a team of a few robots.
+
+    Supports a flat features extractor or :class:`TeamEncoder`, and Linear / ReLU / Tanh heads.
+
+    Args:
+        policy: the SB3 policy (``model.policy``).
+
+    Raises:
+        TypeError: a layer or an extractor it cannot run.
+    """
+
+    def __init__(self, policy: Any) -> None:
+        from stable_baselines3.common.torch_layers import FlattenExtractor
+
+        ext = policy.pi_features_extractor if hasattr(policy, "pi_features_extractor") else policy.features_extractor
+        self.team: dict[str, Any] | None = None
+        if isinstance(ext, TeamEncoder):
+            self.team = {"n": ext.n, "mates": ext.mates, "goal": ext.goal, "rays": ext.ray_slice, "index": ext.index,
+                         "ids": ext.mate_ids.numpy().astype(np.float32), "phi": _layers(ext.phi),
+                         "ray_net": _layers(ext.ray_net) if ext.ray_net is not None else None}
+        elif not isinstance(ext, FlattenExtractor):
+            raise TypeError(f"NumpyActor: cannot run the features extractor {type(ext).__name__}")
+        self.head = _layers(policy.mlp_extractor.policy_net) + _layers(policy.action_net)
+
+    def features(self, x: np.ndarray) -> np.ndarray:
+        """The extractor's output ``(B, features_dim)`` for features ``(B, F)``."""
+        t = self.team
+        if t is None:
+            return x
+        b, n = len(x), t["n"]
+        own = x[:, t["index"]]
+        mates = x[:, t["mates"]].reshape(b, n - 1, 5)
+        dist = np.sqrt(mates[..., 0] ** 2 + mates[..., 1] ** 2 + np.float32(1e-12))[..., None]
+        ids = t["ids"][np.argmax(own, axis=1)]
+        h = _run(t["phi"], np.concatenate([mates, dist, ids], axis=-1))
+        parts = [x[:, 0:2], x[:, t["goal"]], own, h.sum(axis=1), h.max(axis=1)]
+        if t["ray_net"] is not None:
+            parts.append(_run(t["ray_net"], x[:, t["rays"]]))
+        return np.concatenate(parts, axis=1)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Mean actions ``(B, 2)`` float32 (not clipped) for features ``(B, F)``."""
+        x = np.asarray(x, np.float32)
+        return _run(self.head, self.features(x)).astype(np.float32)

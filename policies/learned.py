@@ -2,14 +2,18 @@
 
 One shared network acts for every robot on the robot's ego-centric features
 (:func:`deform_policies.features.ego_features`) — the parameter-sharing setting it was trained
-in.  Deterministic actions by default (the Gaussian's mean, clipped to [-1, 1]).
+in.  Deterministic actions by default (the Gaussian's mean, clipped to [-1, 1]), computed in
+numpy (:class:`~deform_policies.encoders.NumpyActor`: the same layers without torch's
+per-operation overhead, about 0.1 ms per team step instead of 1).  The network is SB3's MLP
+or the DeepSets :class:`~deform_policies.encoders.TeamEncoder`.
 
 The model's ``.json`` sidecar (written by ``deform train``) names the feature map it was
 trained on; loading refuses a model whose tag is not :data:`~deform_policies.features.FEATURES`,
 or one with no sidecar unless ``features`` is given explicitly.
 
-``pretrained:corridor`` is the model shipped in ``deform_policies/pretrained/`` (its training
-command and seed are in the ``.json`` beside it).
+``pretrained:corridor`` and ``pretrained:general`` are the models shipped in
+``deform_policies/pretrained/`` (their training commands, seeds and data are in the ``.json``
+beside each).
 """
 
 from __future__ import annotations
@@ -68,6 +72,9 @@ class SB3Policy(Policy):
 
         self.model = PPO.load(self.path, device="cpu")
         self.deterministic = deterministic
+        from .encoders import NumpyActor
+
+        self.actor = NumpyActor(self.model.policy) if deterministic else None
         self.spec: TeamSpec | None = None
 
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
@@ -87,7 +94,10 @@ class SB3Policy(Policy):
             raise RuntimeError("SB3Policy.act() before reset(spec)")
         agents = [a for a in spec.agents if a in observations]
         feats = ego_features(spec, np.stack([observations[a] for a in agents]), [spec.agents.index(a) for a in agents])
-        act, _ = self.model.predict(feats, deterministic=self.deterministic)
+        if self.actor is not None:
+            act = self.actor(feats)
+        else:
+            act, _ = self.model.predict(feats, deterministic=False)
         return {a: np.clip(act[i], -1.0, 1.0).astype(np.float32) for i, a in enumerate(agents)}
 
 

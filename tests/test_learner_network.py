@@ -83,7 +83,8 @@ def test_a_deepsets_learner_saves_loads_and_acts_as_an_sb3_policy(tmp_path):
     act = pol.act(obs)
     feats = ego_features(env.team_spec, np.stack([obs[a] for a in env.team_spec.agents]))
     want, _ = model.predict(feats, deterministic=True)
-    np.testing.assert_array_equal(np.stack([act[a] for a in env.team_spec.agents]), np.clip(want, -1, 1).astype(np.float32))
+    # the loader computes the mean in numpy (NumpyActor): SB3's action to float32 rounding
+    np.testing.assert_allclose(np.stack([act[a] for a in env.team_spec.agents]), np.clip(want, -1, 1), atol=1e-6)
 
 
 def test_proximity_weights_mark_samples_near_a_teammate_or_an_obstacle(team):
@@ -99,3 +100,24 @@ def test_proximity_weights_mark_samples_near_a_teammate_or_an_obstacle(team):
     f[2, k + 5] = 0.1  # sample 2: a lidar return at 0.35 m
     w = proximity_weights(spec, f, near=0.6, factor=2.0)
     np.testing.assert_array_equal(w, [1.0, 3.0, 3.0])
+
+
+@pytest.mark.parametrize("net", ["mlp", "deepsets"])
+def test_the_numpy_actor_computes_the_networks_mean_action(team, net):
+    from deform_policies.encoders import NumpyActor
+    from deform_train.imitation import _model_for
+    from deform_train.ppo import PPOSettings
+
+    spec, feats = team
+    model = _model_for("corridor", 4, 0, PPOSettings(), net)
+    with th.no_grad():  # move the weights away from their initial values, biases included
+        for p in model.policy.parameters():
+            p.add_(0.1 * th.randn(p.shape, generator=th.Generator().manual_seed(p.numel())))
+    rng = np.random.default_rng(0)
+    x = np.vstack([feats, np.hstack([rng.uniform(-1, 1, (8, feats.shape[1] - 4)), np.eye(4)[rng.integers(0, 4, 8)]]).astype(np.float32)])
+    pol = model.policy
+    with th.no_grad():
+        want = pol.action_net(pol.mlp_extractor.forward_actor(pol.extract_features(th.as_tensor(x), pol.pi_features_extractor))).numpy()
+    got = NumpyActor(pol)(x)
+    assert got.dtype == np.float32 and got.shape == (len(x), 2)
+    np.testing.assert_allclose(got, want, atol=2e-5, rtol=1e-5)
