@@ -48,10 +48,9 @@ scenarios: install
 # step resumes where the last run stopped (finished runs are on disk as they end; only runs
 # missing for the running code version are made), so rerun `make results` until it is done;
 # the README's "Paper reproductions" gives an estimated runtime per step.  The learning step
-# runs every stage of benchmarks/learning.py (train, eval, report): training all five models
-# took about 30 min here (the wall times in docs/results/learning_measured.md), not hours, so
-# it is part of the run; a model whose models/NAME.zip exists is not trained again, and eval
-# keeps the rows made by this code version from the same model file.
+# evaluates the shipped models (pretrained:corridor, pretrained:general, with and without the
+# safety filter) on the evaluation seeds 900-919 and rewrites docs/results/learning.md's block;
+# it does not train (each model's .json sidecar holds its training commands and cost).
 results: install
 	$(VENV)/bin/deform bench table2 --repeats 20 --out docs/results --resume
 	$(VENV)/bin/deform bench table3 --episodes 20 --out docs/results --resume

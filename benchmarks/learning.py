@@ -1,26 +1,23 @@
-"""Learned policies against the DEFORM expert: trains BC, DAgger, PPO and BC+PPO and writes
-``docs/results/learning.md`` with a learning-curve figure.
+"""Learned policies against the DEFORM expert (issue 13): the shipped models ``pretrained:corridor``
+and ``pretrained:general``, with and without the safety filter, on the evaluation seeds, and the
+generated tables of ``docs/results/learning.md``.
 
-    python benchmarks/learning.py [--stage all|train|eval|report] [--models models] [--out docs/results]
-        [--ppo-timesteps 1e6] [--bcppo-timesteps 5e5] [--episodes 10]
+    python benchmarks/learning.py [--stage eval|report|all] [--episodes 20] [--workers 1]
+        [--rows docs/results/learning/rows.jsonl] [--doc docs/results/learning.md]
 
-Stages (each reads what the previous wrote, so they can be re-run one at a time):
+* ``eval``: every (policy, scenario) of :data:`PLAN` on seeds 900 .. 900 + episodes - 1 (the
+  evaluation seeds: no training or labelling episode uses 900-999, :mod:`deform_train.seeds`),
+  4 robots, through :func:`deform_lab.evaluation.evaluate` into ``ROWS`` (JSON lines, one row
+  per finished episode, stamped with the code version; a rerun runs only the episodes missing
+  for the running code version, so a new model — a new commit — is evaluated again).  The
+  expert runs :data:`SPEED_EPISODES` of the corridor seeds in the same run, as the reference for
+  the compute per step.
+* ``report``: the block ``learning-results`` of ``DOC`` (between its markers,
+  :mod:`deform_lab.doc_blocks`) from ``ROWS`` and the shipped models' ``.json`` sidecars (how
+  each was trained, on what data, for how long).
 
-* ``train``: BC on 12 expert episodes (``corridor`` on the even seeds 0-10, ``random_corridor``
-  on the odd seeds 1-11); DAgger (3 rounds x 4 learner episodes) from the BC model; PPO from
-  scratch on ``random_corridor``; PPO from the BC weights (BC+PPO), with the team-shared reward
-  and, separately for twice the steps, with per-robot rewards and a collision weight of 5.  Every command, seed and wall time is
-  recorded in ``models/*.json``.
-* ``eval``: every learned model and the expert on ``corridor`` (seeds 0-9), ``random_corridor``
-  on held-out seeds 100-109 (training used seeds below 100) and ``obstacle_rich`` (seeds 0-9),
-  through :func:`deform_lab.evaluation.evaluate`; rows in ``docs/results/learning_rows.json``,
-  rewritten after each method and scenario.  A rerun evaluates only what is missing: a row is
-  kept when the running code version made it and, for a model, from the same model file (its
-  sha256 in the row), so a retrained model is evaluated again.
-
-``train`` skips a model whose ``.zip`` exists, so the whole script resumes model by model (a
-model interrupted while training starts again).
-* ``report``: the Markdown table and ``learning_curve.png``.
+Training is not redone here: each model's sidecar (``policies/pretrained/NAME.json``) holds the
+``deform train dagger`` commands that made it.
 """
 
 from __future__ import annotations
@@ -29,193 +26,133 @@ import argparse
 import json
 import os
 import platform
-import time
 from pathlib import Path
 
 import numpy as np
 
-SCENARIOS = {"corridor": range(0, 10), "random_corridor": range(100, 110), "obstacle_rich": range(0, 10)}
-MODELS = ("bc_corridor", "dagger_corridor", "ppo_corridor", "bcppo_corridor", "bcppo_safe_corridor")
+ROOT = Path(__file__).resolve().parents[1]
+EVAL_SEED = 900
+#: (policy, scenarios) evaluated on the evaluation seeds
+PLAN: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("safe:pretrained:corridor", ("corridor", "random_corridor")),
+    ("pretrained:corridor", ("corridor", "random_corridor")),
+    ("safe:pretrained:general", ("obstacle_rich", "random_forest", "random_maze")),
+    ("pretrained:general", ("obstacle_rich", "random_forest", "random_maze")),
+)
+#: expert episodes (corridor, the first evaluation seeds) measured in the same run for the compute per step
+SPEED_EPISODES = 3
+MODELS = ("corridor", "general")
 
 
-def train(models: Path, ppo_timesteps: int, bcppo_timesteps: int) -> None:
-    from deform_train.imitation import train_bc, train_dagger
-    from deform_train.ppo import train_ppo
-
-    models.mkdir(parents=True, exist_ok=True)
-    t = time.perf_counter()
-    if not (models / "bc_corridor.zip").exists():
-        train_bc(["corridor", "random_corridor"], episodes=12, seed=0, out=models / "bc_corridor", epochs=30)
-        print(f"bc done {time.perf_counter() - t:.0f} s", flush=True)
-    if not (models / "dagger_corridor.zip").exists():
-        train_dagger(["corridor", "random_corridor"], rounds=3, episodes_per_round=4, seed=0, out=models / "dagger_corridor",
-                     init_from=str(models / "bc_corridor.zip"), bc_episodes=12, epochs=10)
-        print(f"dagger done {time.perf_counter() - t:.0f} s", flush=True)
-    if not (models / "ppo_corridor.zip").exists():
-        train_ppo("random_corridor", ppo_timesteps, 0, models / "ppo_corridor", copies=4, progress_bar=False, checkpoint_every=0)
-        print(f"ppo done {time.perf_counter() - t:.0f} s", flush=True)
-    if not (models / "bcppo_corridor.zip").exists():
-        train_ppo("random_corridor", bcppo_timesteps, 0, models / "bcppo_corridor", copies=4, progress_bar=False, checkpoint_every=0,
-                  init_from=str(models / "bc_corridor.zip"))
-        print(f"bc+ppo done {time.perf_counter() - t:.0f} s", flush=True)
-    if not (models / "bcppo_safe_corridor.zip").exists():
-        from deform_env.rewards import RewardConfig
-
-        train_ppo("random_corridor", 2 * bcppo_timesteps, 0, models / "bcppo_safe_corridor", copies=4, progress_bar=False, checkpoint_every=0,
-                  init_from=str(models / "bc_corridor.zip"), rewards=RewardConfig(per_robot=True, w_collision=5.0))
-        print(f"bc+ppo (per-robot reward) done {time.perf_counter() - t:.0f} s", flush=True)
-
-
-def _model_sha256(policy: str) -> str:
-    """The sha256 of an ``sb3:PATH.zip`` policy's model file."""
-    import hashlib
-
-    return hashlib.sha256(Path(policy.split(":", 1)[1]).read_bytes()).hexdigest()
-
-
-def evaluate_all(models: Path, out: Path, episodes: int, reuse_expert: Path | None) -> None:
-    """Evaluate every model of ``models`` and the expert; resumable.
-
-    ``OUT/learning_rows.json`` is rewritten after every (method, scenario), and a rerun keeps a
-    row only when the running code version and row schema made it and, for a model, from the
-    model file it was evaluated on (``model_sha256``): a retrained model is evaluated again.
-    An older row stays in the file until its episode has run again; rows of a model whose file
-    is absent are kept as they are (they cannot be checked).
-    """
-    from deform_env.provenance import ROW_SCHEMA, code_version
+def evaluate_plan(rows: Path, episodes: int, workers: int | None) -> list[dict]:
+    """Run what :data:`PLAN` lacks in ``rows`` (resumable); returns every current row."""
     from deform_lab.evaluation import evaluate
 
-    rows_path = out / "learning_rows.json"
-    old = json.loads(rows_path.read_text()) if rows_path.exists() else []
-    pols = [f"sb3:{models / m}.zip" for m in MODELS if (models / f"{m}.zip").exists()]
-    sha = {p: _model_sha256(p) for p in pols}
-
-    def current(r: dict) -> bool:
-        made_here = r.get("code_version") == code_version() and r.get("row_schema") == ROW_SCHEMA
-        return made_here and (r["policy"] == "deform" or (r["policy"] in sha and r.get("model_sha256") == sha[r["policy"]]))
-
-    absent = [r for r in old if r["policy"] != "deform" and r["policy"] not in sha]  # models evaluated before and not here now
-    have = {(r["policy"], r["scenario"], r["seed"]): r for r in old if current(r)}
-    if reuse_expert and reuse_expert.exists():  # expert rows already measured (Table III's), of this code version only
-        for r in json.loads(reuse_expert.read_text()):
-            if r["policy"] == "deform" and r["scenario"] in SCENARIOS and current(r):
-                have.setdefault(("deform", r["scenario"], r["seed"]), r)
-    earlier = {(r["policy"], r["scenario"], r["seed"]): r for r in old if r["policy"] == "deform" or r["policy"] in sha}  # kept until replaced
-    plan = [(p, sc, k) for sc, seeds in SCENARIOS.items() for p in [*pols, "deform"] for k in list(seeds)[:episodes]]
-    out.mkdir(parents=True, exist_ok=True)
-
-    def save() -> None:
-        rows = [*absent, *(have.get(k) or earlier[k] for k in plan if k in have or k in earlier)]
-        tmp = rows_path.with_name(rows_path.name + ".tmp")
-        tmp.write_text(json.dumps(rows, indent=1, default=str))
-        tmp.replace(rows_path)
-
-    for sc, seeds in SCENARIOS.items():
-        seeds = list(seeds)[:episodes]
-        for pol in [*pols, "deform"]:
-            missing = [k for k in seeds if (pol, sc, k) not in have]
-            if not missing:
-                continue
-            for r in evaluate([pol], [sc], missing, progress=False):
-                r.pop("demo", None)
-                if pol != "deform":
-                    r["model_sha256"] = sha[pol]
-                have[(pol, sc, r["seed"])] = r
-            save()
-        print(f"eval {sc} done", flush=True)
-    save()
+    seeds = range(EVAL_SEED, EVAL_SEED + episodes)
+    out: list[dict] = []
+    for pol, scenarios in PLAN:
+        out += evaluate([pol], list(scenarios), seeds, workers=workers, rows_file=rows, resume=True, progress=False)
+        print(f"eval {pol} done", flush=True)
+    out += evaluate(["deform"], ["corridor"], range(EVAL_SEED, EVAL_SEED + SPEED_EPISODES), workers=workers, rows_file=rows, resume=True, progress=False)
+    return out
 
 
-def _name(policy: str) -> str:
-    if policy == "deform":
-        return "DEFORM expert"
-    stem = Path(policy.split(":", 1)[1]).stem
-    return {"bc_corridor": "BC", "dagger_corridor": "DAgger", "ppo_corridor": "PPO", "bcppo_corridor": "BC+PPO",
-            "bcppo_safe_corridor": "BC+PPO, per-robot reward"}.get(stem, stem)
+def _current_rows(rows: Path) -> list[dict]:
+    """The last row of each episode in ``rows``, of the newest code version that made any."""
+    from deform_lab.evaluation import RowsFile, episode_key
+
+    _, all_rows = RowsFile(rows).read()
+    last: dict[tuple, dict] = {}
+    for r in all_rows:
+        last[episode_key(r)] = r
+    return list(last.values())
 
 
-def report(models: Path, out: Path) -> None:
-    import matplotlib
+def _count(k: int, n: int) -> str:
+    return f"{k} of {n}"
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
+def results_table(rows: list[dict]) -> str:
+    """One line per (policy, scenario): success, no-contact and goal counts, contacts per
+    episode (robot-robot / robot-obstacle), mean policy time per team step, code versions."""
     from deform_lab.evaluation import aggregate
 
-    rows = json.loads((out / "learning_rows.json").read_text())
-    agg = aggregate(rows)
-    order = ["DEFORM expert", "BC", "DAgger", "PPO", "BC+PPO", "BC+PPO, per-robot reward"]
-    lines = ["| scenario | method | n | SR % [95 % CI] | time (s) | collisions | e_dist (m) | e_sim |", "|---|---|---|---|---|---|---|---|"]
-    for sc in SCENARIOS:
-        for a in sorted((x for x in agg if x["scenario"] == sc), key=lambda x: order.index(_name(x["policy"])) if _name(x["policy"]) in order else 99):
-            def ms(k, a=a):
-                mu, sd = a[f"{k}_mean"], a[f"{k}_std"]
-                return "–" if not np.isfinite(mu) else f"{mu:.3g} ± {sd:.2g}"
+    lines = ["| policy | scenario | success | no contact | every robot at the goal | contacts per episode, r-r / r-o | policy time per team step | code version |",
+             "|---|---|---|---|---|---|---|---|"]
+    order = {p: i for i, (p, _) in enumerate(PLAN)}
+    for a in sorted(aggregate(rows), key=lambda a: (order.get(a["policy"], 99), a["scenario"])):
+        rs = [r for r in rows if r["policy"] == a["policy"] and r["scenario"] == a["scenario"]]
+        n = len(rs)
+        succ = sum(bool(r.get("success")) for r in rs)
+        safe = sum((r.get("collisions") or 0) == 0 and r.get("ok", True) for r in rs)
+        goal = sum(bool(r.get("reached_goal")) for r in rs)
+        versions = ", ".join(sorted({str(r.get("code_version")) for r in rs}))
+        seeds = sorted(int(r["seed"]) for r in rs)
+        lines.append(f"| `{a['policy']}` | {a['scenario']} (seeds {seeds[0]}–{seeds[-1]}) | {_count(succ, n)} | {_count(safe, n)} | {_count(goal, n)} | "
+                     f"{a['robot_robot_mean']:.2g} / {a['robot_obstacle_mean']:.2g} | {a['policy_ms_mean_mean']:.2f} ms | `{versions}` |")
+    return "\n".join(lines)
 
-            lines.append(f"| {sc} | {_name(a['policy'])} | {a['episodes']} | {100 * a['success_rate']:.0f} [{100 * a['sr_ci_low']:.0f}, {100 * a['sr_ci_high']:.0f}] | "
-                         f"{ms('time')} | {ms('collisions')} | {ms('e_dist_own')} | {ms('e_sim_nominal')} |")
-    cost = ["| model | algorithm | training data | robot-steps | wall time (s) | command |", "|---|---|---|---|---|---|"]
+
+def speed_line(rows: list[dict]) -> str:
+    """The learned policies' and the expert's mean policy time per team step on the same corridor seeds."""
+    seeds = {EVAL_SEED + k for k in range(SPEED_EPISODES)}
+    per: dict[str, list[float]] = {}
+    for r in rows:
+        if r["scenario"] == "corridor" and int(r["seed"]) in seeds and isinstance(r.get("policy_ms_mean"), (int, float)):
+            per.setdefault(r["policy"], []).append(float(r["policy_ms_mean"]))
+    if "deform" not in per:
+        return "(the expert's speed rows are missing)"
+    ex = float(np.mean(per["deform"]))
+    parts = [f"`{p}` {np.mean(v):.2f} ms ({ex / np.mean(v):.0f}x faster)" for p, v in sorted(per.items()) if p != "deform"]
+    return (f"Policy time per team step on corridor seeds {min(seeds)}–{max(seeds)}, measured in the same run: the expert (`deform`) {ex:.1f} ms; "
+            + "; ".join(parts) + ".")
+
+
+def cost_table() -> str:
+    """Each shipped model: algorithm, network, data, samples, wall time (from its sidecar)."""
+    from deform_policies.learned import PRETRAINED_DIR
+
+    lines = ["| model | algorithm | network | training data | samples (robot-steps) | wall time | within 2 h on 2 cores |", "|---|---|---|---|---|---|---|"]
     for m in MODELS:
-        side = models / f"{m}.json"
+        side = PRETRAINED_DIR / f"{m}.json"
         if not side.exists():
             continue
         info = json.loads(side.read_text())
-        steps = info.get("timesteps") or info.get("samples")
-        data = (f"{info.get('expert_episodes', info.get('bc_episodes'))} expert episodes" if info["algo"] in ("BC", "DAgger") else f"RL on {info.get('scenario')}")
-        if info["algo"] == "DAgger":
-            data += f" + {sum(1 for _ in info.get('rounds', []))} rounds x learner episodes"
-        cost.append(f"| {m} | {info['algo']} | {data} | {steps} | {info.get('wall_s')} | `{info.get('command', '')}` |")
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
-    for m, label in (("ppo_corridor", "PPO"), ("bcppo_corridor", "BC+PPO"), ("bcppo_safe_corridor", "BC+PPO, per-robot reward")):
-        path = models / f"{m}_curve.csv"
-        if not path.exists():
-            continue
-        data = np.genfromtxt(path, delimiter=",", names=True)
-        # episode-weighted means over 100 000-step bins (few episodes end in one rollout)
-        bins = (data["timesteps"] // 100_000).astype(int)
-        xs, ret, suc = [], [], []
-        for b in np.unique(bins):
-            m = (bins == b) & (data["episodes"] > 0)
-            if not m.any():
-                continue
-            w = data["episodes"][m]
-            xs.append((b + 0.5) * 100_000)
-            ret.append(float(np.sum(w * data["return_mean"][m]) / w.sum()))
-            suc.append(float(np.sum(w * data["success_rate"][m]) / w.sum()))
-        ax[0].plot(xs, ret, marker="o", ms=3, label=label)
-        ax[1].plot(xs, suc, marker="o", ms=3, label=label)
-    ax[0].set_xlabel("robot-steps")
-    ax[0].set_ylabel("mean episode return")
-    ax[1].set_xlabel("robot-steps")
-    ax[1].set_ylabel("success rate (training episodes)")
-    for a in ax:
-        a.legend(fontsize=8)
-    fig.suptitle("PPO learning curves on random_corridor (episode-weighted means per 100k robot-steps)", fontsize=9)
-    fig.savefig(out / "learning_curve.png", dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    meta = f"{len(rows)} episodes; {os.cpu_count()} cores ({platform.machine()})"
-    (out / "learning_measured.md").write_text("\n".join(lines) + "\n\n" + meta + "\n\n" + "\n".join(cost) + "\n")
-    print("\n".join(lines))
-    print("\n".join(cost))
+        wall = float(info.get("wall_s_total", info.get("wall_s", float("nan"))))
+        lines.append(f"| `pretrained:{m}` | {info.get('algo')} | {info.get('net', 'mlp')} | {info.get('data_summary', '')} | {info.get('samples')} | "
+                     f"{wall / 60:.0f} min | {'yes' if wall <= 7200 else 'no'} |")
+    return "\n".join(lines)
+
+
+def report(rows_path: Path, doc: Path) -> str:
+    from deform_lab.doc_blocks import write_block
+
+    rows = _current_rows(rows_path)
+    rel = os.path.relpath(rows_path, doc.parent)
+    text = "\n\n".join([
+        f"Rows: [`{rel}`]({rel}) ({len(rows)} episodes, 4 robots; {os.cpu_count()} cores, {platform.machine()}, other jobs running beside it). "
+        "Success = every robot at the goal within the time limit and no contact.",
+        results_table(rows),
+        speed_line(rows),
+        "Training cost (from the models' sidecars, `policies/pretrained/*.json`):",
+        cost_table(),
+    ])
+    write_block(doc, "learning-results", text)
+    return text
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--stage", default="all", choices=["all", "train", "eval", "report"])
-    p.add_argument("--models", default="models")
-    p.add_argument("--out", default="docs/results")
-    p.add_argument("--ppo-timesteps", default="1e6")
-    p.add_argument("--bcppo-timesteps", default="5e5")
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--reuse-expert", default="docs/results/table3_rows.json", help="expert rows already measured")
+    p.add_argument("--stage", default="all", choices=["all", "eval", "report"])
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--rows", default=str(ROOT / "docs/results/learning/rows.jsonl"))
+    p.add_argument("--doc", default=str(ROOT / "docs/results/learning.md"))
     a = p.parse_args()
-    models, out = Path(a.models), Path(a.out)
-    if a.stage in ("all", "train"):
-        train(models, int(float(a.ppo_timesteps)), int(float(a.bcppo_timesteps)))
     if a.stage in ("all", "eval"):
-        evaluate_all(models, out, a.episodes, Path(a.reuse_expert) if a.reuse_expert else None)
+        evaluate_plan(Path(a.rows), a.episodes, a.workers)
     if a.stage in ("all", "report"):
-        report(models, out)
+        print(report(Path(a.rows), Path(a.doc)))
 
 
 if __name__ == "__main__":

@@ -105,9 +105,19 @@ def test_the_learning_benchmark_rebuilds_its_report_from_the_committed_rows(tmp_
     import sys
     from pathlib import Path
 
+    from deform_lab.doc_blocks import read_block
+
     root = Path(__file__).resolve().parents[1]
-    shutil.copy(root / "docs" / "results" / "learning_rows.json", tmp_path / "learning_rows.json")
+    rows = tmp_path / "learning" / "rows.jsonl"
+    rows.parent.mkdir()
+    shutil.copy(root / "docs" / "results" / "learning" / "rows.jsonl", rows)
+    doc = tmp_path / "learning.md"
+    doc.write_text("# t\n\n<!-- learning-results:begin -->\nold\n<!-- learning-results:end -->\n\nkept\n")
     script = root / "benchmarks" / "learning.py"
-    cmd = [sys.executable, str(script), "--stage", "report", "--out", str(tmp_path), "--models", str(tmp_path / "models")]
-    subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=600)
-    assert (tmp_path / "learning_measured.md").read_text().strip()
+    subprocess.run([sys.executable, str(script), "--stage", "report", "--rows", str(rows), "--doc", str(doc)], capture_output=True, text=True, check=True, timeout=600)
+    block = read_block(doc, "learning-results")
+    assert "old" not in block and doc.read_text().endswith("kept\n")
+    committed = read_block(root / "docs" / "results" / "learning.md", "learning-results")
+    assert block.replace("learning/rows.jsonl", "") == committed.replace("learning/rows.jsonl", ""), "learning.md is not what its rows give"
+    for pol in ("`safe:pretrained:corridor`", "`pretrained:corridor`", "`safe:pretrained:general`"):
+        assert pol in block

@@ -241,55 +241,26 @@ def _learning():
     return mod
 
 
-def test_the_learning_eval_resumes_and_evaluates_a_retrained_model_again(tmp_path, monkeypatch):
+def test_the_learning_eval_runs_its_plan_on_the_evaluation_seeds_and_resumes(tmp_path, monkeypatch):
+    """benchmarks/learning.py evaluates every (policy, scenario) of its plan on seeds 900 up,
+    into one rows file with resume on (so a rerun runs only what this code version lacks), and
+    the expert on the first corridor seeds for the compute per step."""
     import deform_lab.evaluation
 
     learning = _learning()
-    models, out = tmp_path / "models", tmp_path / "out"
-    models.mkdir()
-    (models / "bc_corridor.zip").write_bytes(b"weights 1")
     calls = []
 
-    def fake_evaluate(policies, scenarios, seeds, progress=True):
-        calls.append((policies[0], scenarios[0], tuple(seeds)))
-        return [{"policy": policies[0], "scenario": scenarios[0], "seed": k, "code_version": code_version(), "row_schema": ROW_SCHEMA, "ok": True}
-                for k in seeds]
+    def fake_evaluate(policies, scenarios, seeds, workers=None, rows_file=None, resume=False, progress=True):
+        calls.append((tuple(policies), tuple(scenarios), tuple(seeds), rows_file, resume))
+        return []
 
     monkeypatch.setattr(deform_lab.evaluation, "evaluate", fake_evaluate)
-    bc = f"sb3:{models / 'bc_corridor'}.zip"
-    learning.evaluate_all(models, out, 2, None)
-    assert calls == [(p, sc, tuple(list(seeds)[:2])) for sc, seeds in learning.SCENARIOS.items() for p in (bc, "deform")]
-    rows = json.loads((out / "learning_rows.json").read_text())
-    assert len(rows) == 12 and all(r.get("model_sha256") for r in rows if r["policy"] == bc)
-
-    calls.clear()
-    learning.evaluate_all(models, out, 2, None)
-    assert calls == []  # every row is of this code version and model file
-
-    (models / "bc_corridor.zip").write_bytes(b"weights 2")  # retrained
-    learning.evaluate_all(models, out, 2, None)
-    assert [c[0] for c in calls] == [bc] * 3
-
-    calls.clear()  # rows without a code version (the committed ones) are evaluated again; an interrupted eval keeps what finished
-    (out / "learning_rows.json").write_text(json.dumps([{k: v for k, v in r.items() if k != "code_version"} for r in rows]))
-    real = fake_evaluate
-
-    def interrupted(policies, scenarios, seeds, progress=True):
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return real(policies, scenarios, seeds, progress)
-
-    monkeypatch.setattr(deform_lab.evaluation, "evaluate", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        learning.evaluate_all(models, out, 2, None)
-    kept = json.loads((out / "learning_rows.json").read_text())
-    assert len(kept) == 12  # the older rows stay until their episodes have run again
-    assert sum(r.get("code_version") == code_version() for r in kept) == 4  # the two finished (method, scenario) pairs
-    calls.clear()
-    monkeypatch.setattr(deform_lab.evaluation, "evaluate", fake_evaluate)
-    learning.evaluate_all(models, out, 2, None)
-    assert len(calls) == 4
-    assert len(json.loads((out / "learning_rows.json").read_text())) == 12
+    rows = tmp_path / "rows.jsonl"
+    learning.evaluate_plan(rows, 3, 1)
+    want = [((p,), sc, (900, 901, 902), rows, True) for p, sc in learning.PLAN]
+    want.append((("deform",), ("corridor",), tuple(range(900, 900 + learning.SPEED_EPISODES)), rows, True))
+    assert calls == want
+    assert all(k in range(900, 1000) for c in calls for k in c[2])
 
 
 def test_evaluate_resume_takes_one_row_per_episode_the_last_of_this_version(tmp_path):

@@ -212,18 +212,28 @@ def test_supersuit_route_trains_a_few_hundred_steps():
     assert model.num_timesteps >= 384
 
 
-def test_pretrained_corridor_model_ships_and_runs():
+@pytest.mark.parametrize("name, scenario, seed", [("corridor", "corridor", 0), ("general", "random_forest", 1)])
+def test_the_shipped_models_load_and_reach_the_goal(name, scenario, seed):
+    """Each shipped model loads by its key and, on its own (no filter), brings the team to the
+    goal on a seed of its training distribution (seed 0 of corridor was a demonstration of
+    ``corridor``, seed 1 of random_forest one of ``general``); its sidecar says how it was made."""
     from deform_policies import make_policy
+    from deform_policies.encoders import TeamEncoder
     from deform_policies.learned import pretrained_path
 
-    path = pretrained_path("corridor")
+    path = pretrained_path(name)
     assert path.stat().st_size < 5 * 1024 * 1024
     info = json.loads(path.with_suffix(".json").read_text())
-    assert info["command"] and "seed" in info
-    ep = deform_env.rollout(deform_env.parallel_env(scenario="corridor"), make_policy("pretrained:corridor"), seed=0)
-    # what it learned: it brings the team to the goal of its training scenario (73.1 s at seed 0;
-    # not a success: docs/results/learning.md reports its collision events)
-    assert ep.metrics["reached_goal"] and ep.metrics["time"] < 100.0, ep.metrics
+    assert info["command"] and "seed" in info and info["data"] and info["features"] == "ego-v1"
+    pol = make_policy(f"pretrained:{name}")
+    assert isinstance(pol.model.policy.features_extractor, TeamEncoder)
+    ep = deform_env.rollout(deform_env.parallel_env(scenario=scenario), pol, seed=seed)
+    assert ep.metrics["reached_goal"], ep.metrics
+
+
+def test_an_unknown_pretrained_model_is_refused():
+    from deform_policies import make_policy
+
     with pytest.raises(ValueError, match="no pretrained model 'nope'"):
         make_policy("pretrained:nope")
 
