@@ -3,7 +3,7 @@ and ``pretrained:general``, with and without the safety filter, on the evaluatio
 generated tables of ``docs/results/learning.md``.
 
     python benchmarks/learning.py [--stage eval|report|all] [--episodes 20] [--workers 1]
-        [--rows docs/results/learning/rows.jsonl] [--doc docs/results/learning.md]
+        [--rows docs/results/learning/rows.jsonl] [--doc docs/results/learning.md] [--policy KEY ...]
 
 * ``eval``: every (policy, scenario) of :data:`PLAN` on seeds 900 .. 900 + episodes - 1 (the
   evaluation seeds: no training or labelling episode uses 900-999, :mod:`deform_train.seeds`),
@@ -44,15 +44,20 @@ SPEED_EPISODES = 3
 MODELS = ("corridor", "general")
 
 
-def evaluate_plan(rows: Path, episodes: int, workers: int | None) -> list[dict]:
-    """Run what :data:`PLAN` lacks in ``rows`` (resumable); returns every current row."""
+def evaluate_plan(rows: Path, episodes: int, workers: int | None, only: list[str] | None = None) -> list[dict]:
+    """Run what :data:`PLAN` lacks in ``rows`` (resumable; ``only``: these policies of it, and
+    the expert's speed episodes only when ``"deform"`` is named); returns the rows it ran or kept."""
     from deform_lab.evaluation import evaluate
 
     seeds = range(EVAL_SEED, EVAL_SEED + episodes)
     out: list[dict] = []
     for pol, scenarios in PLAN:
+        if only and pol not in only:
+            continue
         out += evaluate([pol], list(scenarios), seeds, workers=workers, rows_file=rows, resume=True, progress=False)
         print(f"eval {pol} done", flush=True)
+    if only and "deform" not in only:
+        return out
     out += evaluate(["deform"], ["corridor"], range(EVAL_SEED, EVAL_SEED + SPEED_EPISODES), workers=workers, rows_file=rows, resume=True, progress=False)
     return out
 
@@ -146,11 +151,12 @@ def main() -> None:
     p.add_argument("--stage", default="all", choices=["all", "eval", "report"])
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--policy", action="append", default=None, help="eval: only these policies of the plan (repeatable; deform: the speed episodes)")
     p.add_argument("--rows", default=str(ROOT / "docs/results/learning/rows.jsonl"))
     p.add_argument("--doc", default=str(ROOT / "docs/results/learning.md"))
     a = p.parse_args()
     if a.stage in ("all", "eval"):
-        evaluate_plan(Path(a.rows), a.episodes, a.workers)
+        evaluate_plan(Path(a.rows), a.episodes, a.workers, a.policy)
     if a.stage in ("all", "report"):
         print(report(Path(a.rows), Path(a.doc)))
 
