@@ -12,6 +12,11 @@ generated tables of ``docs/results/learning.md``.
   for the running code version, so a new model — a new commit — is evaluated again).  The
   expert runs :data:`SPEED_EPISODES` of the corridor seeds in the same run, as the reference for
   the compute per step.
+* ``speed``: the compute per team step of the expert and of every learned policy, with and
+  without the filter, measured in one process, in turns (:data:`SPEED_POLICIES`, 300 steps of
+  corridor seed 900 each, 3 turns): wall time and this process's CPU time per ``act`` call
+  (on a machine shared with other jobs the wall time includes waiting for a core; the CPU time
+  does not), into ``SPEED`` (JSON, stamped with the code version).
 * ``report``: the block ``learning-results`` of ``DOC`` (between its markers,
   :mod:`deform_lab.doc_blocks`) from ``ROWS`` and the shipped models' ``.json`` sidecars (how
   each was trained, on what data, for how long).
@@ -42,6 +47,40 @@ PLAN: tuple[tuple[str, tuple[str, ...]], ...] = (
 #: expert episodes (corridor, the first evaluation seeds) measured in the same run for the compute per step
 SPEED_EPISODES = 3
 MODELS = ("corridor", "general")
+SPEED_POLICIES = ("deform", "safe:pretrained:corridor", "pretrained:corridor", "safe:pretrained:general", "pretrained:general")
+SPEED_STEPS, SPEED_TURNS = 300, 3
+
+
+def measure_speed(path: Path, steps: int = SPEED_STEPS, turns: int = SPEED_TURNS) -> dict:
+    """Per policy of :data:`SPEED_POLICIES`: mean wall and CPU ms per ``act`` over ``turns`` runs of
+    ``steps`` steps of corridor seed 900 (each policy drives its own episode); writes ``path``."""
+    import time
+
+    import deform_env
+    from deform_env.provenance import provenance
+    from deform_env.registry import make_policy
+
+    wall: dict[str, list[float]] = {p: [] for p in SPEED_POLICIES}
+    cpu: dict[str, list[float]] = {p: [] for p in SPEED_POLICIES}
+    for _ in range(turns):
+        for key in SPEED_POLICIES:
+            env = deform_env.parallel_env(scenario="corridor")
+            obs, _ = env.reset(seed=EVAL_SEED)
+            pol = make_policy(key)
+            pol.reset(env.team_spec, seed=EVAL_SEED)
+            for _k in range(steps):
+                t0, c0 = time.perf_counter(), time.process_time()
+                act = pol.act(obs)
+                wall[key].append(time.perf_counter() - t0)
+                cpu[key].append(time.process_time() - c0)
+                obs, _, term, trunc, _ = env.step(act)
+                if all(term.values()) or all(trunc.values()):
+                    break
+    out = {"provenance": provenance(1), "scenario": "corridor", "seed": EVAL_SEED, "steps": steps, "turns": turns,
+           "policies": {p: {"wall_ms": 1e3 * float(np.mean(wall[p])), "cpu_ms": 1e3 * float(np.mean(cpu[p])), "calls": len(wall[p])} for p in SPEED_POLICIES}}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=1))
+    return out
 
 
 def evaluate_plan(rows: Path, episodes: int, workers: int | None, only: list[str] | None = None) -> list[dict]:
@@ -98,6 +137,21 @@ def results_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def speed_table(path: Path) -> str:
+    """The ``speed`` stage's measurement as a table (ms per team step, and the expert's multiple)."""
+    if not path.exists():
+        return "(no speed measurement yet: `--stage speed`)"
+    m = json.loads(path.read_text())
+    pol = m["policies"]
+    ex = pol["deform"]
+    lines = [f"Compute per team step, measured in one process in turns (`--stage speed`: {m['turns']} x {m['steps']} steps of corridor seed {m['seed']} per policy, "
+             f"code version `{m['provenance']['code_version']}`, {m['provenance']['cores']} cores shared with other jobs):", "",
+             "| policy | CPU time per step | expert / this (CPU) | wall time per step | expert / this (wall) |", "|---|---|---|---|---|"]
+    for k, v in pol.items():
+        lines.append(f"| `{k}` | {v['cpu_ms']:.2f} ms | {ex['cpu_ms'] / v['cpu_ms']:.1f}x | {v['wall_ms']:.2f} ms | {ex['wall_ms'] / v['wall_ms']:.1f}x |")
+    return "\n".join(lines)
+
+
 def speed_line(rows: list[dict]) -> str:
     """The learned policies' and the expert's mean policy time per team step on the same corridor seeds."""
     seeds = {EVAL_SEED + k for k in range(SPEED_EPISODES)}
@@ -109,7 +163,7 @@ def speed_line(rows: list[dict]) -> str:
         return "(the expert's speed rows are missing)"
     ex = float(np.mean(per["deform"]))
     parts = [f"`{p}` {np.mean(v):.2f} ms ({ex / np.mean(v):.0f}x faster)" for p, v in sorted(per.items()) if p != "deform"]
-    return (f"Policy time per team step on corridor seeds {min(seeds)}–{max(seeds)}, measured in the same run: the expert (`deform`) {ex:.1f} ms; "
+    return (f"Wall time of the policy per team step in the evaluation episodes above, corridor seeds {min(seeds)}–{max(seeds)}: the expert (`deform`) {ex:.1f} ms; "
             + "; ".join(parts) + ".")
 
 
@@ -129,7 +183,7 @@ def cost_table() -> str:
     return "\n".join(lines)
 
 
-def report(rows_path: Path, doc: Path) -> str:
+def report(rows_path: Path, doc: Path, speed: Path | None = None) -> str:
     from deform_lab.doc_blocks import write_block
 
     rows = _current_rows(rows_path)
@@ -139,6 +193,7 @@ def report(rows_path: Path, doc: Path) -> str:
         "Success = every robot at the goal within the time limit and no contact.",
         results_table(rows),
         speed_line(rows),
+        speed_table(speed if speed is not None else rows_path.with_name("speed.json")),
         "Training cost (from the models' sidecars, `policies/pretrained/*.json`):",
         cost_table(),
     ])
@@ -148,7 +203,7 @@ def report(rows_path: Path, doc: Path) -> str:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--stage", default="all", choices=["all", "eval", "report"])
+    p.add_argument("--stage", default="all", choices=["all", "eval", "speed", "report"])
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--policy", action="append", default=None, help="eval: only these policies of the plan (repeatable; deform: the speed episodes)")
@@ -157,6 +212,8 @@ def main() -> None:
     a = p.parse_args()
     if a.stage in ("all", "eval"):
         evaluate_plan(Path(a.rows), a.episodes, a.workers, a.policy)
+    if a.stage in ("all", "speed"):
+        measure_speed(Path(a.rows).with_name("speed.json"))
     if a.stage in ("all", "report"):
         print(report(Path(a.rows), Path(a.doc)))
 

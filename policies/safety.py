@@ -105,6 +105,7 @@ class SafetyFilter(Policy):
         actions = self.policy.act(observations)
         spec = self.spec
         view = TeamView.decode(spec, observations)
+        self._view, self._team_points = view, None  # obstacle_points() of this view: computed for the team at once, when first asked
         out = dict(actions)
         for i, agent in enumerate(view.agents):
             if agent not in actions:
@@ -140,6 +141,10 @@ class SafetyFilter(Policy):
 
     def obstacle_points(self, i: int, view: TeamView) -> np.ndarray:
         """Robot i's own lidar and depth returns ``(K, 2)`` (m), minus those on teammates."""
+        if view is getattr(self, "_view", None):
+            if self._team_points is None:
+                self._team_points = self.team_obstacle_points(view)
+            return self._team_points[i]
         spec = self.spec
         pos, th = view.pos[i : i + 1], view.heading[i : i + 1]
         pts = [ray_points(pos, th, view.lidar[i : i + 1], spec.lidar_offsets, spec.lidar.range_max)]
@@ -151,6 +156,27 @@ class SafetyFilter(Policy):
             d = np.min(np.hypot(*(pts[:, None] - others[None]).transpose(2, 0, 1)), axis=1)
             pts = pts[d > spec.radius + 0.05]
         return pts
+
+    def team_obstacle_points(self, view: TeamView) -> list[np.ndarray]:
+        """Every robot's :meth:`obstacle_points` within ``config.reach`` of it (the same values, in
+        the same order; the farther ones form no constraint), computed for the team at once."""
+        spec = self.spec
+        n = len(view.agents)
+        near = self.config.reach + 1e-6  # a return's distance from the robot is its range (the rays start at the centre)
+        parts, owners = [], []
+        for ranges, offsets, rmax in ((view.lidar, spec.lidar_offsets, spec.lidar.range_max), (view.depth, spec.depth_offsets, spec.depth.range_max)):
+            if not ranges.shape[1]:
+                continue
+            ranges = np.where(ranges < near, ranges, rmax)
+            parts.append(ray_points(view.pos, view.heading, ranges, offsets, rmax))
+            owners.append(np.repeat(np.arange(n), (ranges < rmax - 1e-4).sum(axis=1)))
+        pts, owner = np.vstack(parts), np.concatenate(owners)
+        if len(pts) and n > 1:
+            d = np.hypot(*(pts[:, None] - view.pos[None]).transpose(2, 0, 1))
+            d[np.arange(len(pts)), owner] = np.inf
+            keep = np.min(d, axis=1) > spec.radius + 0.05
+            pts, owner = pts[keep], owner[keep]
+        return [pts[owner == i] for i in range(n)]
 
     def command(self, i: int, view: TeamView, v: float, w: float) -> tuple[float, float]:
         """Robot i's filtered ``(v, w)`` (m/s, rad/s) for the asked ``(v, w)``."""

@@ -78,3 +78,31 @@ def test_the_registry_key_and_its_errors():
         make_policy("safe:")
     with pytest.raises(ValueError, match="unknown policy 'nope'"):
         make_policy("safe:nope")
+
+
+def test_the_team_at_once_constraints_are_the_per_robot_ones():
+    """act() computes the obstacle points of the whole team in one batch (only those within
+    reach); every robot's constraints are the per-robot computation's, bit for bit."""
+    from deform_policies.common import TeamView
+
+    near_obstacles = 0
+    for scenario, key in (("maze", "safe:random"), ("obstacle_rich", "safe:path-follower")):
+        env = deform_env.parallel_env(scenario=scenario)
+        obs, _ = env.reset(seed=3)
+        pol = make_policy(key)
+        pol.reset(env.team_spec, seed=3)
+        checked = 0
+        for _ in range(60):
+            act = pol.act(obs)
+            view = TeamView.decode(env.team_spec, obs)
+            pol._view, pol._team_points = view, None
+            batched = [pol.constraints(i, view) for i in range(len(view.agents))]
+            near_obstacles += sum(len(p) for p in pol._team_points or [])
+            pol._view = None
+            for i, (a, s) in enumerate(batched):
+                a1, s1 = pol.constraints(i, view)
+                assert np.array_equal(a, a1) and np.array_equal(s, s1), (scenario, i)
+                checked += len(s)
+            obs, *_ = env.step(act)
+        assert checked > 0
+    assert near_obstacles > 0  # the maze's walls are within reach: ray constraints were compared too
