@@ -111,6 +111,7 @@ def test_the_learning_benchmark_rebuilds_its_report_from_the_committed_rows(tmp_
     rows = tmp_path / "learning" / "rows.jsonl"
     rows.parent.mkdir()
     shutil.copy(root / "docs" / "results" / "learning" / "rows.jsonl", rows)
+    shutil.copy(root / "docs" / "results" / "learning" / "speed.json", rows.with_name("speed.json"))
     doc = tmp_path / "learning.md"
     doc.write_text("# t\n\n<!-- learning-results:begin -->\nold\n<!-- learning-results:end -->\n\nkept\n")
     script = root / "benchmarks" / "learning.py"

@@ -110,7 +110,8 @@ def test_save_load_gives_identical_deterministic_actions(tmp_path):
     pol = make_policy(f"sb3:{tmp_path / 'm.zip'}")
     pol.reset(env.team_spec, seed=0)
     acts = pol.act(raw)
-    np.testing.assert_array_equal(np.stack([acts[a] for a in env.team_spec.agents]), np.clip(a1, -1, 1))
+    # the loader computes the mean action in numpy (NumpyActor): SB3's action to float32 rounding
+    np.testing.assert_allclose(np.stack([acts[a] for a in env.team_spec.agents]), np.clip(a1, -1, 1), atol=1e-6)
     with pytest.raises(ValueError, match="no model file"):
         make_policy(f"sb3:{tmp_path / 'missing.zip'}")
 
