@@ -128,7 +128,35 @@ class _Remote:
         return self.remote.recv()
 
 
-class PettingZooVecEnv(VecEnv):
+class _RobotSlots(VecEnv):
+    """What both adapters share: one slot per robot, ``copies`` teams (or worlds) of
+    ``num_robots`` slots each, slot ``i`` belonging to team ``i // num_robots``."""
+
+    copies: int
+    num_robots: int
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seeds for the next reset: team k gets ``seed + k`` (all its slots report it)."""
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+        self._seeds = [seed + k for k in range(self.copies) for _ in range(self.num_robots)]
+        return self._seeds
+
+    def step_async(self, actions: np.ndarray) -> None:
+        a = np.asarray(actions, np.float32)
+        if a.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
+        self._actions = a.reshape(self.copies, self.num_robots, 2)
+
+    def _copy_of(self, indices: VecEnvIndices) -> list[int]:
+        idx = range(self.num_envs) if indices is None else ([indices] if isinstance(indices, int) else indices)
+        return [i // self.num_robots for i in idx]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False] * len(self._copy_of(indices))
+
+
+class PettingZooVecEnv(_RobotSlots):
     """The parameter-sharing vector env (see the module docstring).
 
     Args:
@@ -168,13 +196,6 @@ class PettingZooVecEnv(VecEnv):
         self._actions: np.ndarray | None = None
 
     # -------------------------------------------------------------------------- VecEnv API
-    def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Seeds for the next reset: copy k gets ``seed + k`` (all its slots report it)."""
-        if seed is None:
-            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
-        self._seeds = [seed + k for k in range(self.copies) for _ in range(self.num_robots)]
-        return self._seeds
-
     def reset(self) -> np.ndarray:
         seeds = [self._seeds[k * self.num_robots] for k in range(self.copies)]
         if self._remotes:
@@ -186,12 +207,6 @@ class PettingZooVecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         return np.concatenate(feats)
-
-    def step_async(self, actions: np.ndarray) -> None:
-        a = np.asarray(actions, np.float32)
-        if a.shape != (self.num_envs, 2):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
-        self._actions = a.reshape(self.copies, self.num_robots, 2)
 
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
@@ -216,10 +231,6 @@ class PettingZooVecEnv(VecEnv):
         for c in self._local:
             c.env.close()
 
-    def _copy_of(self, indices: VecEnvIndices) -> list[int]:
-        idx = range(self.num_envs) if indices is None else ([indices] if isinstance(indices, int) else indices)
-        return [i // self.num_robots for i in idx]
-
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         if attr_name == "render_mode":
             return [None] * len(self._copy_of(indices))
@@ -233,9 +244,6 @@ class PettingZooVecEnv(VecEnv):
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
         raise NotImplementedError("PettingZooVecEnv does not forward method calls")
 
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False] * len(self._copy_of(indices))
-
     def team_spec(self):
         """The :class:`TeamSpec` of the copies (from a fresh env, since copies may be remote)."""
         env = FormationParallelEnv(**self.env_kwargs)
@@ -243,7 +251,7 @@ class PettingZooVecEnv(VecEnv):
         return env.team_spec
 
 
-class VectorVecEnv(VecEnv):
+class VectorVecEnv(_RobotSlots):
     """The parameter-sharing vector env over :class:`VectorFormationEnv` (see the module docstring).
 
     Args:
@@ -277,13 +285,6 @@ class VectorVecEnv(VecEnv):
         return ego_features(self.spec, obs.reshape(-1, obs.shape[-1]))
 
     # -------------------------------------------------------------------------- VecEnv API
-    def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Seeds for the next reset: world k gets ``seed + k`` (all its slots report it)."""
-        if seed is None:
-            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
-        self._seeds = [seed + k for k in range(self.copies) for _ in range(self.num_robots)]
-        return self._seeds
-
     def reset(self) -> np.ndarray:
         seeds = [self._seeds[k * self.num_robots] for k in range(self.copies)]
         obs, _ = self.venv.reset(seed=seeds)
@@ -291,12 +292,6 @@ class VectorVecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         return self._features(obs)
-
-    def step_async(self, actions: np.ndarray) -> None:
-        a = np.asarray(actions, np.float32)
-        if a.shape != (self.num_envs, 2):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
-        self._actions = a.reshape(self.copies, self.num_robots, 2)
 
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
@@ -327,23 +322,16 @@ class VectorVecEnv(VecEnv):
     def close(self) -> None:
         self.venv.close()
 
-    def _world_of(self, indices: VecEnvIndices) -> list[int]:
-        idx = range(self.num_envs) if indices is None else ([indices] if isinstance(indices, int) else indices)
-        return [i // self.num_robots for i in idx]
-
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         if attr_name == "render_mode":
-            return [None] * len(self._world_of(indices))
-        return [getattr(self.venv.envs[k], attr_name) for k in self._world_of(indices)]
+            return [None] * len(self._copy_of(indices))
+        return [getattr(self.venv.envs[k], attr_name) for k in self._copy_of(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         raise NotImplementedError("VectorVecEnv worlds are configured through env_kwargs")
 
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
         raise NotImplementedError("VectorVecEnv does not forward method calls")
-
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False] * len(self._world_of(indices))
 
     def team_spec(self):
         """The :class:`TeamSpec` of the worlds."""
