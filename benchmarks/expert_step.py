@@ -7,9 +7,13 @@ beside the budget (median / p95): N = 4 8 / 15 ms, N = 15 50 / 100 ms (real time
 paper's 0.1 s period).  Then it replays the MPC of one robot from a recorded
 N = 4 episode with each available CasADi plugin and prints the solve time per robot.
 
+``--load K`` runs K busy processes beside the measurement (pure-Python loops, one core each),
+so the same figures can be read quiet and under load; ``--out FILE`` writes them as one JSON
+document stamped with the code version and the machine (:func:`deform_env.provenance.provenance`).
+
 Usage::
 
-    python benchmarks/expert_step.py [--steps 300] [--json]
+    python benchmarks/expert_step.py [--steps 300] [--json] [--load 0] [--out FILE]
 """
 
 from __future__ import annotations
@@ -94,16 +98,47 @@ def mpc_plugin_times(steps: int) -> dict:
     return out
 
 
+def _spin(stop) -> None:
+    """A busy loop (one core) until ``stop`` is set: the load of ``--load``."""
+    x = 0
+    while not stop.is_set():
+        for _ in range(100_000):
+            x += 1
+
+
 def main() -> None:
+    import multiprocessing as mp
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=300)
-    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--steps", type=int, default=300, help="measured control steps per run (after 20 warm-up steps)")
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON")
+    ap.add_argument("--load", type=int, default=0, help="busy processes running beside the measurement (0: quiet)")
+    ap.add_argument("--out", default=None, help="write the figures, stamped with the code version, to this JSON file")
     args = ap.parse_args()
-    teams = [team_step_times(n, args.steps, workers=w) for n in (4, 12, 15) for w in (1, 2)]
-    plugins = mpc_plugin_times(args.steps)
+    if args.steps < 1 or args.load < 0:
+        ap.error(f"--steps must be >= 1 and --load >= 0, got {args.steps} and {args.load}")
+    stop = mp.Event()
+    spinners = [mp.Process(target=_spin, args=(stop,), daemon=True) for _ in range(args.load)]
+    for p in spinners:
+        p.start()
+    try:
+        teams = [team_step_times(n, args.steps, workers=w) for n in (4, 12, 15) for w in (1, 2)]
+        plugins = mpc_plugin_times(args.steps)
+    finally:
+        stop.set()
+        for p in spinners:
+            p.join(5)
+    if args.out:
+        from deform_env.provenance import provenance
+
+        doc = {"provenance": provenance(2), "load": args.load, "steps": args.steps, "scenario": "obstacle_rich", "team": teams, "mpc": plugins}
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        with open(args.out, "w") as f:
+            json.dump(doc, f, indent=1, default=str)
     if args.json:
         print(json.dumps({"team": teams, "mpc": plugins}))
         return
+    print(f"load: {args.load} busy process(es) beside the measurement" if args.load else "load: none (quiet)")
     budget = {4: "8 / 15", 12: "-", 15: "50 / 100"}
     print("expert compute per control step on obstacle_rich (0.1 s period); workers: processes solving the MPCs")
     print(f"{'N':>3} {'workers':>7} {'median ms':>10} {'p95 ms':>9} {'budget':>9}  stages (median ms)")
