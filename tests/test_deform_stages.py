@@ -276,3 +276,52 @@ def test_a_solve_stopped_at_its_cap_is_applied_only_if_its_first_step_keeps_the_
     assert mpc._first_step_keeps(x0, np.array([0.22, 0.0]), np.array([[1.0, 0.0, 0.0]]))
     strict = UnicycleMPC(replace(cfg, accept_at_cap=False), 1)
     assert not strict.solve(x0, np.array([2.0, 0.0, 0.0]), np.array([0.22, 0.0]), far, None).ok  # the paper's reading: a capped solve failed
+
+
+def _neck_decisions(expand_from: str, steps: int = 40) -> list[str]:
+    """The released profile's shape stage, 4 robots in a column heading +x: the leader at x = 5
+    in open space, the last robot at x = 2.6 in a 0.6 m neck (walls y = +-0.3, x = 0 .. 3)."""
+    from dataclasses import replace
+
+    from deform_policies.deform.stages import ExpertState, WidthSelection, slot_offsets
+
+    env = deform_env.parallel_env(scenario="corridor", num_robots=4)
+    env.reset(seed=0)
+    spec = env.team_spec
+    c = DeformConfig.released_code()
+    c = replace(c, selection=replace(c.selection, expand_from=expand_from, avoid_shrink=False))
+    stage = WidthSelection(c)
+    mem = ObstacleMemory()
+    xs = np.arange(0.0, 3.0, 0.05)
+    mem.add(np.vstack([np.column_stack([xs, np.full_like(xs, 0.3)]), np.column_stack([xs, np.full_like(xs, -0.3)])]), 0.0)
+    state = ExpertState(spec, mem, "column", np.arange(4), 0, 0.0, np.zeros(4, bool), 0.0)
+    stage.reset(spec, state)
+    offsets = slot_offsets(spec, "column", 0.0)
+    pos = offsets - offsets[0] + [5.0, 0.0]  # slot 0 (the leader) at x = 5, the formation error 0
+    assert pos[:, 0].min() < 3.0  # the tail is in the neck
+    view = TeamView(list(spec.agents), pos, np.zeros(4), np.zeros((4, 2)), pos + [spec.lookahead, 0.0], np.array([20.0, 0.0]), np.zeros((4, 1)), np.zeros((4, 1)))
+    names = []
+    for _ in range(steps):
+        names.append(stage.decide(view, state).formation)
+        state.t += spec.dt
+    return names
+
+
+def test_the_released_profile_widens_only_when_every_robot_has_room():
+    """0.4.2, ``SelectionConfig.expand_from="team"`` (the released code's ``isExtendFRM``): the
+    least of every robot's own width decides; the leader's alone would widen with the tail in
+    the neck."""
+    assert set(_neck_decisions("team")) == {"column"}
+    assert _neck_decisions("leader")[-1] != "column"
+
+
+@pytest.mark.slow
+def test_the_released_profile_passes_the_corridor_where_it_stalled():
+    """0.4.2: corridor seed 0 was truncated at 150 s (robot 0 held in avoidance mode in the
+    funnel, the team widened to the square behind it); with theta* from the centroid and the
+    shrink while robots avoid, as the released code does, it arrives (59.2 s when traced)."""
+    from deform_env.rollout import rollout
+    from deform_policies.deform import DeformPolicy
+
+    ep = rollout(deform_env.parallel_env(scenario="corridor", num_robots=4), DeformPolicy(DeformConfig.released_code()), 0)
+    assert ep.metrics["success"], ep.metrics

@@ -13,7 +13,11 @@ in ``DeformConfig.robust()``), measured theta* from the centroid by default, and
 ``MPCConfig.reach_both`` by ``reach_predicts``.  0.4.1: theta* from the centroid never faces
 back down the path (with 12 robots in ``corridor`` the formation turned round behind a leader at
 the rear and held itself there), and ``SelectionConfig.tail_clear`` (a team widens only once its
-last robot has left the neck).
+last robot has left the neck).  0.4.2 (the default profile unchanged, bit for bit): the
+released-code profile gains three rules of the released code that it lacked — theta* from the
+centroid (``WidthConfig.heading_from="code"``), expansion only when every robot's own width
+allows it (``SelectionConfig.expand_from="team"``), and the shrink while robots avoid
+(``avoid_shrink``), which the traced stalls of that profile called for.
 """
 
 from __future__ import annotations
@@ -53,7 +57,9 @@ class WidthConfig:
             the refined goal lies behind the centroid — the leader is behind it — from the
             centroid along the team's mean look-ahead point instead, so the formation never
             faces back down the path) or
-            ``"leader"`` (the paper and the code: from the leader, who runs the width check).
+            ``"leader"`` (the paper: from the leader, who runs the width check) or ``"code"``
+            (the authors' released code: from the centroid to the leader's look-ahead point,
+            recomputed every cycle, with no guard against facing back).
             ``docs/results/robustness.md`` compares the two over 20 seeds of the paper's worlds.
     """
 
@@ -121,6 +127,10 @@ class SelectionConfig:
             code: nothing, so one avoiding robot holds the whole team's formation).
         reconfigure: change formation with the width (False: the ablation "no reconfiguration",
             the team keeps its starting formation).
+        expand_from: whose widths a wider formation must fit: ``"leader"`` (the paper: the
+            leader's width check) or ``"team"`` (the released code's ``isExtendFRM``: the least
+            of the widths every robot measures on its own look-ahead, so the team does not widen
+            while any robot is still in a narrow passage).
         tail_clear: a wider formation must also fit the narrowest width the leader measured on
             a band some robot is still on (ours, :class:`~.selection.NarrowTrail`; False: the
             paper, the leader's present width alone, so the team widens as soon as its leader
@@ -134,6 +144,7 @@ class SelectionConfig:
     while_avoiding: str = "shrink_only"
     reconfigure: bool = True
     tail_clear: bool = True
+    expand_from: str = "leader"
 
 
 @dataclass(frozen=True)
@@ -371,17 +382,23 @@ class DeformConfig:
     @staticmethod
     def released_code() -> DeformConfig:
         """The authors' released parameter values (``docs/released_code.md``), without their bugs,
-        and none of our robustness switches (the released code has none of them)."""
+        and none of our robustness switches (the released code has none of them).
+
+        Besides the values, three rules of the released code (since 0.4.2): theta* from the
+        centroid to the leader's look-ahead point (``heading_from="code"``); a wider formation
+        must fit every robot's own width (``expand_from="team"``); and the shrink by one type
+        every 2 s while robots avoid (``avoid_shrink``, with the code's threshold of 0 for N < 5
+        raised to 1)."""
         base = DeformConfig.paper_literal()
         return replace(
             base,
             profile="released_code",
-            width=replace(base.width, i_max=1, region_from_current=True, heading_from="leader"),
+            width=replace(base.width, i_max=1, region_from_current=True, heading_from="code"),
             goals=replace(base.goals, refine=False, w_o1=1.0, w_o2=2.0, d_th_o=0.25, d_exit=0.45, d_clear=0.5),
             assignment=replace(base.assignment, metric="sqeuclidean"),
             control=replace(base.control, v_max=0.2, form="code"),
             mpc=replace(base.mpc, q=(1.0, 1.0, 0.0), r=(1.0, 5.0), w_eps=2e4, eps_min=-0.15, d_safe=0.4, max_neighbours=2, predict_neighbours=False),
-            selection=replace(base.selection, margin=0.0, avoid_shrink=False),
+            selection=replace(base.selection, margin=0.0, avoid_shrink=True, expand_from="team"),
         )
 
     # ------------------------------------------------------------------ ablations (issue 5)

@@ -137,8 +137,10 @@ class WidthSelection:
     def __init__(self, config: DeformConfig) -> None:
         if config.selection.while_avoiding not in ("shrink_only", "frozen"):
             raise ValueError(f"SelectionConfig.while_avoiding must be 'shrink_only' or 'frozen', got {config.selection.while_avoiding!r}")
-        if config.width.heading_from not in ("leader", "centroid"):
-            raise ValueError(f"WidthConfig.heading_from must be 'leader' or 'centroid', got {config.width.heading_from!r}")
+        if config.width.heading_from not in ("leader", "centroid", "code"):
+            raise ValueError(f"WidthConfig.heading_from must be 'leader', 'centroid' or 'code', got {config.width.heading_from!r}")
+        if config.selection.expand_from not in ("leader", "team"):
+            raise ValueError(f"SelectionConfig.expand_from must be 'leader' or 'team', got {config.selection.expand_from!r}")
         self.config = config
         self.diagnostics: dict[str, int] = {}
 
@@ -149,6 +151,7 @@ class WidthSelection:
         self.width_log: list[float] = []
         self.trail = NarrowTrail(spec.library.gap) if c.tail_clear else None
         self._avoid_clock = 0.0
+        self._avoided = np.zeros(spec.num_robots, bool)
         self.diagnostics = {"avoid_shrinks": 0} if c.avoid_shrink else {}
 
     def decide(self, view: TeamView, state: ExpertState) -> ShapeDecision:
@@ -175,6 +178,8 @@ class WidthSelection:
             heading = state.heading  # the last stretch: keep the orientation the team arrives in
         elif c.width.heading_from == "leader":
             heading = det.heading
+        elif c.width.heading_from == "code":
+            heading = float(np.arctan2(*(p_g - origin)[::-1]))
         else:
             heading = centroid_heading(origin, det.refined_goal, view.lookahead.mean(axis=0))
         bias = formation_bias(view.pos, slot_offsets(spec, self.selector.current, heading)[state.perm])
@@ -182,6 +187,9 @@ class WidthSelection:
         if self.trail is not None:
             self.trail.add(p_c, p_g, det.width)
             expand_width = self.trail.under(view.pos)
+        if c.selection.expand_from == "team":
+            team = min([det.width, *(self._own_width(view, memory, i, r_m, cap) for i in range(len(view.pos)) if i != li)])
+            expand_width = team if expand_width is None else min(expand_width, team)
         if c.selection.reconfigure and not any(state.avoid):
             self.selector.update(det.width, bias, spec.dt, expand_width=expand_width)
         elif c.selection.reconfigure and c.selection.while_avoiding == "shrink_only":
@@ -190,15 +198,28 @@ class WidthSelection:
             self._shrink_in_avoidance(state)
         return ShapeDecision(self.selector.current, anchor, heading, bias)
 
+    def _own_width(self, view: TeamView, memory: ObstacleMemory, i: int, r_m: float, cap: float) -> float:
+        """Robot i's own width check (Eq. 3, once, no refinement) on its look-ahead point, m:
+        what each robot publishes for the released code's expansion rule
+        (``SelectionConfig.expand_from="team"``)."""
+        c = self.config.width
+        p, g = view.pos[i], view.lookahead[i]
+        pts = memory.near(p, np.hypot(r_m, 2.0 * self.spec.lookahead) + 1.0)
+        return find_max_feasible_width(p, g, pts, r_m, cap, 1, c.w_th, np.radians(c.theta_th_deg)).width
+
     def _shrink_in_avoidance(self, state: ExpertState) -> None:
         """The released code's rule (``SelectionConfig.avoid_shrink``): every 2 s, if at least
-        ``max(1, floor(0.2 N))`` robots are in avoidance mode, shrink by one formation type."""
+        ``max(1, floor(0.2 N))`` robots were in avoidance mode during those 2 s, shrink by one
+        formation type (the code's threshold is ``floor(0.2 N)``, 0 for N < 5, so there the
+        team shrank every 2 s whatever happened: the bug is left out)."""
+        self._avoided |= state.avoid
         self._avoid_clock += self.spec.dt
         if self._avoid_clock < 2.0 - 1e-9:
             return
         self._avoid_clock = 0.0
         n = len(state.avoid)
-        if int(np.sum(state.avoid)) >= max(1, math.floor(0.2 * n)):
+        count, self._avoided = int(np.sum(self._avoided)), np.zeros(n, bool)
+        if count >= max(1, math.floor(0.2 * n)):
             names = [f.name for f in self.spec.library.formations]
             k = names.index(self.spec.library[self.selector.current].name)
             if k + 1 < len(names):
