@@ -1,0 +1,57 @@
+"""The README's expert-speed table is rendered from the committed rows of
+``benchmarks/expert_step.py --out`` (``docs/results/expert_step/*.json``): a hand edit of a
+cell, or rows that no longer say what the table says, fail here."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+ROWS = ROOT / "docs" / "results" / "expert_step"
+BEGIN, END = "<!-- expert-speed:begin -->", "<!-- expert-speed:end -->"
+BUDGET = {4: "8 / 15 ms", 12: "–", 15: "50 / 100 ms"}
+
+
+def _span(values: list[float]) -> str:
+    lo, hi = min(values), max(values)
+    return f"{lo:.1f}" if f"{lo:.1f}" == f"{hi:.1f}" else f"{lo:.1f}–{hi:.1f}"
+
+
+def render() -> str:
+    """The table block, from the rows files."""
+    docs = [json.loads(p.read_text()) for p in sorted(ROWS.glob("*.json"))]
+    versions = sorted({d["provenance"]["code_version"] for d in docs})
+    cell: dict[tuple[int, int, int], list[tuple[float, float]]] = {}
+    for d in docs:
+        for t in d["team"]:
+            cell.setdefault((d["load"], t["num_robots"], t["workers"]), []).append((t["median_ms"], t["p95_ms"]))
+    quiet = sum(1 for d in docs if d["load"] == 0)
+    loads = sorted({d["load"] for d in docs if d["load"] > 0})
+
+    def fig(load: int, n: int, w: int) -> str:
+        rs = cell.get((load, n, w), [])
+        if not rs:
+            return "–"
+        return f"{_span([m for m, _ in rs])} / {_span([p for _, p in rs])} ms"
+
+    lines = [
+        f"Rows: [`docs/results/expert_step/`](docs/results/expert_step) ({len(docs)} runs of `benchmarks/expert_step.py --steps 300`, "
+        f"code version {', '.join(f'`{v}`' for v in versions)}; {quiet} with nothing else on the machine, "
+        + ", ".join(f"1 with {k} busy process{'es' if k > 1 else ''} beside it" for k in loads)
+        + "). Team compute per 0.1 s step on `obstacle_rich`, median / p95 (the range over the runs):",
+        "",
+        "| N | quiet, 1 process | quiet, 2 processes | " + " | ".join(f"{k} busy, 2 processes" for k in loads) + " | the robustness issue asks |",
+        "|---|---|---|" + "---|" * len(loads) + "---|",
+    ]
+    for n in (4, 12, 15):
+        lines.append(f"| {n} | {fig(0, n, 1)} | {fig(0, n, 2)} | " + " | ".join(fig(k, n, 2) for k in loads) + f" | {BUDGET[n]} |")
+    return "\n".join(lines)
+
+
+def test_the_readme_expert_speed_table_matches_its_rows():
+    text = (ROOT / "README.md").read_text()
+    m = re.search(re.escape(BEGIN) + r"\n(.*?)\n" + re.escape(END), text, re.S)
+    assert m, "README.md lacks the expert-speed markers"
+    assert m.group(1) == render(), "README's expert-speed table differs from docs/results/expert_step/*.json: paste render() between the markers"
