@@ -79,16 +79,21 @@ def test_the_throughput_benchmark_runs_against_the_installed_mpe2():
 
 
 @pytest.mark.slow
-def test_the_expert_step_benchmark_runs_at_a_tiny_size():
+def test_the_expert_step_benchmark_runs_at_a_tiny_size(tmp_path):
     import json
     import subprocess
     import sys
     from pathlib import Path
 
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "expert_step.py"
-    out = subprocess.run([sys.executable, str(script), "--steps", "3", "--json"], capture_output=True, text=True, check=True, timeout=600).stdout
+    rows = tmp_path / "step.json"
+    out = subprocess.run([sys.executable, str(script), "--steps", "3", "--json", "--load", "1", "--out", str(rows)], capture_output=True, text=True, check=True, timeout=600).stdout
     res = json.loads(out.strip().splitlines()[-1])
     assert [(t["num_robots"], t["workers"]) for t in res["team"]] == [(4, 1), (4, 2), (12, 1), (12, 2), (15, 1), (15, 2)] and res["mpc"]["ipopt"]["solves"] == 3
+    doc = json.loads(rows.read_text())  # --out: the same figures, stamped
+    assert doc["load"] == 1 and doc["steps"] == 3 and doc["team"] == res["team"] and doc["provenance"]["code_version"]
+    bad = subprocess.run([sys.executable, str(script), "--load", "-1"], capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "--load" in bad.stderr
 
 
 @pytest.mark.slow
