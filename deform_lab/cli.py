@@ -403,6 +403,9 @@ def _cmd_diagnose(a: argparse.Namespace) -> int:
         print(st.describe())
     if not r["stalls"]:
         print("no stall")
+    if "cause" in r:
+        c = r["cause"]
+        print(f"cause: {c['cause']}" + (f" (robot {c['robot']})" if c["robot"] is not None else ""))
     if "report" in r:
         print(f"wrote {r['report']} and the trace and video beside it")
     return 0

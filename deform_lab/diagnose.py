@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["StallTrace", "Stall", "segment_blocked", "diagnose"]
+__all__ = ["StallTrace", "Stall", "segment_blocked", "failure_cause", "diagnose", "trace_failure"]
 
 
 def segment_blocked(a: np.ndarray, b: np.ndarray, points: np.ndarray, radius: float) -> bool:
@@ -141,9 +141,47 @@ class StallTrace:
         return out
 
 
+#: the causes :func:`failure_cause` names, in the order it tries them
+CAUSES = {
+    "held in avoidance": "a robot far from its slot stays in avoidance mode and stands",
+    "slot behind an obstacle": "a robot far from its slot, whose straight line to it crosses a seen obstacle",
+    "robot stuck": "a robot far from its slot stands, in formation mode",
+    "moving without progress": "the robots far from their slots move, the team makes no progress",
+    "formation stands": "every robot is near its slot, and the team makes no progress",
+    "slow": "no stall lasts to the end: the team was too slow for the time limit",
+}
+
+
+def failure_cause(stalls: list[Stall], end: float, dt: float = 0.1, held: float = 0.8, still: float = 0.5, blocked: float = 0.5) -> tuple[str, Stall | None, int | None]:
+    """Why an episode that did not reach the goal failed, from its stalls: ``(cause, stall, robot)``.
+
+    The stall that decides is the one lasting to the episode's ``end`` (s, within ``2 dt``); its
+    laggards are tried in index order against the causes of :data:`CAUSES`, in that order: in
+    avoidance mode at least ``held`` of the stall and moved less than ``still`` m; its line to
+    the slot crossing a seen obstacle at least ``blocked`` of the stall; moved less than
+    ``still`` m; any laggard; none.  ``robot`` is the laggard that decided (None for the last
+    two).  Without such a stall the cause is ``"slow"``.
+    """
+    last = next((st for st in reversed(stalls) if st.end >= end - 2 * dt), None)
+    if last is None:
+        return "slow", None, None
+    lag = sorted(last.laggards.items())
+    tests = (
+        ("held in avoidance", lambda f: f["modes"].get("avoidance", 0.0) >= held and f["moved"] < still),
+        ("slot behind an obstacle", lambda f: f["blocked"] >= blocked),
+        ("robot stuck", lambda f: f["moved"] < still),
+    )
+    for cause, test in tests:
+        for i, f in lag:
+            if test(f):
+                return cause, last, i
+    return ("moving without progress" if lag else "formation stands"), last, None
+
+
 def diagnose(scenario: str, seed: int, policy: str = "deform", num_robots: int = 4, out: str | None = None, max_cycles: int | None = None) -> dict[str, Any]:
-    """Run one episode with a :class:`StallTrace`; returns the metrics and the stalls (and
-    writes the trace, report and video with ``out``)."""
+    """Run one episode with a :class:`StallTrace`; returns the metrics, the stalls, the
+    assignment log and, if the goal was not reached, ``cause`` (:func:`failure_cause`: the
+    cause, the robot and the stall that decided it); writes the trace, report and video with ``out``."""
     from deform_env import parallel_env
     from deform_env.figures import EpisodeTrace, plot_report
     from deform_env.registry import make_policy
@@ -160,9 +198,41 @@ def diagnose(scenario: str, seed: int, policy: str = "deform", num_robots: int =
     ep = rollout(env, pol, seed, hooks=hooks)
     stalls = trace.stalls()
     result = {"metrics": ep.metrics, "stalls": stalls, "assign_log": list(getattr(pol, "assign_log", []))}
+    if not ep.metrics.get("reached_goal"):
+        cause, stall, robot = failure_cause(stalls, float(ep.metrics["time"]), env.physics_config.dt)
+        result["cause"] = {"cause": cause, "robot": robot, "stall": stall}
     if out:
         Path(out).mkdir(parents=True, exist_ok=True)
         (Path(out) / f"{stem}_trace.json").write_text(json.dumps(trace.rows))
         result["report"] = str(plot_report(report, env, Path(out) / f"{stem}_report.png", title=f"{policy} on {scenario}, seed {seed}"))
     env.close()
     return result
+
+
+def trace_failure(row: dict[str, Any]) -> dict[str, Any]:
+    """Replay the failed episode of a sweep row (``policy``, ``scenario``, ``seed``,
+    ``num_robots``, ``max_cycles``) with :func:`diagnose` and describe why it failed.
+
+    Returns the episode's key, the row's and the running code versions, ``replay_matches``
+    (steps, time, contacts and the closest pair equal to the row's, exactly), the
+    :func:`failure_cause` and its robot, and the stall lasting to the end with its laggards
+    (one line of ``benchmarks/trace_failures.py``'s ``traces.jsonl``)."""
+    from deform_env.provenance import code_version
+
+    r = diagnose(row["scenario"], int(row["seed"]), row["policy"], int(row["num_robots"]), None, row.get("max_cycles"))
+    m = r["metrics"]
+    fields = ("steps", "time", "collisions", "min_pair_distance")
+    c = r.get("cause", {"cause": "none: the replay reached the goal", "robot": None, "stall": None})
+    cause, stall, robot = c["cause"], c["stall"], c["robot"]
+    out: dict[str, Any] = {k: row[k] for k in ("policy", "scenario", "seed", "num_robots", "max_cycles")}
+    out.update(row_code_version=row.get("code_version"), code_version=code_version(),
+               replay_matches=all(m.get(k) == row.get(k) for k in fields), replay={k: m.get(k) for k in fields},
+               reached_goal=bool(m.get("reached_goal")), cause=cause, robot=robot, stalls=len(r["stalls"]))
+    if stall is not None:
+        out["stall"] = {
+            "start": stall.start, "end": stall.end, "progress": round(stall.progress, 3),
+            "formations": list(dict.fromkeys(stall.formations)), "assignments": len(stall.assignments),
+            "laggards": {str(i): {k: (round(v, 3) if isinstance(v, float) else {mode: round(x, 3) for mode, x in v.items()}) for k, v in f.items()}
+                         for i, f in sorted(stall.laggards.items())},
+        }
+    return out
