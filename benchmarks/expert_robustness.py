@@ -8,9 +8,9 @@ Usage::
         [--doc PATH] [--seeds K] [--max-cycles C] [--batch B]
     nohup .venv/bin/python benchmarks/expert_robustness.py --reuse --chunk-minutes 60 &
 
-The plan: the policies ``deform`` (the paper profile, with our robustness switches: the default),
-``deform-released`` (the released-code profile) and ``deform-literal`` (the paper's method as
-written, ``DeformConfig.paper_literal()``) on
+The plan: the policies ``deform`` (the paper profile, with our robustness switches: the default)
+and ``deform-released`` (the released-code profile); ``--policy deform-literal`` adds the
+paper's method as written (``DeformConfig.paper_literal()``) to what runs and is reported. On
 
 * ``paper_worlds``: ``corridor``, ``obstacle_rich``, ``narrowing``, ``maze`` at N = 4, seeds 0-19;
 * ``generated``: ``random_corridor``, ``random_forest``, ``random_maze``, ``random_funnel`` at
@@ -58,7 +58,9 @@ DEFAULT_OUT = ROOT / "docs" / "results" / "robustness" / "sweep"
 DEFAULT_DOC = ROOT / "docs" / "results" / "robustness.md"
 BEGIN, END = "<!-- sweep:begin -->", "<!-- sweep:end -->"
 #: in the order they run: every batch of the first before any of the second
-POLICIES = {"deform": "paper profile (the default)", "deform-released": "released-code profile", "deform-literal": "the paper's method as written"}
+POLICIES = {"deform": "the paper profile, the default", "deform-released": "released-code profile", "deform-literal": "the paper's method as written"}
+#: the profiles the plan runs unless ``--policy`` names others (the robustness issue asks for these two)
+PLANNED = ("deform", "deform-released")
 
 
 @dataclass(frozen=True)
@@ -110,9 +112,12 @@ class Cell:
         return (self.policy, self.scenario, int(seed), self.group.num_robots, self.max_cycles)
 
 
-def plan(seeds: int | None = None, max_cycles: int | None = None) -> list[Cell]:
-    """Every cell of the sweep (``seeds``: seeds 0..seeds-1 in every group instead of the plan's)."""
-    return [Cell(g, p, s, tuple(range(seeds if seeds is not None else g.seeds)), max_cycles) for g in GROUPS for s in g.scenarios for p in POLICIES]
+def plan(seeds: int | None = None, max_cycles: int | None = None, policies: Iterable[str] = PLANNED) -> list[Cell]:
+    """Every cell of the sweep for ``policies`` (keys of :data:`POLICIES`, in its order; ``seeds``:
+    seeds 0..seeds-1 in every group instead of the plan's)."""
+    chosen = set(policies)
+    return [Cell(g, p, s, tuple(range(seeds if seeds is not None else g.seeds)), max_cycles)
+            for g in GROUPS for s in g.scenarios for p in POLICIES if p in chosen]
 
 
 def rows_path(out: Path, group: Group) -> Path:
@@ -385,7 +390,7 @@ def report(out: Path, cells: list[Cell], doc_dir: Path | None = None) -> str:
     lines += ["Written by `benchmarks/expert_robustness.py` from the rows in "
               f"{where}; the script rewrites this section (between the `sweep` markers), "
               "so edit the script, not the text. Rebuild it without running anything: `python benchmarks/expert_robustness.py --report-only`.", ""]
-    pol = ", ".join(f"`{p}` ({d})" for p, d in POLICIES.items())
+    pol = ", ".join(f"`{p}` ({d})" for p, d in POLICIES.items() if any(c.policy == p for c in cells))
     cap = {c.max_cycles for c in cells} - {None}
     lines.append(f"Plan: {pol} on " + "; ".join(
         f"{g.title} ({', '.join(f'`{s}`' for s in g.scenarios)}) at N = {g.num_robots}, seeds 0–{max(len(c.seeds) for c in cells if c.group == g) - 1}"
@@ -511,7 +516,10 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     out = Path(a.out) if a.out else DEFAULT_OUT
     doc = Path(a.doc) if a.doc else (DEFAULT_DOC if a.out is None or out.resolve() == DEFAULT_OUT else out / "robustness.md")
-    cells = plan(a.seeds, a.max_cycles)
+    bad = sorted(set(a.policy or ()) - set(POLICIES))
+    if bad:
+        ap.error(f"--policy {', '.join(bad)} is not a profile of the sweep ({', '.join(POLICIES)})")
+    cells = plan(a.seeds, a.max_cycles, [*PLANNED, *(a.policy or ())])
     for opt, given, known in (("--policy", a.policy, {c.policy for c in cells}), ("--scenario", a.scenario, {c.scenario for c in cells})):
         bad = sorted(set(given or ()) - known)
         if bad:
