@@ -295,20 +295,27 @@ def render_doc_table(which: str, directory: str | os.PathLike = "docs/results", 
     """Rewrite the generated block of ``DIRECTORY/WHICH.md`` (between ``<!-- WHICH:begin -->``
     and ``<!-- WHICH:end -->``) from ``DIRECTORY/WHICH_rows.json``, running nothing.
 
-    ``which``: ``"table2"`` or ``"table3"``.  A missing document is created holding only the
+    ``which``: ``"table2"`` or ``"table3"``.  A document with ``<!-- WHICH-findings:begin -->``
+    / ``end`` markers also gets the figures its discussion quotes
+    (:mod:`deform_lab.paper_findings`).  A missing document is created holding only the
     block; a document without the markers is a ``ValueError`` (nothing is written).  Returns
     the document's path, the rendered table and whether the file changed.
     """
     from .doc_blocks import markers, write_block
+    from .paper_findings import FINDINGS
 
     directory = Path(directory)
-    text = RENDERERS[which](json.loads((directory / f"{which}_rows.json").read_text()), policies)
+    rows = json.loads((directory / f"{which}_rows.json").read_text())
+    text = RENDERERS[which](rows, policies)
     doc = directory / f"{which}.md"
     if not doc.exists():
         begin, end = markers(which)
         doc.write_text(f"{begin}\n{text}\n{end}\n")
         return doc, text, True
-    return doc, text, write_block(doc, which, text)
+    changed = write_block(doc, which, text)
+    if markers(f"{which}-findings")[0] in doc.read_text():  # the figures its discussion quotes
+        changed = write_block(doc, f"{which}-findings", FINDINGS[which](rows)) or changed
+    return doc, text, changed
 
 
 #: the sweeps' rows files in ``--out DIR``: every finished run appended at once (JSON lines)

@@ -60,3 +60,37 @@ def test_missing_or_broken_markers_are_an_error_and_the_file_is_kept(tmp_path, t
     with pytest.raises(ValueError, match="doc.md"):
         write_block(doc, "t", "new")
     assert doc.read_text() == text
+
+
+@pytest.mark.parametrize("which", ["table2", "table3"])
+def test_the_figures_the_discussion_quotes_are_the_rendered_rows(which):
+    """The discussion's figures live in a generated block: a hand edit or rows committed
+    without ``--render-only`` fails here."""
+    from deform_lab.paper_findings import FINDINGS
+
+    rows = json.loads((RESULTS / f"{which}_rows.json").read_text())
+    assert read_block(RESULTS / f"{which}.md", f"{which}-findings") == FINDINGS[which](rows).strip("\n"), (
+        f"the {which}-findings block of docs/results/{which}.md is not what its rows give: `deform bench {which} --render-only`")
+
+
+def _t2(policy, start, target, t_dist, t_sim=None, seed=0, collisions=0):
+    return {"policy": policy, "start": start, "target": target, "seed": seed, "t_conv_dist": t_dist,
+            "t_conv_sim": t_dist if t_sim is None else t_sim, "collisions": collisions}
+
+
+def test_table2_findings_count_wins_ties_and_losses():
+    import itertools
+
+    from deform_lab.paper_findings import SHAPES, table2_findings
+
+    names = list(SHAPES.values())
+    rows = []
+    for a, b in itertools.permutations(names, 2):
+        rows.append(_t2("deform", a, b, 4.0))
+        rows.append(_t2("park", a, b, 5.0))
+    rows = [r if not (r["policy"] == "park" and r["start"] == "line" and r["target"] == "column") else _t2("park", "line", "column", 3.0) for r in rows]
+    rows = [r if not (r["policy"] == "park" and r["start"] == "column" and r["target"] == "line") else _t2("park", "column", "line", 4.04) for r in rows]
+    rows.append(_t2("quan", "line", "triangle", None, collisions=1))
+    text = table2_findings(rows)
+    assert "DEFORM in 10 of 12 transitions; a rival is faster on P1→P4 (Park-style 3.00 s; DEFORM 4.00 s); within 0.05 s on P4→P1" in text
+    assert "Quan-style in 1 of 1 runs (P1→P2 1 of 1)" in text and "**Runs with a collision:** Quan-style in 1 of 1 runs" in text
