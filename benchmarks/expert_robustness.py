@@ -462,6 +462,58 @@ def report(out: Path, cells: list[Cell], doc_dir: Path | None = None) -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
+#: the robustness issue's acceptance for the paper profile: the least share of successes on
+#: each world of a group (20 of 20, 48 of 50, 9 of 10 with the plan's seeds)
+ACCEPT = {"paper_worlds": 1.0, "generated": 0.96, "twelve_robots": 0.9}
+ACCEPT_BLOCK = "sweep-acceptance"
+
+
+def acceptance(out: Path, cells: list[Cell]) -> str:
+    """The ``sweep-acceptance`` block: per profile, the successes per world, and for the paper
+    profile each acceptance line of the robustness issue (:data:`ACCEPT`; zero contacts and no
+    pair closer than d_safe after the first 2 s), met or not, from the rows on disk."""
+    from deform_env.episode import D_SAFE
+
+    by: dict[str, list[tuple[Cell, list[dict[str, Any]]]]] = {}
+    for g in GROUPS:
+        latest = latest_rows(read_group(out, g)[1])
+        for c in (c for c in cells if c.group == g):
+            by.setdefault(c.policy, []).append((c, [latest[c.key(k)] for k in c.seeds if c.key(k) in latest]))
+    lines = []
+    for policy, items in by.items():
+        rows = [r for _, rs in items for r in rs]
+        planned = sum(len(c.seeds) for c, _ in items)
+        worlds = "; ".join(f"{c.scenario} (N = {c.group.num_robots}) {sum(bool(r.get('success')) for r in rs)} of {len(rs)}"
+                           + ("" if len(rs) == len(c.seeds) else f" (of {len(c.seeds)} planned)") for c, rs in items)
+        contacts = sum(1 for r in rows if (_num(r, "collisions") or 0) > 0)
+        pair = [v for v in (_num(r, "min_pair_distance") for r in rows) if v is not None]
+        settled = [v for v in (_num(r, "min_pair_distance_settled") for r in rows) if v is not None]
+        fails = [r for r in rows if not r.get("success")]
+        trunc = sum(1 for r in fails if r.get("truncated") and not (_num(r, "collisions") or 0))
+        text = (f"* **`{policy}`** ({POLICIES[policy]}), {len(rows)} of {planned} episodes done: {worlds}. "
+                f"Episodes with a contact: {contacts}. Closest pair: {min(pair):.3f} m centre to centre" if rows else f"* **`{policy}`**: no episode done")
+        if rows:
+            text += (f" ({min(settled):.3f} m after the first 2 s)" if settled else "") + "."
+            text += f" Failures: {len(fails)}" + (f", {trunc} of them truncations without a contact." if fails else ".")
+        lines.append(text)
+        if policy != "deform" or not rows:
+            continue
+        for gname, share in ACCEPT.items():
+            part = [(c, rs) for c, rs in items if c.group.name == gname]
+            if not part:
+                continue
+            need = math.ceil(share * len(part[0][0].seeds) - 1e-9)
+            done = all(len(rs) == len(c.seeds) for c, rs in part)
+            met = done and all(sum(bool(r.get("success")) for r in rs) >= need for c, rs in part)
+            title = next(c.group.title for c, _ in part)
+            lines.append(f"  * at least {need} of {len(part[0][0].seeds)} on each world of {title}: "
+                         + ("**met**" if met else ("not met" if done else "not all run yet")) + ".")
+        safe = contacts == 0 and len(settled) == len(rows) and min(settled) >= D_SAFE
+        lines.append(f"  * zero contacts and no pair closer than d_safe = {D_SAFE} m after the first 2 s, in every episode done: "
+                     + ("**met**" if safe else "not met") + ".")
+    return "\n".join(lines)
+
+
 def write_section(doc: Path, section: str) -> None:
     """Put ``section`` between the sweep markers of ``doc`` (appended with the markers if absent);
     everything outside the markers is kept as it is."""
@@ -552,6 +604,10 @@ def main(argv: list[str] | None = None) -> int:
     section = report(out, cells, doc.resolve().parent)
     print(section)
     write_section(doc, section)
+    from deform_lab.doc_blocks import markers, write_block
+
+    if markers(ACCEPT_BLOCK)[0] in doc.read_text():
+        write_block(doc, ACCEPT_BLOCK, acceptance(out, cells))
     print(f"wrote the section of {doc}", flush=True)
     return 130 if status == "interrupted" else 0
 

@@ -158,3 +158,26 @@ def test_the_committed_section_is_what_the_committed_rows_render_to():
         return "\n".join(ln for ln in t.splitlines() if not ln.startswith("The code that wrote this report is"))
 
     assert rows_only(committed) == rows_only(rendered), "docs/results/robustness.md is not what its rows render to: run `python benchmarks/expert_robustness.py --report-only`"
+
+
+def test_the_acceptance_block_says_met_only_when_every_line_holds(tmp_path):
+    cells = [c for c in rb.plan(seeds=2) if c.group.name == "paper_worlds"]
+    good = [_row("deform", s, k, min_pair_distance=0.32, min_pair_distance_settled=0.32) for s in ("corridor", "obstacle_rich", "narrowing", "maze") for k in (0, 1)]
+    _write(tmp_path, "paper_worlds", good)
+    text = rb.acceptance(tmp_path, cells)
+    assert "8 of 8 episodes done" in text and "**met**" in text and "not met" not in text, text
+    bad = tmp_path / "bad"
+    _write(bad, "paper_worlds", good[:-1] + [_row("deform", "maze", 1, min_pair_distance=0.25, min_pair_distance_settled=0.29)])
+    text = rb.acceptance(bad, cells)
+    assert "zero contacts and no pair closer than d_safe = 0.3 m after the first 2 s, in every episode done: not met" in text
+    worse = tmp_path / "worse"
+    _write(worse, "paper_worlds", good[:-1] + [_row("deform", "maze", 1, success=False, reached_goal=False, truncated=True)])
+    assert "on each world of the paper's worlds: not met" in rb.acceptance(worse, cells)
+    assert "on each world of the paper's worlds: not all run yet" in rb.acceptance(tmp_path, [c for c in rb.plan(seeds=3) if c.group.name == "paper_worlds"])
+
+
+def test_the_committed_acceptance_block_is_what_the_rows_render_to():
+    from deform_lab.doc_blocks import read_block
+
+    assert read_block(rb.DEFAULT_DOC, rb.ACCEPT_BLOCK) == rb.acceptance(rb.DEFAULT_OUT, rb.plan()).strip("\n"), \
+        "run `python benchmarks/expert_robustness.py --report-only`"
