@@ -183,8 +183,46 @@ def cost_table() -> str:
     return "\n".join(lines)
 
 
+#: the learning issue's acceptance: (policy, scenario, least success share); success includes "no contact"
+ACCEPT = (
+    ("safe:pretrained:corridor", "corridor", 0.9), ("safe:pretrained:corridor", "random_corridor", 0.9),
+    ("pretrained:corridor", "corridor", 0.7), ("pretrained:corridor", "random_corridor", 0.7),
+    ("safe:pretrained:general", "obstacle_rich", 0.7), ("safe:pretrained:general", "random_forest", 0.8),
+    ("safe:pretrained:general", "random_maze", 0.8),
+)
+#: a learned policy with the filter: at most this much compute per team step (ms), and this many times less than the expert
+ACCEPT_MS, ACCEPT_FACTOR = 2.0, 10.0
+
+
+def acceptance(rows: list[dict], speed: Path) -> str:
+    """The ``learning-acceptance`` block: each acceptance line of the learning issue, met or
+    not, from the rows (a success reaches the goal without a contact) and the speed measurement
+    (CPU time per step).  ``safe:pretrained:corridor`` must also have no contact in any episode."""
+    lines = []
+    for pol, sc, share in ACCEPT:
+        rs = [r for r in rows if r["policy"] == pol and r["scenario"] == sc]
+        strict = pol == "safe:pretrained:corridor"
+        want = f"at least {100 * share:.0f} % success" + (" and zero contacts" if strict else "")
+        if not rs:
+            lines.append(f"* `{pol}` on {sc}, {want}: no rows yet.")
+            continue
+        k = sum(bool(r.get("success")) for r in rs)
+        hits = sum((r.get("collisions") or 0) > 0 for r in rs)
+        met = k >= share * len(rs) - 1e-9 and (hits == 0 or not strict)
+        lines.append(f"* `{pol}` on {sc}, {want}: {_count(k, len(rs))} successes, {hits} episodes with a contact: " + ("**met**." if met else "not met."))
+    if speed.exists():
+        pol = json.loads(speed.read_text())["policies"]
+        ex = pol["deform"]["cpu_ms"]
+        for p, v in pol.items():
+            if p.startswith("safe:"):
+                ok = v["cpu_ms"] <= ACCEPT_MS and ex / v["cpu_ms"] >= ACCEPT_FACTOR
+                lines.append(f"* `{p}`, at most {ACCEPT_MS:g} ms per team step and {ACCEPT_FACTOR:g}x less than the expert (CPU time, "
+                             f"the speed measurement): {v['cpu_ms']:.2f} ms, {ex / v['cpu_ms']:.1f}x: " + ("**met**." if ok else "not met."))
+    return "\n".join(lines)
+
+
 def report(rows_path: Path, doc: Path, speed: Path | None = None) -> str:
-    from deform_lab.doc_blocks import write_block
+    from deform_lab.doc_blocks import markers, write_block
 
     rows = _current_rows(rows_path)
     rel = os.path.relpath(rows_path, doc.parent)
@@ -198,6 +236,8 @@ def report(rows_path: Path, doc: Path, speed: Path | None = None) -> str:
         cost_table(),
     ])
     write_block(doc, "learning-results", text)
+    if markers("learning-acceptance")[0] in doc.read_text():
+        write_block(doc, "learning-acceptance", acceptance(rows, speed if speed is not None else rows_path.with_name("speed.json")))
     return text
 
 

@@ -124,7 +124,8 @@ def test_the_learning_benchmark_rebuilds_its_report_from_the_committed_rows(tmp_
     shutil.copy(root / "docs" / "results" / "learning" / "rows.jsonl", rows)
     shutil.copy(root / "docs" / "results" / "learning" / "speed.json", rows.with_name("speed.json"))
     doc = tmp_path / "learning.md"
-    doc.write_text("# t\n\n<!-- learning-results:begin -->\nold\n<!-- learning-results:end -->\n\nkept\n")
+    doc.write_text("# t\n\n<!-- learning-results:begin -->\nold\n<!-- learning-results:end -->\n\n"
+                   "<!-- learning-acceptance:begin -->\n<!-- learning-acceptance:end -->\n\nkept\n")
     script = root / "benchmarks" / "learning.py"
     subprocess.run([sys.executable, str(script), "--stage", "report", "--rows", str(rows), "--doc", str(doc)], capture_output=True, text=True, check=True, timeout=600)
     block = read_block(doc, "learning-results")
@@ -133,3 +134,6 @@ def test_the_learning_benchmark_rebuilds_its_report_from_the_committed_rows(tmp_
     assert block.replace("learning/rows.jsonl", "") == committed.replace("learning/rows.jsonl", ""), "learning.md is not what its rows give"
     for pol in ("`safe:pretrained:corridor`", "`pretrained:corridor`", "`safe:pretrained:general`"):
         assert pol in block
+    accept = read_block(doc, "learning-acceptance")
+    assert accept == read_block(root / "docs" / "results" / "learning.md", "learning-acceptance"), "learning.md's acceptance block is not what its rows give"
+    assert accept.count("met") == 9 and ("**met**" in accept or "not met" in accept)
