@@ -30,7 +30,7 @@ printed (steps/s at the median, step time at p95).  Quote ratios measured in the
 
 Usage::
 
-    python benchmarks/env_throughput.py [--steps 3000] [--rounds 3] [--sections single,vector,ppo] [--json] [--tiny]
+    python benchmarks/env_throughput.py [--steps 3000] [--rounds 3] [--sections single,vector,ppo] [--json] [--tiny] [--out FILE]
 
 ``--tiny`` shrinks every section (B up to 8, a few hundred steps) for a smoke test.
 """
@@ -352,6 +352,7 @@ def main() -> None:
     ap.add_argument("--ppo-batch", type=int, default=None, help="ppo: batch_size of the update (default: PPOSettings')")
     ap.add_argument("--tiny", action="store_true", help="every section at a tiny size (a smoke test)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--out", default=None, help="also write the figures, stamped with the code version and the machine, to this JSON file")
     args = ap.parse_args()
     sections = {s.strip() for s in args.sections.split(",") if s.strip()}
     unknown = sections - {"single", "vector", "ppo"}
@@ -371,6 +372,15 @@ def main() -> None:
     if "ppo" in sections:
         out["ppo"] = ppo_section(4 if args.tiny else args.ppo_copies, 1 if args.tiny else args.rounds, args.tiny, args.ppo_baseline, args.ppo_epochs, args.ppo_batch)
     out["load_average_end"] = os.getloadavg()
+    if args.out:
+        from deform_env.provenance import provenance
+
+        doc = {"provenance": provenance(1), "argv": sys.argv[1:], **out}
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        tmp = args.out + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(doc, f, indent=1)
+        os.replace(tmp, args.out)
     if args.json:
         print(json.dumps(out))
         return

@@ -66,12 +66,16 @@ def test_the_throughput_benchmark_runs_against_the_installed_mpe2():
     import json
     import subprocess
     import sys
+    import tempfile
     from pathlib import Path
 
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "env_throughput.py"
     sections = "single,vector,ppo" if importlib.util.find_spec("vmas") is not None else "single,ppo"
-    cmd = [sys.executable, str(script), "--steps", "60", "--rounds", "1", "--tiny", "--sections", sections, "--json"]
+    rows = Path(tempfile.mkdtemp()) / "throughput.json"
+    cmd = [sys.executable, str(script), "--steps", "60", "--rounds", "1", "--tiny", "--sections", sections, "--json", "--out", str(rows)]
     res = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1])
+    doc = json.loads(rows.read_text())  # --out: the same figures, stamped
+    assert doc["provenance"]["code_version"] and doc["single"] == res["single"] and doc["argv"][-2:] == ["--out", str(rows)]
     assert res["peer"].startswith("mpe2_simple_spread_v") and res["ratio_N4_vs_mpe2"] > 0
     assert res["ppo"]["rollout_ratio"] > 0 and set(res["ppo"]["settings"]) == {"n_steps", "batch_size", "n_epochs", "net_arch"}
     if "vector" in res:
