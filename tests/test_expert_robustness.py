@@ -182,6 +182,38 @@ def test_obstacle_rich_seeds_that_stalled_reach_the_goal(seed):
 
 
 @pytest.mark.slow
+def test_obstacle_rich_seed_10_stalls_under_the_old_minimiser_unless_the_fixes_are_on():
+    """Seed 10 stalled in the versions before 0.3, whose Eq. 2 / Eq. 4 minimiser was L-BFGS-B;
+    since the compiled Gauss-Newton minimiser the literal profile gets through too, so the
+    stall is recreated with the old minimiser (``GoalConfig.solver="lbfgsb"``): the fixes get
+    the team through, the paper's method as written does not.  (Seed 5's stall does not come
+    back with the old minimiser; the test above keeps it as a plain check.)"""
+    def old(c: DeformConfig) -> DeformConfig:
+        return replace(c, goals=replace(c.goals, solver="lbfgsb"))
+
+    m, pol = _episode("obstacle_rich", old(DeformConfig()), 10)
+    assert m["success"] and m["collisions"] == 0 and m["min_pair_distance_settled"] >= 0.3, (m, pol.diagnostics)
+    m_off, _ = _episode("obstacle_rich", old(DeformConfig.paper_literal()), 10)
+    assert not m_off["reached_goal"], "seed 10 no longer tests the fixes: the literal profile gets through with the old minimiser too"
+
+
+def test_the_minimisers_of_eq_2_and_4_move_away_from_a_wall_and_a_bad_one_is_named():
+    from deform_policies.deform.goals import SOLVERS, avoidance_goal, refine_local_goal
+
+    wall = np.stack([np.full(21, 1.0), np.linspace(-1.0, 1.0, 21)], axis=1)  # points on x = 1
+    for solver in SOLVERS:
+        g = refine_local_goal(np.array([0.5, 0.0]), wall, solver=solver)
+        assert g[0] < 0.5 and abs(g[1]) < 1e-6, (solver, g)
+        assert avoidance_goal(np.array([0.9, 0.0]), wall, solver=solver)[0] < 0.9
+    with pytest.raises(ValueError, match="GoalConfig.solver"):
+        refine_local_goal(np.array([0.5, 0.0]), wall, solver="newton")
+    env = deform_env.parallel_env()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="GoalConfig.solver"):
+        DeformPolicy(replace(DeformConfig(), goals=replace(DeformConfig().goals, solver="newton"))).reset(env.team_spec)
+
+
+@pytest.mark.slow
 def test_no_robot_is_left_pinned_at_a_wall_corner():
     """A robot whose way cut the corner at its own width was pinned there, facing the wall,
     while the guard held it and the MPC kept pointing it through the wall."""

@@ -17,7 +17,9 @@ last robot has left the neck).  0.4.2 (the default profile unchanged, bit for bi
 released-code profile gains three rules of the released code that it lacked — theta* from the
 centroid (``WidthConfig.heading_from="code"``), expansion only when every robot's own width
 allows it (``SelectionConfig.expand_from="team"``), and the shrink while robots avoid
-(``avoid_shrink``), which the traced stalls of that profile called for.
+(``avoid_shrink``), which the traced stalls of that profile called for.  0.4.3 (every profile
+unchanged, bit for bit): ``GoalConfig.solver`` selects the minimiser of Eqs. 2 and 4, the
+compiled Gauss-Newton one or the L-BFGS-B of the versions before 0.3.
 """
 
 from __future__ import annotations
@@ -95,6 +97,10 @@ class GoalConfig:
             or the planner's way point), m (ours; 0: Eq. 2 as written, anchored at the robot).
             In a neck narrower than 2 d_exit the avoidance mode cannot end, and Eq. 2 anchored at
             the robot then holds it where it is.
+        solver: the minimiser of Eqs. 2 and 4: ``"gauss_newton"`` (compiled, the default since
+            0.3) or ``"lbfgsb"`` (scipy's L-BFGS-B, the minimiser of the versions before 0.3,
+            under which obstacle_rich seed 10 stalls without the robustness switches). The
+            paper does not name its minimiser.
 
     The local goal's look-ahead distance along the guidance path is the env's (``TeamSpec.lookahead``,
     1.3 m as the code's ``forward_distance``), not a policy parameter.
@@ -110,6 +116,7 @@ class GoalConfig:
     d_exit: float = 0.3
     d_clear: float | None = 0.35
     avoid_progress: float = 0.25
+    solver: str = "gauss_newton"
 
 
 @dataclass(frozen=True)

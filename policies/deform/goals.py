@@ -2,7 +2,8 @@
 
 Both minimise ``w1 max(d_th - d_o(p), 0)^2 + w2 |p - anchor|^2`` by Gauss-Newton steps from the
 anchor (the distance linearised along the direction to its nearest point, a halving line search
-on the true objective; compiled with numba).  Versions before 0.3 used scipy's L-BFGS-B; on 800
+on the true objective; compiled with numba).  Versions before 0.3 used scipy's L-BFGS-B
+(still selectable: ``GoalConfig.solver="lbfgsb"``); on 800
 wall-like test cases (one to three walls of points, both weight sets) this is 11x faster, ends
 at the same point in over half of them (median distance 0), at a lower objective in 9 % and a
 higher one in 15 % — the objective is not smooth where the nearest point changes, and both
@@ -17,7 +18,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["refine_local_goal", "avoidance_goal"]
+__all__ = ["refine_local_goal", "avoidance_goal", "SOLVERS"]
 
 
 @nb.njit(cache=True)
@@ -70,7 +71,29 @@ def _gauss_newton(anchor: np.ndarray, pts: np.ndarray, w1: float, w2: float, d_t
     return out
 
 
-def _potential_goal(anchor: np.ndarray, points: np.ndarray, w1: float, w2: float, d_th: float) -> np.ndarray:
+def _lbfgsb(anchor: np.ndarray, pts: np.ndarray, w1: float, w2: float, d_th: float) -> np.ndarray:
+    """The same objective by scipy's L-BFGS-B (analytic gradient, at most 50 iterations): the
+    minimiser of versions before 0.3 (``GoalConfig.solver="lbfgsb"``)."""
+    from scipy.optimize import minimize
+
+    def f(p: np.ndarray) -> tuple[float, np.ndarray]:
+        diff = p - pts
+        dist = np.sqrt((diff**2).sum(1))
+        k = int(np.argmin(dist))
+        d = max(float(dist[k]), 1e-9)
+        h = max(d_th - d, 0.0)
+        e = p - anchor
+        return w1 * h * h + w2 * float(e @ e), -2.0 * w1 * h * diff[k] / d + 2.0 * w2 * e
+
+    res = minimize(f, anchor.copy(), jac=True, method="L-BFGS-B", options={"maxiter": 50, "gtol": 1e-6})
+    return np.asarray(res.x, float)
+
+
+#: the minimisers of Eqs. 2 and 4 (``GoalConfig.solver``)
+SOLVERS = ("gauss_newton", "lbfgsb")
+
+
+def _potential_goal(anchor: np.ndarray, points: np.ndarray, w1: float, w2: float, d_th: float, solver: str = "gauss_newton") -> np.ndarray:
     anchor = np.asarray(anchor, float)
     pts = np.asarray(points, float).reshape(-1, 2)
     if len(pts) == 0:
@@ -78,14 +101,20 @@ def _potential_goal(anchor: np.ndarray, points: np.ndarray, w1: float, w2: float
     pts = pts[((pts - anchor) ** 2).sum(1) <= (d_th + 2.0) ** 2]  # only points that can matter
     if len(pts) == 0 or np.min(np.linalg.norm(pts - anchor, axis=1)) >= d_th:
         return anchor.copy()
+    if solver == "lbfgsb":
+        return _lbfgsb(anchor, pts, float(w1), float(w2), float(d_th))
+    if solver != "gauss_newton":
+        raise ValueError(f"GoalConfig.solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
     return _gauss_newton(np.ascontiguousarray(anchor), np.ascontiguousarray(pts), float(w1), float(w2), float(d_th), 100)
 
 
-def refine_local_goal(p_w: np.ndarray, points: np.ndarray, w_r1: float = 5.0, w_r2: float = 3.0, d_th_r: float = 1.2) -> np.ndarray:
-    """Eq. 4: a local goal near ``p_w`` (p_ig,w) and farther from the nearest obstacle point."""
-    return _potential_goal(p_w, points, w_r1, w_r2, d_th_r)
+def refine_local_goal(p_w: np.ndarray, points: np.ndarray, w_r1: float = 5.0, w_r2: float = 3.0, d_th_r: float = 1.2, solver: str = "gauss_newton") -> np.ndarray:
+    """Eq. 4: a local goal near ``p_w`` (p_ig,w) and farther from the nearest obstacle point
+    (``solver``: one of :data:`SOLVERS`)."""
+    return _potential_goal(p_w, points, w_r1, w_r2, d_th_r, solver)
 
 
-def avoidance_goal(p_c: np.ndarray, points: np.ndarray, w_o1: float = 2.0, w_o2: float = 8.0, d_th_o: float = 0.2) -> np.ndarray:
-    """Eq. 2: a goal near the robot's position ``p_c`` that moves it away from the nearest obstacle."""
-    return _potential_goal(p_c, points, w_o1, w_o2, d_th_o)
+def avoidance_goal(p_c: np.ndarray, points: np.ndarray, w_o1: float = 2.0, w_o2: float = 8.0, d_th_o: float = 0.2, solver: str = "gauss_newton") -> np.ndarray:
+    """Eq. 2: a goal near the robot's position ``p_c`` that moves it away from the nearest
+    obstacle (``solver``: one of :data:`SOLVERS`)."""
+    return _potential_goal(p_c, points, w_o1, w_o2, d_th_o, solver)

@@ -299,7 +299,7 @@ class DeformPolicy(Policy):
                     dist = float(np.hypot(*d))
                     if dist > 1e-9:
                         anchor = view.pos[i] + min(g.avoid_progress, dist) / dist * d
-                target = avoidance_goal(anchor, local_pts[i], g.w_o1, g.w_o2, g.d_clear if g.d_clear is not None else g.d_th_o)
+                target = avoidance_goal(anchor, local_pts[i], g.w_o1, g.w_o2, g.d_clear if g.d_clear is not None else g.d_th_o, g.solver)
             elif ways[i] is not None:
                 target = ways[i]
             else:

@@ -36,7 +36,7 @@ from deform_env.spec import TeamSpec
 from ..common import ObstacleMemory, TeamView
 from .config import DeformConfig
 from .consensus import formation_bias
-from .goals import refine_local_goal
+from .goals import SOLVERS, refine_local_goal
 from .mpc import UnicycleMPC, separating_half_plane
 from .selection import FormationSelector, NarrowTrail
 from .width import find_max_feasible_width
@@ -141,6 +141,8 @@ class WidthSelection:
             raise ValueError(f"WidthConfig.heading_from must be 'leader', 'centroid' or 'code', got {config.width.heading_from!r}")
         if config.selection.expand_from not in ("leader", "team"):
             raise ValueError(f"SelectionConfig.expand_from must be 'leader' or 'team', got {config.selection.expand_from!r}")
+        if config.goals.solver not in SOLVERS:
+            raise ValueError(f"GoalConfig.solver must be one of {', '.join(SOLVERS)}, got {config.goals.solver!r}")
         self.config = config
         self.diagnostics: dict[str, int] = {}
 
@@ -165,11 +167,11 @@ class WidthSelection:
         r_m = current_w + lib.gap if c.width.region_from_current else widest + c.selection.margin + c.width.region_extra
         cap = r_m / 2 if c.width.per_side_cap else widest
         memory = state.memory
-        pts = memory.near(p_c, np.hypot(r_m, 2.0 * spec.lookahead) + 1.0)
+        pts = self._width_points(memory, p_c, r_m)
         refine = None
         if c.goals.refine:
             g = c.goals
-            refine = lambda p: refine_local_goal(p, memory.near(p, g.d_th_r + 1.0), g.w_r1, g.w_r2, g.d_th_r)  # noqa: E731
+            refine = lambda p: refine_local_goal(p, memory.near(p, g.d_th_r + 1.0), g.w_r1, g.w_r2, g.d_th_r, g.solver)  # noqa: E731
         det = find_max_feasible_width(p_c, p_g, pts, r_m, cap, c.width.i_max, c.width.w_th, np.radians(c.width.theta_th_deg), refine)
         self.width_log.append(det.width)
         anchor = view.goal.copy() if near_goal else det.refined_goal
@@ -204,8 +206,11 @@ class WidthSelection:
         (``SelectionConfig.expand_from="team"``)."""
         c = self.config.width
         p, g = view.pos[i], view.lookahead[i]
-        pts = memory.near(p, np.hypot(r_m, 2.0 * self.spec.lookahead) + 1.0)
-        return find_max_feasible_width(p, g, pts, r_m, cap, 1, c.w_th, np.radians(c.theta_th_deg)).width
+        return find_max_feasible_width(p, g, self._width_points(memory, p, r_m), r_m, cap, 1, c.w_th, np.radians(c.theta_th_deg)).width
+
+    def _width_points(self, memory: ObstacleMemory, p: np.ndarray, r_m: float) -> np.ndarray:
+        """The remembered obstacle points a width check from ``p`` with region ``r_m`` (m) can meet."""
+        return memory.near(p, np.hypot(r_m, 2.0 * self.spec.lookahead) + 1.0)
 
     def _shrink_in_avoidance(self, state: ExpertState) -> None:
         """The released code's rule (``SelectionConfig.avoid_shrink``): every 2 s, if at least
