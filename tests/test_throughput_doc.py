@@ -1,0 +1,84 @@
+"""The README's throughput tables are rendered from the committed runs of
+``benchmarks/env_throughput.py --out`` (``docs/results/throughput/*.json``): a hand edit of a
+cell, or runs that no longer say what the tables say, fail here."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+ROWS = ROOT / "docs" / "results" / "throughput"
+BEGIN, END = "<!-- env-throughput:begin -->", "<!-- env-throughput:end -->"
+
+
+def _n(x: float) -> str:
+    return f"{x:,.0f}".replace(",", " ")
+
+
+def _us(x: float) -> str:
+    return f"{x / 1000:.1f} ms" if x >= 1000 else f"{x:.0f} us"
+
+
+def render() -> str:
+    """The tables block, from the newest committed run that has each section."""
+    docs = sorted((json.loads(p.read_text()) | {"_file": p.name} for p in ROWS.glob("*.json")), key=lambda d: d["provenance"]["date"])
+    out: list[str] = []
+    single = next((d for d in reversed(docs) if "single" in d), None)
+    if single:
+        s, prov = single["single"], single["provenance"]
+        res, peer = s["results"], s["peer"]
+        out += [f"Single env, from [`{single['_file']}`](docs/results/throughput/{single['_file']}) (code version `{prov['code_version']}`, {prov['date'][:10]}, "
+                f"load average {single['load_average'][0]:.1f} at the start and {single['load_average_end'][0]:.1f} at the end on {single['cpus']} cores; "
+                f"steps/s at the median chunk, step time at p95):", "",
+                f"| single env (both sensors, metrics on) | steps/s | p95 step | MPE2 `{peer.removeprefix('mpe2_')}`, same N | ratio |", "|---|---|---|---|---|"]
+        for key, v in res.items():
+            m = re.fullmatch(r"deform_(\w+?)_N(\d+)", key)
+            if not m:
+                continue
+            world, n = m.group(1), int(m.group(2))
+            mpe = res.get(f"{peer}_N{n}")
+            extra = ""
+            if n == 4 and f"{peer}_N3" in res:
+                extra = f" (N = 3: {_n(res[f'{peer}_N3']['median'])})"
+            ratio = s["ratios"].get(f"N{n}")
+            ratio3 = s["ratios"].get(f"N{n}_vs_mpe2_N3")
+            out.append(f"| N = {n} (`{world}`) | {_n(v['median'])} | {_us(v['p95_us'])} | {(_n(mpe['median']) if mpe else '–') + extra} | "
+                       f"{f'{ratio:.2f}' if ratio else '–'}{f' ({ratio3:.2f} against N = 3)' if ratio3 else ''} |")
+    vector = next((d for d in reversed(docs) if "vector" in d), None)
+    if vector:
+        v, prov = vector["vector"], vector["provenance"]
+        t1, t2 = v["torch_threads"]
+        out += ["", f"Many worlds, from [`{vector['_file']}`](docs/results/throughput/{vector['_file']}) (code version `{prov['code_version']}`, "
+                f"load average {vector['load_average'][0]:.1f} at the start and {vector['load_average_end'][0]:.1f} at the end; "
+                f"ours on one thread; VMAS `navigation` on CPU with {t1} torch thread and with {t2}, each group measured beside its own run of ours):", "",
+                f"| worlds B | ours, metrics off (env-steps/s) | metrics on | VMAS, torch {t1} thread | ratio | VMAS, torch {t2} threads | ratio |",
+                "|---|---|---|---|---|---|---|"]
+        for b, groups in v["results"].items():
+            g1, g2 = groups[f"torch{t1}"], groups.get(f"torch{t2}", {})
+            ours = g1["deform_metrics_off"]["env_steps_per_s"]
+            on = g1.get("deform_metrics_on", {}).get("env_steps_per_s")
+            vm1 = g1[f"vmas_navigation_torch{t1}"]["env_steps_per_s"]
+            r1 = g1[f"ratio_vs_vmas_torch{t1}"]
+            vm2 = g2.get(f"vmas_navigation_torch{t2}", {}).get("env_steps_per_s")
+            r2 = g2.get(f"ratio_vs_vmas_torch{t2}")
+            out.append(f"| {b[1:]} | {_n(ours)} | {_n(on) if on else '–'} | {_n(vm1)} | {r1:.2f} | {_n(vm2) if vm2 else '–'} | {f'{r2:.2f}' if r2 else '–'} |")
+        out.append("")
+        out.append("Each ratio is ours (metrics off) over VMAS in the same group of rounds; the second group's own run of ours is in the JSON.")
+    ppo = next((d for d in reversed(docs) if "ppo" in d), None)
+    if ppo:
+        p, prov = ppo["ppo"], ppo["provenance"]
+        cells = "; ".join(f"{k}: rollout {_n(x['collect_robot_steps_per_s'])} robot-steps/s, end-to-end {_n(x['train_robot_steps_per_s'])}, "
+                          f"update {100 * x['update_share']:.0f} % of the time" for k, x in p["results"].items())
+        out += ["", f"PPO, from [`{ppo['_file']}`](docs/results/throughput/{ppo['_file']}) (code version `{prov['code_version']}`; {p['copies']} copies x "
+                f"{p['robots']} robots, settings {json.dumps(p['settings'])}, torch on one thread): {cells}. Vector over copies: rollout "
+                f"{p['rollout_ratio']:.2f}x, end-to-end {p['train_ratio']:.2f}x."]
+    return "\n".join(out).strip()
+
+
+def test_the_readme_throughput_tables_match_their_runs():
+    text = (ROOT / "README.md").read_text()
+    m = re.search(re.escape(BEGIN) + r"\n(.*?)\n" + re.escape(END), text, re.S)
+    assert m, "README.md lacks the env-throughput markers"
+    assert m.group(1) == render(), "README's throughput tables differ from docs/results/throughput/*.json: paste render() between the markers"
