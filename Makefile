@@ -44,10 +44,11 @@ scenarios: install
 	$(VENV)/bin/deform scenarios --render docs/scenarios
 
 # Regenerate docs/results, in order: Table II and Table III (20 seeds for every method), the
-# documents' table blocks, the robustness sweep, the figures and the learning results.  Every
+# documents' table blocks, the robustness sweep and the trace of each of its failures, the
+# figures and the learning results.  Every
 # step resumes where the last run stopped (finished runs are on disk as they end; only runs
 # missing for the running code version are made), so rerun `make results` until it is done;
-# the README's "Paper reproductions" gives an estimated runtime per step.  The learning step
+# the README's "Paper reproductions" gives the runtime measured for each step.  The learning step
 # evaluates the shipped models (pretrained:corridor, pretrained:general, with and without the
 # safety filter) on the evaluation seeds 900-919 and rewrites docs/results/learning.md's block;
 # it does not train (each model's .json sidecar holds its training commands and cost).
@@ -57,6 +58,7 @@ results: install
 	$(VENV)/bin/deform bench table2 --render-only --out docs/results
 	$(VENV)/bin/deform bench table3 --render-only --out docs/results
 	$(PY) benchmarks/expert_robustness.py --reuse
+	$(PY) benchmarks/trace_failures.py
 	$(VENV)/bin/deform bench figures --out docs/results --resume
 	$(PY) benchmarks/learning.py
 
