@@ -17,7 +17,7 @@
     this machine's cluster.
 
 ``deform bench table2|table3|figures [--out DIR [--resume [--allow-stale]]] [--repeats 5] [--episodes 20] [--ray [ADDRESS]]``
-    reproduces the paper's Table II / III and Figs. 6, 8, 9b (:mod:`deform_lab.paper_tables`);
+    reproduces the paper's Table II / III and Figs. 6, 8, 9b (:mod:`deform_lab.paper_tables`, :mod:`deform_lab.paper_figures`);
     ``--ray``: Table II's runs or Table III's episodes as Ray tasks.  With ``--out DIR`` every finished run is
     appended at once to ``DIR/table2_rows.jsonl`` (``table3_rows.jsonl``; a provenance line
     first per session) and after the sweep ``DIR/table2_rows.json`` (the rows the documents
@@ -284,18 +284,18 @@ def _cmd_eval(a: argparse.Namespace) -> int:
 def _cmd_bench(a: argparse.Namespace) -> int:
     from deform_env.parallel import interruptible
 
-    from . import paper_tables
+    from . import paper_figures, paper_tables
 
     if a.which == "figures":
         if a.render_only:
             print("deform bench figures: --render-only is for table2 and table3", file=sys.stderr)
             return 2
         out = a.out or "docs/results"
-        paths = paper_tables.figures(out, resume=a.resume)
+        paths = paper_figures.figures(out, resume=a.resume)
         for p in paths:
             print(f"wrote {p}")
         if a.resume and not paths:
-            print(f"every figure in {out} was made by this code version ({paper_tables.FIGURE_VERSIONS}); nothing to do")
+            print(f"every figure in {out} was made by this code version ({paper_figures.FIGURE_VERSIONS}); nothing to do")
         return 0
     if a.render_only:
         try:

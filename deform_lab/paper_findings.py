@@ -19,11 +19,12 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TIE", "table2_findings", "table3_findings", "FINDINGS"]
+from .paper_data import SHAPES
+
+__all__ = ["TIE", "SHAPES", "table2_findings", "table3_findings", "FINDINGS"]
 
 #: two mean times closer than this (s) are a tie
 TIE = 0.05
-SHAPES = {"P1": "line", "P2": "triangle", "P3": "square", "P4": "column"}
 GATES = (("t_conv_dist", "E_dist"), ("t_conv_sim", "E_sim"))
 #: the methods Table II's paper names (DEFORM and the three baselines)
 RIVALS = ("park", "quan", "orca")
@@ -32,7 +33,7 @@ PAPER_PAIRS = (("P1", "P2"), ("P2", "P3"), ("P3", "P4"))
 
 
 def _labels() -> tuple[dict[str, str], dict[str, str]]:
-    from .paper_tables import TABLE2_LABELS, TABLE3_LABELS
+    from .paper_data import TABLE2_LABELS, TABLE3_LABELS
 
     short = {"deform": "DEFORM", "deform-released": "the released-code profile", "deform-no-assign": "DEFORM without task assignment",
              "deform-no-reconfig": "DEFORM without reconfiguration", "deform-no-refine": "DEFORM without goal refinement",
@@ -144,7 +145,7 @@ def table2_findings(rows: list[dict[str, Any]]) -> str:
                        + (f" ({', '.join(park_faster)})" if 0 < len(park_faster) < len(pairs) else "")
                        + f", Quan-style faster on {len(quan_faster)}" + (f" ({', '.join(quan_faster)})" if 0 < len(quan_faster) < len(pairs) else "") + ".")
     # against the paper
-    from .paper_tables import PAPER_TABLE2
+    from .paper_data import PAPER_TABLE2
 
     paper = {"deform": "DEFORM (paper)", "deform-released": "DEFORM (paper)", "park": "Park's [9]", "quan": "Quan's [5]"}
     ratios = []
@@ -201,7 +202,7 @@ def table3_findings(rows: list[dict[str, Any]]) -> str:
     """The ``table3-findings`` block, per world: successes and how each method failed, and
     DEFORM's success rate, time and e_sim against every other method."""
     _, label = _labels()
-    from .paper_tables import PAPER_TABLE3, TABLE3_POLICIES
+    from .paper_data import PAPER_TABLE3, TABLE3_POLICIES
 
     present = [p for p in TABLE3_POLICIES if any(r["policy"] == p for r in rows)]
     if "deform" not in present:

@@ -59,72 +59,12 @@ from deform_env.rollout import rollout
 from deform_env.scenarios import builtin_scenario
 
 from .evaluation import RowsFile
+from .paper_data import PAPER_TABLE2, PAPER_TABLE3, SHAPES, TABLE2_LABELS, TABLE2_SHOWN, TABLE3_LABELS, TABLE3_POLICIES, TRANSITION_POLICIES
 
 __all__ = [
     "TRANSITION_POLICIES", "TABLE3_POLICIES", "TABLE2_SHOWN", "TABLE2_LABELS", "TABLE3_LABELS", "run_transition", "table2", "table3",
-    "render_table2", "render_table3", "render_doc_table", "figures", "PAPER_TABLE2", "PAPER_TABLE3",
+    "render_table2", "render_table3", "render_doc_table", "PAPER_TABLE2", "PAPER_TABLE3",
 ]
-
-SHAPES = {"P1": "line", "P2": "triangle", "P3": "square", "P4": "column"}
-
-#: the paper's Table II, seconds
-PAPER_TABLE2 = {
-    "Quan's [5]": {"P1->P2": 39.0, "P2->P3": 47.1, "P3->P4": 52.7},
-    "Park's [9]": {"P1->P2": 72.6, "P2->P3": 59.9, "P3->P4": 70.2},
-    "DEFORM (paper)": {"P1->P2": 12.5, "P2->P3": 12.6, "P3->P4": 14.6},
-}
-
-#: the paper's Table III: SR %, time s, e_dist, e_sim
-PAPER_TABLE3 = {
-    "corridor": {"Park's [9]": (80, 121.17, 2.65, 0.25), "Quan's [5]": (95, 82.54, None, 0.26), "DEFORM (paper)": (100, 77.28, 1.9, 0.11)},
-    "obstacle_rich": {"Park's [9]": (75, 250.28, 2.51, 0.23), "Quan's [5]": (95, 142.32, None, 0.22), "DEFORM (paper)": (100, 142.16, 1.72, 0.079)},
-}
-
-
-#: the policies of the convergence experiments (registry keys; each is made with
-#: ``target_formation=``).  With a commanded shape, ``convex-region``, ``deform-no-reconfig`` and
-#: ``deform-no-refine`` are the expert by construction (what they change acts only while
-#: navigating); they are run anyway, and their rows must equal the expert's.
-TRANSITION_POLICIES: tuple[str, ...] = (
-    "deform", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "park", "quan", "convex-region", "orca",
-)
-
-#: the policies of Table III (registry keys), in the table's order
-TABLE3_POLICIES: tuple[str, ...] = (
-    "deform", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine",
-    "park", "quan", "convex-region", "orca", "path-follower",
-)
-
-#: Table II's readable method names (registry key -> label); a key not here is shown as itself
-TABLE2_LABELS: dict[str, str] = {
-    "deform": "DEFORM, paper profile",
-    "deform-released": "DEFORM, released-code profile",
-    "deform-no-reconfig": "DEFORM without reconfiguration (ablation)",
-    "deform-no-assign": "DEFORM without task assignment (ablation)",
-    "deform-no-refine": "DEFORM without goal refinement (ablation)",
-    "park": "Park-style (PSO, fixed slots)",
-    "quan": "Quan-style (L-BFGS, Laplacian similarity)",
-    "convex-region": "convex-region templates (Alonso-Mora-style)",
-    "orca": "Virtual structure + ORCA",
-}
-
-#: the methods of ``docs/results/table2.md``, in its order: with a commanded shape the others of
-#: :data:`TRANSITION_POLICIES` are the expert by construction (the rendered note checks it)
-TABLE2_SHOWN: tuple[str, ...] = ("deform", "deform-released", "deform-no-assign", "park", "quan", "orca")
-
-#: Table III's readable method names (registry key -> label); a key not here is shown as itself
-TABLE3_LABELS: dict[str, str] = {
-    "deform": "DEFORM, paper profile",
-    "deform-released": "DEFORM, released-code profile",
-    "deform-no-reconfig": "DEFORM without reconfiguration",
-    "deform-no-assign": "DEFORM without task assignment",
-    "deform-no-refine": "DEFORM without goal refinement (Eq. 4)",
-    "park": "Park-style (PSO)",
-    "quan": "Quan-style (L-BFGS, Laplacian)",
-    "convex-region": "convex-region templates (Alonso-Mora-style)",
-    "orca": "virtual structure + ORCA",
-    "path-follower": "path follower (no formation)",
-}
 
 
 class FormationErrors:
@@ -320,10 +260,6 @@ def render_doc_table(which: str, directory: str | os.PathLike = "docs/results", 
 
 #: the sweeps' rows files in ``--out DIR``: every finished run appended at once (JSON lines)
 TABLE2_ROWS, TABLE3_ROWS = "table2_rows.jsonl", "table3_rows.jsonl"
-
-#: which code version made each figure of :func:`figures` (``OUT/figures_versions.json``)
-FIGURE_VERSIONS = "figures_versions.json"
-
 
 def transition_key(row: dict[str, Any]) -> tuple:
     """What identifies a Table II run: policy, start shape, target shape and seed."""
@@ -542,88 +478,3 @@ def table3(
     note += f"; {len(old)} reused from {reuse}" if old else ""
     return (render_table3(rows, list(policies)) + f"\n\n{len(rows)} episodes ({len(new) - len(kept) if store else len(new)} run now, seeds 0-{episodes - 1}, "
             f"{wall:.0f} s wall on {os.cpu_count()} cores{note})")
-
-
-def _record(policy: str, scenario: Any, seed: int, max_cycles: int | None = None, **options: Any):
-    """Run one episode, sampling every 0.5 s: times, E_dist and E_sim against the own target, formation names."""
-    env = parallel_env(scenario=scenario, num_robots=4, max_cycles=max_cycles)
-    errors = FormationErrors(5)
-    rollout(env, make_policy(policy, **options), seed, hooks=[errors])
-    return env, errors.rec
-
-
-BASELINE_FIGURE_POLICIES = ("park", "quan", "convex-region", "orca", "deform-no-reconfig", "deform-no-assign", "deform-no-refine")
-
-
-def figures(out: str = "docs/results", baselines: bool = True, resume: bool = False) -> list[Path]:
-    """Fig. 6 (e_sim during P1 -> P2, every method of Table II), Fig. 8 (trajectories in
-    obstacle_rich), Fig. 9b (e_dist in the corridor with the formation switches marked) and,
-    with ``baselines``, each baseline's corridor run (seed 0) in ``baselines/corridor_<key>.png``.
-
-    Every figure made is recorded at once in ``OUT/figures_versions.json`` (file -> the code
-    version that made it); with ``resume`` a figure whose file exists and was made by the
-    running code version is not made again.  Returns the paths written."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from deform_env.rendering import plot_episode
-
-    outdir = Path(out)
-    outdir.mkdir(parents=True, exist_ok=True)
-    versions_path = outdir / FIGURE_VERSIONS
-    made = json.loads(versions_path.read_text()) if versions_path.exists() else {}
-    now = code_version()
-    paths: list[Path] = []
-
-    def todo(path: Path) -> bool:
-        return not (resume and path.exists() and made.get(path.relative_to(outdir).as_posix()) == now)
-
-    def done(path: Path) -> None:
-        made[Path(path).relative_to(outdir).as_posix()] = now
-        tmp = versions_path.with_name(versions_path.name + ".tmp")
-        tmp.write_text(json.dumps(made, indent=1, sort_keys=True) + "\n")
-        tmp.replace(versions_path)
-        paths.append(Path(path))
-
-    if todo(path := outdir / "fig6_esim_p1_p2.png"):
-        sc = _open_start("line")
-        fig, ax = plt.subplots(figsize=(6, 3.2))
-        for key in ("deform", "deform-released", "deform-no-assign", "park", "quan", "orca"):  # the others equal the expert here
-            _, rec = _record(key, sc, 0, max_cycles=300, target_formation="triangle")
-            ax.plot(rec["t"], rec["e_sim"], label=key)
-        ax.axhline(0.02, color="0.5", ls=":", lw=1, label="threshold 0.02")
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("e_sim (squared weights)")
-        ax.set_title("Fig. 6: formation similarity error during P1 -> P2", fontsize=9)
-        ax.legend(fontsize=8)
-        fig.savefig(path, dpi=120, bbox_inches="tight")
-        plt.close(fig)
-        done(path)
-
-    if todo(path := outdir / "fig8_obstacle_rich.png"):
-        env, _ = _record("deform", "obstacle_rich", 0)
-        done(plot_episode(env, path, title="Fig. 8: DEFORM in obstacle_rich, seed 0"))
-
-    if todo(path := outdir / "fig9b_edist_corridor.png"):
-        env, rec = _record("deform", "corridor", 0)
-        fig, ax = plt.subplots(figsize=(6, 3.2))
-        ax.plot(rec["t"], rec["e_dist"], color="tab:blue")
-        for k in range(1, len(rec["t"])):
-            if rec["formation"][k] != rec["formation"][k - 1]:
-                ax.axvline(rec["t"][k], color="tab:red", ls="--", lw=0.8)
-                ax.text(rec["t"][k], ax.get_ylim()[1] * 0.92, rec["formation"][k], fontsize=7, rotation=90, va="top")
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("e_dist (m)")
-        ax.set_title("Fig. 9b: formation distance error in the corridor (switches dashed)", fontsize=9)
-        fig.savefig(path, dpi=120, bbox_inches="tight")
-        plt.close(fig)
-        done(path)
-    if baselines:
-        (outdir / "baselines").mkdir(exist_ok=True)
-        for key in BASELINE_FIGURE_POLICIES:
-            if todo(path := outdir / "baselines" / f"corridor_{key}.png"):
-                env, _ = _record(key, "corridor", 0)
-                done(plot_episode(env, path, title=f"{key} in the corridor, seed 0 ({env.steps * 0.1:.0f} s)"))
-    return paths

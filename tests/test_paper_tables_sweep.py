@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from deform_env.provenance import ROW_SCHEMA, code_version
-from deform_lab import paper_tables
+from deform_lab import paper_figures, paper_tables
 from deform_lab.cli import main
 from deform_lab.evaluation import RowsFile
 
@@ -207,12 +207,15 @@ def test_table3_resumes_through_evaluate_and_reruns_rows_of_another_version(tmp_
 class _Env:
     steps = 10
 
+    class physics_config:  # noqa: N801  (the env's PhysicsConfig, as far as the figures read it)
+        dt = 0.1
+
 
 def test_figures_resume_makes_only_what_this_code_version_has_not(tmp_path, monkeypatch):
     import deform_env.rendering
 
     made = []
-    monkeypatch.setattr(paper_tables, "_record", lambda *a, **kw: (_Env(), {"t": [0.0, 0.5], "e_sim": [0.1, 0.0], "e_dist": [1.0, 0.2], "formation": ["line", "line"]}))
+    monkeypatch.setattr(paper_figures, "_record", lambda *a, **kw: (_Env(), {"t": [0.0, 0.5], "e_sim": [0.1, 0.0], "e_dist": [1.0, 0.2], "formation": ["line", "line"]}))
 
     def plot(env, path, title=""):
         made.append(Path(path).name)
@@ -220,17 +223,17 @@ def test_figures_resume_makes_only_what_this_code_version_has_not(tmp_path, monk
         return Path(path)
 
     monkeypatch.setattr(deform_env.rendering, "plot_episode", plot)
-    first = paper_tables.figures(str(tmp_path), resume=True)
-    assert len(first) == 3 + len(paper_tables.BASELINE_FIGURE_POLICIES) and all(p.exists() for p in first)
-    versions = json.loads((tmp_path / paper_tables.FIGURE_VERSIONS).read_text())
+    first = paper_figures.figures(str(tmp_path), resume=True)
+    assert len(first) == 3 + len(paper_figures.BASELINE_FIGURE_POLICIES) and all(p.exists() for p in first)
+    versions = json.loads((tmp_path / paper_figures.FIGURE_VERSIONS).read_text())
     assert set(versions.values()) == {code_version()} and "baselines/corridor_park.png" in versions
-    assert paper_tables.figures(str(tmp_path), resume=True) == []
+    assert paper_figures.figures(str(tmp_path), resume=True) == []
     versions["fig8_obstacle_rich.png"] = OTHER
-    (tmp_path / paper_tables.FIGURE_VERSIONS).write_text(json.dumps(versions))
+    (tmp_path / paper_figures.FIGURE_VERSIONS).write_text(json.dumps(versions))
     (tmp_path / "baselines" / "corridor_orca.png").unlink()
-    again = paper_tables.figures(str(tmp_path), resume=True)
+    again = paper_figures.figures(str(tmp_path), resume=True)
     assert sorted(p.name for p in again) == ["corridor_orca.png", "fig8_obstacle_rich.png"]
-    assert len(paper_tables.figures(str(tmp_path))) == len(first)  # without resume: every figure
+    assert len(paper_figures.figures(str(tmp_path))) == len(first)  # without resume: every figure
 
 
 def _learning():
