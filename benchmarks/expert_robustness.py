@@ -466,12 +466,39 @@ def report(out: Path, cells: list[Cell], doc_dir: Path | None = None) -> str:
 #: each world of a group (20 of 20, 48 of 50, 9 of 10 with the plan's seeds)
 ACCEPT = {"paper_worlds": 1.0, "generated": 0.96, "twelve_robots": 0.9}
 ACCEPT_BLOCK = "sweep-acceptance"
+#: Table II's DEFORM row when the robustness issue was filed (E_dist gate, s): within 10 % or better
+TABLE2_REFERENCE = {("line", "triangle"): 3.2, ("triangle", "square"): 3.1, ("square", "column"): 4.2}
+DEFAULT_TABLE2 = ROOT / "docs" / "results" / "table2_rows.json"
 
 
-def acceptance(out: Path, cells: list[Cell]) -> str:
+def table2_line(path: Path) -> str | None:
+    """The acceptance line on Table II's convergence times (:data:`TABLE2_REFERENCE`), from
+    ``path`` (Table II's rows), or None without that file."""
+    import json
+
+    if not Path(path).exists():
+        return None
+    rows = [r for r in json.loads(Path(path).read_text()) if r["policy"] == "deform"]
+    parts, ok = [], True
+    for (a, b), ref in TABLE2_REFERENCE.items():
+        t = [r["t_conv_dist"] for r in rows if (r["start"], r["target"]) == (a, b)]
+        if not t or any(v is None for v in t):
+            ok = False
+            parts.append(f"{a} → {b}: not every run converged")
+            continue
+        m = sum(t) / len(t)
+        ok &= m <= 1.1 * ref + 1e-9
+        parts.append(f"{a} → {b} {m:.2f} s against {ref} s")
+    versions = sorted({str(r.get("code_version")) for r in rows})
+    return (f"  * Table II's DEFORM convergence times (E_dist gate, mean of {len(rows) // 12} seeds, `{Path(path).name}`, code version "
+            f"{', '.join(f'`{v}`' for v in versions)}) within 10 % of the issue's or better: " + "; ".join(parts) + ": " + ("**met**." if ok else "not met."))
+
+
+def acceptance(out: Path, cells: list[Cell], table2: Path | None = None) -> str:
     """The ``sweep-acceptance`` block: per profile, the successes per world, and for the paper
     profile each acceptance line of the robustness issue (:data:`ACCEPT`; zero contacts and no
-    pair closer than d_safe after the first 2 s), met or not, from the rows on disk."""
+    pair closer than d_safe after the first 2 s; with ``table2``, Table II's rows, the
+    convergence times of :func:`table2_line`), met or not, from the rows on disk."""
     from deform_env.episode import D_SAFE
 
     by: dict[str, list[tuple[Cell, list[dict[str, Any]]]]] = {}
@@ -511,6 +538,9 @@ def acceptance(out: Path, cells: list[Cell]) -> str:
         safe = contacts == 0 and len(settled) == len(rows) and min(settled) >= D_SAFE
         lines.append(f"  * zero contacts and no pair closer than d_safe = {D_SAFE} m after the first 2 s, in every episode done: "
                      + ("**met**" if safe else "not met") + ".")
+        t2 = table2_line(table2) if table2 is not None else None
+        if t2:
+            lines.append(t2)
     return "\n".join(lines)
 
 
@@ -607,7 +637,7 @@ def main(argv: list[str] | None = None) -> int:
     from deform_lab.doc_blocks import markers, write_block
 
     if markers(ACCEPT_BLOCK)[0] in doc.read_text():
-        write_block(doc, ACCEPT_BLOCK, acceptance(out, cells))
+        write_block(doc, ACCEPT_BLOCK, acceptance(out, cells, DEFAULT_TABLE2 if out == DEFAULT_OUT else None))
     print(f"wrote the section of {doc}", flush=True)
     return 130 if status == "interrupted" else 0
 

@@ -179,5 +179,19 @@ def test_the_acceptance_block_says_met_only_when_every_line_holds(tmp_path):
 def test_the_committed_acceptance_block_is_what_the_rows_render_to():
     from deform_lab.doc_blocks import read_block
 
-    assert read_block(rb.DEFAULT_DOC, rb.ACCEPT_BLOCK) == rb.acceptance(rb.DEFAULT_OUT, rb.plan()).strip("\n"), \
+    assert read_block(rb.DEFAULT_DOC, rb.ACCEPT_BLOCK) == rb.acceptance(rb.DEFAULT_OUT, rb.plan(), rb.DEFAULT_TABLE2).strip("\n"), \
         "run `python benchmarks/expert_robustness.py --report-only`"
+
+
+def test_the_table2_line_is_met_only_within_10_percent(tmp_path):
+    import json
+
+    def rows(t):
+        return [{"policy": "deform", "start": a, "target": b, "seed": 0, "t_conv_dist": t * ref, "code_version": "v"}
+                for (a, b), ref in rb.TABLE2_REFERENCE.items()]
+
+    (tmp_path / "ok.json").write_text(json.dumps(rows(1.1)))
+    (tmp_path / "slow.json").write_text(json.dumps(rows(1.11)))
+    assert rb.table2_line(tmp_path / "ok.json").endswith("**met**.")
+    assert rb.table2_line(tmp_path / "slow.json").endswith("not met.")
+    assert rb.table2_line(tmp_path / "missing.json") is None
