@@ -2,7 +2,7 @@
 
 ``DeformConfig()`` is the paper's profile: Table I and the paper's method (its reading where the
 code differs), with the robustness switches of ours on — ways on the obstacle memory, stall
-recovery, deadlock yielding, and d_safe held by hard half-planes (``docs/results/robustness.md``
+recovery, deadlock yielding, and d_safe held by hard half-planes (``docs/history/robustness_traces.md``
 gives each switch's cause and effect).  ``DeformConfig.paper_literal()`` switches all of them off:
 the method exactly as written.  ``DeformConfig.released_code()`` has the values of the authors'
 released code (``docs/released_code.md`` lists the differences).  Values the paper leaves open are
@@ -62,7 +62,7 @@ class WidthConfig:
             ``"leader"`` (the paper: from the leader, who runs the width check) or ``"code"``
             (the authors' released code: from the centroid to the leader's look-ahead point,
             recomputed every cycle, with no guard against facing back).
-            ``docs/results/robustness.md`` compares the two over 20 seeds of the paper's worlds.
+            ``docs/history/robustness_traces.md`` compares the two over 20 seeds of the paper's worlds.
     """
 
     i_max: int = 3
@@ -169,7 +169,7 @@ class AssignmentConfig:
             slot i of every formation and robot 0 leads).
         heading_hold_s: after a re-assignment, a heading jump does not re-assign again for this
             long, s (0: the code's rule; ours > 0 breaks the cycle of
-            ``docs/results/robustness.md``, obstacle_rich seed 5, where each re-assignment
+            ``docs/history/robustness_traces.md``, obstacle_rich seed 5, where each re-assignment
             changes the leader and so theta* again).
     """
 
