@@ -134,7 +134,8 @@ def test_a_tiny_sweep_interrupted_and_resumed(tmp_path):
 
 
 def test_a_world_the_env_does_not_know_is_skipped_with_a_note(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(rb, "known_scenarios", lambda: {"corridor", "random_corridor"})
+    for mod in (rb, sys.modules["robustness_report"]):  # the sweep's and the report's lookup
+        monkeypatch.setattr(mod, "known_scenarios", lambda: {"corridor", "random_corridor"})
     cells = [c for c in rb.plan(seeds=1) if c.scenario == "random_funnel"]
     assert rb.run_sweep(cells, tmp_path, 1, reuse=False, allow_stale=False, chunk_minutes=None, batch=None) == "done"
     assert "'random_funnel' is not known to this code version" in capsys.readouterr().out
