@@ -38,7 +38,7 @@ from pettingzoo import ParallelEnv
 from . import kernels
 from .actions import commands
 from .episode import EpisodeLog
-from .formations import FormationLibrary
+from .formations import FormationLibrary, closest_label_free
 from .geometry import ObstacleSet
 from .guidance import GuidanceConfig, GuidancePath, OccupancyGrid, plan_path
 from .observations import POSITION_LIMIT, SPEED_LIMIT, TURN_LIMIT, ObservationLayout
@@ -51,6 +51,8 @@ from .spec import TeamSpec
 __all__ = ["FormationParallelEnv", "KernelArrays", "StepResult"]
 
 _REWARD_TERMS = TERMS
+#: no formation: the observation kernel computes no shape error (the closest shape is found apart)
+_NO_CANDIDATES = np.zeros(0, np.int64)
 
 
 class KernelArrays(NamedTuple):
@@ -478,15 +480,18 @@ class FormationParallelEnv(ParallelEnv):
             lid = np.ascontiguousarray(lidar, dtype=np.float64) if lidar is not None and self.layout.lidar_rays else self._no_rays
             dep = np.ascontiguousarray(depth, dtype=np.float64) if depth is not None and self.layout.depth_rays else self._no_rays
             k = self.kernel_arrays
-            obs_arr, clipped, clear, clear_r, goal_dist, _, errors = kernels.observe(
+            obs_arr, clipped, clear, clear_r, goal_dist, heading, _ = kernels.observe(
                 p, h, self._velocities, look, k.goal, lid, dep, self._obs_lo, self._obs_hi, k.capsules, k.boxes, k.bounds,
-                self.robot.radius, self.library.slot_array, cand,
+                self.robot.radius, self.library.slot_array, _NO_CANDIDATES,
             )
+            # the closest shape without the assignments that cannot win (the same choice and error as the argmin of all)
+            j, err = closest_label_free(p, self.library, cand, heading, -1 if shapes.closest is None else shapes.closest)
         else:
             obs_arr, clipped, clear, clear_r, goal_dist, _, errors = observed
-            errors = errors[cand]
+            j = int(np.argmin(errors[cand]))
+            err = float(errors[cand][j])
         self.log.clearances(clear, clear_r)
-        name, err = shapes.take(errors, cand)
+        name, err = shapes.take_closest(j, err, cand)
         obst, mate = self.world.in_contact()
         facts = {
             "contact": obst | mate,

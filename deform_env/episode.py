@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .formations import FormationLibrary, label_free_error, label_free_errors, mean_heading
+from .formations import FormationLibrary, closest_label_free, mean_heading
 from .geometry import ObstacleSet, rotate
 from .guidance import GuidancePath
 from .kernels import D_SAFE, SETTLE_S
@@ -80,7 +80,12 @@ class ShapeObserver:
         """Name and label-free error (m) of the closest shape, given the errors ``(len(cand),)``
         of the :meth:`candidates`; updates the sequence."""
         j = int(np.argmin(errors))
-        k, err = int(cand[j]), float(errors[j])
+        return self.take_closest(j, float(errors[j]), cand)
+
+    def take_closest(self, j: int, err: float, cand: np.ndarray) -> tuple[str, float]:
+        """:meth:`take` given the closest candidate already: ``cand[j]``, with error ``err`` (m)
+        (:func:`~deform_env.formations.closest_label_free`)."""
+        k = int(cand[j])
         self.closest = k
         name = self.library.formations[k].name
         prev, count = self.run
@@ -93,12 +98,8 @@ class ShapeObserver:
     def observe(self, positions: np.ndarray, heading: float, step: int) -> tuple[str, float]:
         """Name and label-free error (m) of the closest shape at ``step``; updates the sequence."""
         cand = self.candidates(step)
-        lib = self.library
-        if len(cand) == len(lib):
-            errors = label_free_errors(positions, lib, heading)
-        else:
-            errors = np.array([label_free_error(positions, lib.formations[j], heading) for j in cand])
-        return self.take(errors, cand)
+        j, err = closest_label_free(positions, self.library, cand, heading, -1 if self.closest is None else self.closest)
+        return self.take_closest(j, err, cand)
 
 
 class EpisodeLog:

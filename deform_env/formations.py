@@ -30,6 +30,7 @@ __all__ = [
     "rotate",
     "label_free_error",
     "label_free_errors",
+    "closest_label_free",
     "mean_heading",
 ]
 
@@ -288,6 +289,68 @@ def _label_free_errors(positions, slots, heading):  # pragma: no cover - compile
                 cost[i, j] = (px[i] - tx) ** 2 + (py[i] - ty) ** 2
         out[f] = np.sqrt(_assignment_cost(cost) / n)
     return out
+
+
+@nb.njit(cache=True)
+def _closest_label_free(positions, slots, cand, heading, first):  # pragma: no cover - compiled
+    n = positions.shape[0]
+    c, s = np.cos(heading), np.sin(heading)
+    px = positions[:, 0] - positions[:, 0].mean()
+    py = positions[:, 1] - positions[:, 1].mean()
+    cost = np.empty((n, n))
+    best_err, best_j = np.inf, -1
+    first_j = -1
+    for j in range(cand.shape[0]):
+        if cand[j] == first:
+            first_j = j
+    for t in range(cand.shape[0] + 1):
+        if t == 0:
+            j = first_j  # the last closest shape first: the likeliest to set a tight bound
+            if j < 0:
+                continue
+        else:
+            j = t - 1
+            if j == first_j:
+                continue
+        f = cand[j]
+        mx = slots[f, :, 0].mean()
+        my = slots[f, :, 1].mean()
+        for jj in range(n):
+            sx, sy = slots[f, jj, 0] - mx, slots[f, jj, 1] - my
+            tx, ty = c * sx - s * sy, s * sx + c * sy
+            for i in range(n):
+                cost[i, jj] = (px[i] - tx) ** 2 + (py[i] - ty) ** 2
+        if best_j >= 0:
+            # a lower bound of the assignment's total: every row, and every column, pays at least its least entry
+            lb_r, lb_c = 0.0, 0.0
+            for i in range(n):
+                m_r, m_c = np.inf, np.inf
+                for jj in range(n):
+                    m_r = min(m_r, cost[i, jj])
+                    m_c = min(m_c, cost[jj, i])
+                lb_r += m_r
+                lb_c += m_c
+            if np.sqrt(max(lb_r, lb_c) / n) > best_err:
+                continue
+        err = np.sqrt(_assignment_cost(cost) / n)
+        if err < best_err or (err == best_err and j < best_j):
+            best_err, best_j = err, j
+    return best_j, best_err
+
+
+def closest_label_free(positions: np.ndarray, library: FormationLibrary, cand: np.ndarray, heading: float, first: int = -1) -> tuple[int, float]:
+    """The candidate formation with the least :func:`label_free_error`: ``(j, error)``, ``j``
+    an index into ``cand`` (indices of ``library``'s formations), error in m.
+
+    Exactly what ``np.argmin`` picks from :func:`label_free_errors` over ``cand`` (the first of
+    equal errors), and the same error bit for bit, but without solving the assignments that
+    cannot win: a formation whose lower bound (the larger of the sums of the cost matrix's row
+    minima and column minima) already exceeds the best error found is skipped.  ``first``
+    (a formation index, e.g. the last closest) is evaluated first, for a tight bound early.
+    """
+    j, err = _closest_label_free(np.ascontiguousarray(positions, dtype=np.float64), library._stacked, np.ascontiguousarray(cand, dtype=np.int64),
+                                 float(heading), int(first))
+    return int(j), float(err)
 
 
 @nb.njit(cache=True)

@@ -55,3 +55,29 @@ def test_hungarian_agrees_with_scipy():
             c = rng.random((n, n))
             r, k = linear_sum_assignment(c)
             assert _assignment_cost(c) == pytest.approx(c[r, k].sum(), abs=1e-12)
+
+
+@pytest.mark.parametrize("n", [4, 12, 50])
+def test_the_pruned_closest_shape_is_the_argmin_of_every_error_bit_for_bit(n):
+    """``closest_label_free`` skips the assignments a lower bound rules out; its choice and its
+    error must be exactly ``np.argmin`` over :func:`label_free_errors` (the first of equal
+    errors), for every subset of candidates and every first guess."""
+    from deform_env.formations import closest_label_free, label_free_errors
+
+    lib = FormationLibrary.generated(n)
+    rng = np.random.default_rng(n)
+    for trial in range(40):
+        f = lib.formations[rng.integers(len(lib))]
+        heading = float(rng.uniform(-np.pi, np.pi))
+        pos = rotate(f.slots, heading) + rng.normal(0.0, [0.02, 0.2, 1.0][trial % 3], (n, 2)) + rng.normal(0, 5, 2)
+        errors = label_free_errors(pos, lib, heading)
+        for cand in (np.arange(len(lib)), np.sort(rng.choice(len(lib), size=min(3, len(lib)), replace=False))):
+            for first in (-1, int(cand[0]), int(cand[-1])):
+                j, err = closest_label_free(pos, lib, cand, heading, first)
+                k = int(np.argmin(errors[cand]))
+                assert (j, err) == (k, float(errors[cand][k])), (n, trial, cand, first)
+    # a tie picks the lower index, as argmin does
+    same = FormationLibrary.generated(4)
+    pos = rotate(same.formations[0].slots, 0.0)
+    cand = np.array([0, 0, 1])
+    assert closest_label_free(pos, same, cand, 0.0, 0)[0] == 0
