@@ -106,6 +106,8 @@ def report(out: Path, groups: list[sweep.Group]) -> str:
 
     lines = []
     versions: Counter = Counter()
+    totals: Counter = Counter()
+    n_failures = n_differ = 0
     for g in groups:
         _, have = RowsFile(traces_path(out, g)).read()
         latest = {_trace_key({**t, "code_version": t.get("row_code_version")}): t for t in have}
@@ -115,6 +117,9 @@ def report(out: Path, groups: list[sweep.Group]) -> str:
         for (policy, scenario), items in sorted(per_cell.items()):
             traced = [t for _, t in items if t is not None]
             versions.update(t["code_version"] for t in traced)
+            totals.update(t["cause"] for t in traced)
+            n_failures += len(items)
+            n_differ += sum(not t["replay_matches"] for t in traced)
             by: dict[str, list[int]] = defaultdict(list)
             for t in traced:
                 by[t["cause"]].append(int(t["seed"]))
@@ -125,11 +130,14 @@ def report(out: Path, groups: list[sweep.Group]) -> str:
             lines.append(text)
     if not lines:
         return "No failed episode in the sweep's rows."
+    total = sum(totals.values())
+    summary = (f"Traced so far: {total} of {n_failures} failures" + (": " + "; ".join(f"{c} {k}" for c, k in totals.most_common()) if total else "")
+               + f". Replays that differ from their row: {n_differ}.")
     head = ["Every episode of the sweep that did not reach the goal, replayed by `benchmarks/trace_failures.py` "
             f"(tracer code version{'s' if len(versions) > 1 else ''} {', '.join(f'`{v}`' for v in sorted(versions)) or '–'}). "
             "The cause is that of the stall lasting to the end of the episode:", ""]
     head += [f"* **{c}**: {d}." for c, d in CAUSES.items()]
-    head += ["", "| policy | world | N | failures | traced | causes | replays that differ from the row |", "|---|---|---|---|---|---|---|"]
+    head += ["", summary, "", "| policy | world | N | failures | traced | causes | replays that differ from the row |", "|---|---|---|---|---|---|---|"]
     return "\n".join(head + lines)
 
 

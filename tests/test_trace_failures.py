@@ -61,6 +61,7 @@ def test_every_failed_row_is_traced_once_and_checked_against_its_replay(tmp_path
     assert traces[0]["cause"] == "slow" and traces[0]["replay"]["steps"] == 40 and traces[0]["row_code_version"]
     text = doc.read_text()
     assert "PLACEHOLDER" not in text and text.endswith("kept\n") and "| `path-follower` | corridor | 4 | 1 | 1 | slow 1 (seed 0) | none |" in text
+    assert "Traced so far: 1 of 1 failures: slow 1. Replays that differ from their row: 0." in text
     again = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=600).stdout
     assert "tracing" not in again  # resumable: nothing left to trace
     assert len((out / "paper_worlds" / "traces.jsonl").read_text().splitlines()) == len(lines)
