@@ -38,7 +38,7 @@ from pettingzoo import ParallelEnv
 from . import kernels
 from .actions import commands
 from .episode import EpisodeLog
-from .formations import FormationLibrary, closest_label_free
+from .formations import FormationLibrary
 from .geometry import ObstacleSet
 from .guidance import GuidanceConfig, GuidancePath, OccupancyGrid, plan_path
 from .observations import POSITION_LIMIT, SPEED_LIMIT, TURN_LIMIT, ObservationLayout
@@ -475,7 +475,6 @@ class FormationParallelEnv(ParallelEnv):
         self._scans = (lidar, depth)
         self.lookahead_points = look
         shapes = self.log.shapes
-        cand = shapes.candidates(self.steps)
         if observed is None:
             lid = np.ascontiguousarray(lidar, dtype=np.float64) if lidar is not None and self.layout.lidar_rays else self._no_rays
             dep = np.ascontiguousarray(depth, dtype=np.float64) if depth is not None and self.layout.depth_rays else self._no_rays
@@ -485,13 +484,12 @@ class FormationParallelEnv(ParallelEnv):
                 self.robot.radius, self.library.slot_array, _NO_CANDIDATES,
             )
             # the closest shape without the assignments that cannot win (the same choice and error as the argmin of all)
-            j, err = closest_label_free(p, self.library, cand, heading, -1 if shapes.closest is None else shapes.closest)
+            name, err = shapes.observe(p, heading, self.steps)
         else:
             obs_arr, clipped, clear, clear_r, goal_dist, _, errors = observed
-            j = int(np.argmin(errors[cand]))
-            err = float(errors[cand][j])
+            cand = shapes.candidates(self.steps)
+            name, err = shapes.take(errors[cand], cand)
         self.log.clearances(clear, clear_r)
-        name, err = shapes.take_closest(j, err, cand)
         obst, mate = self.world.in_contact()
         facts = {
             "contact": obst | mate,

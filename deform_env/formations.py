@@ -271,6 +271,20 @@ def _assignment_cost(cost):  # pragma: no cover - compiled
     return total
 
 
+@nb.njit(cache=True, inline="always")
+def _centred_cost(px, py, slots, c, s, cost):  # pragma: no cover - compiled
+    """``cost[i, j]``: squared distance from centred robot i (``px``, ``py``) to slot j of
+    ``slots (N, 2)``, centred and turned by the heading whose cosine and sine are ``c``, ``s``."""
+    n = px.shape[0]
+    mx = slots[:, 0].mean()
+    my = slots[:, 1].mean()
+    for j in range(n):
+        sx, sy = slots[j, 0] - mx, slots[j, 1] - my
+        tx, ty = c * sx - s * sy, s * sx + c * sy
+        for i in range(n):
+            cost[i, j] = (px[i] - tx) ** 2 + (py[i] - ty) ** 2
+
+
 @nb.njit(cache=True)
 def _label_free_errors(positions, slots, heading):  # pragma: no cover - compiled
     n = positions.shape[0]
@@ -280,13 +294,7 @@ def _label_free_errors(positions, slots, heading):  # pragma: no cover - compile
     out = np.empty(slots.shape[0])
     cost = np.empty((n, n))
     for f in range(slots.shape[0]):
-        mx = slots[f, :, 0].mean()
-        my = slots[f, :, 1].mean()
-        for j in range(n):
-            sx, sy = slots[f, j, 0] - mx, slots[f, j, 1] - my
-            tx, ty = c * sx - s * sy, s * sx + c * sy
-            for i in range(n):
-                cost[i, j] = (px[i] - tx) ** 2 + (py[i] - ty) ** 2
+        _centred_cost(px, py, slots[f], c, s, cost)
         out[f] = np.sqrt(_assignment_cost(cost) / n)
     return out
 
@@ -312,14 +320,7 @@ def _closest_label_free(positions, slots, cand, heading, first):  # pragma: no c
             j = t - 1
             if j == first_j:
                 continue
-        f = cand[j]
-        mx = slots[f, :, 0].mean()
-        my = slots[f, :, 1].mean()
-        for jj in range(n):
-            sx, sy = slots[f, jj, 0] - mx, slots[f, jj, 1] - my
-            tx, ty = c * sx - s * sy, s * sx + c * sy
-            for i in range(n):
-                cost[i, jj] = (px[i] - tx) ** 2 + (py[i] - ty) ** 2
+        _centred_cost(px, py, slots[cand[j]], c, s, cost)
         if best_j >= 0:
             # a lower bound of the assignment's total: every row, and every column, pays at least its least entry
             lb_r, lb_c = 0.0, 0.0
