@@ -16,7 +16,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-__all__ = ["code_version", "git_commit", "provenance", "ROW_SCHEMA", "CODE_PATHS"]
+__all__ = ["code_version", "git_commit", "openblas_cores", "provenance", "ROW_SCHEMA", "CODE_PATHS"]
 
 #: the version of the evaluation row layout; rows of another schema are not reused
 ROW_SCHEMA = 3  # 3: min_pair_distance, min_pair_distance_settled
@@ -62,6 +62,32 @@ def _cpu() -> str:
     return platform.processor() or platform.machine()
 
 
+def openblas_cores() -> dict[str, str]:
+    """The kernel each loaded OpenBLAS library runs (``{"libscipy_openblas64_": "SkylakeX"}``).
+
+    OpenBLAS picks its kernels for the CPU unless ``OPENBLAS_CORETYPE`` names one, and two
+    kernels can round a dot product differently in the last bit; rows record which one ran."""
+    import ctypes
+
+    cores: dict[str, str] = {}
+    try:
+        paths = sorted({ln.split()[-1] for ln in Path("/proc/self/maps").read_text().splitlines() if "openblas" in ln.rsplit("/", 1)[-1].lower()})
+    except OSError:
+        return cores
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for sym in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename", "openblas_get_corename64_", "openblas_get_corename"):
+            fn = getattr(lib, sym, None)
+            if fn is not None:
+                fn.restype = ctypes.c_char_p
+                cores[Path(path).name.split("-")[0]] = fn().decode()
+                break
+    return cores
+
+
 def provenance(workers: int | None = None) -> dict[str, Any]:
     """The code version, commit, package versions, CPU, cores, workers and the date (UTC)."""
     commit, dirty = git_commit()
@@ -77,6 +103,7 @@ def provenance(workers: int | None = None) -> dict[str, Any]:
         "dirty": dirty,
         "row_schema": ROW_SCHEMA,
         "versions": versions,
+        "openblas": openblas_cores(),
         "cpu": _cpu(),
         "cores": os.cpu_count(),
         "workers": workers,

@@ -6,6 +6,13 @@ with SHA-256; the Table II mode (``target_formation="triangle"`` on ``open``) is
 too for the policies that have it.  ``--write FILE`` stores the fingerprints, ``--check FILE``
 compares against stored ones and exits non-zero on any difference, naming each case.  A
 restructuring that must not change behaviour is checked with it before and after.
+
+The file holds one set per OpenBLAS kernel (``{"SkylakeX": {...}, "Haswell": {...}}``): OpenBLAS
+picks its kernel for the CPU (or takes ``OPENBLAS_CORETYPE``), two kernels round some dot
+products differently in the last bit, and over 200 closed-loop steps that bit changes the
+actions of the policies that call BLAS.  The same code gave the SkylakeX set on an Intel Xeon
+and the Haswell set on an AMD EPYC (where the machine sets ``OPENBLAS_CORETYPE=Haswell``).
+``--write`` and ``--check`` use the set of the kernel this process runs.
 """
 
 from __future__ import annotations
@@ -61,6 +68,22 @@ def fingerprint(case: tuple[str, str, str | None]) -> tuple[str, str]:
     return name, h.hexdigest()
 
 
+def kernel() -> str:
+    """The OpenBLAS kernel numpy runs in this process (the key of its fingerprint set)."""
+    import numpy  # noqa: F401  (loads OpenBLAS)
+
+    from deform_env.provenance import openblas_cores
+
+    cores = openblas_cores()
+    return cores.get("libscipy_openblas64_") or next(iter(cores.values()), "unknown")
+
+
+def stored(path: str) -> dict[str, str]:
+    """The fingerprints recorded for this process's kernel in ``path`` (empty if none)."""
+    with open(path) as f:
+        return json.load(f).get(kernel(), {})
+
+
 def cases() -> list[tuple[str, str, str | None]]:
     from deform_env.scenarios import SCENARIO_NAMES
 
@@ -83,20 +106,24 @@ def main(argv: list[str] | None = None) -> int:
 
     got = dict(parallel_map(fingerprint, todo, a.workers))
     if a.write:
-        stored = {}
-        if a.only and os.path.exists(a.write):  # a subset updates the stored file, it does not replace it
+        sets: dict[str, dict[str, str]] = {}
+        if os.path.exists(a.write):  # other kernels' sets are kept
             with open(a.write) as f:
-                stored = json.load(f)
+                sets = json.load(f)
+        mine = sets.get(kernel(), {}) if a.only else {}  # a subset updates this kernel's set, it does not replace it
+        sets[kernel()] = {**mine, **got}
         with open(a.write, "w") as f:
-            json.dump({**stored, **got}, f, indent=1, sort_keys=True)
-        print(f"wrote {len(got)} fingerprints to {a.write}")
+            json.dump(sets, f, indent=1, sort_keys=True)
+        print(f"wrote {len(got)} fingerprints for OpenBLAS kernel {kernel()} to {a.write}")
     if a.check:
-        with open(a.check) as f:
-            want = json.load(f)
+        want = stored(a.check)
+        if not want:
+            print(f"no fingerprints recorded for OpenBLAS kernel {kernel()} in {a.check}: record them with --write at a commit known to act as the others")
+            return 1
         bad = [k for k in got if want.get(k) != got[k]]
         for k in bad:
             print(f"DIFFERENT: {k}")
-        print(f"{len(got) - len(bad)} of {len(got)} cases identical bit for bit")
+        print(f"{len(got) - len(bad)} of {len(got)} cases identical bit for bit (OpenBLAS kernel {kernel()})")
         return 1 if bad else 0
     return 0
 

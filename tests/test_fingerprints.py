@@ -2,7 +2,9 @@
 
 The whole set (every built-in scenario, 150 cases) is checked by
 ``python tests/action_fingerprints.py --check tests/data/action_fingerprints.json``; a change
-meant to alter behaviour rewrites the file with ``--write`` and says so in its commit.
+meant to alter behaviour rewrites the file with ``--write`` and says so in its commit.  The file
+holds a set per OpenBLAS kernel (see ``action_fingerprints``); the tests compare with the set of
+the kernel they run, and are skipped, saying so, on a kernel that has none.
 """
 
 from __future__ import annotations
@@ -11,12 +13,15 @@ import json
 from pathlib import Path
 
 import pytest
-from action_fingerprints import POLICIES, fingerprint
+from action_fingerprints import POLICIES, fingerprint, kernel
 
-STORED = json.loads((Path(__file__).parent / "data" / "action_fingerprints.json").read_text())
+SETS = json.loads((Path(__file__).parent / "data" / "action_fingerprints.json").read_text())
+STORED = SETS.get(kernel(), {})
+needs_set = pytest.mark.skipif(not STORED, reason=f"no action fingerprints recorded for OpenBLAS kernel {kernel()} (tests/action_fingerprints.py --write)")
 
 
 @pytest.mark.slow
+@needs_set
 @pytest.mark.parametrize("policy", POLICIES)
 def test_actions_on_the_corridor_are_as_recorded(policy):
     name, digest = fingerprint((policy, "corridor", None))
@@ -24,6 +29,7 @@ def test_actions_on_the_corridor_are_as_recorded(policy):
 
 
 @pytest.mark.slow
+@needs_set
 def test_the_table2_mode_of_the_expert_is_as_recorded():
     name, digest = fingerprint(("deform", "open", "triangle"))
     assert digest == STORED[name]

@@ -47,6 +47,7 @@ def test_a_killed_sweep_keeps_its_rows_and_resumes_to_the_same_result(tmp_path):
     assert 3 <= len(kept) < 8, f"{len(kept)} rows on disk"
     prov = RowsFile(cut / "rows.jsonl").read()[0]
     assert prov["code_version"] == code_version() and prov["versions"]["numpy"]
+    assert prov["openblas"] and all(core.isidentifier() for core in prov["openblas"].values()), prov["openblas"]  # the kernel that ran
     refused = _eval(cut)
     assert refused.wait(timeout=120) == 2 and "--resume" in refused.stderr.read()
     assert _eval(cut, "--resume").wait(timeout=300) == 0
