@@ -52,6 +52,14 @@ scenarios: install
 # evaluates the shipped models (pretrained:corridor, pretrained:general, with and without the
 # safety filter) on the evaluation seeds 900-919 and rewrites docs/results/learning.md's block;
 # it does not train (each model's .json sidecar holds its training commands and cost).
+# The published rows were made with OpenBLAS's SkylakeX kernel.  A row is reproduced bit for bit
+# only on the kernel it records (its file's provenance.openblas; README, "Bit for bit on one BLAS
+# kernel"), so `make results` asks for that kernel on a CPU that can run it (AVX-512), whatever
+# the machine sets; `make results RESULTS_BLAS=` keeps the machine's own.
+RESULTS_BLAS ?= $(shell grep -qs avx512vl /proc/cpuinfo && grep -qs avx512bw /proc/cpuinfo && echo SkylakeX)
+ifneq ($(RESULTS_BLAS),)
+results: export OPENBLAS_CORETYPE := $(RESULTS_BLAS)
+endif
 results: install
 	$(VENV)/bin/deform bench table2 --repeats 20 --out docs/results --resume
 	$(VENV)/bin/deform bench table3 --episodes 20 --out docs/results --resume
