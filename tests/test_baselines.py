@@ -34,6 +34,7 @@ def test_every_baseline_is_registered():
         assert key in registered_policies()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("policy", BASELINES)
 def test_runs_100_steps_on_every_builtin_scenario(policy):
     """Finite actions in [-1, 1] for 100 steps on every built-in scenario, and the team really
@@ -54,6 +55,7 @@ def test_runs_100_steps_on_every_builtin_scenario(policy):
         assert s1 - s0 > 1.0, f"{policy} on {scenario}: the team advanced {s1 - s0:.2f} m along the path"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("policy", BASELINES)
 def test_deterministic_under_a_seed(policy):
     a1, _, _ = _run(policy, "obstacle_rich", 3, 60)

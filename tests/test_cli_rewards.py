@@ -59,6 +59,7 @@ def test_per_robot_rewards():
     assert terms["progress"][0] > terms["progress"][1] and terms["collision"][1] == -2.0
 
 
+@pytest.mark.slow
 def test_the_throughput_benchmark_runs_against_the_installed_mpe2():
     """``make bench`` must survive MPE2 renaming its env (v3 -> v4 in 1.2); the other sections
     (VMAS, PPO) run at their tiny size when their peers are installed."""

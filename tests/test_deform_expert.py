@@ -46,7 +46,7 @@ def test_corridor_reaches_the_goal_without_collisions_using_two_formations(seed)
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["obstacle_rich", "narrowing"])
-@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("seed", SEEDS[:3])  # 20 seeds of each are in the robustness sweep (docs/results/robustness.md)
 def test_confined_scenarios_reach_the_goal_without_collisions(scenario, seed):
     ep = _navigate(scenario, seed)
     assert ep["reached_goal"] and ep["collisions"] == 0, f"{scenario} seed {seed}: {ep}"
@@ -64,6 +64,7 @@ def test_open_space_converges_from_line_to_triangle(seed):
     assert ep.infos["robot_0"]["collision_count"] == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", NAVIGATION + ["open", "maze"])
 def test_released_code_profile_runs(scenario):
     env = deform_env.parallel_env(scenario=scenario, num_robots=4, max_cycles=150)
@@ -73,6 +74,7 @@ def test_released_code_profile_runs(scenario):
     assert pol.intended_formation()["leader"] in env.possible_agents
 
 
+@pytest.mark.slow
 def test_expert_is_deterministic_and_reports_its_target():
     class Actions:
         def __init__(self):

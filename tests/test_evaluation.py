@@ -26,6 +26,7 @@ def _strip(rows):
     return [{k: v for k, v in r.items() if k not in TIMING} for r in rows]
 
 
+@pytest.mark.slow
 def test_two_workers_give_the_same_rows_as_one():
     args = (["path-follower"], ["corridor"], [0, 1])
     one = evaluate(*args, workers=1, max_cycles=60, progress=False)
@@ -99,6 +100,7 @@ def test_table2_transition_converges_and_reports_times():
     assert r["t_conv_sim"] is not None and r["collisions"] == 0
 
 
+@pytest.mark.slow
 def test_episode_metrics_from_the_env_include_every_target_and_effort():
     """The episode's own and nominal errors and its effort equal what the metric functions give on
     the recorded episode: samples every 0.5 s (steps 1, 6, 11, ...), time-averaged."""

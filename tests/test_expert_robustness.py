@@ -193,8 +193,9 @@ def test_obstacle_rich_seed_10_stalls_under_the_old_minimiser_unless_the_fixes_a
 
     m, pol = _episode("obstacle_rich", old(DeformConfig()), 10)
     assert m["success"] and m["collisions"] == 0 and m["min_pair_distance_settled"] >= 0.3, (m, pol.diagnostics)
-    m_off, _ = _episode("obstacle_rich", old(DeformConfig.paper_literal()), 10)
-    assert not m_off["reached_goal"], "seed 10 no longer tests the fixes: the literal profile gets through with the old minimiser too"
+    # the literal profile, for twice the time the fixes needed (traced, it stood until the 400 s limit)
+    m_off, _ = _episode("obstacle_rich", old(DeformConfig.paper_literal()), 10, max_cycles=int(round(2 * m["time"] / 0.1)))
+    assert not m_off["reached_goal"], f"seed 10 no longer tests the fixes: the literal profile gets through with the old minimiser too ({m_off['time']} s)"
 
 
 def test_the_minimisers_of_eq_2_and_4_move_away_from_a_wall_and_a_bad_one_is_named():

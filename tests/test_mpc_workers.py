@@ -22,6 +22,7 @@ def _actions(workers: int, steps: int = 60) -> tuple[np.ndarray, dict]:
     return np.stack(rec.actions), diag
 
 
+@pytest.mark.slow
 def test_two_processes_give_the_commands_of_one_bit_for_bit():
     a1, d1 = _actions(1)
     a2, d2 = _actions(2)

@@ -33,6 +33,7 @@ def _strip(rows: list[dict]) -> list[dict]:
     return sorted(({k: v for k, v in r.items() if k not in TIMING} for r in rows), key=lambda r: r["seed"])
 
 
+@pytest.mark.slow
 def test_a_killed_sweep_keeps_its_rows_and_resumes_to_the_same_result(tmp_path):
     full = tmp_path / "full"
     assert _eval(full).wait(timeout=300) == 0
@@ -56,6 +57,7 @@ def test_a_killed_sweep_keeps_its_rows_and_resumes_to_the_same_result(tmp_path):
     assert _strip(resumed) == _strip(json.loads((full / "rows.json").read_text()))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("workers", [1, 2])
 def test_ctrl_c_stops_the_sweep_and_writes_the_table_of_what_is_done(tmp_path, workers):
     out = tmp_path / "int"

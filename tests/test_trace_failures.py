@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from deform_lab.diagnose import CAUSES, Stall, failure_cause
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "trace_failures.py"
@@ -48,6 +50,7 @@ def _rows(tmp_path: Path) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_every_failed_row_is_traced_once_and_checked_against_its_replay(tmp_path):
     out = _rows(tmp_path)
     doc = tmp_path / "doc.md"
@@ -67,6 +70,7 @@ def test_every_failed_row_is_traced_once_and_checked_against_its_replay(tmp_path
     assert len((out / "paper_worlds" / "traces.jsonl").read_text().splitlines()) == len(lines)
 
 
+@pytest.mark.slow
 def test_a_replay_that_differs_from_its_row_is_reported(tmp_path):
     out = _rows(tmp_path)
     path = out / "paper_worlds" / "rows.jsonl"

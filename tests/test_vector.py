@@ -46,6 +46,7 @@ def _compare(b, n, scenario, metrics, steps, max_cycles, actions="random", seed=
     return ended
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("metrics", [True, False])
 def test_three_worlds_are_three_parallel_envs_over_whole_episodes(metrics):
     ended = _compare(3, 4, "random_forest", metrics, 130, 60)

@@ -174,6 +174,7 @@ def test_the_report_has_its_panels(tmp_path):
     plt.close(fig)
 
 
+@pytest.mark.slow
 def test_deform_run_writes_video_and_report_with_progress(tmp_path):
     out = subprocess.run([sys.executable, "-m", "deform_lab.cli", "run", "--scenario", "corridor", "--policy", "path-follower",
                           "--max-cycles", "30", "--size", "320x180", "--out", str(tmp_path)], capture_output=True, text=True, check=True)
