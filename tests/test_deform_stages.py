@@ -325,3 +325,42 @@ def test_the_released_profile_passes_the_corridor_where_it_stalled():
 
     ep = rollout(deform_env.parallel_env(scenario="corridor", num_robots=4), DeformPolicy(DeformConfig.released_code()), 0)
     assert ep.metrics["success"], ep.metrics
+
+
+def _heading_with_leader(config: DeformConfig, leader: int) -> float:
+    """theta* the shape stage gives for 4 robots in a line across a path that runs +x (y = -1.35,
+    -0.45, 0.45, 1.35 at x = 0), every robot's look-ahead point the same path point (0.4, 0), no
+    obstacle seen, robot ``leader`` in slot 0 (rad)."""
+    from deform_policies.deform.stages import ExpertState, WidthSelection
+
+    env = deform_env.parallel_env(scenario="open", num_robots=4)
+    env.reset(seed=0)
+    spec = env.team_spec
+    stage = WidthSelection(config)
+    perm = np.roll(np.arange(4), leader)  # robot `leader` holds slot 0
+    state = ExpertState(spec, ObstacleMemory(), "line", perm, leader, None, np.zeros(4, bool), 0.0)
+    stage.reset(spec, state)
+    pos = np.column_stack([np.zeros(4), [-1.35, -0.45, 0.45, 1.35]])
+    view = TeamView(list(spec.agents), pos, np.zeros(4), np.zeros((4, 2)), np.tile([0.4, 0.0], (4, 1)), np.array([20.0, 0.0]), np.zeros((4, 1)), np.zeros((4, 1)))
+    return stage.decide(view, state).heading
+
+
+def test_the_formation_heading_does_not_flip_with_the_leader():
+    """obstacle_rich seed 5 (traced at 0.2): two robots standing across the path, with one
+    look-ahead point, took turns as the leader; theta* measured from the leader jumped by about
+    150 degrees at each change, each jump (over ``AssignmentConfig.heading_jump_deg``, 72)
+    re-assigned the slots, which made the other robot the leader: 2,905 re-assignments, and a
+    stall until the time limit.  Measured from the team's centroid (``WidthConfig.heading_from
+    = "centroid"``, the default since 0.4.0) theta* is the same whichever robot leads.  The
+    episode itself no longer stalls with the leader rule (other fixes keep the team out of that
+    state), so this test, not the seed-5 episode, is the one that fails without the fix."""
+    from dataclasses import replace
+
+    def jump(config: DeformConfig) -> float:
+        a, b = _heading_with_leader(config, 1), _heading_with_leader(config, 2)
+        return abs(np.degrees(np.angle(np.exp(1j * (a - b)))))
+
+    default = DeformConfig()
+    assert jump(default) < 1e-9, "theta* changes with the leader"
+    leader_rule = replace(default, width=replace(default.width, heading_from="leader"))
+    assert jump(leader_rule) > default.assignment.heading_jump_deg  # what the centroid rule prevents

@@ -187,7 +187,8 @@ def test_obstacle_rich_seed_10_stalls_under_the_old_minimiser_unless_the_fixes_a
     since the compiled Gauss-Newton minimiser the literal profile gets through too, so the
     stall is recreated with the old minimiser (``GoalConfig.solver="lbfgsb"``): the fixes get
     the team through, the paper's method as written does not.  (Seed 5's stall does not come
-    back with the old minimiser; the test above keeps it as a plain check.)"""
+    back with the old minimiser; the test above keeps it as a plain check, and its fix is tested
+    by ``test_deform_stages.py::test_the_formation_heading_does_not_flip_with_the_leader``.)"""
     def old(c: DeformConfig) -> DeformConfig:
         return replace(c, goals=replace(c.goals, solver="lbfgsb"))
 
