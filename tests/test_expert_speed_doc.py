@@ -19,16 +19,17 @@ def _span(values: list[float]) -> str:
     return f"{lo:.1f}" if f"{lo:.1f}" == f"{hi:.1f}" else f"{lo:.1f}–{hi:.1f}"
 
 
-def render() -> str:
-    """The table block, from the rows files."""
-    docs = [json.loads(p.read_text()) for p in sorted(ROWS.glob("*.json"))]
+def _table(cpu: str, docs: list[dict]) -> list[str]:
+    """The paragraph and table of the runs made on one CPU."""
     versions = sorted({d["provenance"]["code_version"] for d in docs})
+    kernels = sorted({", ".join(f"{k} {v}" for k, v in sorted(d["provenance"]["openblas"].items())) for d in docs if d["provenance"].get("openblas")})
     cell: dict[tuple[int, int, int], list[tuple[float, float]]] = {}
     for d in docs:
         for t in d["team"]:
             cell.setdefault((d["load"], t["num_robots"], t["workers"]), []).append((t["median_ms"], t["p95_ms"]))
     quiet = sum(1 for d in docs if d["load"] == 0)
     loads = sorted({d["load"] for d in docs if d["load"] > 0})
+    runs = {k: sum(1 for d in docs if d["load"] == k) for k in loads}
 
     def fig(load: int, n: int, w: int) -> str:
         rs = cell.get((load, n, w), [])
@@ -36,18 +37,26 @@ def render() -> str:
             return "–"
         return f"{_span([m for m, _ in rs])} / {_span([p for _, p in rs])} ms"
 
-    lines = [
-        f"Rows: [`docs/results/expert_step/`](docs/results/expert_step) ({len(docs)} runs of `benchmarks/expert_step.py --steps 300`, "
-        f"code version {', '.join(f'`{v}`' for v in versions)}; {quiet} with nothing else on the machine, "
-        + ", ".join(f"1 with {k} busy process{'es' if k > 1 else ''} beside it" for k in loads)
+    return [
+        f"**{cpu}** ({len(docs)} runs of `benchmarks/expert_step.py --steps 300`, code version {', '.join(f'`{v}`' for v in versions)}; "
+        f"OpenBLAS kernels: {'; '.join(kernels) if kernels else 'not recorded'}; {quiet} with nothing else on the machine, "
+        + ", ".join(f"{runs[k]} with {k} busy process{'es' if k > 1 else ''} beside it" for k in loads)
         + "). Team compute per 0.1 s step on `obstacle_rich`, median / p95 (the range over the runs):",
         "",
         "| N | quiet, 1 process | quiet, 2 processes | " + " | ".join(f"{k} busy, 2 processes" for k in loads) + " | the robustness issue asks |",
         "|---|---|---|" + "---|" * len(loads) + "---|",
+        *(f"| {n} | {fig(0, n, 1)} | {fig(0, n, 2)} | " + " | ".join(fig(k, n, 2) for k in loads) + f" | {BUDGET[n]} |" for n in (4, 12, 15)),
     ]
-    for n in (4, 12, 15):
-        lines.append(f"| {n} | {fig(0, n, 1)} | {fig(0, n, 2)} | " + " | ".join(fig(k, n, 2) for k in loads) + f" | {BUDGET[n]} |")
-    return "\n".join(lines)
+
+
+def render() -> str:
+    """The table block, from the rows files: one table per CPU the runs were made on."""
+    docs = [json.loads(p.read_text()) for p in sorted(ROWS.glob("*.json"))]
+    by_cpu: dict[str, list[dict]] = {}
+    for d in docs:
+        by_cpu.setdefault(d["provenance"]["cpu"], []).append(d)
+    head = f"Rows: [`docs/results/expert_step/`](docs/results/expert_step), {len(docs)} runs on {len(by_cpu)} machines (each row file names its CPU)."
+    return "\n\n".join([head, *("\n".join(_table(cpu, by_cpu[cpu])) for cpu in sorted(by_cpu))])
 
 
 def test_the_readme_expert_speed_table_matches_its_rows():
