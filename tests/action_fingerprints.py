@@ -110,11 +110,12 @@ def main(argv: list[str] | None = None) -> int:
         if os.path.exists(a.write):  # other kernels' sets are kept
             with open(a.write) as f:
                 sets = json.load(f)
-        mine = sets.get(kernel(), {}) if a.only else {}  # a subset updates this kernel's set, it does not replace it
-        sets[kernel()] = {**mine, **got}
+        k = kernel()
+        mine = sets.get(k, {}) if a.only else {}  # a subset updates this kernel's set, it does not replace it
+        sets[k] = {**mine, **got}
         with open(a.write, "w") as f:
             json.dump(sets, f, indent=1, sort_keys=True)
-        print(f"wrote {len(got)} fingerprints for OpenBLAS kernel {kernel()} to {a.write}")
+        print(f"wrote {len(got)} fingerprints for OpenBLAS kernel {k} to {a.write}")
     if a.check:
         want = stored(a.check)
         if not want:

@@ -1,6 +1,6 @@
 """Every shipped policy still acts as recorded: the corridor cases of the stored fingerprints.
 
-The whole set (every built-in scenario, 150 cases) is checked by
+The whole set (every built-in scenario, 170 cases) is checked by
 ``python tests/action_fingerprints.py --check tests/data/action_fingerprints.json``; a change
 meant to alter behaviour rewrites the file with ``--write`` and says so in its commit.  The file
 holds a set per OpenBLAS kernel (see ``action_fingerprints``); the tests compare with the set of
@@ -9,14 +9,12 @@ the kernel they run, and are skipped, saying so, on a kernel that has none.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
-from action_fingerprints import POLICIES, fingerprint, kernel
+from action_fingerprints import POLICIES, fingerprint, kernel, stored
 
-SETS = json.loads((Path(__file__).parent / "data" / "action_fingerprints.json").read_text())
-STORED = SETS.get(kernel(), {})
+STORED = stored(str(Path(__file__).parent / "data" / "action_fingerprints.json"))
 needs_set = pytest.mark.skipif(not STORED, reason=f"no action fingerprints recorded for OpenBLAS kernel {kernel()} (tests/action_fingerprints.py --write)")
 
 
