@@ -52,13 +52,20 @@ scenarios: install
 # evaluates the shipped models (pretrained:corridor, pretrained:general, with and without the
 # safety filter) on the evaluation seeds 900-919 and rewrites docs/results/learning.md's block;
 # it does not train (each model's .json sidecar holds its training commands and cost).
-# The published rows were made with OpenBLAS's SkylakeX kernel.  A row is reproduced bit for bit
-# only on the kernel it records (its file's provenance.openblas; README, "Bit for bit on one BLAS
-# kernel"), so `make results` asks for that kernel on a CPU that can run it (AVX-512), whatever
-# the machine sets; `make results RESULTS_BLAS=` keeps the machine's own.
-RESULTS_BLAS ?= $(shell grep -qs avx512vl /proc/cpuinfo && grep -qs avx512bw /proc/cpuinfo && echo SkylakeX)
+# A row is reproduced bit for bit only with the numerics it records (its `numerics` field: the
+# OpenBLAS kernel and NumPy's SIMD level; README, "Bit for bit on one set of numerics"), and a
+# resumed sweep reuses only the rows of the running numerics.  Both follow the CPU by default, so
+# `make results` fixes them to what every x86-64 CPU with AVX2 and FMA runs (Intel since 2013, AMD
+# since 2015): OpenBLAS's Haswell kernel and NumPy's AVX2 loops (its AVX-512 ones switched off).
+# A sweep run in chunks on different machines then stays one set of numerics.
+# `make results RESULTS_BLAS= RESULTS_NPY=` keeps the machine's own.
+RESULTS_BLAS ?= $(shell grep -qs avx2 /proc/cpuinfo && grep -qs fma /proc/cpuinfo && echo Haswell)
+RESULTS_NPY ?= $(if $(RESULTS_BLAS),X86_V4 AVX512_ICL AVX512_SPR)
 ifneq ($(RESULTS_BLAS),)
 results: export OPENBLAS_CORETYPE := $(RESULTS_BLAS)
+endif
+ifneq ($(RESULTS_NPY),)
+results: export NPY_DISABLE_CPU_FEATURES := $(RESULTS_NPY)
 endif
 results: install
 	$(VENV)/bin/deform bench table2 --repeats 20 --out docs/results --resume

@@ -98,7 +98,7 @@ def run_sweep(cells: list[Cell], out: Path, workers: int | None, reuse: bool, al
     from tqdm import tqdm
 
     from deform_env.parallel import default_workers
-    from deform_env.provenance import ROW_SCHEMA, code_version
+    from deform_env.provenance import code_version, row_stamp, stamp_label
     from deform_lab.evaluation import evaluate
 
     known = known_scenarios()
@@ -115,10 +115,10 @@ def run_sweep(cells: list[Cell], out: Path, workers: int | None, reuse: bool, al
     batches: list[tuple[Cell, list[int]]] = []
     for g in groups:
         latest = latest_rows(on_disk[g.name])
-        other = Counter(f"{r.get('code_version')} (row schema {r.get('row_schema')})" for r in latest.values() if not reusable(r, False))
+        other = Counter(stamp_label(r) for r in latest.values() if not reusable(r, False))
         if other and not allow_stale:
             print(f"note: {rows_path(out, g)} holds rows of other code (" + ", ".join(f"{n} of {v}" for v, n in other.items())
-                  + f"); the running code is {now} (row schema {ROW_SCHEMA}): those rows are not reused, their episodes run again (--allow-stale reuses them)", flush=True)
+                  + f"); the running code is {stamp_label(row_stamp())}: those rows are not reused, their episodes run again (--allow-stale reuses them)", flush=True)
         have = {k for k, r in latest.items() if reusable(r, allow_stale)}
         for c in (c for c in cells if c.group == g):
             missing = [k for k in c.seeds if c.key(k) not in have]

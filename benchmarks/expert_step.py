@@ -1,6 +1,6 @@
 """DEFORM expert compute time per control step, and MPC solve time per robot.
 
-Runs the expert on ``obstacle_rich`` for N = 4, 12 and 15 robots (``--steps`` control steps
+Runs the expert on ``obstacle_rich`` for N = 4, 12 and 15 robots (``--robots``; ``--steps`` control steps
 each, after a short warm-up) and prints the team's compute time per step (median, p95) with the
 per-stage medians, with the MPCs solved in one process and in two (``MPCConfig.workers``),
 beside the budget (median / p95): N = 4 8 / 15 ms, N = 15 50 / 100 ms (real time at the
@@ -13,7 +13,7 @@ document stamped with the code version and the machine (:func:`deform_env.proven
 
 Usage::
 
-    python benchmarks/expert_step.py [--steps 300] [--json] [--load 0] [--out FILE]
+    python benchmarks/expert_step.py [--steps 300] [--robots 4,12,15] [--json] [--load 0] [--out FILE]
 """
 
 from __future__ import annotations
@@ -114,15 +114,22 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     ap.add_argument("--load", type=int, default=0, help="busy processes running beside the measurement (0: quiet)")
     ap.add_argument("--out", default=None, help="write the figures, stamped with the code version, to this JSON file")
+    ap.add_argument("--robots", default="4,12,15", help="team sizes, comma-separated (default: 4,12,15)")
     args = ap.parse_args()
     if args.steps < 1 or args.load < 0:
         ap.error(f"--steps must be >= 1 and --load >= 0, got {args.steps} and {args.load}")
+    try:
+        sizes = [int(n) for n in args.robots.split(",")]
+    except ValueError:
+        sizes = []
+    if not sizes or min(sizes) < 2:
+        ap.error(f"--robots must be team sizes of at least 2, comma-separated, got {args.robots!r}")
     stop = mp.Event()
     spinners = [mp.Process(target=_spin, args=(stop,), daemon=True) for _ in range(args.load)]
     for p in spinners:
         p.start()
     try:
-        teams = [team_step_times(n, args.steps, workers=w) for n in (4, 12, 15) for w in (1, 2)]
+        teams = [team_step_times(n, args.steps, workers=w) for n in sizes for w in (1, 2)]
         plugins = mpc_plugin_times(args.steps)
     finally:
         stop.set()

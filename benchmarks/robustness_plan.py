@@ -129,11 +129,11 @@ def start_session(out: Path, group: Group, workers: int) -> None:
 def reusable(row: dict[str, Any], allow_stale: bool) -> bool:
     """Whether ``evaluate(..., resume=True)`` reuses this row instead of running its episode again
     (for planning the batches only: ``evaluate`` decides)."""
-    from deform_env.provenance import ROW_SCHEMA, code_version
+    from deform_env.provenance import is_current
 
     if not row.get("ok", True) and str(row.get("error", "")).startswith("WorkerLost"):
         return False
-    return allow_stale or (row.get("code_version") == code_version() and row.get("row_schema") == ROW_SCHEMA)
+    return allow_stale or is_current(row)
 
 
 def latest_rows(rows: Iterable[dict[str, Any]]) -> dict[tuple, dict[str, Any]]:

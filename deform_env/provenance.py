@@ -16,10 +16,10 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-__all__ = ["code_version", "git_commit", "openblas_cores", "provenance", "ROW_SCHEMA", "CODE_PATHS"]
+__all__ = ["code_version", "git_commit", "openblas_cores", "blas_kernel", "numpy_simd", "numerics", "row_stamp", "is_current", "stamp_label", "provenance", "ROW_SCHEMA", "CODE_PATHS"]
 
 #: the version of the evaluation row layout; rows of another schema are not reused
-ROW_SCHEMA = 3  # 3: min_pair_distance, min_pair_distance_settled
+ROW_SCHEMA = 4  # 4: numerics (OpenBLAS kernel, NumPy SIMD); 3: min_pair_distance, min_pair_distance_settled
 
 _PACKAGES = ("numpy", "scipy", "numba", "pymunk", "casadi", "pot", "torch", "stable-baselines3", "gymnasium", "pettingzoo", "pyrvo")
 
@@ -88,6 +88,66 @@ def openblas_cores() -> dict[str, str]:
     return cores
 
 
+@lru_cache(maxsize=1)
+def blas_kernel() -> str:
+    """The kernel of NumPy's and SciPy's OpenBLAS (``"Haswell"``; ``"unknown"`` if none is found).
+    ``OPENBLAS_CORETYPE`` picks it; by default OpenBLAS picks one for the CPU."""
+    import numpy  # noqa: F401  (loads its OpenBLAS)
+
+    kernels = sorted({v for k, v in openblas_cores().items() if k.startswith("libscipy_openblas")})
+    return "+".join(kernels) or "unknown"
+
+
+def numpy_simd() -> str:
+    """The widest SIMD that NumPy's own loops dispatch to here: ``"AVX-512"``, ``"AVX2"`` or
+    ``"baseline"``.  ``NPY_DISABLE_CPU_FEATURES`` narrows it (``make results`` does)."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    except ImportError:  # NumPy 1.x
+        from numpy.core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    on = {t for t in __cpu_dispatch__ if __cpu_features__.get(t)}
+    if any(t == "X86_V4" or t.startswith("AVX512") for t in on):
+        return "AVX-512"
+    if on & {"X86_V3", "AVX2"}:
+        return "AVX2"
+    return "baseline"
+
+
+@lru_cache(maxsize=1)
+def numerics() -> str:
+    """``"Haswell/AVX2"``: the OpenBLAS kernel and NumPy's SIMD level, the two things besides the
+    code that decide the last bit of a result here.
+
+    Two OpenBLAS kernels can round a dot product differently in the last bit, and so can NumPy's
+    AVX-512 and AVX2 loops (sums, transcendental functions); over a closed-loop episode that bit
+    can change the actions.  So a row is reproduced bit for bit only where it was made with the
+    same numerics: every row records them (``numerics``), a resumed sweep reuses only the rows
+    of the running numerics, and ``make results`` fixes them (OpenBLAS's Haswell kernel, NumPy's
+    AVX2 loops), which every x86-64 CPU with AVX2 and FMA runs."""
+    return f"{blas_kernel()}/{numpy_simd()}"
+
+
+def row_stamp() -> dict[str, Any]:
+    """What every result row carries and what makes it current: the code version, the row schema
+    and the numerics (:func:`numerics`)."""
+    return {"code_version": code_version(), "row_schema": ROW_SCHEMA, "numerics": numerics()}
+
+
+def is_current(row: dict[str, Any]) -> bool:
+    """Whether ``row`` was made by the running code version, row schema and numerics (a resumed
+    sweep reuses it instead of running its episode again)."""
+    return all(row.get(k) == v for k, v in row_stamp().items())
+
+
+def stamp_label(row: dict[str, Any]) -> str:
+    """``"0.5.0+gabc (row schema 4, numerics Haswell/AVX2)"``: what made ``row``, for messages."""
+    v = row.get("code_version") or "no code version"
+    parts = [f"row schema {row['row_schema']}"] if row.get("row_schema") is not None else []
+    if row.get("numerics"):
+        parts.append(f"numerics {row['numerics']}")
+    return f"{v} ({', '.join(parts)})" if parts else v
+
+
 def provenance(workers: int | None = None) -> dict[str, Any]:
     """The code version, commit, package versions, CPU, cores, workers and the date (UTC)."""
     commit, dirty = git_commit()
@@ -102,6 +162,7 @@ def provenance(workers: int | None = None) -> dict[str, Any]:
         "commit": commit,
         "dirty": dirty,
         "row_schema": ROW_SCHEMA,
+        "numerics": numerics(),
         "versions": versions,
         "openblas": openblas_cores(),
         "cpu": _cpu(),

@@ -18,7 +18,7 @@ rate with its Wilson 95 % interval.  A policy is named by a registry key (see
 **Sweeps never lose finished work.**  With ``rows_file`` (``deform eval --out DIR`` writes
 ``DIR/rows.jsonl``) every finished episode is appended at once as one JSON line, flushed to
 disk; the file's first line is the :func:`~deform_env.provenance.provenance` record.  Every
-row carries the ``code_version`` and ``row_schema`` it was made with.  ``resume=True`` runs
+row carries the ``code_version``, ``row_schema`` and ``numerics`` it was made with (:func:`~deform_env.provenance.row_stamp`).  ``resume=True`` runs
 only the episodes the file does not hold yet, reusing rows of the same code version and
 schema only (``allow_stale=True`` also reuses others, marked ``stale``).  Ctrl-C stops the
 workers at once; a killed run leaves every finished row on disk.
@@ -38,7 +38,7 @@ import numpy as np
 from deform_env import parallel_env
 from deform_env.metrics import wilson_interval
 from deform_env.parallel import WorkerLost, default_workers, iter_parallel, process_pool
-from deform_env.provenance import ROW_SCHEMA, code_version, provenance
+from deform_env.provenance import is_current, provenance, row_stamp
 from deform_env.registry import make_policy
 from deform_env.rollout import RecordTeam, rollout
 
@@ -118,7 +118,7 @@ def run_episode_row(policy: str, scenario: str, seed: int, num_robots: int = 4, 
     robot's observation and the action the policy gave it, step by step (imitation learning).
     """
     row: dict[str, Any] = {"policy": policy, "scenario": scenario, "seed": int(seed), "num_robots": int(num_robots), "max_cycles": max_cycles,
-                           "code_version": code_version(), "row_schema": ROW_SCHEMA}
+                           **row_stamp()}
     try:
         env = parallel_env(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles)
         rec = RecordTeam() if record else None
@@ -197,7 +197,7 @@ def evaluate(
             k = episode_key(r)
             if k not in wanted or (not r.get("ok", True) and str(r.get("error", "")).startswith("WorkerLost")):
                 continue
-            if r.get("code_version") == code_version() and r.get("row_schema") == ROW_SCHEMA:
+            if is_current(r):
                 current[k] = {key: v for key, v in r.items() if key != "stale"}
             else:
                 other[k] = {**r, "stale": True}
@@ -216,8 +216,8 @@ def evaluate(
     for job, r in results:
         if isinstance(r, WorkerLost):
             p, sc, k, n, m, _ = job
-            r = {"policy": p, "scenario": sc, "seed": k, "num_robots": n, "max_cycles": m, "code_version": code_version(),
-                 "row_schema": ROW_SCHEMA, "ok": False, "success": False, "error": f"WorkerLost: {r}"}
+            r = {"policy": p, "scenario": sc, "seed": k, "num_robots": n, "max_cycles": m, **row_stamp(),
+                 "ok": False, "success": False, "error": f"WorkerLost: {r}"}
         rows.append(r)
         if store is not None:
             store.append(r)

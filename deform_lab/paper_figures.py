@@ -5,7 +5,7 @@ trajectories with formation outlines in ``obstacle_rich``), Fig. 9b (e_dist over
 corridor, formation switches marked) and each baseline's corridor run.  Each episode runs
 through :func:`deform_env.rollout.rollout` with the convergence runs' error sampler
 (:class:`deform_lab.paper_tables.FormationErrors`), and ``OUT/figures_versions.json`` records
-which code version made each figure, so ``--resume`` remakes only the others.
+which code version and numerics made each figure, so ``--resume`` remakes only the others.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from deform_env import parallel_env
-from deform_env.provenance import code_version
+from deform_env.provenance import row_stamp, stamp_label
 from deform_env.registry import make_policy
 from deform_env.rollout import rollout
 
@@ -57,7 +57,7 @@ def figures(out: str = "docs/results", baselines: bool = True, resume: bool = Fa
     outdir.mkdir(parents=True, exist_ok=True)
     versions_path = outdir / FIGURE_VERSIONS
     made = json.loads(versions_path.read_text()) if versions_path.exists() else {}
-    now = code_version()
+    now = stamp_label(row_stamp())  # the code version and numerics that made a figure
     paths: list[Path] = []
 
     def todo(path: Path) -> bool:

@@ -25,8 +25,8 @@ and ``<!-- table2:end -->``, and likewise for table3) from ``DIR/table2_rows.jso
 ``DIR/table3_rows.json`` without running anything (:func:`render_doc_table`);
 ``tests/test_paper_tables_render.py`` checks that the committed documents match their rows.
 
-**Resumable sweeps of stamped rows.**  Every row carries the ``code_version`` and ``row_schema``
-(:mod:`deform_env.provenance`) that made it.  With ``--out DIR`` each finished run is appended
+**Resumable sweeps of stamped rows.**  Every row carries the ``code_version``, ``row_schema`` and ``numerics``
+(:func:`deform_env.provenance.row_stamp`) that made it.  With ``--out DIR`` each finished run is appended
 at once to ``DIR/table2_rows.jsonl`` / ``DIR/table3_rows.jsonl`` (a
 :class:`~deform_lab.evaluation.RowsFile`; a provenance line first per session that runs
 anything); ``--resume`` runs only the runs the file lacks for the running code version and row
@@ -53,7 +53,7 @@ import numpy as np
 from deform_env import parallel_env
 from deform_env.metrics import convergence_time, formation_distance_error, similarity_error
 from deform_env.parallel import WorkerLost, default_workers, iter_parallel
-from deform_env.provenance import ROW_SCHEMA, code_version, provenance
+from deform_env.provenance import is_current, provenance, row_stamp, stamp_label
 from deform_env.registry import make_policy
 from deform_env.rollout import rollout
 from deform_env.scenarios import builtin_scenario
@@ -112,7 +112,7 @@ def run_transition(policy: str, start: str, target: str, seed: int, t_max: float
         "t_conv_sim": errors.converged("e_sim", 0.02),
         "collisions": int(sum(i["collision_count"] for i in ep.infos.values())),
         "wall_s": time.perf_counter() - t0,
-        "code_version": code_version(), "row_schema": ROW_SCHEMA,
+        **row_stamp(),
     }
 
 
@@ -267,17 +267,13 @@ def transition_key(row: dict[str, Any]) -> tuple:
 
 
 def _current(row: dict[str, Any]) -> bool:
-    """Whether ``row`` was made by the running code version and row schema."""
-    return row.get("code_version") == code_version() and row.get("row_schema") == ROW_SCHEMA
+    """Whether ``row`` was made by the running code version, row schema and BLAS kernel."""
+    return is_current(row)
 
 
 def _versions(rows: list[dict[str, Any]]) -> str:
     """``"0.4.0+gabc (row schema 3): 12, no code version: 3"``: how many of ``rows`` each code version made."""
-    def label(r: dict[str, Any]) -> str:
-        v = r.get("code_version") or "no code version"
-        return f"{v} (row schema {r['row_schema']})" if r.get("row_schema") is not None else v
-
-    return ", ".join(f"{v}: {n}" for v, n in Counter(label(r) for r in rows).most_common())
+    return ", ".join(f"{v}: {n}" for v, n in Counter(stamp_label(r) for r in rows).most_common())
 
 
 def _stale_note(rows: list[dict[str, Any]]) -> str:
@@ -305,7 +301,7 @@ def _reused(path: str | None, policies: list[str], allow_stale: bool, keep=lambd
     if other and not allow_stale:
         raise ValueError(
             f"--reuse {path}: {len(other)} of the {len(rows)} rows to reuse were made by other code ({_versions(other)}; a row without "
-            f"a code_version counts as another version), the running code is {code_version()} (row schema {ROW_SCHEMA}), so they are "
+            f"a code_version counts as another version), the running code is {stamp_label(row_stamp())}, so they are "
             "not reused. Run without --reuse (--out DIR --resume completes a sweep from DIR's rows file), or pass --allow-stale "
             "to reuse them (the table marks them)")
     return [{k: v for k, v in r.items() if k != "stale"} if _current(r) else {**r, "stale": True} for r in rows]

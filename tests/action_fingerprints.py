@@ -7,12 +7,14 @@ too for the policies that have it.  ``--write FILE`` stores the fingerprints, ``
 compares against stored ones and exits non-zero on any difference, naming each case.  A
 restructuring that must not change behaviour is checked with it before and after.
 
-The file holds one set per OpenBLAS kernel (``{"SkylakeX": {...}, "Haswell": {...}}``): OpenBLAS
-picks its kernel for the CPU (or takes ``OPENBLAS_CORETYPE``), two kernels round some dot
-products differently in the last bit, and over 200 closed-loop steps that bit changes the
-actions of the policies that call BLAS.  The same code gave the SkylakeX set on an Intel Xeon
-and the Haswell set on an AMD EPYC (where the machine sets ``OPENBLAS_CORETYPE=Haswell``).
-``--write`` and ``--check`` use the set of the kernel this process runs.
+The file holds one set per set of numerics (``"Haswell/AVX2"``: OpenBLAS's kernel and NumPy's
+SIMD level, :func:`deform_env.provenance.numerics`).  Both follow the CPU (or
+``OPENBLAS_CORETYPE`` and ``NPY_DISABLE_CPU_FEATURES``); two kernels round some dot products
+differently in the last bit, NumPy's AVX-512 and AVX2 loops some sums and functions, and over 200
+closed-loop steps that bit changes the actions of many policies.  The same code gave the
+``SkylakeX/AVX-512`` set on an Intel Xeon, ``Haswell/AVX-512`` on an AMD EPYC with AVX-512 (the
+machine set ``OPENBLAS_CORETYPE=Haswell``) and ``Haswell/AVX2`` on an AMD EPYC without it.
+``--write`` and ``--check`` use the set of the numerics this process runs.
 """
 
 from __future__ import annotations
@@ -69,17 +71,15 @@ def fingerprint(case: tuple[str, str, str | None]) -> tuple[str, str]:
 
 
 def kernel() -> str:
-    """The OpenBLAS kernel numpy runs in this process (the key of its fingerprint set)."""
-    import numpy  # noqa: F401  (loads OpenBLAS)
+    """The numerics of this process, ``"Haswell/AVX2"`` (OpenBLAS kernel / NumPy SIMD,
+    :func:`deform_env.provenance.numerics`): the key of its fingerprint set."""
+    from deform_env.provenance import numerics
 
-    from deform_env.provenance import openblas_cores
-
-    cores = openblas_cores()
-    return cores.get("libscipy_openblas64_") or next(iter(cores.values()), "unknown")
+    return numerics()
 
 
 def stored(path: str) -> dict[str, str]:
-    """The fingerprints recorded for this process's kernel in ``path`` (empty if none)."""
+    """The fingerprints recorded for this process's numerics in ``path`` (empty if none)."""
     with open(path) as f:
         return json.load(f).get(kernel(), {})
 
@@ -111,20 +111,20 @@ def main(argv: list[str] | None = None) -> int:
             with open(a.write) as f:
                 sets = json.load(f)
         k = kernel()
-        mine = sets.get(k, {}) if a.only else {}  # a subset updates this kernel's set, it does not replace it
+        mine = sets.get(k, {}) if a.only else {}  # a subset updates this set, it does not replace it
         sets[k] = {**mine, **got}
         with open(a.write, "w") as f:
             json.dump(sets, f, indent=1, sort_keys=True)
-        print(f"wrote {len(got)} fingerprints for OpenBLAS kernel {k} to {a.write}")
+        print(f"wrote {len(got)} fingerprints for numerics {k} to {a.write}")
     if a.check:
         want = stored(a.check)
         if not want:
-            print(f"no fingerprints recorded for OpenBLAS kernel {kernel()} in {a.check}: record them with --write at a commit known to act as the others")
+            print(f"no fingerprints recorded for numerics {kernel()} in {a.check}: record them with --write at a commit known to act as the others")
             return 1
         bad = [k for k in got if want.get(k) != got[k]]
         for k in bad:
             print(f"DIFFERENT: {k}")
-        print(f"{len(got) - len(bad)} of {len(got)} cases identical bit for bit (OpenBLAS kernel {kernel()})")
+        print(f"{len(got) - len(bad)} of {len(got)} cases identical bit for bit (numerics {kernel()})")
         return 1 if bad else 0
     return 0
 

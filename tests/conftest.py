@@ -6,6 +6,9 @@ from pathlib import Path
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+# POT loads torch for its torch backend (about 2.4 s in every process that imports the expert);
+# the tests hand POT numpy arrays only, and the learned policies import torch themselves
+os.environ.setdefault("POT_BACKEND_DISABLE_PYTORCH", "1")
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("XDG_RUNTIME_DIR", "/tmp")

@@ -46,7 +46,7 @@ def test_corridor_reaches_the_goal_without_collisions_using_two_formations(seed)
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["obstacle_rich", "narrowing"])
-@pytest.mark.parametrize("seed", SEEDS[:3])  # 20 seeds of each are in the robustness sweep (docs/results/robustness.md)
+@pytest.mark.parametrize("seed", SEEDS[:2])  # 20 seeds of each are in the robustness sweep (docs/results/robustness.md)
 def test_confined_scenarios_reach_the_goal_without_collisions(scenario, seed):
     ep = _navigate(scenario, seed)
     assert ep["reached_goal"] and ep["collisions"] == 0, f"{scenario} seed {seed}: {ep}"

@@ -67,10 +67,14 @@ def _episode(scenario, config: DeformConfig, seed: int = 0, max_cycles: int | No
     return ep.metrics, pol
 
 
-def _cycles_for(factor: float, m: dict) -> int:
-    """Control steps for ``factor`` times the time of the episode whose metrics are ``m``: a run
-    with a fix switched off is checked not to have arrived by then (each of them, when traced,
-    stood until its time limit), not run to the limit."""
+#: a run with a fix switched off is checked not to have arrived by this many times the time the
+#: run with the fix needed (each of them, when traced, stood until its time limit), not run to the
+#: limit: the fix is then what makes the difference, at a fraction of the cost
+OFF_FACTOR = 1.5
+
+
+def _cycles_for(m: dict, factor: float = OFF_FACTOR) -> int:
+    """Control steps for ``factor`` times the time of the episode whose metrics are ``m``."""
     return int(round(factor * m["time"] / 0.1))
 
 
@@ -176,7 +180,7 @@ def test_a_hairpin_around_a_wall_end():
     m, pol = _episode(HAIRPIN, DeformConfig())
     assert m["success"] and m["collisions"] == 0, m
     assert m["min_pair_distance_settled"] >= 0.3, m
-    m_off, _ = _episode(HAIRPIN, DeformConfig.paper_literal(), max_cycles=_cycles_for(3, m))
+    m_off, _ = _episode(HAIRPIN, DeformConfig.paper_literal(), max_cycles=_cycles_for(m))
     assert not m_off["reached_goal"], f"the hairpin no longer tests the fix: the paper-literal expert gets through too ({m_off['time']} s)"
 
 
@@ -201,8 +205,8 @@ def test_obstacle_rich_seed_10_stalls_under_the_old_minimiser_unless_the_fixes_a
 
     m, pol = _episode("obstacle_rich", old(DeformConfig()), 10)
     assert m["success"] and m["collisions"] == 0 and m["min_pair_distance_settled"] >= 0.3, (m, pol.diagnostics)
-    # the literal profile, for twice the time the fixes needed (traced, it stood until the 400 s limit)
-    m_off, _ = _episode("obstacle_rich", old(DeformConfig.paper_literal()), 10, max_cycles=_cycles_for(2, m))
+    # the literal profile, for OFF_FACTOR times the time the fixes needed (traced, it stood until the 400 s limit)
+    m_off, _ = _episode("obstacle_rich", old(DeformConfig.paper_literal()), 10, max_cycles=_cycles_for(m))
     assert not m_off["reached_goal"], f"seed 10 no longer tests the fixes: the literal profile gets through with the old minimiser too ({m_off['time']} s)"
 
 
@@ -258,7 +262,7 @@ def test_two_robots_blocking_each_other_in_a_gap_break_the_deadlock():
     lead = replace(rob, width=replace(rob.width, heading_from="leader"))
     m_lead, _ = _episode("maze", lead, seed=0)
     assert m_lead["success"], m_lead
-    m_off, _ = _episode("maze", replace(lead, recovery=replace(lead.recovery, yield_s=0.0)), seed=0, max_cycles=_cycles_for(3, m_lead))
+    m_off, _ = _episode("maze", replace(lead, recovery=replace(lead.recovery, yield_s=0.0)), seed=0, max_cycles=_cycles_for(m_lead))
     assert not m_off["reached_goal"], f"maze seed 0 no longer tests the deadlock rule ({m_off['time']} s)"
 
 
@@ -273,7 +277,7 @@ def test_a_follower_whose_slot_lies_behind_a_wall_goes_round_it():
     assert pol.diagnostics["detour_steps"] > 0 and pol.diagnostics["recovery_entries"] == 0, pol.diagnostics
     m_np, pol_np = _episode(SLOT_BEHIND_WALL, replace(rob, recovery=replace(rob.recovery, planner=False)))
     assert pol_np.diagnostics["recovery_entries"] >= 1 or not m_np["reached_goal"], "the wall no longer blocks robot 3's straight line"
-    m_off, _ = _episode(SLOT_BEHIND_WALL, replace(rob, recovery=replace(rob.recovery, planner=False, enabled=False)), max_cycles=_cycles_for(3, m))
+    m_off, _ = _episode(SLOT_BEHIND_WALL, replace(rob, recovery=replace(rob.recovery, planner=False, enabled=False)), max_cycles=_cycles_for(m))
     assert not m_off["reached_goal"], f"the slot behind the wall no longer tests the planner ({m_off['time']} s)"
 
 

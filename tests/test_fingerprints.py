@@ -3,8 +3,8 @@
 The whole set (every built-in scenario, 170 cases) is checked by
 ``python tests/action_fingerprints.py --check tests/data/action_fingerprints.json``; a change
 meant to alter behaviour rewrites the file with ``--write`` and says so in its commit.  The file
-holds a set per OpenBLAS kernel (see ``action_fingerprints``); the tests compare with the set of
-the kernel they run, and are skipped, saying so, on a kernel that has none.
+holds a set per set of numerics (OpenBLAS kernel / NumPy SIMD, see ``action_fingerprints``); the
+tests compare with the set of the numerics they run, and are skipped, saying so, where there is none.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import pytest
 from action_fingerprints import POLICIES, fingerprint, kernel, stored
 
 STORED = stored(str(Path(__file__).parent / "data" / "action_fingerprints.json"))
-needs_set = pytest.mark.skipif(not STORED, reason=f"no action fingerprints recorded for OpenBLAS kernel {kernel()} (tests/action_fingerprints.py --write)")
+needs_set = pytest.mark.skipif(not STORED, reason=f"no action fingerprints recorded for numerics {kernel()} (tests/action_fingerprints.py --write)")
 
 
 @pytest.mark.slow

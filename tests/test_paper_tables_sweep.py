@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from deform_env.provenance import ROW_SCHEMA, code_version
+from deform_env.provenance import ROW_SCHEMA, code_version, numerics, row_stamp, stamp_label
 from deform_lab import paper_figures, paper_tables
 from deform_lab.cli import main
 from deform_lab.evaluation import RowsFile
@@ -139,7 +139,7 @@ def test_rows_of_another_code_version_are_reused_and_marked_with_allow_stale(tmp
     rows = _json_rows(tmp_path)
     assert rows[0] == {**fake, "stale": True}
     assert _no_wall(rows[1:]) == _no_wall(reference[1:]) and not any(r.get("stale") for r in rows[1:])
-    note = f"1 of {RUNS} rows from other code versions (reused with --allow-stale): {OTHER} (row schema {ROW_SCHEMA}): 1."
+    note = f"1 of {RUNS} rows from other code versions (reused with --allow-stale): {stamp_label(fake)}: 1."
     assert note in text
     assert paper_tables.render_table2(rows).endswith(note)  # the documents' tables say so too
     assert not paper_tables.render_table2(reference).endswith(note)
@@ -147,7 +147,7 @@ def test_rows_of_another_code_version_are_reused_and_marked_with_allow_stale(tmp
 
 def test_reuse_of_a_json_without_code_versions_is_refused_unless_allow_stale(tmp_path, counted, capsys, reference):
     unversioned = tmp_path / "old_rows.json"
-    unversioned.write_text(json.dumps([{k: v for k, v in r.items() if k not in ("code_version", "row_schema")} for r in reference]))
+    unversioned.write_text(json.dumps([{k: v for k, v in r.items() if k not in ("code_version", "row_schema", "numerics")} for r in reference]))
     with pytest.raises(ValueError, match="no code version: 4.*--allow-stale"):
         paper_tables.table2(**PLAN, reuse=str(unversioned))
     assert counted == []
@@ -226,7 +226,7 @@ def test_figures_resume_makes_only_what_this_code_version_has_not(tmp_path, monk
     first = paper_figures.figures(str(tmp_path), resume=True)
     assert len(first) == 3 + len(paper_figures.BASELINE_FIGURE_POLICIES) and all(p.exists() for p in first)
     versions = json.loads((tmp_path / paper_figures.FIGURE_VERSIONS).read_text())
-    assert set(versions.values()) == {code_version()} and "baselines/corridor_park.png" in versions
+    assert set(versions.values()) == {stamp_label(row_stamp())} and "baselines/corridor_park.png" in versions
     assert paper_figures.figures(str(tmp_path), resume=True) == []
     versions["fig8_obstacle_rich.png"] = OTHER
     (tmp_path / paper_figures.FIGURE_VERSIONS).write_text(json.dumps(versions))
@@ -272,9 +272,9 @@ def test_evaluate_resume_takes_one_row_per_episode_the_last_of_this_version(tmp_
     key = {"policy": "path-follower", "scenario": "corridor", "seed": 0, "num_robots": 4, "max_cycles": 5, "ok": True}
     store = RowsFile(tmp_path / "rows.jsonl")
     store.start({"code_version": OTHER})
-    store.append({**key, "code_version": code_version(), "row_schema": ROW_SCHEMA, "time": 1.0})
-    store.append({**key, "code_version": OTHER, "row_schema": ROW_SCHEMA, "time": 2.0})
-    store.append({**key, "seed": 1, "code_version": OTHER, "row_schema": ROW_SCHEMA, "time": 3.0})
-    store.append({**key, "seed": 1, "code_version": OTHER, "row_schema": ROW_SCHEMA, "time": 4.0})
+    store.append({**key, **row_stamp(), "time": 1.0})
+    store.append({**key, "code_version": OTHER, "row_schema": ROW_SCHEMA, "numerics": numerics(), "time": 2.0})
+    store.append({**key, "seed": 1, "code_version": OTHER, "row_schema": ROW_SCHEMA, "numerics": numerics(), "time": 3.0})
+    store.append({**key, "seed": 1, "code_version": OTHER, "row_schema": ROW_SCHEMA, "numerics": numerics(), "time": 4.0})
     rows = evaluate(["path-follower"], ["corridor"], [0, 1], workers=1, max_cycles=5, progress=False, rows_file=store.path, resume=True, allow_stale=True)
     assert [(r["seed"], r["time"], bool(r.get("stale"))) for r in rows] == [(0, 1.0, False), (1, 4.0, True)]  # nothing ran

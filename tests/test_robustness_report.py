@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from deform_env.provenance import ROW_SCHEMA, code_version, provenance
+from deform_env.provenance import ROW_SCHEMA, code_version, numerics, provenance
 from deform_lab.evaluation import RowsFile
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "expert_robustness.py"
@@ -40,7 +40,7 @@ def test_wilson_matches_a_known_value():
 
 def _row(policy, scenario, seed, n=4, version=None, **kw):
     r = {"policy": policy, "scenario": scenario, "seed": seed, "num_robots": n, "max_cycles": None, "code_version": version or code_version(),
-         "row_schema": ROW_SCHEMA, "ok": True, "error": "", "success": True, "reached_goal": True, "truncated": False, "time": 60.0,
+         "row_schema": ROW_SCHEMA, "numerics": numerics(), "ok": True, "error": "", "success": True, "reached_goal": True, "truncated": False, "time": 60.0,
          "collisions": 0, "robot_robot_collisions": 0, "robot_obstacle_collisions": 0, "min_robot_clearance": 0.2, "min_obstacle_clearance": 0.1,
          "time_below_d_safe": 1.0, "policy_ms_mean": 9.0, "policy_ms_p95": 12.0}
     r.update(kw)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from deform_env.provenance import code_version, provenance
+from deform_env.provenance import code_version, is_current, numerics, provenance
 from deform_lab.evaluation import RowsFile, evaluate
 
 ARGS = ["--policy", "path-follower", "--scenario", "corridor", "--episodes", "8", "--max-cycles", "120", "--workers", "1"]
@@ -49,6 +49,7 @@ def test_a_killed_sweep_keeps_its_rows_and_resumes_to_the_same_result(tmp_path):
     prov = RowsFile(cut / "rows.jsonl").read()[0]
     assert prov["code_version"] == code_version() and prov["versions"]["numpy"]
     assert prov["openblas"] and all(core.isidentifier() for core in prov["openblas"].values()), prov["openblas"]  # the kernel that ran
+    assert prov["numerics"] == numerics() and prov["numerics"].split("/")[1] in ("AVX-512", "AVX2", "baseline")
     refused = _eval(cut)
     assert refused.wait(timeout=120) == 2 and "--resume" in refused.stderr.read()
     assert _eval(cut, "--resume").wait(timeout=300) == 0
@@ -90,6 +91,20 @@ def test_rows_of_other_code_are_not_reused_unless_allowed(tmp_path):
     assert rows[0]["stale"] and rows[0]["code_version"] == "0.0.1+gdeadbeef"
     with pytest.raises(ValueError, match="already holds 1 rows"):
         evaluate(["random"], ["open"], [0], max_cycles=5, workers=1, progress=False, rows_file=path)
+
+
+def test_rows_of_other_numerics_are_not_reused(tmp_path):
+    """A row is reproduced bit for bit only with the numerics (OpenBLAS kernel, NumPy SIMD) that
+    made it: a resumed sweep runs the episode again when they differ, even at the same code version."""
+    path = tmp_path / "rows.jsonl"
+    store = RowsFile(path)
+    store.start(provenance(1))
+    old = evaluate(["random"], ["open"], [0], max_cycles=5, workers=1, progress=False)[0]
+    assert old["numerics"] == numerics() and not old["numerics"].startswith("unknown") and is_current(old)
+    store.append({**old, "numerics": "Prescott/SSE", "time": -1.0})
+    assert not is_current({**old, "numerics": "Prescott/SSE"})
+    rows = evaluate(["random"], ["open"], [0], max_cycles=5, workers=1, progress=False, rows_file=path, resume=True)
+    assert rows[0]["numerics"] == numerics() and rows[0]["time"] == old["time"]
 
 
 def _swallowed_interrupt(job):
