@@ -9,6 +9,11 @@ observations and infos, and the episode metrics of the last step.  A restructuri
 leave the env's output unchanged, bit for bit, is checked with it before and after
 (``--write FILE`` stores the digests, ``--check FILE`` compares and names each differing case).
 
+The file's cases were recorded with one set of numerics (OpenBLAS kernel / NumPy SIMD level,
+:func:`deform_env.provenance.numerics`).  Where another set rounds a metric differently in the
+last bit, its cases are under ``"numerics"`` (``--write-numerics FILE`` records the cases that
+differ here, for this machine's numerics); :func:`expected` gives the cases for the running one.
+
 The cases cover N = 4 and 12, ``corridor`` and ``random_forest``, several seeds, collisions
 (grinding along walls), clipped actions, sensor noise, per-robot rewards, a policy's own
 formation target, termination on collision, and an episode that reaches the goal.
@@ -133,10 +138,22 @@ def run_case(case: tuple[str, dict, int, str], make_env=None) -> dict:
     return {"digest": h.hexdigest(), "steps": k, "episode": _plain(episode)}
 
 
+def expected(data: dict) -> dict[str, dict]:
+    """The recorded cases for the running numerics: the file's cases, with those recorded under
+    ``data["numerics"][numerics()]`` in their place."""
+    from deform_env.provenance import numerics
+
+    base = {k: v for k, v in data.items() if k != "numerics"}
+    return {**base, **data.get("numerics", {}).get(numerics(), {})}
+
+
 def main() -> int:
+    from deform_env.provenance import numerics
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     g = ap.add_mutually_exclusive_group(required=True)
-    g.add_argument("--write", metavar="FILE")
+    g.add_argument("--write", metavar="FILE", help="record every case (the other numerics' cases are dropped: record them again there)")
+    g.add_argument("--write-numerics", metavar="FILE", help="record, for this machine's numerics, the cases that differ from FILE's")
     g.add_argument("--check", metavar="FILE")
     args = ap.parse_args()
     got = {c[0]: run_case(c) for c in CASES}
@@ -145,12 +162,22 @@ def main() -> int:
             json.dump(got, f, indent=1)
         print(f"wrote {len(got)} episodes to {args.write}")
         return 0
+    if args.write_numerics:
+        with open(args.write_numerics) as f:
+            data = json.load(f)
+        base = {k: v for k, v in data.items() if k != "numerics"}
+        diff = {k: v for k, v in got.items() if base.get(k) != v}
+        data.setdefault("numerics", {})[numerics()] = diff
+        with open(args.write_numerics, "w") as f:
+            json.dump(data, f, indent=1)
+        print(f"wrote {len(diff)} of {len(got)} episodes for numerics {numerics()} to {args.write_numerics} (the others equal the file's)")
+        return 0
     with open(args.check) as f:
-        want = json.load(f)
+        want = expected(json.load(f))
     bad = [k for k in want if got.get(k) != want[k]]
     for k in bad:
         print(f"DIFFERS: {k}")
-    print(f"{len(want) - len(bad)} of {len(want)} episodes identical")
+    print(f"{len(want) - len(bad)} of {len(want)} episodes identical (numerics {numerics()})")
     return 1 if bad else 0
 
 
