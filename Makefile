@@ -10,7 +10,7 @@ export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: install run test test-fast lint bench scenarios results clean clean-numba constraints rllib-venv test-rllib
+.PHONY: install run test test-fast lint bench scenarios results results-numerics clean clean-numba constraints rllib-venv test-rllib
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -62,11 +62,14 @@ scenarios: install
 RESULTS_BLAS ?= $(shell grep -qs avx2 /proc/cpuinfo && grep -qs fma /proc/cpuinfo && echo Haswell)
 RESULTS_NPY ?= $(if $(RESULTS_BLAS),X86_V4 AVX512_ICL AVX512_SPR)
 ifneq ($(RESULTS_BLAS),)
-results: export OPENBLAS_CORETYPE := $(RESULTS_BLAS)
+results results-numerics: export OPENBLAS_CORETYPE := $(RESULTS_BLAS)
 endif
 ifneq ($(RESULTS_NPY),)
-results: export NPY_DISABLE_CPU_FEATURES := $(RESULTS_NPY)
+results results-numerics: export NPY_DISABLE_CPU_FEATURES := $(RESULTS_NPY)
 endif
+# the numerics `make results` runs with here (tests/test_results_numerics.py)
+results-numerics:
+	@$(PY) -c "from deform_env.provenance import numerics; print(numerics())"
 results: install
 	$(VENV)/bin/deform bench table2 --repeats 20 --out docs/results --resume
 	$(VENV)/bin/deform bench table3 --episodes 20 --out docs/results --resume
