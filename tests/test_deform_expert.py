@@ -1,4 +1,4 @@
-"""The DEFORM expert end to end (4 robots, seeds 0-4).
+"""The DEFORM expert end to end (4 robots, seeds 0-4 or fewer).
 
 Each behaviour test runs its own episode through :func:`deform_env.rollout.rollout`, so
 ``pytest -n 2`` spreads the episodes over the cores.  If a seed fails, the assertion message
@@ -45,11 +45,13 @@ def test_corridor_reaches_the_goal_without_collisions_using_two_formations(seed)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", ["obstacle_rich", "narrowing"])
-@pytest.mark.parametrize("seed", SEEDS[:2])  # 20 seeds of each are in the robustness sweep (docs/results/robustness.md)
-def test_confined_scenarios_reach_the_goal_without_collisions(scenario, seed):
-    ep = _navigate(scenario, seed)
-    assert ep["reached_goal"] and ep["collisions"] == 0, f"{scenario} seed {seed}: {ep}"
+@pytest.mark.parametrize("seed", SEEDS[:2])  # 20 seeds are in the robustness sweep (docs/results/robustness.md)
+def test_confined_scenarios_reach_the_goal_without_collisions(seed):
+    """The narrowing; ``obstacle_rich`` end to end is
+    ``test_expert_robustness.py::test_obstacle_rich_seeds_that_stalled_reach_the_goal`` (seeds 5
+    and 10, the two that once stalled), so its episodes are not run twice."""
+    ep = _navigate("narrowing", seed)
+    assert ep["reached_goal"] and ep["collisions"] == 0, f"narrowing seed {seed}: {ep}"
 
 
 @pytest.mark.slow
