@@ -71,7 +71,7 @@ REACH = [(p, "corridor") for p in ("park", "quan", "convex-region", "orca")] + [
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("policy", "scenario"), REACH)
-def test_every_baseline_reaches_the_goal_on_open_and_corridor(policy, scenario):
+def test_every_baseline_reaches_the_goal(policy, scenario):
     from deform_lab.evaluation import run_episode_row
 
     r = run_episode_row(policy, scenario, 0)

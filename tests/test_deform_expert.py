@@ -46,7 +46,7 @@ def test_corridor_reaches_the_goal_without_collisions_using_two_formations(seed)
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", SEEDS[:2])  # 20 seeds are in the robustness sweep (docs/results/robustness.md)
-def test_confined_scenarios_reach_the_goal_without_collisions(seed):
+def test_the_narrowing_is_passed_without_collisions(seed):
     """The narrowing; ``obstacle_rich`` end to end is
     ``test_expert_robustness.py::test_obstacle_rich_seeds_that_stalled_reach_the_goal`` (seeds 5
     and 10, the two that once stalled), so its episodes are not run twice."""
