@@ -19,6 +19,8 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet torch==2.13.0
 	# the exact versions the published results used (constraints.txt); the ranges are in pyproject.toml
 	$(PY) -m pip install --quiet -c constraints.txt -e ".[train,dev,ray]"
+	# numba's first compilation of the kernels (most of a minute), once, into its on-disk cache
+	$(PY) tests/warm_kernels.py
 	touch $(STAMP)
 
 install: $(STAMP)
