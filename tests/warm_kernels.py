@@ -3,8 +3,8 @@
 numba compiles a ``cache=True`` kernel the first time a process calls it and keeps the machine
 code in ``__pycache__`` beside the source; every later process loads it.  In a fresh clone the
 first env step therefore takes most of a minute, and two pytest workers would each pay it at
-once.  This script calls every cached kernel the package has (an env step with both sensors and
-the metrics at N = 4 and N = 50, the many-worlds env with and without its metrics, the expert's goal minimisers), so a fresh
+once.  This script calls every cached kernel the package has (a 3-step episode with both sensors and
+the metrics at N = 4 and N = 50 through ``deform_env.rollout``, the many-worlds env with and without its metrics, the expert's goal minimisers), so a fresh
 install pays it here, once.  It prints how long that took; a second run takes seconds.
 
 Usage: ``python tests/warm_kernels.py``
@@ -23,24 +23,14 @@ def main() -> None:
     from deform_env.registry import make_policy
     from deform_env.vector import VectorFormationEnv
 
-    for scenario, n in (("corridor", 4), ("open", 50)):
-        env = deform_env.parallel_env(scenario=scenario, num_robots=n, max_cycles=3)
-        env.reset(seed=0)
-        done = False
-        while not done:
-            _, _, term, trunc, _ = env.step({a: np.full(2, 0.5, np.float32) for a in env.agents})
-            done = any(term.values()) or any(trunc.values())
+    # short episodes through the one episode loop: random actions at N = 4 and 50, then the expert
+    for scenario, n, policy in (("corridor", 4, "random"), ("open", 50, "random"), ("obstacle_rich", 4, "deform")):
+        deform_env.rollout(deform_env.parallel_env(scenario=scenario, num_robots=n, max_cycles=3), make_policy(policy), 0)
     for metrics in (True, False):
         vec = VectorFormationEnv(2, scenario="corridor", metrics=metrics, max_cycles=3)
         vec.reset(seed=0)
         for _ in range(3):
             vec.step(np.full((2, vec.num_robots, 2), 0.5, np.float32))
-    env = deform_env.parallel_env(scenario="obstacle_rich", num_robots=4, max_cycles=3)
-    obs, _ = env.reset(seed=0)
-    pol = make_policy("deform")
-    pol.reset(env.team_spec, seed=0)
-    for _ in range(3):
-        obs, *_ = env.step(pol.act(obs))
     print(f"numba kernels compiled or loaded from their cache in {time.perf_counter() - t0:.0f} s")
 
 
