@@ -30,7 +30,7 @@ run: install
 
 # the whole suite, in two worker processes (pytest-xdist)
 test: install
-	$(PY) -m pytest -q -n 2 --dist worksteal
+	$(PY) -m pytest -q -n 2 --dist worksteal --durations=25
 
 # every test not marked slow (see the marker in pyproject.toml)
 test-fast: install
