@@ -1,5 +1,6 @@
-"""The baselines: every one runs on every built-in scenario, is deterministic under a seed, reaches
-the goal on ``open`` and ``corridor``; the pieces each rests on (the Laplacian gradient, the PSO
+"""The baselines: every one runs on every built-in scenario and reaches the goal on ``open`` and
+``corridor`` (that each is deterministic under a seed, bit for bit across processes, is
+``test_determinism_processes.py``, which runs every shipped policy); the pieces each rests on (the Laplacian gradient, the PSO
 bounds, the convex region and template fit, ORCA) are checked on their own."""
 
 from __future__ import annotations
@@ -53,14 +54,6 @@ def test_runs_100_steps_on_every_builtin_scenario(policy):
         assert np.all(forward > 1.0), f"{policy} on {scenario}: robots moved {forward.round(2)} m forward in 10 s"
         s0, s1 = env.path.project(traj[[0, -1], :, :2].mean(axis=1), None, 0.0, 0.0)
         assert s1 - s0 > 1.0, f"{policy} on {scenario}: the team advanced {s1 - s0:.2f} m along the path"
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("policy", BASELINES)
-def test_deterministic_under_a_seed(policy):
-    a1, _, _ = _run(policy, "obstacle_rich", 3, 60)
-    a2, _, _ = _run(policy, "obstacle_rich", 3, 60)
-    assert all(np.array_equal(x, y) for x, y in zip(a1, a2)) and len(a1) == len(a2)
 
 
 #: every baseline to the goal of the corridor, the harder world; of ``open`` only Quan-style and
