@@ -411,7 +411,8 @@ def _cmd_diagnose(a: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The ``deform`` command line: one subcommand per task, each with its handler as ``func``."""
     p = argparse.ArgumentParser(prog="deform", description="deform-env: formation reconfiguration of robot teams")
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run one episode and print its metrics")
@@ -478,7 +479,7 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--episodes", type=int, default=20, help="bc/dagger: expert episodes for behaviour cloning")
     t.add_argument("--epochs", type=int, default=30, help="bc/dagger: passes over the demonstrations (dagger: of the first fit)")
     t.add_argument("--round-epochs", type=int, default=10, help="dagger: passes over the aggregated data after each round")
-    t.add_argument("--net", default="mlp", choices=["mlp", "deepsets"], help="bc/dagger: the learner network (deform_policies.encoders; dagger: unless --init-from)")
+    t.add_argument("--net", default="mlp", choices=["mlp", "deepsets", "deepsets-conv"], help="bc/dagger: the learner network (deform_policies.encoders; dagger: unless --init-from)")
     t.add_argument("--near-weight", type=float, default=0.0, help="bc/dagger: extra weight of samples within 0.6 m of a teammate or an obstacle (0: none)")
     t.add_argument("--rounds", type=int, default=3, help="dagger: rounds")
     t.add_argument("--episodes-per-round", type=int, default=4, help="dagger: learner episodes per round")
@@ -504,7 +505,11 @@ def main(argv: list[str] | None = None) -> int:
     d.set_defaults(func=_cmd_diagnose)
     pl = sub.add_parser("policies", help="list the registered policies")
     pl.set_defaults(func=_cmd_policies)
-    a = p.parse_args(argv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
     return int(a.func(a))
 
 

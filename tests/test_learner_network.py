@@ -102,7 +102,7 @@ def test_proximity_weights_mark_samples_near_a_teammate_or_an_obstacle(team):
     np.testing.assert_array_equal(w, [1.0, 3.0, 3.0])
 
 
-@pytest.mark.parametrize("net", ["mlp", "deepsets"])
+@pytest.mark.parametrize("net", ["mlp", "deepsets", "deepsets-conv"])
 def test_the_numpy_actor_computes_the_networks_mean_action(team, net):
     from deform_policies.encoders import NumpyActor
     from deform_train.imitation import _model_for
@@ -110,6 +110,8 @@ def test_the_numpy_actor_computes_the_networks_mean_action(team, net):
 
     spec, feats = team
     model = _model_for("corridor", 4, 0, PPOSettings(), net)
+    if net == "deepsets-conv":
+        assert model.policy.pi_features_extractor.lidar_conv is not None and model.policy.pi_features_extractor.depth_conv is not None
     with th.no_grad():  # move the weights away from their initial values, biases included
         for p in model.policy.parameters():
             p.add_(0.1 * th.randn(p.shape, generator=th.Generator().manual_seed(p.numel())))
@@ -121,3 +123,33 @@ def test_the_numpy_actor_computes_the_networks_mean_action(team, net):
     got = NumpyActor(pol)(x)
     assert got.dtype == np.float32 and got.shape == (len(x), 2)
     np.testing.assert_allclose(got, want, atol=2e-5, rtol=1e-5)
+
+
+def test_the_lidar_convolution_wraps_around_and_the_depth_one_does_not():
+    from deform_policies.encoders import RayConv
+
+    th.manual_seed(0)
+    lidar, depth = RayConv(72, circular=True), RayConv(64, circular=False)
+    r = th.rand(3, 72)
+    # a lidar scan turned by 12 rays (one pooled cell: 3 x 4) gives the same code turned by one cell
+    code = lidar(r).reshape(3, 16, -1)
+    turned = lidar(th.roll(r, 12, dims=1)).reshape(3, 16, -1)
+    th.testing.assert_close(turned, th.roll(code, 1, dims=2))
+    # the depth fan's ends are not neighbours: a return at one end leaves the far end's code unchanged
+    d = th.full((1, 64), 0.9)
+    near = d.clone()
+    near[0, 0] = 0.05
+    assert not th.allclose(depth(near)[:, :16 * 5].reshape(16, 5)[:, 0], depth(d)[:, :16 * 5].reshape(16, 5)[:, 0])
+    th.testing.assert_close(depth(near).reshape(16, 5)[:, -1], depth(d).reshape(16, 5)[:, -1])
+    with pytest.raises(ValueError, match="odd kernel"):
+        RayConv(72, True, kernel=4)
+
+
+def test_the_cli_offers_every_learner_network():
+    from deform_lab.cli import build_parser
+    from deform_policies.encoders import NETWORKS
+
+    parser = build_parser()
+    for net in NETWORKS:
+        a = parser.parse_args(["train", "bc", "--out", "m", "--net", net])
+        assert a.net == net

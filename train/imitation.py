@@ -381,7 +381,7 @@ def train_bc(
 ) -> Path:
     """Collect ``episodes`` expert episodes (see :func:`_expert_data`; ``mapper`` as in
     :func:`collect_demonstrations`) and behaviour-clone the network ``net`` (``"mlp"`` or
-    ``"deepsets"``, :mod:`deform_policies.encoders`), samples near a teammate or an obstacle
+    ``"deepsets"`` or ``"deepsets-conv"``, :mod:`deform_policies.encoders`), samples near a teammate or an obstacle
     weighted ``1 + near_weight`` (:func:`proximity_weights`); writes ``OUT.zip`` (a PPO model) and ``OUT.json``."""
     out = Path(out).with_suffix("")
     out.parent.mkdir(parents=True, exist_ok=True)
