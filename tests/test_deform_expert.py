@@ -1,4 +1,5 @@
-"""The DEFORM expert end to end (4 robots, seeds 0-4 or fewer).
+"""The DEFORM expert end to end (4 robots, seeds 0-4 or fewer; the many-seed behaviour claims
+rest on the robustness sweep, ``benchmarks/expert_robustness.py``, not on these tests).
 
 Each behaviour test runs its own episode through :func:`deform_env.rollout.rollout`, so
 ``pytest -n 2`` spreads the episodes over the cores.  If a seed fails, the assertion message
@@ -37,7 +38,7 @@ class _TriangleError:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("seed", SEEDS[:3])  # 20 seeds are in the robustness sweep (docs/results/robustness.md)
 def test_corridor_reaches_the_goal_without_collisions_using_two_formations(seed):
     ep = _navigate("corridor", seed)
     assert ep["reached_goal"] and ep["collisions"] == 0, f"corridor seed {seed}: {ep}"
@@ -45,7 +46,7 @@ def test_corridor_reaches_the_goal_without_collisions_using_two_formations(seed)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", SEEDS[:2])  # 20 seeds are in the robustness sweep (docs/results/robustness.md)
+@pytest.mark.parametrize("seed", SEEDS[:1])  # 20 seeds are in the robustness sweep (docs/results/robustness.md)
 def test_the_narrowing_is_passed_without_collisions(seed):
     """The narrowing; ``obstacle_rich`` end to end is
     ``test_expert_robustness.py::test_obstacle_rich_seeds_that_stalled_reach_the_goal`` (seeds 5

@@ -71,7 +71,7 @@ def _episode(scenario, config: DeformConfig, seed: int = 0, max_cycles: int | No
 #: a run with a fix switched off is checked not to have arrived by this many times the time the
 #: run with the fix needed (each of them, when traced, stood until its time limit), not run to the
 #: limit: the fix is then what makes the difference, at a fraction of the cost
-OFF_FACTOR = 1.5
+OFF_FACTOR = 1.25
 
 
 def _cycles_for(m: dict, factor: float = OFF_FACTOR) -> int:

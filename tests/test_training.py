@@ -140,7 +140,9 @@ def test_sb3_policy_rejects_a_team_it_was_not_trained_for(tmp_path):
 
 @pytest.fixture(scope="module")
 def demos():
-    train = collect_demonstrations(["corridor"], [0, 1], max_cycles=250, workers=2)
+    # in this process (workers=1): under pytest -n 2 the other core runs another test, and two
+    # worker processes would cost their start-up and import time on top
+    train = collect_demonstrations(["corridor"], [0, 1], max_cycles=250, workers=1)
     held_out = collect_demonstrations(["corridor"], [5], max_cycles=250, workers=1)
     return train, held_out
 
