@@ -367,13 +367,13 @@ def _cmd_train(a: argparse.Namespace) -> int:
         from deform_train.imitation import train_bc
 
         path = train_bc(scenarios, a.episodes, a.seed, a.out, epochs=a.epochs, workers=a.workers, max_cycles=a.max_cycles, mapper=_mapper(a),
-                        net=a.net, near_weight=a.near_weight)
+                        net=a.net, near_weight=a.near_weight, lr_final=a.lr_final)
     else:
         from deform_train.imitation import train_dagger
 
         path = train_dagger(scenarios, a.rounds, a.episodes_per_round, a.seed, a.out, init_from=a.init_from, bc_episodes=a.episodes,
                             workers=a.workers, max_cycles=a.max_cycles, schedule=a.beta_schedule, beta0=a.beta0, data=a.data, mapper=_mapper(a),
-                            net=a.net, near_weight=a.near_weight, bc_epochs=a.epochs, epochs=a.round_epochs)
+                            net=a.net, near_weight=a.near_weight, bc_epochs=a.epochs, epochs=a.round_epochs, lr_final=a.lr_final)
     print(f"wrote {path} and {Path(path).with_suffix('.json')}")
     return 0
 
@@ -481,6 +481,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--round-epochs", type=int, default=10, help="dagger: passes over the aggregated data after each round")
     t.add_argument("--net", default="mlp", choices=["mlp", "deepsets", "deepsets-conv"], help="bc/dagger: the learner network (deform_policies.encoders; dagger: unless --init-from)")
     t.add_argument("--near-weight", type=float, default=0.0, help="bc/dagger: extra weight of samples within 0.6 m of a teammate or an obstacle (0: none)")
+    t.add_argument("--lr-final", type=float, default=None,
+                   help="bc/dagger: let each fit's learning rate (1e-3) fall linearly to this value by its last batch (default: constant)")
     t.add_argument("--rounds", type=int, default=3, help="dagger: rounds")
     t.add_argument("--episodes-per-round", type=int, default=4, help="dagger: learner episodes per round")
     t.add_argument("--beta-schedule", default="exponential", choices=["exponential", "linear", "constant", "none"], help="dagger: how the expert's share of the driving falls over the rounds")

@@ -284,3 +284,28 @@ def test_no_training_or_labelling_seed_is_an_evaluation_seed():
         collect_demonstrations(["corridor"], range(895, 905), workers=1)
     with pytest.raises(ValueError, match="evaluation seeds"):
         train_ppo("corridor", 10, seed=899, copies=4)
+
+
+def test_the_fit_s_learning_rate_falls_to_lr_final_by_the_last_batch(monkeypatch):
+    import torch as th
+
+    rng = np.random.default_rng(0)
+    model = build_ppo(make_vec_env("corridor", copies=1, seed=0), PPOSettings(), seed=0)
+    f = model.observation_space.shape[0]
+    demos = Demonstrations(features=rng.uniform(-1, 1, (100, f)).astype(np.float32), actions=rng.uniform(-1, 1, (100, 2)).astype(np.float32),
+                           episode=np.zeros(100, int))
+    seen: list[float] = []
+    step = th.optim.Adam.step
+
+    def record(self, *a, **k):
+        seen.append(self.param_groups[0]["lr"])
+        return step(self, *a, **k)
+
+    monkeypatch.setattr(th.optim.Adam, "step", record)
+    behaviour_clone(model, demos, epochs=2, batch_size=30, lr=1e-3, lr_final=1e-4)  # 4 batches per epoch
+    np.testing.assert_allclose(seen, np.linspace(1e-3, 1e-4, 8))
+    seen.clear()
+    behaviour_clone(model, demos, epochs=1, batch_size=30)
+    assert seen == [1e-3] * 4  # constant by default
+    with pytest.raises(ValueError, match="lr_final"):
+        behaviour_clone(model, demos, epochs=1, lr=1e-3, lr_final=1e-2)

@@ -191,9 +191,13 @@ def proximity_weights(spec: TeamSpec, features: np.ndarray, near: float = 0.6, f
 
 
 def behaviour_clone(model: PPO, demos: Demonstrations, epochs: int = 20, batch_size: int = 512, lr: float = 1e-3, seed: int = 0, ent_coef: float = 1e-3,
-                    weights: np.ndarray | None = None) -> list[float]:
+                    weights: np.ndarray | None = None, lr_final: float | None = None) -> list[float]:
     """Fit ``model.policy`` to the demonstrations (negative log-likelihood, each sample weighted
-    by ``weights`` ``(M,)`` if given, e.g. :func:`proximity_weights`); returns the loss per epoch."""
+    by ``weights`` ``(M,)`` if given, e.g. :func:`proximity_weights`); returns the loss per epoch.
+
+    Adam at learning rate ``lr``, constant, or with ``lr_final`` falling linearly from ``lr`` at
+    the first batch to ``lr_final`` at the last (a fit that ends on small steps settles into its
+    minimum instead of jittering around it)."""
     policy = model.policy
     policy.set_training_mode(True)
     gen = th.Generator().manual_seed(seed)
@@ -202,12 +206,20 @@ def behaviour_clone(model: PPO, demos: Demonstrations, epochs: int = 20, batch_s
     wt = None if weights is None else th.as_tensor(np.asarray(weights, np.float32) / float(np.mean(weights)))
     if wt is not None and len(wt) != len(x):
         raise ValueError(f"behaviour_clone: {len(wt)} weights for {len(x)} samples")
+    if lr_final is not None and not 0.0 <= lr_final <= lr:
+        raise ValueError(f"behaviour_clone: lr_final must lie in [0, lr = {lr}], got {lr_final}")
     opt = th.optim.Adam(policy.parameters(), lr=lr)
     losses = []
+    batches = epochs * -(-len(x) // batch_size)
+    step = 0
     for _ in range(epochs):
         perm = th.randperm(len(x), generator=gen)
         total = 0.0
         for k in range(0, len(x), batch_size):
+            if lr_final is not None:
+                for group in opt.param_groups:
+                    group["lr"] = lr + (lr_final - lr) * step / max(batches - 1, 1)
+                step += 1
             idx = perm[k : k + batch_size]
             _, logp, ent = policy.evaluate_actions(x[idx], y[idx])
             nll = -(logp * wt[idx]).mean() if wt is not None else -logp.mean()
@@ -288,7 +300,7 @@ def dagger(
     model: PPO, demos: Demonstrations, scenarios: list[str], rounds: int = 3, episodes_per_round: int = 4, seed: int = 0, beta0: float = 0.5,
     epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print, schedule: str = "exponential",
     store: DemonstrationStore | None = None, expert: str = "deform", mapper: Mapper | None = None, weigh: Callable[[Demonstrations], np.ndarray] | None = None,
-    first_epochs: int | None = None, checkpoint: Callable[[int, PPO], None] | None = None,
+    first_epochs: int | None = None, checkpoint: Callable[[int, PPO], None] | None = None, lr_final: float | None = None,
 ) -> tuple[PPO, Demonstrations, list[dict]]:
     """DAgger rounds starting from ``model`` (usually behaviour-cloned on ``demos``).
 
@@ -302,6 +314,7 @@ def dagger(
     ``weigh(demos)``: the per-sample weights of the fit (:func:`proximity_weights`), or None.
     ``first_epochs``: the passes of this call's first fit (default ``epochs``; more for a
     model that has not been fitted yet).  ``checkpoint(r, model)`` is called after each fit.
+    ``lr_final``: each fit's learning-rate decay (:func:`behaviour_clone`).
     Returns the model, the aggregated data and one summary per round.
     """
     history = []
@@ -327,7 +340,7 @@ def dagger(
         else:
             n_ep = first_epochs if first_epochs is not None else epochs
             first_epochs = None
-            losses = behaviour_clone(model, demos, epochs=n_ep, seed=seed + r, weights=weigh(demos) if weigh else None)
+            losses = behaviour_clone(model, demos, epochs=n_ep, seed=seed + r, weights=weigh(demos) if weigh else None, lr_final=lr_final)
             if checkpoint is not None:
                 checkpoint(r, model)
         success = float(np.mean([o["success"] for o in outs])) if outs else float("nan")
@@ -377,12 +390,13 @@ def _weigher(near_weight: float, scenario: str, num_robots: int) -> Callable[[De
 def train_bc(
     scenarios: list[str], episodes: int = 20, seed: int = 0, out: str | Path = "models/bc_corridor", epochs: int = 30, workers: int | None = None,
     settings: PPOSettings = PPOSettings(), max_cycles: int | None = None, log=print, mapper: Mapper | None = None, net: str = "mlp",
-    near_weight: float = 0.0,
+    near_weight: float = 0.0, lr_final: float | None = None,
 ) -> Path:
     """Collect ``episodes`` expert episodes (see :func:`_expert_data`; ``mapper`` as in
     :func:`collect_demonstrations`) and behaviour-clone the network ``net`` (``"mlp"`` or
     ``"deepsets"`` or ``"deepsets-conv"``, :mod:`deform_policies.encoders`), samples near a teammate or an obstacle
-    weighted ``1 + near_weight`` (:func:`proximity_weights`); writes ``OUT.zip`` (a PPO model) and ``OUT.json``."""
+    weighted ``1 + near_weight`` (:func:`proximity_weights`), the learning rate decaying to
+    ``lr_final`` if given (:func:`behaviour_clone`); writes ``OUT.zip`` (a PPO model) and ``OUT.json``."""
     out = Path(out).with_suffix("")
     out.parent.mkdir(parents=True, exist_ok=True)
     set_random_seed(seed)
@@ -391,13 +405,13 @@ def train_bc(
     t_collect = time.perf_counter() - t0
     model = _model_for(scenarios[0], 4, seed, settings, net)
     weigh = _weigher(near_weight, scenarios[0], 4)
-    losses = behaviour_clone(model, demos, epochs=epochs, seed=seed, weights=weigh(demos) if weigh else None)
+    losses = behaviour_clone(model, demos, epochs=epochs, seed=seed, weights=weigh(demos) if weigh else None, lr_final=lr_final)
     wall = time.perf_counter() - t0
     log(f"bc: {demos.samples} samples from {episodes} expert episodes ({t_collect:.0f} s), {epochs} epochs, final loss {losses[-1]:.3f}, action MSE {action_error(model, demos):.4f}")
     path = out.with_suffix(".zip")
     model.save(path)
     write_sidecar(out, {"algo": "BC", "features": FEATURES, "net": net, "near_weight": near_weight, "scenarios": scenarios, "num_robots": 4, "seed": seed, "expert_episodes": episodes,
-                        "samples": demos.samples, "epochs": epochs, "wall_s": round(wall, 1), "collect_s": round(t_collect, 1), "losses": losses, "command": " ".join(sys.argv)})
+                        "samples": demos.samples, "epochs": epochs, "lr_final": lr_final, "wall_s": round(wall, 1), "collect_s": round(t_collect, 1), "losses": losses, "command": " ".join(sys.argv)})
     return path
 
 
@@ -405,7 +419,7 @@ def train_dagger(
     scenarios: list[str], rounds: int = 3, episodes_per_round: int = 4, seed: int = 0, out: str | Path = "models/dagger_corridor", init_from: str | None = None,
     bc_episodes: int = 8, epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print,
     schedule: str = "exponential", beta0: float = 0.5, data: str | Path | None = None, mapper: Mapper | None = None,
-    net: str = "mlp", near_weight: float = 0.0, bc_epochs: int = 30,
+    net: str = "mlp", near_weight: float = 0.0, bc_epochs: int = 30, lr_final: float | None = None,
 ) -> Path:
     """DAgger from a BC model (``init_from``, or a fresh BC on ``bc_episodes`` expert episodes).
 
@@ -414,7 +428,8 @@ def train_dagger(
     are made, and found there again when the same command runs a second time, so an interrupted
     run resumes and no episode is collected twice.  ``net``, ``near_weight``: as in
     :func:`train_bc` (``net`` only for a fresh model, fitted ``bc_epochs`` passes; with
-    ``init_from`` the network is that model's).  The model after each round's fit is kept as
+    ``init_from`` the network is that model's); ``lr_final``: every fit's learning-rate decay
+    (:func:`behaviour_clone`).  The model after each round's fit is kept as
     ``OUT_rounds/round_NNN.zip``.
     """
     out = Path(out).with_suffix("")
@@ -437,16 +452,16 @@ def train_dagger(
         if store.has("round_001"):  # the rounds are stored: the first fit is on them, from scratch
             first = bc_epochs
         else:
-            behaviour_clone(model, demos, epochs=bc_epochs, seed=seed, weights=weigh(demos) if weigh else None)
+            behaviour_clone(model, demos, epochs=bc_epochs, seed=seed, weights=weigh(demos) if weigh else None, lr_final=lr_final)
     model, demos, history = dagger(model, demos, scenarios, rounds, episodes_per_round, seed, beta0=beta0, epochs=epochs, workers=workers,
-                                   max_cycles=max_cycles, log=log, schedule=schedule, store=store, mapper=mapper, weigh=weigh, first_epochs=first,
+                                   max_cycles=max_cycles, log=log, schedule=schedule, store=store, mapper=mapper, weigh=weigh, first_epochs=first, lr_final=lr_final,
                                    checkpoint=lambda r, m: m.save(out.parent / f"{out.name}_rounds" / f"round_{r:03d}.zip"))
     wall = time.perf_counter() - t0
     path = out.with_suffix(".zip")
     model.save(path)
     write_sidecar(out, {"algo": "DAgger", "features": FEATURES, "net": net if not init_from else None, "near_weight": near_weight,
                         "scenarios": scenarios, "num_robots": 4, "seed": seed, "rounds": history, "bc_episodes": bc_episodes,
-                        "schedule": schedule, "beta0": beta0, "data": str(store.directory), "samples": demos.samples, "init_from": init_from,
+                        "schedule": schedule, "beta0": beta0, "lr_final": lr_final, "data": str(store.directory), "samples": demos.samples, "init_from": init_from,
                         "wall_s": round(wall, 1), "command": " ".join(sys.argv)})
     return path
 
