@@ -121,10 +121,14 @@ def main(argv: list[str] | None = None) -> int:
         if not want:
             print(f"no fingerprints recorded for numerics {kernel()} in {a.check}: record them with --write at a commit known to act as the others")
             return 1
-        bad = [k for k in got if want.get(k) != got[k]]
+        missing = [k for k in got if k not in want]
+        bad = [k for k in got if k in want and want[k] != got[k]]
         for k in bad:
             print(f"DIFFERENT: {k}")
-        print(f"{len(got) - len(bad)} of {len(got)} cases identical bit for bit (numerics {kernel()})")
+        for k in missing:
+            print(f"not recorded for numerics {kernel()}: {k}")
+        print(f"{len(got) - len(bad) - len(missing)} of {len(got)} cases identical bit for bit (numerics {kernel()})"
+              + (f", {len(missing)} not recorded" if missing else ""))
         return 1 if bad else 0
     return 0
 

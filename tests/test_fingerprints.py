@@ -4,7 +4,9 @@ The whole set (every built-in scenario, 170 cases) is checked by
 ``python tests/action_fingerprints.py --check tests/data/action_fingerprints.json``; a change
 meant to alter behaviour rewrites the file with ``--write`` and says so in its commit.  The file
 holds a set per set of numerics (OpenBLAS kernel / NumPy SIMD, see ``action_fingerprints``); the
-tests compare with the set of the numerics they run, and are skipped, saying so, where there is none.
+tests compare with the set of the numerics they run, and are skipped, saying so, where there is none
+(or where that set has no entry for a case: a newly shipped model is recorded only for the numerics
+of the machine it was recorded on).
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ needs_set = pytest.mark.skipif(not STORED, reason=f"no action fingerprints recor
 @needs_set
 @pytest.mark.parametrize("policy", POLICIES)
 def test_actions_on_the_corridor_are_as_recorded(policy):
+    if f"{policy}|corridor" not in STORED:
+        pytest.skip(f"{policy}|corridor has no fingerprint recorded for numerics {kernel()}")
     name, digest = fingerprint((policy, "corridor", None))
     assert digest == STORED[name], f"{name}: the actions changed (re-record with --write if that is intended)"
 
