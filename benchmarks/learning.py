@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +61,7 @@ def measure_speed(path: Path, steps: int = SPEED_STEPS, turns: int = SPEED_TURNS
 
     wall: dict[str, list[float]] = {p: [] for p in SPEED_POLICIES}
     cpu: dict[str, list[float]] = {p: [] for p in SPEED_POLICIES}
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None  # what else ran on the machine, for the report
     for _ in range(turns):
         for key in SPEED_POLICIES:
             env = deform_env.parallel_env(scenario="corridor")
@@ -76,7 +76,7 @@ def measure_speed(path: Path, steps: int = SPEED_STEPS, turns: int = SPEED_TURNS
                 obs, _, term, trunc, _ = env.step(act)
                 if all(term.values()) or all(trunc.values()):
                     break
-    out = {"provenance": provenance(1), "scenario": "corridor", "seed": EVAL_SEED, "steps": steps, "turns": turns,
+    out = {"provenance": provenance(1), "scenario": "corridor", "seed": EVAL_SEED, "steps": steps, "turns": turns, "load_at_start": load,
            "policies": {p: {"wall_ms": 1e3 * float(np.mean(wall[p])), "cpu_ms": 1e3 * float(np.mean(cpu[p])), "calls": len(wall[p])} for p in SPEED_POLICIES}}
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=1))
@@ -145,7 +145,8 @@ def speed_table(path: Path) -> str:
     pol = m["policies"]
     ex = pol["deform"]
     lines = [f"Compute per team step, measured in one process in turns (`--stage speed`: {m['turns']} x {m['steps']} steps of corridor seed {m['seed']} per policy, "
-             f"code version `{m['provenance']['code_version']}`, {m['provenance']['cores']} cores shared with other jobs):", "",
+             f"code version `{m['provenance']['code_version']}`, {m['provenance']['cpu']}, {m['provenance']['cores']} cores"
+             + (f", 1-minute load average {m['load_at_start']:.1f} at its start" if m.get("load_at_start") is not None else "") + "):", "",
              "| policy | CPU time per step | expert / this (CPU) | wall time per step | expert / this (wall) |", "|---|---|---|---|---|"]
     for k, v in pol.items():
         lines.append(f"| `{k}` | {v['cpu_ms']:.2f} ms | {ex['cpu_ms'] / v['cpu_ms']:.1f}x | {v['wall_ms']:.2f} ms | {ex['wall_ms'] / v['wall_ms']:.1f}x |")
@@ -221,13 +222,28 @@ def acceptance(rows: list[dict], speed: Path) -> str:
     return "\n".join(lines)
 
 
+def _machines(rows_path: Path, rows: list[dict]) -> str:
+    """Where ``rows`` were made, from the provenance lines of their code versions in ``rows_path``:
+    CPU, cores and worker processes of each session."""
+    versions = {r.get("code_version") for r in rows}
+    seen: list[str] = []
+    for line in rows_path.read_text().splitlines():
+        rec = json.loads(line)
+        prov = rec.get("provenance") if len(rec) == 1 else None
+        if prov and prov.get("code_version") in versions:
+            what = f"{prov.get('cpu', '?')}, {prov.get('cores', '?')} cores, {prov.get('workers', '?')} worker processes"
+            if what not in seen:
+                seen.append(what)
+    return "; ".join(seen) or "machine not recorded"
+
+
 def report(rows_path: Path, doc: Path, speed: Path | None = None) -> str:
     from deform_lab.doc_blocks import markers, write_block
 
     rows = _current_rows(rows_path)
     rel = os.path.relpath(rows_path, doc.parent)
     text = "\n\n".join([
-        f"Rows: [`{rel}`]({rel}) ({len(rows)} episodes, 4 robots; {os.cpu_count()} cores, {platform.machine()}, other jobs running beside it). "
+        f"Rows: [`{rel}`]({rel}) ({len(rows)} episodes, 4 robots; {_machines(rows_path, rows)}). "
         "Success = every robot at the goal within the time limit and no contact.",
         results_table(rows),
         speed_line(rows),

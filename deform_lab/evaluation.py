@@ -17,7 +17,8 @@ rate with its Wilson 95 % interval.  A policy is named by a registry key (see
 
 **Sweeps never lose finished work.**  With ``rows_file`` (``deform eval --out DIR`` writes
 ``DIR/rows.jsonl``) every finished episode is appended at once as one JSON line, flushed to
-disk; the file's first line is the :func:`~deform_env.provenance.provenance` record.  Every
+disk; the file's first line is the :func:`~deform_env.provenance.provenance` record, and a
+resumed run that adds rows appends its own before them (CPU, workers, date of each session).  Every
 row carries the ``code_version``, ``row_schema`` and ``numerics`` it was made with (:func:`~deform_env.provenance.row_stamp`).  ``resume=True`` runs
 only the episodes the file does not hold yet, reusing rows of the same code version and
 schema only (``allow_stale=True`` also reuses others, marked ``stale``).  Ctrl-C stops the
@@ -205,7 +206,9 @@ def evaluate(
         kept = list(latest.values())
         done = set(latest)
         jobs = [j for j in jobs if episode_key({"policy": j[0], "scenario": j[1], "seed": j[2], "num_robots": j[3], "max_cycles": j[4]}) not in done]
-        store.start({**provenance(default_workers(len(jobs), workers)), "backend": backend if backend == "local" or ray_address is None else f"ray {ray_address}"})
+        prov = {**provenance(default_workers(len(jobs), workers)), "backend": backend if backend == "local" or ray_address is None else f"ray {ray_address}"}
+        # every session that adds rows says where and how they were made (CPU, workers, date)
+        (store.start_session if jobs else store.start)(prov)
     rows = list(kept)
     if backend == "ray":
         from .ray_backend import iter_ray

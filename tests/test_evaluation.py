@@ -148,3 +148,19 @@ def test_the_safe_learning_rates_are_counted_apart():
     assert (a["success_rate"], a["safety_rate"], a["goal_rate"]) == (0.25, 0.5, 0.5)
     assert (a["robot_robot_mean"], a["robot_obstacle_mean"]) == (0.25, 0.75)
     assert "| p | s | 4 | 25 [" in format_table([a]) and "0.25 / 0.75" in format_table([a])
+
+
+def test_each_session_that_adds_rows_records_its_provenance(tmp_path):
+    import json
+
+    rows = tmp_path / "rows.jsonl"
+
+    def provenance_lines() -> list[dict]:
+        recs = [json.loads(line) for line in rows.read_text().splitlines()]
+        return [r["provenance"] for r in recs if "provenance" in r and len(r) == 1]
+
+    evaluate(["random"], ["open"], [0], max_cycles=5, workers=1, progress=False, rows_file=rows, resume=True)
+    evaluate(["random"], ["open"], [0, 1], max_cycles=5, workers=1, progress=False, rows_file=rows, resume=True)
+    evaluate(["random"], ["open"], [0, 1], max_cycles=5, workers=1, progress=False, rows_file=rows, resume=True)  # nothing to add
+    provs = provenance_lines()
+    assert len(provs) == 2 and all({"cpu", "workers", "date", "code_version"} <= set(p) for p in provs)
