@@ -148,7 +148,8 @@ def run_sweep(cells: list[Cell], out: Path, workers: int | None, reuse: bool, al
                 return "chunk"
             tb = time.monotonic()
             rows = evaluate([c.policy], [c.scenario], seeds, num_robots=c.group.num_robots, workers=workers, max_cycles=c.max_cycles,
-                            progress=sys.stderr.isatty(), rows_file=rows_path(out, c.group), resume=True, allow_stale=allow_stale)
+                            progress=sys.stderr.isatty(), rows_file=rows_path(out, c.group), resume=True, allow_stale=allow_stale,
+                            session=False)
             per_episode[c.group.name] = (time.monotonic() - tb) / max(1, len(seeds))
             bar.update(len(seeds))
             ok = sum(bool(r.get("success")) for r in rows if r["seed"] in seeds)

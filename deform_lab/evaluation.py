@@ -160,6 +160,7 @@ def evaluate(
     allow_stale: bool = False,
     backend: str = "local",
     ray_address: str | None = None,
+    session: bool = True,
 ) -> list[dict[str, Any]]:
     """Every (policy, scenario, seed) episode; rows sorted by (policy, scenario, seed).
 
@@ -177,6 +178,9 @@ def evaluate(
             episode, :mod:`deform_lab.ray_backend`; the same rows).
         ray_address: with ``backend="ray"``: None starts a local Ray, ``"auto"`` joins this
             machine's cluster, ``"ray://HOST:PORT"`` connects to a remote one.
+        session: when there are episodes to run into an existing ``rows_file``, append a
+            provenance line for them first; False for a caller that writes its own line once
+            for several calls (the paper tables, the robustness sweep, the learning benchmark).
 
     Raises:
         ValueError: ``rows_file`` already holds rows and ``resume`` is not set, or an unknown
@@ -208,7 +212,7 @@ def evaluate(
         jobs = [j for j in jobs if episode_key({"policy": j[0], "scenario": j[1], "seed": j[2], "num_robots": j[3], "max_cycles": j[4]}) not in done]
         prov = {**provenance(default_workers(len(jobs), workers)), "backend": backend if backend == "local" or ray_address is None else f"ray {ray_address}"}
         # every session that adds rows says where and how they were made (CPU, workers, date)
-        (store.start_session if jobs else store.start)(prov)
+        (store.start_session if jobs and session else store.start)(prov)
     rows = list(kept)
     if backend == "ray":
         from .ray_backend import iter_ray

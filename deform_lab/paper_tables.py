@@ -461,7 +461,7 @@ def table3(
         store.start_session({**provenance(default_workers(missing, workers)), "sweep": "table3",
                              "backend": backend if backend == "local" or ray_address is None else f"ray {ray_address}"})
     t0 = time.perf_counter()
-    new = evaluate(todo, scenarios, range(episodes), workers=workers, max_cycles=max_cycles, rows_file=store.path if store else None,
+    new = evaluate(todo, scenarios, range(episodes), workers=workers, max_cycles=max_cycles, rows_file=store.path if store else None, session=False,
                    resume=resume, allow_stale=allow_stale, backend=backend, ray_address=ray_address) if todo else []
     wall = time.perf_counter() - t0
     if store is not None:  # the file's last row per episode: what a resumed sweep ends with too
