@@ -180,7 +180,7 @@ def evaluate(
             machine's cluster, ``"ray://HOST:PORT"`` connects to a remote one.
         session: when there are episodes to run into an existing ``rows_file``, append a
             provenance line for them first; False for a caller that writes its own line once
-            for several calls (the paper tables, the robustness sweep, the learning benchmark).
+            for several calls (the Table III sweep, the robustness sweep).
 
     Raises:
         ValueError: ``rows_file`` already holds rows and ``resume`` is not set, or an unknown
