@@ -184,47 +184,62 @@ def _signed_distance(pts, caps, boxes):  # pragma: no cover - compiled
     return out
 
 
+_BINS = 64  # bins of a robot's rays by direction (a power of two), for the cull in :func:`_cast`
+_PER_RAD = _BINS / (2.0 * np.pi)
+_ANG_MARGIN = 1e-6  # rad: a disc's interval of directions is widened by this (rounding)
+
+
 @nb.njit(cache=True)
 def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragma: no cover
+    """Nearest hit of every ray on the static primitives and on the teammates' discs.
+
+    Every segment within the range is tested against every ray (a test is a few sign checks).
+    For the discs (obstacles and teammates) a robot's rays are first sorted into ``_BINS`` bins
+    by direction; a disc within the range is then tested only against the rays of the bins its
+    interval of directions touches, as seen from the ray origin (an upper bound of its angular
+    radius, widened by ``_ANG_MARGIN``; every ray when the origin lies inside it). A ray left out
+    misses, so each distance is the minimum over the same hits as testing every disc against
+    every ray, bit for bit.
+    """
     n_r, n_k = angles.shape
     obst = np.full((n_r, n_k), np.inf)
     mate = np.full((n_r, n_k), np.inf)
-    seg_keep = np.empty(segs.shape[0], np.int64)
+    dxs = np.empty(n_k)
+    dys = np.empty(n_k)
+    count = np.zeros(_BINS + 1, np.int64)
+    fill = np.empty(_BINS, np.int64)
+    order = np.empty(n_k, np.int64)
+    ray_bin = np.empty(n_k, np.int64)
     rel = np.empty((segs.shape[0], 4))  # kept segments: start relative to the origin, direction
-    disc_keep = np.empty(discs.shape[0], np.int64)
-    mate_keep = np.empty(robots.shape[0], np.int64)
     for i in range(n_r):
         ox, oy = origins[i, 0], origins[i, 1]
-        # cull primitives whose bounding box lies beyond the range
+        # the rays, bucketed by direction (a counting sort; the bin of angle a is floor(a / width)
+        # modulo _BINS, so a and a + 2 pi share it)
+        count[:] = 0
+        for j in range(n_k):
+            a = angles[i, j]
+            dxs[j], dys[j] = np.cos(a), np.sin(a)
+            b = int(np.floor(a * _PER_RAD)) & (_BINS - 1)
+            ray_bin[j] = b
+            count[b + 1] += 1
+        for b in range(_BINS):
+            count[b + 1] += count[b]
+            fill[b] = count[b]
+        for j in range(n_k):
+            order[fill[ray_bin[j]]] = j
+            fill[ray_bin[j]] += 1
+        # cull segments whose bounding box lies beyond the range
         ns = 0
         for k in range(segs.shape[0]):
             x0, y0, x1, y1 = segs[k, 0], segs[k, 1], segs[k, 2], segs[k, 3]
             dx = max(min(x0, x1) - ox, 0.0, ox - max(x0, x1))
             dy = max(min(y0, y1) - oy, 0.0, oy - max(y0, y1))
             if dx * dx + dy * dy <= max_range * max_range:
-                seg_keep[ns] = k
-                rel[ns, 0], rel[ns, 1] = segs[k, 0] - ox, segs[k, 1] - oy
-                rel[ns, 2], rel[ns, 3] = segs[k, 2] - segs[k, 0], segs[k, 3] - segs[k, 1]
+                rel[ns, 0], rel[ns, 1] = x0 - ox, y0 - oy
+                rel[ns, 2], rel[ns, 3] = x1 - x0, y1 - y0
                 ns += 1
-        nd = 0
-        for k in range(discs.shape[0]):
-            dx, dy = discs[k, 0] - ox, discs[k, 1] - oy
-            rr = max_range + discs[k, 2]
-            if dx * dx + dy * dy <= rr * rr:
-                disc_keep[nd] = k
-                nd += 1
-        # teammates: those whose disc comes within the range (1 um of margin for rounding)
-        nm = 0
-        for m in range(robots.shape[0]):
-            if m == self_index[i]:
-                continue
-            dx, dy = robots[m, 0] - ox, robots[m, 1] - oy
-            rr = max_range + robots[m, 2] + 1e-6
-            if dx * dx + dy * dy <= rr * rr:
-                mate_keep[nm] = m
-                nm += 1
         for j in range(n_k):
-            dxr, dyr = np.cos(angles[i, j]), np.sin(angles[i, j])
+            dxr, dyr = dxs[j], dys[j]
             best = np.inf
             for q in range(ns):
                 px, py, ex, ey = rel[q, 0], rel[q, 1], rel[q, 2], rel[q, 3]
@@ -239,19 +254,41 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
                     s = nu / den
                     if t >= 0.0 and s >= 0.0 and s <= 1.0 and t < best:
                         best = t
-            for q in range(nd):
-                k = disc_keep[q]
-                t = _ray_disc(ox, oy, dxr, dyr, discs[k, 0], discs[k, 1], discs[k, 2])
-                if t < best:
-                    best = t
             obst[i, j] = best
-            bm = np.inf
-            for q in range(nm):
-                m = mate_keep[q]
-                t = _ray_disc(ox, oy, dxr, dyr, robots[m, 0], robots[m, 1], robots[m, 2])
-                if t < bm:
-                    bm = t
-            mate[i, j] = bm
+        for k in range(discs.shape[0] + robots.shape[0]):
+            mine = k >= discs.shape[0]
+            if mine:
+                m = k - discs.shape[0]
+                if m == self_index[i]:
+                    continue
+                cx, cy, r = robots[m, 0], robots[m, 1], robots[m, 2]
+                rr = max_range + r + 1e-6  # teammates within the range (1 um of margin for rounding)
+            else:
+                cx, cy, r = discs[k, 0], discs[k, 1], discs[k, 2]
+                rr = max_range + r
+            fx, fy = cx - ox, cy - oy
+            d2 = fx * fx + fy * fy
+            if d2 > rr * rr:
+                continue
+            rw = r + 1e-6
+            if d2 <= 2.0 * rw * rw:  # the origin inside the disc, or near it: every ray
+                b_lo, b_hi = 0, _BINS - 1
+            else:
+                # asin(x) <= x / sqrt(1 - x^2): rw / sqrt(d2 - rw^2) bounds the angular radius
+                ac = np.arctan2(fy, fx)
+                half = rw / np.sqrt(d2 - rw * rw) + _ANG_MARGIN
+                b_lo = int(np.floor((ac - half) * _PER_RAD))
+                b_hi = int(np.floor((ac + half) * _PER_RAD))
+                if b_hi - b_lo >= _BINS - 1:
+                    b_lo, b_hi = 0, _BINS - 1
+            out = mate if mine else obst
+            for bu in range(b_lo, b_hi + 1):
+                b = bu & (_BINS - 1)
+                for q in range(count[b], count[b + 1]):
+                    j = order[q]
+                    t = _ray_disc(ox, oy, dxs[j], dys[j], cx, cy, r)
+                    if t < out[i, j]:
+                        out[i, j] = t
     return obst, mate
 
 

@@ -1,8 +1,10 @@
 """Ray ranges against the analytic geometry."""
 
+import numba as nb
 import numpy as np
 import pytest
 
+from deform_env import geometry
 from deform_env.geometry import ObstacleSet, cast_rays
 from deform_env.scenarios import Box, Cylinder, Wall
 from deform_env.sensors import DepthCamera, DepthCameraConfig, Lidar, LidarConfig
@@ -61,3 +63,114 @@ def test_depth_fov_geometry():
     assert np.degrees(cam.offsets[-1] - cam.offsets[0]) == pytest.approx(85.2)
     with pytest.raises(ValueError, match="teammates"):
         DepthCameraConfig(teammates="ghost")
+
+
+# The cast before the angular cull: every kept primitive against every ray.  The culled cast
+# must give the same distances bit for bit.
+@nb.njit(cache=False)
+def _cast_every_pair(origins, angles, segs, discs, robots, self_index, max_range):  # pragma: no cover
+    n_r, n_k = angles.shape
+    obst = np.full((n_r, n_k), np.inf)
+    mate = np.full((n_r, n_k), np.inf)
+    seg_keep = np.empty(segs.shape[0], np.int64)
+    rel = np.empty((segs.shape[0], 4))  # kept segments: start relative to the origin, direction
+    disc_keep = np.empty(discs.shape[0], np.int64)
+    mate_keep = np.empty(robots.shape[0], np.int64)
+    for i in range(n_r):
+        ox, oy = origins[i, 0], origins[i, 1]
+        # cull primitives whose bounding box lies beyond the range
+        ns = 0
+        for k in range(segs.shape[0]):
+            x0, y0, x1, y1 = segs[k, 0], segs[k, 1], segs[k, 2], segs[k, 3]
+            dx = max(min(x0, x1) - ox, 0.0, ox - max(x0, x1))
+            dy = max(min(y0, y1) - oy, 0.0, oy - max(y0, y1))
+            if dx * dx + dy * dy <= max_range * max_range:
+                seg_keep[ns] = k
+                rel[ns, 0], rel[ns, 1] = segs[k, 0] - ox, segs[k, 1] - oy
+                rel[ns, 2], rel[ns, 3] = segs[k, 2] - segs[k, 0], segs[k, 3] - segs[k, 1]
+                ns += 1
+        nd = 0
+        for k in range(discs.shape[0]):
+            dx, dy = discs[k, 0] - ox, discs[k, 1] - oy
+            rr = max_range + discs[k, 2]
+            if dx * dx + dy * dy <= rr * rr:
+                disc_keep[nd] = k
+                nd += 1
+        # teammates: those whose disc comes within the range (1 um of margin for rounding)
+        nm = 0
+        for m in range(robots.shape[0]):
+            if m == self_index[i]:
+                continue
+            dx, dy = robots[m, 0] - ox, robots[m, 1] - oy
+            rr = max_range + robots[m, 2] + 1e-6
+            if dx * dx + dy * dy <= rr * rr:
+                mate_keep[nm] = m
+                nm += 1
+        for j in range(n_k):
+            dxr, dyr = np.cos(angles[i, j]), np.sin(angles[i, j])
+            best = np.inf
+            for q in range(ns):
+                px, py, ex, ey = rel[q, 0], rel[q, 1], rel[q, 2], rel[q, 3]
+                den = dxr * ey - dyr * ex
+                if den != 0.0:
+                    # t = nt / den and s = nu / den; a quotient has the sign of its numerator
+                    # times the denominator's, so the hit can be ruled out before dividing
+                    nt, nu = px * ey - py * ex, px * dyr - py * dxr
+                    if (den > 0.0 and (nt < 0.0 or nu < 0.0)) or (den < 0.0 and (nt > 0.0 or nu > 0.0)):
+                        continue
+                    t = nt / den
+                    s = nu / den
+                    if t >= 0.0 and s >= 0.0 and s <= 1.0 and t < best:
+                        best = t
+            for q in range(nd):
+                k = disc_keep[q]
+                t = geometry._ray_disc(ox, oy, dxr, dyr, discs[k, 0], discs[k, 1], discs[k, 2])
+                if t < best:
+                    best = t
+            obst[i, j] = best
+            bm = np.inf
+            for q in range(nm):
+                m = mate_keep[q]
+                t = geometry._ray_disc(ox, oy, dxr, dyr, robots[m, 0], robots[m, 1], robots[m, 2])
+                if t < bm:
+                    bm = t
+            mate[i, j] = bm
+    return obst, mate
+
+
+
+
+def _random_scene(rng, n_robots, n_rays):
+    segs = rng.uniform(-6, 6, (40, 4))
+    segs[:5, 2:] = segs[:5, :2] + rng.uniform(-1e-3, 1e-3, (5, 2))  # short ones
+    segs[5, 2:] = segs[5, :2]  # a point
+    discs = np.column_stack([rng.uniform(-6, 6, (30, 2)), rng.uniform(0.05, 0.8, 30)])
+    origins = rng.uniform(-6, 6, (n_robots, 2))
+    origins[0] = discs[0, :2] + 0.3 * discs[0, 2]  # inside a disc
+    origins[1] = segs[7, :2] + 0.37 * (segs[7, 2:] - segs[7, :2])  # on a segment
+    origins[2] = segs[8, :2] - 0.5 * (segs[8, 2:] - segs[8, :2])  # on a segment's line, beyond it
+    origins[3] = segs[9, :2]  # at a segment's end
+    robots = np.column_stack([origins + rng.normal(0, 0.02, origins.shape), np.full(n_robots, 0.105)])
+    robots[4, :2] = origins[5] + [0.1, 0.0]  # a teammate overlapping a robot's centre
+    offsets = np.concatenate([np.linspace(-np.pi, np.pi, 72, endpoint=False), np.linspace(-0.6, 0.6, 64)])
+    heading = rng.uniform(-np.pi, np.pi, n_robots)
+    heading[6] = np.pi  # rays exactly at the bins' seam
+    angles = heading[:, None] + offsets[None, :]
+    # rays aimed exactly at a disc's tangent and at segment ends
+    angles[7, 0] = np.arctan2(discs[1, 1] - origins[7, 1], discs[1, 0] - origins[7, 0]) + np.arcsin(discs[1, 2] / np.hypot(*(discs[1, :2] - origins[7])))
+    angles[7, 1] = np.arctan2(segs[10, 1] - origins[7, 1], segs[10, 0] - origins[7, 0])
+    angles[7, 2] = np.arctan2(segs[10, 3] - origins[7, 1], segs[10, 2] - origins[7, 0])
+    return origins, angles, segs, discs, robots
+
+
+def test_the_angular_cull_gives_every_pair_s_distances_bit_for_bit():
+    rng = np.random.default_rng(3)
+    for trial in range(40):
+        origins, angles, segs, discs, robots = _random_scene(rng, 12, 136)
+        idx = np.arange(len(origins))
+        for rmax in (3.5, 20.0):
+            want = _cast_every_pair(origins, angles, segs, discs, robots, idx, rmax)
+            got = geometry._cast(origins, angles, segs, discs, robots, idx, rmax)
+            for w, g in zip(want, got):
+                assert np.array_equal(w, g), f"trial {trial}, range {rmax}: {np.argwhere(w != g)[:5]}"
+        assert np.isfinite(want[0]).any() and np.isfinite(want[1]).any()
