@@ -156,7 +156,7 @@ def test_the_committed_section_is_what_the_committed_rows_render_to():
     rendered = rb.report(rb.DEFAULT_OUT, rb.plan(), rb.DEFAULT_DOC.parent).strip()
 
     def rows_only(t: str) -> str:  # the line naming the code that rendered the report changes with every code commit
-        return "\n".join(ln for ln in t.splitlines() if not ln.startswith("The code that wrote this report is"))
+        return "\n".join(ln for ln in t.splitlines() if ln.strip() and not ln.startswith("The code that wrote this report is"))
 
     assert rows_only(committed) == rows_only(rendered), "docs/results/robustness.md is not what its rows render to: run `python benchmarks/expert_robustness.py --report-only`"
 
