@@ -89,25 +89,38 @@ def read_group(out: Path, group: Group) -> tuple[dict | None, list[dict[str, Any
     return RowsFile(rows_path(out, group)).read()
 
 
-def sessions(out: Path, group: Group) -> list[dict[str, Any]]:
-    """Every provenance record of the group's rows file, one per session that ran episodes into
-    it (:class:`~deform_lab.evaluation.RowsFile` reads the first only)."""
+def sessions(out: Path, group: Group, counted: Iterable[tuple] | None = None) -> list[dict[str, Any]]:
+    """The provenance records of the group's rows file, one per session that ran episodes into
+    it (:class:`~deform_lab.evaluation.RowsFile` reads the first only).  With ``counted``
+    (episode keys), only the sessions that wrote the newest row of one of those episodes: the
+    sessions whose rows were all run again later made none of the figures."""
     import json
+
+    from deform_lab.evaluation import episode_key
 
     path = rows_path(out, group)
     if not path.exists():
         return []
     out_: list[dict[str, Any]] = []
+    wrote: dict[tuple, int] = {}  # episode key -> the session of its newest row
     for line in path.read_text().splitlines():
-        if not line.startswith('{"provenance"'):
-            continue
         try:
             rec = json.loads(line)
         except json.JSONDecodeError:
             continue
-        if len(rec) == 1 and isinstance(rec["provenance"], dict):
+        if not isinstance(rec, dict):
+            continue
+        if len(rec) == 1 and isinstance(rec.get("provenance"), dict):
             out_.append(rec["provenance"])
-    return out_
+            continue
+        try:
+            wrote[episode_key(rec)] = len(out_) - 1
+        except (KeyError, TypeError, ValueError):
+            continue
+    if counted is None:
+        return out_
+    used = {wrote[k] for k in counted if k in wrote}
+    return [p for i, p in enumerate(out_) if i in used]
 
 
 def start_session(out: Path, group: Group, workers: int) -> None:

@@ -107,7 +107,6 @@ def report(out: Path, cells: list[Cell], doc_dir: Path | None = None) -> str:
     ignored, superseded = 0, 0
     for g in GROUPS:
         _, rows = read_group(out, g)
-        provs[g.name] = sessions(out, g)
         latest = latest_rows(rows)
         superseded += len(rows) - len(latest)
         planned: set[tuple] = set()
@@ -116,6 +115,7 @@ def report(out: Path, cells: list[Cell], doc_dir: Path | None = None) -> str:
             planned.update(keys)
             per_cell[c] = [latest[k] for k in keys if k in latest]
         ignored += sum(k not in planned for k in latest)
+        provs[g.name] = sessions(out, g, [k for k in latest if k in planned])
     counted = [r for rs in per_cell.values() for r in rs]
     done, planned_total = len(counted), sum(len(c.seeds) for c in cells)
     recovery_column = any(recovery_entries(r) is not None for r in counted)

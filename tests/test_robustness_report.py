@@ -196,3 +196,19 @@ def test_the_table2_line_is_met_only_within_10_percent(tmp_path):
     assert rb.table2_line(tmp_path / "ok.json").endswith("**met**.")
     assert rb.table2_line(tmp_path / "slow.json").endswith("not met.")
     assert rb.table2_line(tmp_path / "missing.json") is None
+
+
+def test_the_sessions_named_are_those_of_the_counted_rows(tmp_path):
+    """A session whose episodes were all run again later made none of the figures: the report
+    does not name its machine."""
+    store = RowsFile(tmp_path / "paper_worlds" / "rows.jsonl")
+    store.start(provenance(1) | {"cpu": "Old CPU"})
+    store.append(_row("deform", "corridor", 0, version="0.0.1+gold"))
+    store.start_session(provenance(2) | {"cpu": "New CPU"})
+    store.append(_row("deform", "corridor", 0))
+    store.append(_row("deform", "corridor", 1))
+    group = rb.GROUPS[0]
+    assert [p["cpu"] for p in rb.sessions(tmp_path, group)] == ["Old CPU", "New CPU"]
+    text = rb.report(tmp_path, rb.plan(seeds=2))
+    line = next(ln for ln in text.splitlines() if ln.startswith("`paper_worlds`:"))
+    assert "1 session " in line and "New CPU" in line and "Old CPU" not in line
