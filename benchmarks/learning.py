@@ -225,12 +225,12 @@ def acceptance(rows: list[dict], speed: Path) -> str:
 def _machines(rows_path: Path, rows: list[dict]) -> str:
     """Where ``rows`` were made, from the provenance lines of their code versions in ``rows_path``:
     CPU, cores and worker processes of each session."""
+    from deform_lab.evaluation import RowsFile
+
     versions = {r.get("code_version") for r in rows}
     seen: list[str] = []
-    for line in rows_path.read_text().splitlines():
-        rec = json.loads(line)
-        prov = rec.get("provenance") if len(rec) == 1 else None
-        if prov and prov.get("code_version") in versions:
+    for prov, _ in RowsFile(rows_path).sessions():
+        if prov.get("code_version") in versions:
             what = f"{prov.get('cpu', '?')}, {prov.get('cores', '?')} cores, {prov.get('workers', '?')} worker processes"
             if what not in seen:
                 seen.append(what)

@@ -91,36 +91,23 @@ def read_group(out: Path, group: Group) -> tuple[dict | None, list[dict[str, Any
 
 def sessions(out: Path, group: Group, counted: Iterable[tuple] | None = None) -> list[dict[str, Any]]:
     """The provenance records of the group's rows file, one per session that ran episodes into
-    it (:class:`~deform_lab.evaluation.RowsFile` reads the first only).  With ``counted``
-    (episode keys), only the sessions that wrote the newest row of one of those episodes: the
-    sessions whose rows were all run again later made none of the figures."""
-    import json
+    it (:meth:`~deform_lab.evaluation.RowsFile.sessions`).  With ``counted`` (episode keys),
+    only the sessions that wrote the newest row of one of those episodes: the sessions whose
+    rows were all run again later made none of the figures."""
+    from deform_lab.evaluation import RowsFile, episode_key
 
-    from deform_lab.evaluation import episode_key
-
-    path = rows_path(out, group)
-    if not path.exists():
-        return []
-    out_: list[dict[str, Any]] = []
-    wrote: dict[tuple, int] = {}  # episode key -> the session of its newest row
-    for line in path.read_text().splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if not isinstance(rec, dict):
-            continue
-        if len(rec) == 1 and isinstance(rec.get("provenance"), dict):
-            out_.append(rec["provenance"])
-            continue
-        try:
-            wrote[episode_key(rec)] = len(out_) - 1
-        except (KeyError, TypeError, ValueError):
-            continue
+    found = RowsFile(rows_path(out, group)).sessions()
     if counted is None:
-        return out_
+        return [p for p, _ in found]
+    wrote: dict[tuple, int] = {}  # episode key -> the session of its newest row
+    for i, (_, rows) in enumerate(found):
+        for r in rows:
+            try:
+                wrote[episode_key(r)] = i
+            except (KeyError, TypeError, ValueError):
+                continue
     used = {wrote[k] for k in counted if k in wrote}
-    return [p for i, p in enumerate(out_) if i in used]
+    return [p for i, (p, _) in enumerate(found) if i in used]
 
 
 def start_session(out: Path, group: Group, workers: int) -> None:

@@ -77,6 +77,25 @@ class RowsFile:
                 rows.append(rec)
         return prov, rows
 
+    def sessions(self) -> list[tuple[dict, list[dict[str, Any]]]]:
+        """Each session's provenance record with the rows that follow it, in file order (rows
+        before any provenance line are left out; ``[]`` if there is no file)."""
+        if not self.path.exists():
+            return []
+        out: list[tuple[dict, list[dict[str, Any]]]] = []
+        for line in self.path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if not isinstance(rec, dict):
+                continue
+            if len(rec) == 1 and isinstance(rec.get("provenance"), dict):
+                out.append((rec["provenance"], []))
+            elif out:
+                out[-1][1].append(rec)
+        return out
+
     def start(self, record: dict) -> None:
         """Create the file with its provenance line if it does not exist yet."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
