@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .formations import FormationLibrary, closest_label_free, mean_heading
+from .formations import FormationLibrary, closest_label_free, mean_heading, warm_start
 from .geometry import ObstacleSet, rotate
 from .guidance import GuidancePath
 from .kernels import D_SAFE, SETTLE_S
@@ -59,7 +59,8 @@ class ShapeObserver:
     Libraries of up to 8 shapes are scanned in full every step.  Larger ones (N > 8) are
     scanned in full every 10 steps; in between only the last closest shape and its two
     neighbours in width order are evaluated (the shape changes slowly), which keeps the
-    O(N^3) assignments affordable for N = 50.
+    O(N^3) assignments affordable for N = 50; and each shape's assignment starts from its
+    last one (the warm start of :func:`~deform_env.formations.closest_label_free`).
     """
 
     def __init__(self, library: FormationLibrary, start_formation: str) -> None:
@@ -67,6 +68,7 @@ class ShapeObserver:
         self.closest: int | None = None
         self.run = (start_formation, FORMATION_HOLD)
         self.sequence: list[str] = [start_formation]
+        self._warm: tuple[np.ndarray, np.ndarray] | None = None
 
     def candidates(self, step: int) -> np.ndarray:
         """Indices of the library shapes whose errors :meth:`take` needs at ``step``."""
@@ -98,7 +100,9 @@ class ShapeObserver:
     def observe(self, positions: np.ndarray, heading: float, step: int) -> tuple[str, float]:
         """Name and label-free error (m) of the closest shape at ``step``; updates the sequence."""
         cand = self.candidates(step)
-        j, err = closest_label_free(positions, self.library, cand, heading, -1 if self.closest is None else self.closest)
+        if self._warm is None or self._warm[0].shape[1] != len(positions):
+            self._warm = warm_start(len(self.library), len(positions))
+        j, err = closest_label_free(positions, self.library, cand, heading, -1 if self.closest is None else self.closest, self._warm)
         return self.take_closest(j, err, cand)
 
 

@@ -31,6 +31,7 @@ __all__ = [
     "label_free_error",
     "label_free_errors",
     "closest_label_free",
+    "warm_start",
     "mean_heading",
 ]
 
@@ -271,6 +272,85 @@ def _assignment_cost(cost):  # pragma: no cover - compiled
     return total
 
 
+@nb.njit(cache=True)
+def _assignment_cost_warm(cost, duals, cols):  # pragma: no cover - compiled
+    """:func:`_assignment_cost` started from a previous solution: the column potentials
+    ``duals (n,)`` and each row's column ``cols (n,)`` (-1: none) of an earlier, similar cost
+    matrix, both updated in place to this one's.
+
+    The rows take the potentials ``u_i = min_j (c_ij - v_j)`` (so every reduced cost is >= 0)
+    and keep their previous column where it is still the least, once per column; only the
+    other rows are added by shortest augmenting paths, as in :func:`_assignment_cost`.  The
+    result is an optimal assignment, the one :func:`_assignment_cost` finds wherever the
+    optimum is unique, and its total is summed in the same order (column by column), so the
+    same float.  Between control periods few rows change column: a 50 x 50 problem costs a
+    fraction of a cold solve.
+    """
+    n = cost.shape[0]
+    u = np.zeros(n + 1)
+    v = np.zeros(n + 1)
+    p = np.zeros(n + 1, np.int64)  # p[j]: the row (from 1) in column j (from 1), 0 for none
+    way = np.zeros(n + 1, np.int64)
+    matched = np.zeros(n + 1, np.bool_)
+    for j in range(n):
+        v[j + 1] = duals[j]
+    for i in range(n):
+        best = np.inf
+        for j in range(n):
+            r = cost[i, j] - v[j + 1]
+            if r < best:
+                best = r
+        u[i + 1] = best
+        c = cols[i]
+        if c >= 0 and p[c + 1] == 0 and cost[i, c] - v[c + 1] == best:
+            p[c + 1] = i + 1
+            matched[i + 1] = True
+    minv = np.empty(n + 1)
+    used = np.empty(n + 1, np.bool_)
+    for i in range(1, n + 1):
+        if matched[i]:
+            continue
+        p[0] = i
+        j0 = 0
+        minv[:] = np.inf
+        used[:] = False
+        while True:
+            used[j0] = True
+            i0 = p[j0]
+            delta = np.inf
+            j1 = 0
+            for j in range(1, n + 1):
+                if not used[j]:
+                    cur = cost[i0 - 1, j - 1] - u[i0] - v[j]
+                    if cur < minv[j]:
+                        minv[j] = cur
+                        way[j] = j0
+                    if minv[j] < delta:
+                        delta = minv[j]
+                        j1 = j
+            for j in range(n + 1):
+                if used[j]:
+                    u[p[j]] += delta
+                    v[j] -= delta
+                else:
+                    minv[j] -= delta
+            j0 = j1
+            if p[j0] == 0:
+                break
+        while True:
+            j1 = way[j0]
+            p[j0] = p[j1]
+            j0 = j1
+            if j0 == 0:
+                break
+    total = 0.0
+    for j in range(1, n + 1):
+        total += cost[p[j] - 1, j - 1]
+        duals[j - 1] = v[j]
+        cols[p[j] - 1] = j - 1
+    return total
+
+
 @nb.njit(cache=True, inline="always")
 def _centred_cost(px, py, slots, c, s, cost):  # pragma: no cover - compiled
     """``cost[i, j]``: squared distance from centred robot i (``px``, ``py``) to slot j of
@@ -300,7 +380,7 @@ def _label_free_errors(positions, slots, heading):  # pragma: no cover - compile
 
 
 @nb.njit(cache=True)
-def _closest_label_free(positions, slots, cand, heading, first):  # pragma: no cover - compiled
+def _closest_label_free(positions, slots, cand, heading, first, duals, cols):  # pragma: no cover - compiled
     n = positions.shape[0]
     c, s = np.cos(heading), np.sin(heading)
     px = positions[:, 0] - positions[:, 0].mean()
@@ -322,24 +402,32 @@ def _closest_label_free(positions, slots, cand, heading, first):  # pragma: no c
                 continue
         _centred_cost(px, py, slots[cand[j]], c, s, cost)
         if best_j >= 0:
-            # a lower bound of the assignment's total: every row, and every column, pays at least its least entry
-            lb_r, lb_c = 0.0, 0.0
+            # a lower bound of the assignment's total, the dual one of the shape's last potentials
+            # v (zero at first): with u_i the least c_ij - v_j, sum u + sum v <= the total of
+            # every assignment (weak duality); skipped with a margin for its rounding
+            v = duals[cand[j]]
+            lb = 0.0
             for i in range(n):
-                m_r, m_c = np.inf, np.inf
+                m = np.inf
                 for jj in range(n):
-                    m_r = min(m_r, cost[i, jj])
-                    m_c = min(m_c, cost[jj, i])
-                lb_r += m_r
-                lb_c += m_c
-            if np.sqrt(max(lb_r, lb_c) / n) > best_err:
+                    m = min(m, cost[i, jj] - v[jj])
+                lb += m + v[i]
+            if np.sqrt(max(lb, 0.0) / n) > best_err * (1.0 + 1e-9) + 1e-12:
                 continue
-        err = np.sqrt(_assignment_cost(cost) / n)
+        err = np.sqrt(_assignment_cost_warm(cost, duals[cand[j]], cols[cand[j]]) / n)
         if err < best_err or (err == best_err and j < best_j):
             best_err, best_j = err, j
     return best_j, best_err
 
 
-def closest_label_free(positions: np.ndarray, library: FormationLibrary, cand: np.ndarray, heading: float, first: int = -1) -> tuple[int, float]:
+def warm_start(formations: int, robots: int) -> tuple[np.ndarray, np.ndarray]:
+    """The empty warm start of :func:`closest_label_free`: zero potentials, no columns,
+    ``(formations, robots)`` each."""
+    return np.zeros((formations, robots)), np.full((formations, robots), -1, np.int64)
+
+
+def closest_label_free(positions: np.ndarray, library: FormationLibrary, cand: np.ndarray, heading: float, first: int = -1,
+                       warm: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[int, float]:
     """The candidate formation with the least :func:`label_free_error`: ``(j, error)``, ``j``
     an index into ``cand`` (indices of ``library``'s formations), error in m.
 
@@ -348,9 +436,16 @@ def closest_label_free(positions: np.ndarray, library: FormationLibrary, cand: n
     cannot win: a formation whose lower bound (the larger of the sums of the cost matrix's row
     minima and column minima) already exceeds the best error found is skipped.  ``first``
     (a formation index, e.g. the last closest) is evaluated first, for a tight bound early.
+
+    ``warm``: ``(duals (F, N) float64, cols (F, N) int64)`` for the library's ``F`` formations,
+    from :func:`warm_start` and kept between calls on the same team: each assignment starts
+    from that formation's last solution (:func:`_assignment_cost_warm`; the same result
+    wherever the optimum is unique) and leaves its own there.  None: a cold start.
     """
-    j, err = _closest_label_free(np.ascontiguousarray(positions, dtype=np.float64), library._stacked, np.ascontiguousarray(cand, dtype=np.int64),
-                                 float(heading), int(first))
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    duals, cols = warm_start(len(library), positions.shape[0]) if warm is None else warm
+    j, err = _closest_label_free(positions, library._stacked, np.ascontiguousarray(cand, dtype=np.int64),
+                                 float(heading), int(first), duals, cols)
     return int(j), float(err)
 
 

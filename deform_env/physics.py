@@ -264,6 +264,8 @@ class World:
 
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         """``(positions (N, 2) m, headings (N,) rad wrapped to [-pi, pi))`` in one pass."""
+        if self._compiled:  # the same C calls and the same wrap, from compiled code
+            return chipmunk.poses(self._fns, self.addresses[1])
         get_p, get_a = _cp.cpBodyGetPosition, _cp.cpBodyGetAngle
         xy, ang = [], []
         pi, tau = math.pi, 2 * math.pi

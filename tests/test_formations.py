@@ -81,3 +81,31 @@ def test_the_pruned_closest_shape_is_the_argmin_of_every_error_bit_for_bit(n):
     pos = rotate(same.formations[0].slots, 0.0)
     cand = np.array([0, 0, 1])
     assert closest_label_free(pos, same, cand, 0.0, 0)[0] == 0
+
+
+@pytest.mark.parametrize("n", [4, 12, 50])
+def test_the_warm_started_assignments_give_the_cold_errors_bit_for_bit(n):
+    """A team that drifts step by step, the warm start kept between the calls as the
+    episode's shape observer keeps it: every step the choice and the error are exactly those
+    of the cold solves (``label_free_errors``), and so is each warm assignment's total."""
+    from deform_env.formations import _assignment_cost, _assignment_cost_warm, closest_label_free, label_free_errors, warm_start
+
+    lib = FormationLibrary.generated(n)
+    rng = np.random.default_rng(100 + n)
+    warm = warm_start(len(lib), n)
+    pos = rotate(lib.formations[0].slots, 0.3) + rng.normal(0, 0.05, (n, 2))
+    heading = 0.3
+    for step in range(150):
+        pos = pos + rng.normal(0, 0.04, (n, 2))  # a few cm per step, as robots move in 0.1 s
+        heading += float(rng.normal(0, 0.02))
+        cand = np.arange(len(lib)) if step % 10 == 0 else np.sort(rng.choice(len(lib), size=min(3, len(lib)), replace=False))
+        errors = label_free_errors(pos, lib, heading)
+        j, err = closest_label_free(pos, lib, cand, heading, int(cand[0]), warm)
+        k = int(np.argmin(errors[cand]))
+        assert (j, err) == (k, float(errors[cand][k])), (n, step)
+    duals, cols = np.zeros(n), np.full(n, -1, np.int64)
+    for _ in range(100):
+        c = ((pos[:, None] - lib.formations[-1].slots[None]) ** 2).sum(-1)
+        assert _assignment_cost_warm(c, duals, cols) == _assignment_cost(c)
+        assert sorted(cols) == list(range(n))  # a permutation
+        pos = pos + rng.normal(0, 0.04, (n, 2))
