@@ -511,28 +511,32 @@ class FormationParallelEnv(ParallelEnv):
         count = (log.events_obstacle + log.events_robot).tolist()
         a_clip, a_total, o_clip = act_clipped.tolist(), log.action_clipped.tolist(), obs_clipped.tolist()
         e_o, e_r = ev_o.tolist(), ev_r.tolist()
-        cols = list(zip(*terms.tolist())) if terms is not None else None
+        if terms is not None:
+            terms_of = [dict(zip(_REWARD_TERMS, c)) for c in zip(*terms.tolist())]
+        else:
+            terms_of = [dict.fromkeys(_REWARD_TERMS, 0.0) for _ in self.agents]
         name, err = facts["formation"], facts["formation_error"]
         infos = {}
-        for i, a in enumerate(self.agents):
-            info = {
-                "collisions": {"obstacle": e_o[i], "robot": e_r[i]},
-                "collision_count": count[i],
-                "in_contact": contact[i],
-                "clearance": clear[i],
-                "robot_clearance": clear_r[i],
+        for a, eo, er, cnt, con, cl, clr, arr, ac, at, oc, rt in zip(self.agents, e_o, e_r, count, contact, clear, clear_r, arrived, a_clip,
+                                                                     a_total, o_clip, terms_of):
+            infos[a] = {
+                "collisions": {"obstacle": eo, "robot": er},
+                "collision_count": cnt,
+                "in_contact": con,
+                "clearance": cl,
+                "robot_clearance": clr,
                 "formation": name,
                 "formation_error": err,
-                "arrived": arrived[i],
-                "action_clipped": a_clip[i],
-                "action_clipped_total": a_total[i],
-                "obs_clipped": o_clip[i],
-                "reward_terms": dict(zip(_REWARD_TERMS, cols[i])) if cols is not None else dict.fromkeys(_REWARD_TERMS, 0.0),
+                "arrived": arr,
+                "action_clipped": ac,
+                "action_clipped_total": at,
+                "obs_clipped": oc,
+                "reward_terms": rt,
             }
-            if episode is not None:
+        if episode is not None:
+            for i, a in enumerate(self.agents):
                 # r, l, t: the episode record of Gymnasium/SB3 monitors (this robot's return, steps, s)
-                info["episode"] = {**episode, "r": float(log.returns[i]), "l": int(self.steps), "t": episode["time"]}
-            infos[a] = info
+                infos[a]["episode"] = {**episode, "r": float(log.returns[i]), "l": int(self.steps), "t": episode["time"]}
         return infos
 
     # ---------------------------------------------------------------------------- extras

@@ -391,6 +391,7 @@ def _closest_label_free(positions, slots, cand, heading, first, duals, cols):  #
     for j in range(cand.shape[0]):
         if cand[j] == first:
             first_j = j
+    norm_p = np.sqrt((px * px).sum() + (py * py).sum())
     for t in range(cand.shape[0] + 1):
         if t == 0:
             j = first_j  # the last closest shape first: the likeliest to set a tight bound
@@ -399,6 +400,16 @@ def _closest_label_free(positions, slots, cand, heading, first, duals, cols):  #
         else:
             j = t - 1
             if j == first_j:
+                continue
+        if best_j >= 0:
+            # the cheapest bound first: centred and turned, the slots keep their norm, and in R^2N
+            # |P - T| >= | |P| - |T| | (the triangle inequality), with a margin for its rounding
+            sl = slots[cand[j]]
+            mx, my = sl[:, 0].mean(), sl[:, 1].mean()
+            norm_t = 0.0
+            for i in range(n):
+                norm_t += (sl[i, 0] - mx) ** 2 + (sl[i, 1] - my) ** 2
+            if abs(norm_p - np.sqrt(norm_t)) / np.sqrt(n) > best_err * (1.0 + 1e-9) + 1e-12:
                 continue
         _centred_cost(px, py, slots[cand[j]], c, s, cost)
         if best_j >= 0:

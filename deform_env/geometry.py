@@ -186,22 +186,64 @@ def _signed_distance(pts, caps, boxes):  # pragma: no cover - compiled
 
 _BINS = 64  # bins of a robot's rays by direction (a power of two), for the cull in :func:`_cast`
 _PER_RAD = _BINS / (2.0 * np.pi)
-_ANG_MARGIN = 1e-6  # rad: a disc's interval of directions is widened by this (rounding)
+_ANG_MARGIN = 1e-6  # rad: a primitive's interval of directions is widened by this (rounding)
+#: atan(t) ~ t * P(t^2) on [0, 1], a least-squares fit (weighted towards its largest errors)
+_ATAN_C = (0.9999994323970148, -0.3333009661715834, 0.19948430832095942, -0.13915510859871602,
+           0.09655669616316288, -0.056056628505830236, 0.0219427982046336, -0.0040724049332795526)
+_ATAN_ERR = 1e-6  # rad: a bound of :func:`_atan2_approx`'s error (measured: 4.1e-8), added to the margins
+
+
+@nb.njit(cache=True, inline="always")
+def _atan2_approx(y, x):  # pragma: no cover
+    """``arctan2(y, x)`` within ``_ATAN_ERR`` (rad), for the cull only (tests/test_sensors.py
+    checks the bound); a fifth of the time of the exact one."""
+    ax, ay = abs(x), abs(y)
+    mx, mn = max(ax, ay), min(ax, ay)
+    if mx == 0.0:
+        return 0.0
+    t = mn / mx
+    t2 = t * t
+    c = _ATAN_C
+    a = t * (c[0] + t2 * (c[1] + t2 * (c[2] + t2 * (c[3] + t2 * (c[4] + t2 * (c[5] + t2 * (c[6] + t2 * c[7])))))))
+    if ay > ax:
+        a = 0.5 * np.pi - a
+    if x < 0.0:
+        a = np.pi - a
+    if y < 0.0:
+        a = -a
+    return a
+
+
+@nb.njit(cache=True, inline="always")
+def _bins_of(lo, hi, mark):  # pragma: no cover
+    """Mark the bins of the directions ``[lo, hi]`` (rad) in ``mark (_BINS,)``; return
+    ``(b_lo, b_hi)``, the bins to visit (each taken modulo ``_BINS``)."""
+    b_lo = int(np.floor(lo * _PER_RAD))
+    b_hi = int(np.floor(hi * _PER_RAD))
+    if b_hi - b_lo >= _BINS - 1:
+        b_lo, b_hi = 0, _BINS - 1
+    for bu in range(b_lo, b_hi + 1):
+        mark[bu & (_BINS - 1)] = True
+    return b_lo, b_hi
 
 
 @nb.njit(cache=True)
 def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragma: no cover
     """Nearest hit of every ray on the static primitives and on the teammates' discs.
 
-    Every segment within the range is tested against every ray (a test is a few sign checks).
-    For the discs (obstacles and teammates) a robot's rays are first sorted into ``_BINS`` bins
-    by direction; a disc within the range is then tested only against the rays of the bins its
-    interval of directions touches, as seen from the ray origin (an upper bound of its angular
-    radius, widened by ``_ANG_MARGIN``; every ray when the origin lies inside it). A ray left out
-    misses, so each distance is the minimum over the same hits as testing every disc against
-    every ray, bit for bit.
+    A robot's rays are first sorted into ``_BINS`` bins by direction.  Every primitive within
+    the range is given its interval of directions as seen from the ray origin, widened by
+    ``_ANG_MARGIN`` (every direction when the origin lies inside a disc, or on or next to a
+    segment): for a disc an upper bound of its angular radius about its centre's direction,
+    for a segment the angle it subtends from its first end (anticlockwise).  A ray in a bin
+    that no segment's interval touches hits no segment; one in a bin that no primitive touches
+    hits nothing, and its direction is not even computed.  Every other ray is tested against
+    every segment within the range, and against the discs whose interval touches its bin.  A
+    ray left out misses, so each distance is the minimum over the same hits as testing every
+    primitive against every ray, bit for bit.
     """
     n_r, n_k = angles.shape
+    n_d = discs.shape[0] + robots.shape[0]
     obst = np.full((n_r, n_k), np.inf)
     mate = np.full((n_r, n_k), np.inf)
     dxs = np.empty(n_k)
@@ -211,15 +253,20 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
     order = np.empty(n_k, np.int64)
     ray_bin = np.empty(n_k, np.int64)
     rel = np.empty((segs.shape[0], 4))  # kept segments: start relative to the origin, direction
+    seg_bin = np.empty(_BINS, np.bool_)  # bins some kept segment's directions touch
+    any_bin = np.empty(_BINS, np.bool_)  # bins some kept primitive's directions touch
+    disc_lo = np.empty(n_d, np.int64)  # per disc its bins (b_lo > b_hi: out of range)
+    disc_hi = np.empty(n_d, np.int64)
+    disc_ac = np.empty(n_d)  # and its interval: centre direction and half-width, rad (inf: every ray)
+    disc_half = np.empty(n_d)
+    have = np.empty(n_k, np.bool_)  # the ray's direction is computed
     for i in range(n_r):
         ox, oy = origins[i, 0], origins[i, 1]
         # the rays, bucketed by direction (a counting sort; the bin of angle a is floor(a / width)
         # modulo _BINS, so a and a + 2 pi share it)
         count[:] = 0
         for j in range(n_k):
-            a = angles[i, j]
-            dxs[j], dys[j] = np.cos(a), np.sin(a)
-            b = int(np.floor(a * _PER_RAD)) & (_BINS - 1)
+            b = int(np.floor(angles[i, j] * _PER_RAD)) & (_BINS - 1)
             ray_bin[j] = b
             count[b + 1] += 1
         for b in range(_BINS):
@@ -228,34 +275,31 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
         for j in range(n_k):
             order[fill[ray_bin[j]]] = j
             fill[ray_bin[j]] += 1
-        # cull segments whose bounding box lies beyond the range
+        seg_bin[:] = False
+        # segments: cull those whose bounding box lies beyond the range; the others' directions
         ns = 0
         for k in range(segs.shape[0]):
             x0, y0, x1, y1 = segs[k, 0], segs[k, 1], segs[k, 2], segs[k, 3]
             dx = max(min(x0, x1) - ox, 0.0, ox - max(x0, x1))
             dy = max(min(y0, y1) - oy, 0.0, oy - max(y0, y1))
             if dx * dx + dy * dy <= max_range * max_range:
-                rel[ns, 0], rel[ns, 1] = x0 - ox, y0 - oy
-                rel[ns, 2], rel[ns, 3] = x1 - x0, y1 - y0
+                px, py, ex, ey = x0 - ox, y0 - oy, x1 - x0, y1 - y0
+                rel[ns, 0], rel[ns, 1] = px, py
+                rel[ns, 2], rel[ns, 3] = ex, ey
                 ns += 1
-        for j in range(n_k):
-            dxr, dyr = dxs[j], dys[j]
-            best = np.inf
-            for q in range(ns):
-                px, py, ex, ey = rel[q, 0], rel[q, 1], rel[q, 2], rel[q, 3]
-                den = dxr * ey - dyr * ex
-                if den != 0.0:
-                    # t = nt / den and s = nu / den; a quotient has the sign of its numerator
-                    # times the denominator's, so the hit can be ruled out before dividing
-                    nt, nu = px * ey - py * ex, px * dyr - py * dxr
-                    if (den > 0.0 and (nt < 0.0 or nu < 0.0)) or (den < 0.0 and (nt > 0.0 or nu > 0.0)):
-                        continue
-                    t = nt / den
-                    s = nu / den
-                    if t >= 0.0 and s >= 0.0 and s <= 1.0 and t < best:
-                        best = t
-            obst[i, j] = best
-        for k in range(discs.shape[0] + robots.shape[0]):
+                qx, qy = px + ex, py + ey  # the far end, from the origin
+                cr = px * qy - py * qx
+                dot = px * qx + py * qy
+                sub = np.arctan2(abs(cr), dot)  # the angle the segment subtends, [0, pi]
+                if min(px * px + py * py, qx * qx + qy * qy) < 1e-12 or sub > np.pi - 0.05:
+                    seg_bin[:] = True  # the origin on the segment or next to it: every direction
+                else:
+                    a0 = np.arctan2(py, px) if cr >= 0.0 else np.arctan2(qy, qx)
+                    _bins_of(a0 - _ANG_MARGIN, a0 + sub + _ANG_MARGIN, seg_bin)
+        any_bin[:] = seg_bin
+        # discs (obstacles, then teammates): those within the range, and their directions
+        for k in range(n_d):
+            disc_lo[k], disc_hi[k] = 1, 0
             mine = k >= discs.shape[0]
             if mine:
                 m = k - discs.shape[0]
@@ -272,20 +316,62 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
                 continue
             rw = r + 1e-6
             if d2 <= 2.0 * rw * rw:  # the origin inside the disc, or near it: every ray
-                b_lo, b_hi = 0, _BINS - 1
+                disc_lo[k], disc_hi[k] = _bins_of(0.0, 2.0 * np.pi, any_bin)
+                disc_ac[k], disc_half[k] = 0.0, np.inf
             else:
                 # asin(x) <= x / sqrt(1 - x^2): rw / sqrt(d2 - rw^2) bounds the angular radius
-                ac = np.arctan2(fy, fx)
-                half = rw / np.sqrt(d2 - rw * rw) + _ANG_MARGIN
-                b_lo = int(np.floor((ac - half) * _PER_RAD))
-                b_hi = int(np.floor((ac + half) * _PER_RAD))
-                if b_hi - b_lo >= _BINS - 1:
-                    b_lo, b_hi = 0, _BINS - 1
+                ac = _atan2_approx(fy, fx)
+                half = rw / np.sqrt(d2 - rw * rw) + _ANG_MARGIN + _ATAN_ERR
+                disc_lo[k], disc_hi[k] = _bins_of(ac - half, ac + half, any_bin)
+                disc_ac[k], disc_half[k] = ac, half + _ANG_MARGIN
+        have[:] = False
+        if ns > 0:
+            for j in range(n_k):
+                if not seg_bin[ray_bin[j]]:
+                    continue
+                dxr, dyr = np.cos(angles[i, j]), np.sin(angles[i, j])
+                dxs[j], dys[j] = dxr, dyr
+                have[j] = True
+                best = np.inf
+                for q in range(ns):
+                    px, py, ex, ey = rel[q, 0], rel[q, 1], rel[q, 2], rel[q, 3]
+                    den = dxr * ey - dyr * ex
+                    if den != 0.0:
+                        # t = nt / den and s = nu / den; a quotient has the sign of its numerator
+                        # times the denominator's, so the hit can be ruled out before dividing
+                        nt, nu = px * ey - py * ex, px * dyr - py * dxr
+                        if (den > 0.0 and (nt < 0.0 or nu < 0.0)) or (den < 0.0 and (nt > 0.0 or nu > 0.0)):
+                            continue
+                        t = nt / den
+                        s = nu / den
+                        if t >= 0.0 and s >= 0.0 and s <= 1.0 and t < best:
+                            best = t
+                obst[i, j] = best
+        for k in range(n_d):
+            if disc_lo[k] > disc_hi[k]:
+                continue
+            mine = k >= discs.shape[0]
+            if mine:
+                m = k - discs.shape[0]
+                cx, cy, r = robots[m, 0], robots[m, 1], robots[m, 2]
+            else:
+                cx, cy, r = discs[k, 0], discs[k, 1], discs[k, 2]
             out = mate if mine else obst
-            for bu in range(b_lo, b_hi + 1):
+            for bu in range(disc_lo[k], disc_hi[k] + 1):
                 b = bu & (_BINS - 1)
                 for q in range(count[b], count[b + 1]):
                     j = order[q]
+                    # a ray outside the interval misses; its direction is computed on first need
+                    d = angles[i, j] - disc_ac[k]
+                    while d > np.pi:
+                        d -= 2.0 * np.pi
+                    while d < -np.pi:
+                        d += 2.0 * np.pi
+                    if abs(d) > disc_half[k]:
+                        continue
+                    if not have[j]:
+                        dxs[j], dys[j] = np.cos(angles[i, j]), np.sin(angles[i, j])
+                        have[j] = True
                     t = _ray_disc(ox, oy, dxs[j], dys[j], cx, cy, r)
                     if t < out[i, j]:
                         out[i, j] = t

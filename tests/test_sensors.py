@@ -174,3 +174,15 @@ def test_the_angular_cull_gives_every_pair_s_distances_bit_for_bit():
             for w, g in zip(want, got):
                 assert np.array_equal(w, g), f"trial {trial}, range {rmax}: {np.argwhere(w != g)[:5]}"
         assert np.isfinite(want[0]).any() and np.isfinite(want[1]).any()
+
+
+def test_the_cull_s_arctangent_is_within_its_stated_error():
+    """The ray cull widens every disc's interval by ``_ATAN_ERR``: the approximation must stay
+    within it everywhere (here on random directions at every scale, the axes and the diagonals)."""
+    rng = np.random.default_rng(0)
+    ang = np.concatenate([rng.uniform(-np.pi, np.pi, 400_000), np.arange(-4, 5) * np.pi / 4, np.arange(-4, 5) * np.pi / 4 + 1e-12])
+    r = 10.0 ** rng.uniform(-6, 2, ang.size)
+    y, x = r * np.sin(ang), r * np.cos(ang)
+    got = np.array([geometry._atan2_approx(a, b) for a, b in zip(y, x)])
+    err = np.abs((got - np.arctan2(y, x) + np.pi) % (2 * np.pi) - np.pi)
+    assert err.max() < geometry._ATAN_ERR / 10, err.max()
