@@ -272,6 +272,9 @@ def _assignment_cost(cost):  # pragma: no cover - compiled
     return total
 
 
+_EPS = float(np.finfo(np.float64).eps)
+
+
 @nb.njit(cache=True)
 def _assignment_cost_warm(cost, duals, cols):  # pragma: no cover - compiled
     """:func:`_assignment_cost` started from a previous solution: the column potentials
@@ -282,9 +285,12 @@ def _assignment_cost_warm(cost, duals, cols):  # pragma: no cover - compiled
     and keep their previous column where it is still the least, once per column; only the
     other rows are added by shortest augmenting paths, as in :func:`_assignment_cost`.  The
     result is an optimal assignment, the one :func:`_assignment_cost` finds wherever the
-    optimum is unique, and its total is summed in the same order (column by column), so the
-    same float.  Between control periods few rows change column: a 50 x 50 problem costs a
-    fraction of a cold solve.
+    optimum wins by more than rounding, and its total is summed in the same order (column by
+    column), so the same float.  Where two assignments' totals differ only in the last bits
+    (a near-tie; both solvers are exact only up to rounding) either one may be returned, whose
+    totals differ in the last bits.  Between control periods few rows change column: a 50 x 50
+    problem costs a fraction of a cold solve.  The potentials are stored shifted to mean zero
+    (a common shift keeps them optimal; the solver only lowers them).
     """
     n = cost.shape[0]
     u = np.zeros(n + 1)
@@ -344,9 +350,10 @@ def _assignment_cost_warm(cost, duals, cols):  # pragma: no cover - compiled
             if j0 == 0:
                 break
     total = 0.0
+    shift = v[1:].mean()  # potentials only fall; a common shift keeps them near zero (and optimal)
     for j in range(1, n + 1):
         total += cost[p[j] - 1, j - 1]
-        duals[j - 1] = v[j]
+        duals[j - 1] = v[j] - shift
         cols[p[j] - 1] = j - 1
     return total
 
@@ -409,7 +416,9 @@ def _closest_label_free(positions, slots, cand, heading, first, duals, cols):  #
             norm_t = 0.0
             for i in range(n):
                 norm_t += (sl[i, 0] - mx) ** 2 + (sl[i, 1] - my) ** 2
-            if abs(norm_p - np.sqrt(norm_t)) / np.sqrt(n) > best_err * (1.0 + 1e-9) + 1e-12:
+            norm_t = np.sqrt(norm_t)
+            slack = 8.0 * n * _EPS * (norm_p + norm_t)  # the rounding of the two norms, m
+            if (abs(norm_p - norm_t) - slack) / np.sqrt(n) > best_err * (1.0 + 1e-9):
                 continue
         _centred_cost(px, py, slots[cand[j]], c, s, cost)
         if best_j >= 0:
@@ -417,13 +426,18 @@ def _closest_label_free(positions, slots, cand, heading, first, duals, cols):  #
             # v (zero at first): with u_i the least c_ij - v_j, sum u + sum v <= the total of
             # every assignment (weak duality); skipped with a margin for its rounding
             v = duals[cand[j]]
-            lb = 0.0
+            v_max = np.abs(v).max()
+            lb, scale = 0.0, 0.0
             for i in range(n):
                 m = np.inf
                 for jj in range(n):
                     m = min(m, cost[i, jj] - v[jj])
                 lb += m + v[i]
-            if np.sqrt(max(lb, 0.0) / n) > best_err * (1.0 + 1e-9) + 1e-12:
+                scale += abs(m) + abs(v[i]) + 2.0 * v_max
+            # less a bound of its rounding (each difference and each partial sum, a few ulps of
+            # the magnitudes summed), so that it bounds the total as the solver sums it
+            lb -= 8.0 * n * _EPS * scale
+            if lb > 0.0 and np.sqrt(lb / n) > best_err * (1.0 + 1e-9):
                 continue
         err = np.sqrt(_assignment_cost_warm(cost, duals[cand[j]], cols[cand[j]]) / n)
         if err < best_err or (err == best_err and j < best_j):
@@ -442,16 +456,21 @@ def closest_label_free(positions: np.ndarray, library: FormationLibrary, cand: n
     """The candidate formation with the least :func:`label_free_error`: ``(j, error)``, ``j``
     an index into ``cand`` (indices of ``library``'s formations), error in m.
 
-    Exactly what ``np.argmin`` picks from :func:`label_free_errors` over ``cand`` (the first of
-    equal errors), and the same error bit for bit, but without solving the assignments that
-    cannot win: a formation whose lower bound (the larger of the sums of the cost matrix's row
-    minima and column minima) already exceeds the best error found is skipped.  ``first``
-    (a formation index, e.g. the last closest) is evaluated first, for a tight bound early.
+    What ``np.argmin`` picks from :func:`label_free_errors` over ``cand`` (the first of equal
+    errors), and the same error bit for bit, but without solving the assignments that cannot
+    win: a formation is skipped when a lower bound of its error, less a bound of the bound's
+    own rounding, exceeds the best error found.  The bounds: the norms of the centred team and
+    of the centred formation (``| |P| - |T| | <= |P - T|``), then the dual bound of the
+    formation's last potentials (weak duality; the row minima with no potentials yet).
+    ``first`` (a formation index, e.g. the last closest) is evaluated first, for a tight bound
+    early.
 
     ``warm``: ``(duals (F, N) float64, cols (F, N) int64)`` for the library's ``F`` formations,
     from :func:`warm_start` and kept between calls on the same team: each assignment starts
-    from that formation's last solution (:func:`_assignment_cost_warm`; the same result
-    wherever the optimum is unique) and leaves its own there.  None: a cold start.
+    from that formation's last solution (:func:`_assignment_cost_warm`) and leaves its own
+    there.  None: a cold start.  The result is that of the cold solves wherever each
+    formation's optimal assignment wins by more than rounding (see
+    :func:`_assignment_cost_warm` for a near-tie within rounding).
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     duals, cols = warm_start(len(library), positions.shape[0]) if warm is None else warm

@@ -291,8 +291,11 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
                 cr = px * qy - py * qx
                 dot = px * qx + py * qy
                 sub = np.arctan2(abs(cr), dot)  # the angle the segment subtends, [0, pi]
-                if min(px * px + py * py, qx * qx + qy * qy) < 1e-12 or sub > np.pi - 0.05:
-                    seg_bin[:] = True  # the origin on the segment or next to it: every direction
+                lp2, lq2 = px * px + py * py, qx * qx + qy * qy
+                if min(lp2, lq2) < 1e-12 or sub > np.pi - 0.05 or abs(cr) <= 1e-9 * np.sqrt(lp2 * lq2):
+                    # the origin on the segment, next to it, or on (or next to) its line, where the
+                    # hit test's terms can be rounding alone: every direction, as the plain test
+                    seg_bin[:] = True
                 else:
                     a0 = np.arctan2(py, px) if cr >= 0.0 else np.arctan2(qy, qx)
                     _bins_of(a0 - _ANG_MARGIN, a0 + sub + _ANG_MARGIN, seg_bin)
@@ -363,10 +366,7 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
                     j = order[q]
                     # a ray outside the interval misses; its direction is computed on first need
                     d = angles[i, j] - disc_ac[k]
-                    while d > np.pi:
-                        d -= 2.0 * np.pi
-                    while d < -np.pi:
-                        d += 2.0 * np.pi
+                    d -= 2.0 * np.pi * np.floor((d + np.pi) / (2.0 * np.pi))  # to [-pi, pi), about
                     if abs(d) > disc_half[k]:
                         continue
                     if not have[j]:

@@ -109,3 +109,25 @@ def test_the_warm_started_assignments_give_the_cold_errors_bit_for_bit(n):
         assert _assignment_cost_warm(c, duals, cols) == _assignment_cost(c)
         assert sorted(cols) == list(range(n))  # a permutation
         pos = pos + rng.normal(0, 0.04, (n, 2))
+
+
+def test_a_tie_between_equal_shapes_survives_the_bounds_rounding():
+    """Two equal shapes, the team in formation to 1e-7 m, the higher index evaluated first and
+    the warm potentials left by another step: the lower index must still win the tie, so the
+    dual bound's rounding must not skip it (a case found in review: 141 of 500 before)."""
+    from deform_env.formations import closest_label_free, label_free_errors, warm_start
+
+    rng = np.random.default_rng(7)
+    base = FormationLibrary.generated(4)
+    for trial in range(200):
+        a = base.formations[trial % 4].slots
+        lib = FormationLibrary.from_slots({"a": a, "b": a.copy()})
+        warm = warm_start(2, 4)
+        h = rng.uniform(-3, 3)
+        pos = rotate(a, h) + rng.normal(0, 1, 2) + rng.normal(0, 1e-7, (4, 2))
+        closest_label_free(rng.normal(0, 3, (4, 2)), lib, np.array([0, 1]), h, -1, warm)
+        for first in (-1, 1):
+            got = closest_label_free(pos, lib, np.array([0, 1]), h, first, warm)
+        errs = label_free_errors(pos, lib, h)
+        assert got == (int(np.argmin(errs)), float(errs.min())), trial
+

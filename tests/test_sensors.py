@@ -186,3 +186,20 @@ def test_the_cull_s_arctangent_is_within_its_stated_error():
     got = np.array([geometry._atan2_approx(a, b) for a, b in zip(y, x)])
     err = np.abs((got - np.arctan2(y, x) + np.pi) % (2 * np.pi) - np.pi)
     assert err.max() < geometry._ATAN_ERR / 10, err.max()
+
+
+def test_the_cull_keeps_the_rays_along_a_segment_s_line():
+    """An origin on a segment's line beyond its end, a ray along the line away from it: the
+    plain test's terms are rounding alone there and report a hit (0.5 m here), so the cull
+    must test that ray as the plain test does (a case found in review)."""
+    segs = np.array([[0.8583579687571312, -2.1375673070886942, 1.1316003623963615, -1.9450652939144009],
+                     [2.0, 5.0, 4.0, 5.0], [2.0, 1.0, 2.0, 3.0]])
+    origins = np.array([[1.193415592972836, -1.9015158425561471], [0.5, 5.0], [2.0, 0.25]])
+    a = 0.6137464364418369
+    angles = np.array([[a, a + 2 * np.pi, a + np.pi, 0.0, np.pi, -np.pi, 3 * np.pi, np.pi / 2]] * 3)
+    none = np.zeros((0, 3))
+    idx = np.full(3, -1)
+    want = _cast_every_pair(origins, angles, segs, none, none, idx, 20.0)
+    got = geometry._cast(origins, angles, segs, none, none, idx, 20.0)
+    assert np.array_equal(want[0], got[0]), (want[0], got[0])
+    assert np.isfinite(want[0]).sum() >= 3
