@@ -34,6 +34,20 @@ def command_to_action(v: np.ndarray | float, w: np.ndarray | float, v_max: float
     return np.stack([2.0 * v / v_max - 1.0, w / w_max], axis=-1).astype(np.float32)
 
 
+def check_action(agent: str, action: Any) -> np.ndarray:
+    """One agent's action as ``(2,)`` float64; ValueError naming the agent for a non-numeric
+    value, a wrong shape, NaN or inf (the checks of :func:`parse_actions`)."""
+    try:
+        v = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"action for {agent!r} is not numeric: {action!r}") from None
+    if v.shape != (2,):
+        raise ValueError(f"action for {agent!r} must have shape (2,), got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"action for {agent!r} contains NaN or inf: {v.tolist()}")
+    return v
+
+
 def parse_actions(actions: Any, agents: list[str], possible_agents: list[str]) -> np.ndarray:
     """The live ``agents``' actions as ``(N, 2)`` float64 in ``possible_agents`` order (rows of
     finished agents are zero); ValueError naming the agent for a missing or unknown agent, a
@@ -56,15 +70,7 @@ def parse_actions(actions: Any, agents: list[str], possible_agents: list[str]) -
             continue
         if a not in actions:
             raise ValueError(f"missing action for agent {a!r}")
-        try:
-            v = np.asarray(actions[a], dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"action for {a!r} is not numeric: {actions[a]!r}") from None
-        if v.shape != (2,):
-            raise ValueError(f"action for {a!r} must have shape (2,), got {v.shape}")
-        if not np.all(np.isfinite(v)):
-            raise ValueError(f"action for {a!r} contains NaN or inf: {v.tolist()}")
-        out[i] = v
+        out[i] = check_action(a, actions[a])
     return out
 
 

@@ -153,7 +153,11 @@ class FormationParallelEnv(ParallelEnv):
       :mod:`deform_env.chipmunk`; recorded whole episodes unchanged bit for bit: observations,
       rewards, infos and metrics) and opens the step's parts (:meth:`advance`,
       :attr:`kernel_arrays`, :attr:`pose`, :attr:`arc_lengths`, ``guidance_cache``) to
-      :class:`deform_env.vector.VectorFormationEnv`.
+      :class:`deform_env.vector.VectorFormationEnv`.  After 0.5.0: faster ray culls and
+      label-free assignments (the same values on the recorded episodes; see
+      :func:`deform_env.formations.closest_label_free` for a near-tie within rounding);
+      ``reset`` refuses options that are not a dict (a dict is ignored: it takes none), ``step``
+      before ``reset`` says so, and the AEC view checks each action when it is given.
     """
 
     metadata = {
@@ -295,6 +299,10 @@ class FormationParallelEnv(ParallelEnv):
 
     # ---------------------------------------------------------------------------- reset
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"reset: options must be a dict or None, got {type(options).__name__}")
+        # a dict of options is accepted and ignored (the PettingZoo and Gymnasium convention, which
+        # their API checks test): the scenario, the team and the rest are constructor arguments
         if seed is not None or self._np_random is None:
             self._np_random, _ = seeding.np_random(seed)
         rng = self._np_random
@@ -375,6 +383,8 @@ class FormationParallelEnv(ParallelEnv):
     # ---------------------------------------------------------------------------- step
     def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
         if not self.agents:
+            if self.scenario is None:
+                raise RuntimeError("step() before reset(): call reset() first")
             raise RuntimeError("step() called on a finished episode; call reset() first")
         v, w, clipped_now = commands(actions, self.agents, self.possible_agents, self.robot.v_max, self.robot.w_max)
         p0, h0 = self._pose

@@ -202,6 +202,11 @@ class FormationLibrary:
     def __iter__(self):
         return iter(self.formations)
 
+    @property
+    def aliases(self) -> list[str]:
+        """The other keys that name a formation here (``"triangle"``, ``"square"``, ``"k3"``...)."""
+        return sorted(k for k in self._by_name if k not in self.names)
+
     def __getitem__(self, key: str | int) -> Formation:
         """By name (``"line"``, ``"k3"``) or by generated type ``k`` (an int)."""
         if isinstance(key, (int, np.integer)) and not isinstance(key, bool):

@@ -164,9 +164,12 @@ class ObservationLayout:
 
         ``teammates`` is returned as ``(..., N - 1, 5)`` with columns x, y, heading, v, w.
         """
+        if isinstance(obs, dict):
+            raise ValueError("decode takes one robot's observation vector (e.g. obs['robot_0']) or an array of them, "
+                             "not the dict of every agent's")
         o = np.asarray(obs)
-        if o.shape[-1] != self.size:
-            raise ValueError(f"observation has {o.shape[-1]} values, the layout expects {self.size}")
+        if o.ndim == 0 or o.shape[-1] != self.size:
+            raise ValueError(f"observation has {o.shape[-1] if o.ndim else 0} values, the layout expects {self.size}")
         out = {name: o[..., sl] for name, sl in self.slices.items()}
         out["teammates"] = out["teammates"].reshape(*o.shape[:-1], self.num_robots - 1, 5)
         return out

@@ -39,7 +39,7 @@ import inspect
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["PolicyEntry", "register_policy", "registered_policies", "make_policy", "load_entry_point"]
+__all__ = ["PolicyEntry", "register_policy", "registered_policies", "registered_prefixes", "make_policy", "load_entry_point"]
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,7 @@ class PolicyEntry:
         kwargs: fixed keyword arguments of the factory.
         description: one line for listings.
         takes_argument: the key is a prefix; the text after ``prefix:`` is the first argument.
+        argument: for a prefix, the argument's name in listings (``PATH.zip`` in ``sb3:PATH.zip``).
     """
 
     key: str
@@ -60,21 +61,33 @@ class PolicyEntry:
     kwargs: dict[str, Any] = field(default_factory=dict)
     description: str = ""
     takes_argument: bool = False
+    argument: str = ""
+
+    @property
+    def usage(self) -> str:
+        """How a key names this entry: ``deform``, or ``sb3:PATH.zip`` for a prefix."""
+        return f"{self.key}:{self.argument or 'ARG'}" if self.takes_argument else self.key
 
 
 _REGISTRY: dict[str, PolicyEntry] = {}
 
 
-def register_policy(key: str, entry_point: str, description: str = "", takes_argument: bool = False, **kwargs: Any) -> None:
+def register_policy(key: str, entry_point: str, description: str = "", takes_argument: bool = False, argument: str = "",
+                    **kwargs: Any) -> None:
     """Add (or replace) a registry entry; see :class:`PolicyEntry`."""
     if ":" not in entry_point:
         raise ValueError(f"policy {key!r}: entry point must look like 'package.module:factory', got {entry_point!r}")
-    _REGISTRY[key] = PolicyEntry(key, entry_point, dict(kwargs), description, takes_argument)
+    _REGISTRY[key] = PolicyEntry(key, entry_point, dict(kwargs), description, takes_argument, argument)
 
 
 def registered_policies() -> dict[str, PolicyEntry]:
     """Every plain key (not the ``sb3:``/``pretrained:`` prefixes) and its entry."""
     return {k: e for k, e in _REGISTRY.items() if not e.takes_argument}
+
+
+def registered_prefixes() -> dict[str, PolicyEntry]:
+    """Every prefix (``sb3``, ``pretrained``, ``safe``, ``rllib``, ...) and its entry."""
+    return {k: e for k, e in _REGISTRY.items() if e.takes_argument}
 
 
 def load_entry_point(entry_point: str) -> Any:
@@ -131,7 +144,8 @@ def make_policy(key: str, **options: Any) -> Any:
                 raise ValueError(f"policy {key!r}: the object has no {m}() method")
         return pol
     known = ", ".join(sorted(registered_policies()))
-    raise ValueError(f"unknown policy {key!r}; known: {known} (or 'sb3:PATH.zip', 'pretrained:NAME', 'safe:KEY', 'module:factory')")
+    forms = ", ".join(f"'{e.usage}'" for e in registered_prefixes().values())
+    raise ValueError(f"unknown policy {key!r}; known: {known} (or {forms}, 'module:factory')")
 
 
 # ---------------------------------------------------------------------------------- shipped
@@ -149,7 +163,11 @@ register_policy("convex-region", "deform_baselines.convex_region:ConvexRegionPol
 register_policy("orca", "deform_baselines.orca:OrcaPolicy", "virtual structure + ORCA")
 register_policy("path-follower", "deform_policies.path_follower:PathFollower", "pure pursuit of the guidance path")
 register_policy("random", "deform_policies.random_policy:RandomPolicy", "uniformly random actions, seeded")
-register_policy("sb3", "deform_policies.learned:SB3Policy", "a trained stable-baselines3 model: sb3:PATH.zip", takes_argument=True)
-register_policy("pretrained", "deform_policies.learned:pretrained_policy", "a shipped model: pretrained:NAME", takes_argument=True)
-register_policy("safe", "deform_policies.safety:safe_policy", "any policy behind the safety filter: safe:KEY (e.g. safe:pretrained:corridor)", takes_argument=True)
-register_policy("rllib", "deform_train.rllib:RLlibPolicy", "an RLlib checkpoint of deform train rllib: rllib:DIR (needs the RLlib install)", takes_argument=True)
+register_policy("sb3", "deform_policies.learned:SB3Policy", "a trained stable-baselines3 model: sb3:PATH.zip", takes_argument=True,
+                argument="PATH.zip")
+register_policy("pretrained", "deform_policies.learned:pretrained_policy", "a shipped model: pretrained:NAME", takes_argument=True,
+                argument="NAME")
+register_policy("safe", "deform_policies.safety:safe_policy", "any policy behind the safety filter: safe:KEY (e.g. safe:pretrained:corridor)",
+                takes_argument=True, argument="KEY")
+register_policy("rllib", "deform_train.rllib:RLlibPolicy", "an RLlib checkpoint of deform train rllib: rllib:DIR (needs the RLlib install)",
+                takes_argument=True, argument="DIR")

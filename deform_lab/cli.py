@@ -379,15 +379,21 @@ def _cmd_train(a: argparse.Namespace) -> int:
 
 
 def _cmd_policies(a: argparse.Namespace) -> int:
-    from deform_env.registry import registered_policies
+    from deform_env.registry import registered_policies, registered_prefixes
+    from deform_policies.learned import PRETRAINED_DIR
 
-    entries = registered_policies()
-    width = max(len(k) for k in entries)
-    for key, e in entries.items():
-        print(f"{key:<{width}}  {e.description}")
-    print(f"{'sb3:PATH.zip':<{width}}  a trained stable-baselines3 model")
-    print(f"{'pretrained:NAME':<{width}}  a shipped model (pretrained:corridor)")
-    print(f"{'module:factory':<{width}}  your own policy factory")
+    entries = list(registered_policies().values()) + list(registered_prefixes().values())
+    shipped = sorted(p.stem for p in PRETRAINED_DIR.glob("*.zip"))
+    rows = [(e.usage, e.description) for e in entries]
+    for name in shipped:
+        side = PRETRAINED_DIR / f"{name}.json"
+        info = json.loads(side.read_text()) if side.exists() else {}
+        rows.append((f"pretrained:{name}", f"a shipped model: {info.get('net', '?')} for {info.get('num_robots', '?')} robots, "
+                                           f"trained on {', '.join(dict.fromkeys(info.get('scenarios', []))) or '?'}"))
+    rows += [("module:factory", "your own policy factory (its module importable: on sys.path, e.g. PYTHONPATH=.)")]
+    width = max(len(k) for k, _ in rows)
+    for key, desc in rows:
+        print(f"{key:<{width}}  {desc}")
     return 0
 
 

@@ -165,6 +165,17 @@ def _job(args: tuple) -> dict[str, Any]:
     return run_episode_row(*args)
 
 
+def _check_names(policies: list[str], scenarios: list[str]) -> None:
+    """Raise before any episode runs (ValueError naming it) for a scenario or a policy that
+    cannot be made: a misspelt name would otherwise fail every episode, one row at a time."""
+    from deform_env.scenarios import ScenarioSource
+
+    for s in dict.fromkeys(scenarios):
+        ScenarioSource.resolve(s)  # ScenarioError (a ValueError) naming it and the known ones
+    for p in dict.fromkeys(policies):
+        make_policy(p)
+
+
 def evaluate(
     policies: Iterable[str],
     scenarios: Iterable[str],
@@ -207,6 +218,8 @@ def evaluate(
     """
     if backend not in ("local", "ray"):
         raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
+    policies, scenarios = list(policies), list(scenarios)
+    _check_names(policies, scenarios)
     jobs = [(p, s, int(k), num_robots, max_cycles, record) for p in policies for s in scenarios for k in seeds]
     store = RowsFile(rows_file) if rows_file is not None else None
     kept: list[dict[str, Any]] = []

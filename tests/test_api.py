@@ -92,3 +92,35 @@ def test_all_gym_ids_registered():
     for _name, (pz_id, gym_id) in deform_env.registered_ids().items():
         assert gym_id in gymnasium.registry
         assert pz_id in pettingzoo.parallel_registry
+
+
+def test_the_aec_env_checks_each_action_when_it_is_given():
+    """PettingZoo's AEC conversion keeps actions until the last agent acts: a bad one must
+    still raise at its own agent's step, naming it, and leave the env usable."""
+    import numpy as np
+    import pytest
+
+    from deform_env import formation_v0
+
+    env = formation_v0.env(scenario="corridor")
+    env.reset(seed=0)
+    first = env.agent_selection
+    for bad, match in ((np.array([np.nan, 0.0]), "NaN"), (np.zeros(3), r"shape \(2,\)"), ("fast", "not numeric")):
+        with pytest.raises(ValueError, match=f"'{first}'.*{match}|{match}.*'{first}'"):
+            env.step(bad)
+        assert env.agent_selection == first
+    for _ in range(3 * len(env.possible_agents)):
+        env.step(np.zeros(2, np.float32))
+    assert env.agent_selection == first and not any(env.terminations.values())
+
+
+def test_reset_refuses_options_that_are_not_a_dict_and_step_before_reset_says_so():
+    import pytest
+
+    env = deform_env.parallel_env(scenario="corridor")
+    with pytest.raises(RuntimeError, match=r"before reset\(\)"):
+        env.step({})
+    with pytest.raises(ValueError, match="must be a dict"):
+        env.reset(seed=0, options="x")
+    obs, _ = env.reset(seed=0, options={"ignored": 1})
+    assert len(obs) == env.num_agents

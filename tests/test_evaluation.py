@@ -164,3 +164,18 @@ def test_each_session_that_adds_rows_records_its_provenance(tmp_path):
     evaluate(["random"], ["open"], [0, 1], max_cycles=5, workers=1, progress=False, rows_file=rows, resume=True)  # nothing to add
     provs = provenance_lines()
     assert len(provs) == 2 and all({"cpu", "workers", "date", "code_version"} <= set(p) for p in provs)
+
+
+def test_a_misspelt_policy_or_scenario_stops_the_sweep_before_any_episode(tmp_path, capsys):
+    """``deform eval`` names the bad name and exits 2, with no rows written: before, every
+    episode failed one by one into a table of 0 % successes, and the command exited 0."""
+    from deform_lab.cli import main
+
+    for args, match in ((["--policy", "defrom", "--scenario", "corridor"], "unknown policy 'defrom'"),
+                        (["--policy", "random", "--scenario", "coridor"], "unknown scenario 'coridor'")):
+        out = tmp_path / args[1]
+        assert main(["eval", *args, "--episodes", "2", "--workers", "1", "--out", str(out)]) == 2
+        assert match in capsys.readouterr().err
+        assert not (out / "rows.jsonl").exists()
+    with pytest.raises(ValueError, match="unknown policy"):
+        evaluate(["nope"], ["open"], [0], workers=1, progress=False)

@@ -53,3 +53,16 @@ def test_sensors_can_be_switched_off_and_resized():
     obs, _ = env.reset(seed=0)
     f = env.team_spec.layout.decode(obs["robot_0"])
     assert f["lidar"].shape == (180,) and f["depth"].shape == (0,)
+
+
+def test_decode_names_a_wrong_input():
+    import pytest
+
+    env = deform_env.parallel_env(scenario="corridor")
+    obs, _ = env.reset(seed=0)
+    layout = env.team_spec.layout
+    with pytest.raises(ValueError, match=r"obs\['robot_0'\]"):
+        layout.decode(obs)
+    with pytest.raises(ValueError, match=f"3 values, the layout expects {layout.size}"):
+        layout.decode([1.0, 2.0, 3.0])
+    assert layout.decode(obs["robot_0"])["lidar"].shape == (layout.lidar_rays,)

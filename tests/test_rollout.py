@@ -116,3 +116,14 @@ def test_the_renderer_draws_a_snapshot_not_the_env():
     assert_robots_drawn(frame, renderer, snap.positions, snap.radius)
     env.set_intended_formation(env.world.positions + 0.5)
     assert env.snapshot().intended is not None
+
+
+def test_the_policy_listing_names_every_prefix_and_shipped_model(capsys):
+    from deform_lab.cli import main
+
+    assert main(["policies"]) == 0
+    out = capsys.readouterr().out
+    for form in ("deform ", "sb3:PATH.zip", "pretrained:NAME", "safe:KEY", "rllib:DIR", "pretrained:corridor", "pretrained:general", "module:factory"):
+        assert form in out, form
+    with pytest.raises(ValueError, match="'safe:KEY'.*'rllib:DIR'"):
+        make_policy("nope")

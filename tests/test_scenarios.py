@@ -127,7 +127,7 @@ def test_unknown_names_and_missing_files():
         deform_env.parallel_env(scenario="no_such_world")
     with pytest.raises(ScenarioError, match="does not exist"):
         deform_env.parallel_env(scenario="missing.json")
-    with pytest.raises(ScenarioError, match="team.formation"):
+    with pytest.raises(ScenarioError, match=r"team.formation: unknown formation 'pentagon'.*aliases .*'triangle'"):
         env = deform_env.parallel_env(scenario=_bad(["team", "formation"], "pentagon"))
         env.reset(seed=0)
 

@@ -119,7 +119,8 @@ def place_team(
     """
     t = scenario.team
     if t.formation not in library:
-        raise ScenarioError(f"team.formation: unknown formation {t.formation!r}; library: {library.names}")
+        raise ScenarioError(f"team.formation: unknown formation {t.formation!r}; library: {library.names}"
+                            + (f", and the aliases {library.aliases}" if library.aliases else ""))
     first = library[t.formation]
     heading = np.radians(t.heading_deg)
     fwd = np.array([np.cos(heading), np.sin(heading)])
