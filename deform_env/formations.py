@@ -229,6 +229,48 @@ class FormationLibrary:
         return self.formations[-1]
 
 
+@nb.njit(cache=True, inline="always")
+def _add_row(cost, i, u, v, p, way, minv, used):  # pragma: no cover - compiled
+    """Add row ``i`` (from 1) to the assignment ``p`` (``p[j]``: the row in column j, 0 for
+    none; both from 1) by a shortest augmenting path in the reduced costs
+    ``cost[r - 1, j - 1] - u[r] - v[j]``, updating the potentials ``u``, ``v``; ``way``,
+    ``minv`` and ``used`` are ``(n + 1,)`` work arrays."""
+    n = cost.shape[0]
+    p[0] = i
+    j0 = 0
+    minv[:] = np.inf
+    used[:] = False
+    while True:
+        used[j0] = True
+        i0 = p[j0]
+        delta = np.inf
+        j1 = 0
+        for j in range(1, n + 1):
+            if not used[j]:
+                cur = cost[i0 - 1, j - 1] - u[i0] - v[j]
+                if cur < minv[j]:
+                    minv[j] = cur
+                    way[j] = j0
+                if minv[j] < delta:
+                    delta = minv[j]
+                    j1 = j
+        for j in range(n + 1):
+            if used[j]:
+                u[p[j]] += delta
+                v[j] -= delta
+            else:
+                minv[j] -= delta
+        j0 = j1
+        if p[j0] == 0:
+            break
+    while True:
+        j1 = way[j0]
+        p[j0] = p[j1]
+        j0 = j1
+        if j0 == 0:
+            break
+
+
 @nb.njit(cache=True)
 def _assignment_cost(cost):  # pragma: no cover - compiled
     """Minimum total of a square cost matrix over permutations (Hungarian, O(n^3))."""
@@ -237,40 +279,10 @@ def _assignment_cost(cost):  # pragma: no cover - compiled
     v = np.zeros(n + 1)
     p = np.zeros(n + 1, np.int64)
     way = np.zeros(n + 1, np.int64)
+    minv = np.empty(n + 1)
+    used = np.empty(n + 1, np.bool_)
     for i in range(1, n + 1):
-        p[0] = i
-        j0 = 0
-        minv = np.full(n + 1, np.inf)
-        used = np.zeros(n + 1, np.bool_)
-        while True:
-            used[j0] = True
-            i0 = p[j0]
-            delta = np.inf
-            j1 = 0
-            for j in range(1, n + 1):
-                if not used[j]:
-                    cur = cost[i0 - 1, j - 1] - u[i0] - v[j]
-                    if cur < minv[j]:
-                        minv[j] = cur
-                        way[j] = j0
-                    if minv[j] < delta:
-                        delta = minv[j]
-                        j1 = j
-            for j in range(n + 1):
-                if used[j]:
-                    u[p[j]] += delta
-                    v[j] -= delta
-                else:
-                    minv[j] -= delta
-            j0 = j1
-            if p[j0] == 0:
-                break
-        while True:
-            j1 = way[j0]
-            p[j0] = p[j1]
-            j0 = j1
-            if j0 == 0:
-                break
+        _add_row(cost, i, u, v, p, way, minv, used)
     total = 0.0
     for j in range(1, n + 1):
         total += cost[p[j] - 1, j - 1]
@@ -321,39 +333,7 @@ def _assignment_cost_warm(cost, duals, cols):  # pragma: no cover - compiled
     for i in range(1, n + 1):
         if matched[i]:
             continue
-        p[0] = i
-        j0 = 0
-        minv[:] = np.inf
-        used[:] = False
-        while True:
-            used[j0] = True
-            i0 = p[j0]
-            delta = np.inf
-            j1 = 0
-            for j in range(1, n + 1):
-                if not used[j]:
-                    cur = cost[i0 - 1, j - 1] - u[i0] - v[j]
-                    if cur < minv[j]:
-                        minv[j] = cur
-                        way[j] = j0
-                    if minv[j] < delta:
-                        delta = minv[j]
-                        j1 = j
-            for j in range(n + 1):
-                if used[j]:
-                    u[p[j]] += delta
-                    v[j] -= delta
-                else:
-                    minv[j] -= delta
-            j0 = j1
-            if p[j0] == 0:
-                break
-        while True:
-            j1 = way[j0]
-            p[j0] = p[j1]
-            j0 = j1
-            if j0 == 0:
-                break
+        _add_row(cost, i, u, v, p, way, minv, used)
     total = 0.0
     shift = v[1:].mean()  # potentials only fall; a common shift keeps them near zero (and optimal)
     for j in range(1, n + 1):
