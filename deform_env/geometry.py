@@ -196,7 +196,8 @@ _ATAN_ERR = 1e-6  # rad: a bound of :func:`_atan2_approx`'s error (measured: 4.1
 @nb.njit(cache=True, inline="always")
 def _atan2_approx(y, x):  # pragma: no cover
     """``arctan2(y, x)`` within ``_ATAN_ERR`` (rad), for the cull only (tests/test_sensors.py
-    checks the bound); a fifth of the time of the exact one."""
+    checks the bound); 7-15 times faster than ``np.arctan2`` in a compiled loop of 2 million
+    (a microbenchmark, no committed rows)."""
     ax, ay = abs(x), abs(y)
     mx, mn = max(ax, ay), min(ax, ay)
     if mx == 0.0:
