@@ -352,7 +352,7 @@ def _cmd_train(a: argparse.Namespace) -> int:
         path = train_ppo(scenarios[0], int(float(a.timesteps)), a.seed, a.out, copies=a.copies, subprocess=a.subprocess, engine=engine,
                          tensorboard=a.tensorboard, init_from=a.init_from, checkpoint_every=int(float(a.checkpoint_every)),
                          progress_bar=not a.no_progress, max_cycles=a.max_cycles,
-                         rewards=RewardConfig(per_robot=a.per_robot_reward, w_collision=a.collision_penalty))
+                         rewards=RewardConfig(per_robot=a.per_robot_reward, w_collision=a.collision_penalty), features=a.features)
     elif a.algo == "rllib":
         try:
             from deform_train.rllib import train_rllib
@@ -367,13 +367,13 @@ def _cmd_train(a: argparse.Namespace) -> int:
         from deform_train.imitation import train_bc
 
         path = train_bc(scenarios, a.episodes, a.seed, a.out, epochs=a.epochs, workers=a.workers, max_cycles=a.max_cycles, mapper=_mapper(a),
-                        net=a.net, near_weight=a.near_weight, lr_final=a.lr_final)
+                        net=a.net, near_weight=a.near_weight, lr_final=a.lr_final, features=a.features or "ego-v1")
     else:
         from deform_train.imitation import train_dagger
 
         path = train_dagger(scenarios, a.rounds, a.episodes_per_round, a.seed, a.out, init_from=a.init_from, bc_episodes=a.episodes,
                             workers=a.workers, max_cycles=a.max_cycles, schedule=a.beta_schedule, beta0=a.beta0, data=a.data, mapper=_mapper(a),
-                            net=a.net, near_weight=a.near_weight, bc_epochs=a.epochs, epochs=a.round_epochs, lr_final=a.lr_final)
+                            net=a.net, near_weight=a.near_weight, bc_epochs=a.epochs, epochs=a.round_epochs, lr_final=a.lr_final, features=a.features)
     print(f"wrote {path} and {Path(path).with_suffix('.json')}")
     return 0
 
@@ -486,6 +486,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--epochs", type=int, default=30, help="bc/dagger: passes over the demonstrations (dagger: of the first fit)")
     t.add_argument("--round-epochs", type=int, default=10, help="dagger: passes over the aggregated data after each round")
     t.add_argument("--net", default="mlp", choices=["mlp", "deepsets", "deepsets-conv"], help="bc/dagger: the learner network (deform_policies.encoders; dagger: unless --init-from)")
+    t.add_argument("--features", default=None, choices=["ego-v1", "ego-v2"],
+                   help="ppo/bc/dagger: the learner's feature map (deform_policies.features; ego-v2 points each robot round seen "
+                        "obstacles to its look-ahead point; default: --init-from's, else ego-v1)")
     t.add_argument("--near-weight", type=float, default=0.0, help="bc/dagger: extra weight of samples within 0.6 m of a teammate or an obstacle (0: none)")
     t.add_argument("--lr-final", type=float, default=None,
                    help="bc/dagger: let each fit's learning rate (1e-3) fall linearly to this value by its last batch (default: constant)")

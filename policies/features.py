@@ -17,10 +17,22 @@ depth                D       ranges / range_max
 index                N       one-hot robot index (parameter sharing with slot identity)
 ===================  ======  ================================================================
 
-The same function serves training (the VecEnv adapter), imitation and the ``sb3:`` policy
-loader, so a saved model always sees the features it was trained on: a model's ``.json``
-sidecar names its feature map (``"features": FEATURES``) and the loader refuses a model made
-for another one.
+Two feature maps share this layout (the same size, so every network takes either):
+
+* ``"ego-v1"`` (:func:`ego_features`): a function of the observation alone;
+* ``"ego-v2"`` (:class:`WayFeatures`): the look-ahead block holds the robot's *way* to its
+  look-ahead point instead of the point itself — the point when the straight line to it is
+  clear of every obstacle the team has seen, else the first corner of a short grid path
+  around them (the expert's planner, :class:`deform_policies.deform.recovery.LocalPlanner`,
+  on the team's shared obstacle memory and the robot's lidar).  A robot whose look-ahead point
+  lies behind a wall corner is then pointed round the corner, not at the wall.  The map keeps
+  that memory, so it is stateful: one :class:`FeatureMap` per episode, ``reset()`` at its start,
+  called once per team step.
+
+The same maps serve training (the VecEnv adapters), imitation and the ``sb3:`` policy loader,
+so a saved model always sees the features it was trained on: a model's ``.json`` sidecar names
+its feature map (``"features": "ego-v2"``) and the loader builds that map (and refuses a name
+it does not know).
 """
 
 from __future__ import annotations
@@ -29,10 +41,16 @@ import numpy as np
 
 from deform_env.spec import TeamSpec
 
-__all__ = ["FEATURES", "feature_size", "ego_features"]
+__all__ = ["FEATURES", "FEATURE_MAPS", "feature_size", "ego_features", "FeatureMap", "WayFeatures", "feature_map", "episode_features"]
 
-#: name of this feature map; bump it whenever ``ego_features`` changes
+#: the default feature map of ``deform train`` (bump a map's name whenever what it computes changes)
 FEATURES = "ego-v1"
+
+#: the feature maps a model may name in its sidecar
+FEATURE_MAPS = ("ego-v1", "ego-v2")
+
+#: the way's block is clipped to this norm (in look-ahead distances): a far corner reads as far
+_WAY_CLIP = 2.0
 
 
 def feature_size(spec: TeamSpec) -> int:
@@ -71,3 +89,138 @@ def ego_features(spec: TeamSpec, observations: np.ndarray, index: np.ndarray | N
         parts.append(f["depth"] / spec.depth.range_max)
     parts.append(np.eye(n)[idx])
     return np.hstack(parts).astype(np.float32)
+
+
+class FeatureMap:
+    """``ego-v1`` as a per-episode map (stateless): ``reset()``, then one call per team step.
+
+    Args:
+        spec: the team spec.
+    """
+
+    name = "ego-v1"
+
+    def __init__(self, spec: TeamSpec) -> None:
+        self.spec = spec
+
+    def reset(self) -> None:
+        """A new episode starts."""
+
+    def __call__(self, observations: np.ndarray, index: np.ndarray | list[int]) -> np.ndarray:
+        """Features ``(k, F)`` of one team step: the live robots' observations ``(k, obs_size)``
+        in agent order and their robot indices ``(k,)``."""
+        return ego_features(self.spec, observations, index)
+
+
+class WayFeatures(FeatureMap):
+    """``ego-v2``: :func:`ego_features` with the look-ahead block replaced by the robot's way to
+    its look-ahead point (module docstring), in the robot's frame / look-ahead distance, clipped
+    to norm 2.
+
+    What the team sees: every robot's lidar and depth-camera hits of this step (lidar hits on a
+    teammate's body, recognised from the broadcast positions, removed).  The way is planned as
+    the expert plans its detours (``RecoveryConfig`` defaults: 0.13 m clearance, 0.16 m
+    inflation, a 0.1 m grid, the grid spanning the robot and its point plus 1.5 m).
+    Observation-only, like every policy; it keeps no memory between steps, but is built per
+    episode (``reset()``) like any map, and counts the detours it gave (``detours``).
+
+    Args:
+        spec: the team spec.
+        config: the planner's settings (default the expert's ``RecoveryConfig()``).
+    """
+
+    name = "ego-v2"
+
+    def __init__(self, spec: TeamSpec, config=None) -> None:
+        from .deform.config import RecoveryConfig
+        from .deform.recovery import LocalPlanner
+
+        super().__init__(spec)
+        self.config = RecoveryConfig() if config is None else config
+        self.planner = LocalPlanner(self.config)
+        self.detours = 0
+
+    def reset(self) -> None:
+        self.detours = 0
+
+    def seen_points(self, pos: np.ndarray, heading: np.ndarray, lidar: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """The team's hit points ``(K, 2)`` of one step (m): every robot's lidar hits, less those
+        within ``radius + 5 cm`` of a robot's centre, and its depth-camera hits."""
+        from .common import ray_points
+
+        spec = self.spec
+        parts = []
+        if spec.layout.lidar_rays:
+            pts = ray_points(pos, heading, lidar, spec.lidar_offsets, spec.lidar.range_max)
+            if len(pts):
+                d2 = ((pts[:, None, :] - pos[None]) ** 2).sum(-1).min(axis=1)
+                pts = pts[d2 > (spec.radius + 0.05) ** 2]
+            parts.append(pts)
+        if spec.layout.depth_rays:
+            parts.append(ray_points(pos, heading, depth, spec.depth_offsets, spec.depth.range_max))
+        return np.vstack(parts) if parts else np.zeros((0, 2))
+
+    def ways(self, observations: np.ndarray, index: np.ndarray | list[int]) -> tuple[np.ndarray, list[str]]:
+        """Each live robot's way point ``(k, 2)`` (world frame, m) and how it was found
+        (``"straight"``, ``"detour"``, ``"moved"`` or ``"none"``, as
+        :meth:`~deform_policies.deform.recovery.LocalPlanner.waypoint`)."""
+        spec, rc = self.spec, self.config
+        f = spec.layout.decode(np.atleast_2d(np.asarray(observations, np.float64)))
+        pos, heading = f["pose"][:, :2], f["pose"][:, 2]
+        pts = self.seen_points(pos, heading, f["lidar"], f["depth"])
+        ways = np.empty((len(pos), 2))
+        hows = []
+        for i in range(len(pos)):
+            goal = f["lookahead"][i]
+            lo, hi = np.minimum(pos[i], goal) - rc.window, np.maximum(pos[i], goal) + rc.window
+            near = pts[np.all((pts >= lo) & (pts <= hi), axis=1)]
+            ways[i], how = self.planner.waypoint(pos[i], goal, near)
+            hows.append(how)
+            self.detours += int(how != "straight")
+        return ways, hows
+
+    def __call__(self, observations: np.ndarray, index: np.ndarray | list[int]) -> np.ndarray:
+        spec = self.spec
+        obs = np.atleast_2d(np.asarray(observations, np.float64))
+        out = ego_features(spec, obs, index)
+        ways, hows = self.ways(obs, index)
+        straight = np.array([h == "straight" for h in hows])
+        if straight.all():
+            return out  # every line clear: exactly ego-v1 (the env's own body-frame look-ahead points)
+        f = spec.layout.decode(obs)
+        x, y, th = f["pose"][:, 0], f["pose"][:, 1], f["pose"][:, 2]
+        c, s = np.cos(th), np.sin(th)
+        dx, dy = ways[:, 0] - x, ways[:, 1] - y
+        rel = np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1) / max(spec.lookahead, 1e-6)
+        norm = np.linalg.norm(rel, axis=1, keepdims=True)
+        rel = rel * np.minimum(1.0, _WAY_CLIP / np.maximum(norm, 1e-9))
+        at = 2 + 5 * (spec.num_robots - 1)  # the look-ahead block
+        out[~straight, at : at + 2] = rel[~straight].astype(np.float32)
+        return out
+
+
+def feature_map(name: str, spec: TeamSpec) -> FeatureMap:
+    """A fresh per-episode map ``name`` (one of :data:`FEATURE_MAPS`) for ``spec``.
+
+    Raises:
+        ValueError: an unknown name (the message lists the known ones).
+    """
+    if name == "ego-v1":
+        return FeatureMap(spec)
+    if name == "ego-v2":
+        return WayFeatures(spec)
+    raise ValueError(f"unknown feature map {name!r}; known: {', '.join(FEATURE_MAPS)}")
+
+
+def episode_features(name: str, spec: TeamSpec, observations: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """Features ``(T*N, F)`` of a recorded episode: rows of observations ``(T*N, obs_size)`` step
+    by step in agent order with their robot indices (a step starts where the index does not
+    rise), as :class:`deform_env.rollout.RecordTeam` keeps them; the map is run step by step."""
+    index = np.asarray(index, int)
+    if name == "ego-v1":
+        return ego_features(spec, observations, index)
+    fmap = feature_map(name, spec)
+    starts = np.flatnonzero(np.r_[True, index[1:] <= index[:-1]])
+    ends = np.r_[starts[1:], len(index)]
+    parts = [fmap(observations[a:b], index[a:b]) for a, b in zip(starts, ends)]
+    return np.concatenate(parts) if parts else np.zeros((0, feature_size(spec)), np.float32)

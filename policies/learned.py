@@ -8,8 +8,10 @@ per-operation overhead, about 0.1 ms per team step instead of 1).  The network i
 or the DeepSets :class:`~deform_policies.encoders.TeamEncoder`.
 
 The model's ``.json`` sidecar (written by ``deform train``) names the feature map it was
-trained on; loading refuses a model whose tag is not :data:`~deform_policies.features.FEATURES`,
-or one with no sidecar unless ``features`` is given explicitly.
+trained on (``"ego-v1"`` or ``"ego-v2"``, :data:`~deform_policies.features.FEATURE_MAPS`), and
+the policy computes that map (a fresh one per episode, at ``reset``); loading refuses a model
+whose map this version does not know, or one with no sidecar unless ``features`` is given
+explicitly.
 
 ``pretrained:corridor`` and ``pretrained:general`` are the models shipped in
 ``deform_policies/pretrained/`` (their training commands, seeds and data are in the ``.json``
@@ -26,7 +28,7 @@ import numpy as np
 from deform_env.policy import Policy
 from deform_env.spec import TeamSpec
 
-from .features import FEATURES, ego_features, feature_size
+from .features import FEATURE_MAPS, FEATURES, FeatureMap, feature_map, feature_size
 
 __all__ = ["SB3Policy", "PRETRAINED_DIR", "pretrained_path", "pretrained_policy"]
 
@@ -66,8 +68,9 @@ class SB3Policy(Policy):
         if tag is None:
             raise ValueError(f"sb3 policy {self.path.name}: no sidecar {side.name} names its feature map; "
                              f"pass features={FEATURES!r} if it was trained on this project's features")
-        if tag != FEATURES:
-            raise ValueError(f"sb3 policy {self.path.name}: trained on features {tag!r}, this version computes {FEATURES!r}")
+        if tag not in FEATURE_MAPS:
+            raise ValueError(f"sb3 policy {self.path.name}: trained on features {tag!r}, this version computes {', '.join(map(repr, FEATURE_MAPS))}")
+        self.features = str(tag)
         from stable_baselines3 import PPO
 
         self.model = PPO.load(self.path, device="cpu")
@@ -76,6 +79,7 @@ class SB3Policy(Policy):
 
         self.actor = NumpyActor(self.model.policy) if deterministic else None
         self.spec: TeamSpec | None = None
+        self.fmap: FeatureMap | None = None
 
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
         f = feature_size(spec)
@@ -85,15 +89,16 @@ class SB3Policy(Policy):
                              f"({spec.num_robots} robots, {spec.layout.lidar_rays} lidar and {spec.layout.depth_rays} depth rays); "
                              f"it was trained for {self.info.get('num_robots', '?')} robots")
         self.spec = spec
+        self.fmap = feature_map(self.features, spec)
         if not self.deterministic:
             self.model.set_random_seed(0 if seed is None else int(seed))
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        spec = self.spec
-        if spec is None:
+        spec, fmap = self.spec, self.fmap
+        if spec is None or fmap is None:
             raise RuntimeError("SB3Policy.act() before reset(spec)")
         agents = [a for a in spec.agents if a in observations]
-        feats = ego_features(spec, np.stack([observations[a] for a in agents]), [spec.agents.index(a) for a in agents])
+        feats = fmap(np.stack([observations[a] for a in agents]), [spec.agents.index(a) for a in agents])
         if self.actor is not None:
             act = self.actor(feats)
         else:

@@ -6,8 +6,8 @@ loop here is small:
 
 * :func:`collect_demonstrations` runs expert episodes in worker processes
   (:func:`deform_env.rollout.rollout` with the :class:`~deform_env.rollout.RecordTeam` hook)
-  and returns every robot's features (:func:`deform_policies.features.ego_features`) with the
-  expert's action.
+  and returns every robot's features (a feature map of :mod:`deform_policies.features`,
+  ``ego-v1`` by default, run step by step over the episode) with the expert's action.
 * :func:`behaviour_clone` fits the PPO ``MlpPolicy`` network — the very network PPO trains, so
   PPO can start from it — by maximising the log-likelihood of the expert's actions under the
   policy's Gaussian (mini-batch Adam).
@@ -25,6 +25,7 @@ Everything is seeded: the same seed gives the same data and the same weights.
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import tempfile
@@ -45,7 +46,7 @@ from deform_env.registry import make_policy
 from deform_env.rollout import RecordTeam, rollout
 from deform_env.spec import TeamSpec
 from deform_policies.encoders import team_policy_kwargs
-from deform_policies.features import FEATURES, ego_features
+from deform_policies.features import FEATURE_MAPS, FEATURES, episode_features, feature_map
 
 from .ppo import PPOSettings, build_ppo, write_sidecar
 from .seeds import check_training_seeds, dagger_seed
@@ -62,16 +63,30 @@ Mapper = Callable[[Callable[[Any], Any], list, "int | None"], list]
 
 
 class Demonstrations(dict):
-    """``{"features": (M, F) float32, "actions": (M, 2) float32, "episode": (M,) int}``."""
+    """``{"features": (M, F) float32, "actions": (M, 2) float32, "episode": (M,) int}``, and
+    ``feature_map``: the name of the map that made the features (``"ego-v1"`` or ``"ego-v2"``)."""
+
+    def __init__(self, *args: Any, feature_map: str = FEATURES, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.feature_map = feature_map
 
     @staticmethod
     def concat(parts: Iterable[Demonstrations]) -> Demonstrations:
+        """One data set of ``parts`` (episode numbers renumbered).
+
+        Raises:
+            ValueError: the parts' features come from different feature maps.
+        """
         parts = list(parts)
+        maps = sorted({p.feature_map for p in parts})
+        if len(maps) > 1:
+            raise ValueError(f"demonstrations of different feature maps ({', '.join(maps)}) cannot be joined")
         off, eps = 0, []
         for p in parts:
             eps.append(p["episode"] + off)
             off += int(p["episode"].max()) + 1 if len(p["episode"]) else 0
-        return Demonstrations(features=np.concatenate([p["features"] for p in parts]), actions=np.concatenate([p["actions"] for p in parts]), episode=np.concatenate(eps))
+        return Demonstrations(features=np.concatenate([p["features"] for p in parts]), actions=np.concatenate([p["actions"] for p in parts]), episode=np.concatenate(eps),
+                              feature_map=maps[0] if maps else FEATURES)
 
     @property
     def samples(self) -> int:
@@ -82,14 +97,16 @@ class Demonstrations(dict):
         path = Path(path).with_suffix(".npz")
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, features=self["features"], actions=self["actions"], episode=self["episode"])
+        np.savez(tmp, features=self["features"], actions=self["actions"], episode=self["episode"], feature_map=np.array(self.feature_map))
         os.replace(tmp, path)
         return path
 
     @staticmethod
     def load(path: str | Path) -> Demonstrations:
+        """The arrays of ``path`` (a file without a ``feature_map`` entry predates ego-v2: ego-v1)."""
         with np.load(Path(path)) as z:
-            return Demonstrations(features=z["features"], actions=z["actions"], episode=z["episode"])
+            fmap = str(z["feature_map"]) if "feature_map" in z.files else "ego-v1"
+            return Demonstrations(features=z["features"], actions=z["actions"], episode=z["episode"], feature_map=fmap)
 
 
 class DemonstrationStore:
@@ -98,11 +115,13 @@ class DemonstrationStore:
 
     Args:
         directory: where the shards live (created if missing).
+        features: the feature map of every shard; :meth:`get` refuses a shard of another map.
     """
 
-    def __init__(self, directory: str | Path) -> None:
+    def __init__(self, directory: str | Path, features: str = FEATURES) -> None:
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
+        self.features = features
 
     def path(self, part: str) -> Path:
         return self.directory / f"{part}.npz"
@@ -111,10 +130,21 @@ class DemonstrationStore:
         return self.path(part).exists()
 
     def put(self, part: str, demos: Demonstrations) -> None:
+        if demos.feature_map != self.features:
+            raise ValueError(f"the store {self.directory} holds {self.features} features, not {demos.feature_map}")
         demos.save(self.path(part))
 
     def get(self, part: str) -> Demonstrations:
-        return Demonstrations.load(self.path(part))
+        """The shard ``part``.
+
+        Raises:
+            ValueError: its features were made by another feature map than the store's.
+        """
+        d = Demonstrations.load(self.path(part))
+        if d.feature_map != self.features:
+            raise ValueError(f"{self.path(part)} holds {d.feature_map} features, this run uses {self.features}: "
+                             f"give the run another data directory (--data)")
+        return d
 
     def parts(self) -> list[str]:
         """Stored parts in order: ``bc`` first, then the rounds."""
@@ -130,22 +160,24 @@ def _env(scenario: str, num_robots: int, max_cycles: int | None) -> FormationPar
     return FormationParallelEnv(scenario=scenario, num_robots=num_robots, max_cycles=max_cycles)
 
 
-def demonstration(job: tuple[str, str, int, int, int | None]) -> dict[str, np.ndarray]:
-    """One expert episode ``(expert, scenario, seed, num_robots, max_cycles)``: every robot's
-    features and the expert's action, step by step."""
-    expert, scenario, seed, num_robots, max_cycles = job
+def demonstration(job: tuple) -> dict[str, np.ndarray]:
+    """One expert episode ``(expert, scenario, seed, num_robots, max_cycles[, features])``: every
+    robot's features (the map ``features``, default ego-v1) and the expert's action, step by step."""
+    expert, scenario, seed, num_robots, max_cycles = job[:5]
+    features = job[5] if len(job) > 5 else FEATURES
     env = _env(scenario, num_robots, max_cycles)
     rec = RecordTeam()
     rollout(env, make_policy(expert), seed, hooks=[rec])
     d = rec.arrays()
-    return {"features": ego_features(env.team_spec, d["obs"], d["index"]), "actions": d["actions"]}
+    return {"features": episode_features(features, env.team_spec, d["obs"], d["index"]), "actions": d["actions"]}
 
 
 def collect_demonstrations(
     scenarios: list[str], seeds: Iterable[int], expert: str = "deform", num_robots: int = 4, workers: int | None = None, max_cycles: int | None = None,
-    mapper: Mapper | None = None,
+    mapper: Mapper | None = None, features: str = FEATURES,
 ) -> Demonstrations:
-    """The expert's (features, action) pairs on every (scenario, seed) episode, in that order.
+    """The expert's (features, action) pairs on every (scenario, seed) episode, in that order,
+    with the feature map ``features`` (:data:`~deform_policies.features.FEATURE_MAPS`).
 
     ``mapper(fn, jobs, workers)`` runs the episodes (default: worker processes on this machine,
     :func:`deform_env.parallel.parallel_map`; ``deform_lab.ray_backend.ray_map`` runs them as
@@ -154,11 +186,14 @@ def collect_demonstrations(
     Raises:
         ValueError: a seed is an evaluation seed (900-999, :mod:`deform_train.seeds`).
     """
+    if features not in FEATURE_MAPS:
+        raise ValueError(f"unknown feature map {features!r}; known: {', '.join(FEATURE_MAPS)}")
     seeds = check_training_seeds(seeds, "demonstration")
-    jobs = [(expert, sc, int(k), num_robots, max_cycles) for sc in scenarios for k in seeds]
-    parts = [Demonstrations(features=o["features"], actions=o["actions"], episode=np.full(len(o["actions"]), k))
+    jobs = [(expert, sc, int(k), num_robots, max_cycles, features) for sc in scenarios for k in seeds]
+    parts = [Demonstrations(features=o["features"], actions=o["actions"], episode=np.full(len(o["actions"]), k), feature_map=features)
              for k, o in enumerate((mapper or parallel_map)(demonstration, jobs, workers))]
-    return Demonstrations.concat(parts)
+    return Demonstrations.concat(parts) if parts else Demonstrations(features=np.zeros((0, 0), np.float32), actions=np.zeros((0, 2), np.float32),
+                                                                       episode=np.zeros(0, int), feature_map=features)
 
 
 def action_error(model: PPO, demos: Demonstrations) -> float:
@@ -241,16 +276,18 @@ class DAggerMixture(Policy):
     ``(N, F)`` features and ``(N, 2)`` expert labels.
 
     Args:
-        model: the learner (an SB3 PPO model on :func:`~deform_policies.features.ego_features`).
+        model: the learner (an SB3 PPO model on the feature map ``features``).
         expert: the labelling policy.
         beta: the probability of acting with the expert's actions.
+        features: the learner's feature map (:data:`~deform_policies.features.FEATURE_MAPS`).
     """
 
-    def __init__(self, model: PPO, expert: Any, beta: float) -> None:
-        self.model, self.expert, self.beta = model, expert, beta
+    def __init__(self, model: PPO, expert: Any, beta: float, features: str = FEATURES) -> None:
+        self.model, self.expert, self.beta, self.feature_name = model, expert, beta, features
 
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
         self.spec = spec
+        self.fmap = feature_map(self.feature_name, spec)
         self.expert.reset(spec, seed=seed)
         self.rng = np.random.default_rng([0 if seed is None else int(seed), 0xDA])
         self.features: list[np.ndarray] = []
@@ -259,7 +296,7 @@ class DAggerMixture(Policy):
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         spec = self.spec
         agents = [a for a in spec.agents if a in observations]
-        f = ego_features(spec, np.stack([observations[a] for a in agents]), [spec.agents.index(a) for a in agents])
+        f = self.fmap(np.stack([observations[a] for a in agents]), [spec.agents.index(a) for a in agents])
         label = self.expert.act(observations)
         self.features.append(f)
         self.labels.append(np.stack([np.clip(label[a], -1, 1) for a in agents]))
@@ -269,10 +306,12 @@ class DAggerMixture(Policy):
         return {ag: np.clip(a[i], -1, 1) for i, ag in enumerate(agents)}
 
 
-def dagger_rollout(model_path: str, scenario: str, seed: int, beta: float, expert: str = "deform", num_robots: int = 4, max_cycles: int | None = None) -> dict[str, Any]:
-    """One DAgger episode of :class:`DAggerMixture` (the learner ``model_path``, the expert
-    labelling).  Returns features, expert labels and the episode's outcome."""
-    mix = DAggerMixture(PPO.load(model_path, device="cpu"), make_policy(expert), beta)
+def dagger_rollout(model_path: str, scenario: str, seed: int, beta: float, expert: str = "deform", num_robots: int = 4, max_cycles: int | None = None,
+                   features: str = FEATURES) -> dict[str, Any]:
+    """One DAgger episode of :class:`DAggerMixture` (the learner ``model_path`` on the feature
+    map ``features``, the expert labelling).  Returns features, expert labels and the episode's
+    outcome."""
+    mix = DAggerMixture(PPO.load(model_path, device="cpu"), make_policy(expert), beta, features)
     ep = rollout(_env(scenario, num_robots, max_cycles), mix, seed)
     return {"features": np.concatenate(mix.features), "actions": np.concatenate(mix.labels).astype(np.float32),
             "success": bool(ep.metrics.get("success")), "time": ep.metrics.get("time"), "collisions": float(ep.metrics.get("collisions") or 0.0)}
@@ -304,7 +343,8 @@ def dagger(
 ) -> tuple[PPO, Demonstrations, list[dict]]:
     """DAgger rounds starting from ``model`` (usually behaviour-cloned on ``demos``).
 
-    Round r (1-based) lets the learner drive with the expert acting with probability
+    The learner sees the feature map of ``demos`` (``demos.feature_map``).  Round r (1-based)
+    lets the learner drive with the expert acting with probability
     ``beta_schedule(schedule, beta0, r, rounds)``, on seeds :func:`~deform_train.seeds.dagger_seed`
     (disjoint from the demonstration seeds, which are below 900, and from the evaluation seeds
     900-999); the learner episodes run in ``workers`` processes (or through ``mapper``, as in
@@ -328,9 +368,10 @@ def dagger(
             with tempfile.TemporaryDirectory() as tmp:
                 path = os.path.join(tmp, "learner.zip")
                 model.save(path)
-                jobs = [(path, scenarios[k % len(scenarios)], dagger_seed(seed, r, k), beta, expert, 4, max_cycles) for k in range(episodes_per_round)]
+                jobs = [(path, scenarios[k % len(scenarios)], dagger_seed(seed, r, k), beta, expert, 4, max_cycles, demos.feature_map) for k in range(episodes_per_round)]
                 outs = (mapper or parallel_map)(_dagger_job, jobs, workers)
-            new = Demonstrations.concat([Demonstrations(features=o["features"], actions=o["actions"], episode=np.zeros(len(o["actions"]), int)) for o in outs])
+            new = Demonstrations.concat([Demonstrations(features=o["features"], actions=o["actions"], episode=np.zeros(len(o["actions"]), int), feature_map=demos.feature_map)
+                                         for o in outs])
             if store is not None:
                 store.put(part, new)
         demos = Demonstrations.concat([demos, new])
@@ -358,10 +399,12 @@ def _dagger_job(args):
     return dagger_rollout(*args)
 
 
-def _expert_data(scenarios: list[str], episodes: int, seed: int, workers: int | None, max_cycles: int | None, mapper: Mapper | None = None) -> Demonstrations:
+def _expert_data(scenarios: list[str], episodes: int, seed: int, workers: int | None, max_cycles: int | None, mapper: Mapper | None = None,
+                 features: str = FEATURES) -> Demonstrations:
     """``episodes`` expert episodes, seeds ``seed .. seed + episodes - 1`` dealt round-robin
     over ``scenarios`` (with two scenarios: even seeds on the first, odd on the second)."""
-    return Demonstrations.concat(collect_demonstrations([sc], range(seed + k, seed + episodes, len(scenarios)), workers=workers, max_cycles=max_cycles, mapper=mapper)
+    return Demonstrations.concat(collect_demonstrations([sc], range(seed + k, seed + episodes, len(scenarios)), workers=workers, max_cycles=max_cycles, mapper=mapper,
+                                                        features=features)
                                  for k, sc in enumerate(scenarios))
 
 
@@ -390,18 +433,19 @@ def _weigher(near_weight: float, scenario: str, num_robots: int) -> Callable[[De
 def train_bc(
     scenarios: list[str], episodes: int = 20, seed: int = 0, out: str | Path = "models/bc_corridor", epochs: int = 30, workers: int | None = None,
     settings: PPOSettings = PPOSettings(), max_cycles: int | None = None, log=print, mapper: Mapper | None = None, net: str = "mlp",
-    near_weight: float = 0.0, lr_final: float | None = None,
+    near_weight: float = 0.0, lr_final: float | None = None, features: str = FEATURES,
 ) -> Path:
     """Collect ``episodes`` expert episodes (see :func:`_expert_data`; ``mapper`` as in
     :func:`collect_demonstrations`) and behaviour-clone the network ``net`` (``"mlp"`` or
     ``"deepsets"`` or ``"deepsets-conv"``, :mod:`deform_policies.encoders`), samples near a teammate or an obstacle
     weighted ``1 + near_weight`` (:func:`proximity_weights`), the learning rate decaying to
-    ``lr_final`` if given (:func:`behaviour_clone`); writes ``OUT.zip`` (a PPO model) and ``OUT.json``."""
+    ``lr_final`` if given (:func:`behaviour_clone`), on the feature map ``features``; writes
+    ``OUT.zip`` (a PPO model) and ``OUT.json``."""
     out = Path(out).with_suffix("")
     out.parent.mkdir(parents=True, exist_ok=True)
     set_random_seed(seed)
     t0 = time.perf_counter()
-    demos = _expert_data(scenarios, episodes, seed, workers, max_cycles, mapper)
+    demos = _expert_data(scenarios, episodes, seed, workers, max_cycles, mapper, features)
     t_collect = time.perf_counter() - t0
     model = _model_for(scenarios[0], 4, seed, settings, net)
     weigh = _weigher(near_weight, scenarios[0], 4)
@@ -410,7 +454,7 @@ def train_bc(
     log(f"bc: {demos.samples} samples from {episodes} expert episodes ({t_collect:.0f} s), {epochs} epochs, final loss {losses[-1]:.3f}, action MSE {action_error(model, demos):.4f}")
     path = out.with_suffix(".zip")
     model.save(path)
-    write_sidecar(out, {"algo": "BC", "features": FEATURES, "net": net, "near_weight": near_weight, "scenarios": scenarios, "num_robots": 4, "seed": seed, "expert_episodes": episodes,
+    write_sidecar(out, {"algo": "BC", "features": features, "net": net, "near_weight": near_weight, "scenarios": scenarios, "num_robots": 4, "seed": seed, "expert_episodes": episodes,
                         "samples": demos.samples, "epochs": epochs, "lr_final": lr_final, "wall_s": round(wall, 1), "collect_s": round(t_collect, 1), "losses": losses, "command": " ".join(sys.argv)})
     return path
 
@@ -419,7 +463,7 @@ def train_dagger(
     scenarios: list[str], rounds: int = 3, episodes_per_round: int = 4, seed: int = 0, out: str | Path = "models/dagger_corridor", init_from: str | None = None,
     bc_episodes: int = 8, epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print,
     schedule: str = "exponential", beta0: float = 0.5, data: str | Path | None = None, mapper: Mapper | None = None,
-    net: str = "mlp", near_weight: float = 0.0, bc_epochs: int = 30, lr_final: float | None = None,
+    net: str = "mlp", near_weight: float = 0.0, bc_epochs: int = 30, lr_final: float | None = None, features: str | None = None,
 ) -> Path:
     """DAgger from a BC model (``init_from``, or a fresh BC on ``bc_episodes`` expert episodes).
 
@@ -430,18 +474,24 @@ def train_dagger(
     :func:`train_bc` (``net`` only for a fresh model, fitted ``bc_epochs`` passes; with
     ``init_from`` the network is that model's); ``lr_final``: every fit's learning-rate decay
     (:func:`behaviour_clone`).  The model after each round's fit is kept as
-    ``OUT_rounds/round_NNN.zip``.
+    ``OUT_rounds/round_NNN.zip``.  ``features``: the feature map (default: ``init_from``'s, as
+    its sidecar names it, else :data:`~deform_policies.features.FEATURES`).
     """
     out = Path(out).with_suffix("")
     out.parent.mkdir(parents=True, exist_ok=True)
     set_random_seed(seed)
     t0 = time.perf_counter()
-    store = DemonstrationStore(data if data is not None else out.parent / f"{out.name}_data")
+    if features is None:
+        side = Path(init_from).with_suffix(".json") if init_from else None
+        features = json.loads(side.read_text()).get("features", FEATURES) if side is not None and side.exists() else FEATURES
+    if features not in FEATURE_MAPS:
+        raise ValueError(f"unknown feature map {features!r}; known: {', '.join(FEATURE_MAPS)}")
+    store = DemonstrationStore(data if data is not None else out.parent / f"{out.name}_data", features)
     if store.has("bc"):
         demos = store.get("bc")
         log(f"dagger: {demos.samples} demonstration samples reused from {store.path('bc')}")
     else:
-        demos = _expert_data(scenarios, bc_episodes, seed, workers, max_cycles, mapper)
+        demos = _expert_data(scenarios, bc_episodes, seed, workers, max_cycles, mapper, features)
         store.put("bc", demos)
     weigh = _weigher(near_weight, scenarios[0], 4)
     first = None
@@ -459,7 +509,7 @@ def train_dagger(
     wall = time.perf_counter() - t0
     path = out.with_suffix(".zip")
     model.save(path)
-    write_sidecar(out, {"algo": "DAgger", "features": FEATURES, "net": net if not init_from else None, "near_weight": near_weight,
+    write_sidecar(out, {"algo": "DAgger", "features": features, "net": net if not init_from else None, "near_weight": near_weight,
                         "scenarios": scenarios, "num_robots": 4, "seed": seed, "rounds": history, "bc_episodes": bc_episodes,
                         "schedule": schedule, "beta0": beta0, "lr_final": lr_final, "data": str(store.directory), "samples": demos.samples, "init_from": init_from,
                         "wall_s": round(wall, 1), "command": " ".join(sys.argv)})

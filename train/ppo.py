@@ -34,7 +34,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from stable_baselines3.common.utils import set_random_seed
 
 from deform_env.rewards import RewardConfig
-from deform_policies.features import FEATURES
+from deform_policies.features import FEATURE_MAPS, FEATURES
 
 from .vec_env import PettingZooVecEnv, VectorVecEnv
 
@@ -134,6 +134,7 @@ def train_ppo(
     max_cycles: int | None = None,
     rewards: RewardConfig | None = None,
     engine: str = "vector",
+    features: str | None = None,
 ) -> Path:
     """Train PPO with a shared policy; returns the path of the final model (``OUT.zip``).
 
@@ -143,7 +144,8 @@ def train_ppo(
     seed + copies - 1`` (later episodes draw their worlds from the copies' generators), none of
     which may be an evaluation seed (:mod:`deform_train.seeds`).  ``engine``: ``"vector"``
     (:class:`VectorVecEnv`) or ``"copies"`` (:class:`PettingZooVecEnv`, which ``subprocess``
-    needs).
+    needs).  ``features``: the feature map (default: ``init_from``'s, as its sidecar names it,
+    else :data:`~deform_policies.features.FEATURES`).
     """
     if engine not in ("vector", "copies"):
         raise ValueError(f"engine must be 'vector' or 'copies', got {engine!r}")
@@ -162,7 +164,13 @@ def train_ppo(
         kw["max_cycles"] = max_cycles
     if rewards is not None:
         kw["rewards"] = rewards
-    venv = VectorVecEnv(kw, copies=copies, seed=seed) if engine == "vector" else PettingZooVecEnv(kw, copies=copies, seed=seed, subprocess=subprocess)
+    if features is None:
+        side = Path(init_from).with_suffix(".json") if init_from else None
+        features = json.loads(side.read_text()).get("features", FEATURES) if side is not None and side.exists() else FEATURES
+    if features not in FEATURE_MAPS:
+        raise ValueError(f"unknown feature map {features!r}; known: {', '.join(FEATURE_MAPS)}")
+    venv = (VectorVecEnv(kw, copies=copies, seed=seed, features=features) if engine == "vector"
+            else PettingZooVecEnv(kw, copies=copies, seed=seed, subprocess=subprocess, features=features))
     if init_from:
         model = PPO.load(init_from, env=venv, device="cpu", tensorboard_log=tensorboard)
         model.set_random_seed(seed)
@@ -181,7 +189,7 @@ def train_ppo(
     model.save(path)
     venv.close()
     write_sidecar(out, {
-        "algo": "PPO", "features": FEATURES, "scenario": scenario, "num_robots": num_robots, "seed": seed,
+        "algo": "PPO", "features": features, "scenario": scenario, "num_robots": num_robots, "seed": seed,
         "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "copies": copies, "engine": engine, "init_from": init_from,
         "settings": asdict(settings) if not init_from else None, "rewards": asdict(rewards) if rewards else None, "command": " ".join(sys.argv),
     })

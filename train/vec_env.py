@@ -5,8 +5,9 @@ env, so one network acts for all of them and learns from all their experience.
 ``num_envs = copies x N``; slot ``k * N + i`` is robot i of copy k.
 
 ===============  ==========================================================================
-Observation      ``Box(float32, (F,))``: :func:`deform_policies.features.ego_features` of the robot's
-                 observation (ego-centric, scaled, with a one-hot robot index)
+Observation      ``Box(float32, (F,))``: the robot's features (``features``: a feature map of
+                 :mod:`deform_policies.features`, ``ego-v1`` by default; one map per copy,
+                 reset with its episode)
 Action           ``Box(-1, 1, (2,), float32)``: the env's normalised (speed, turn rate)
 Reward           the env's reward for that robot (team-shared by default)
 Done             a copy's episode ended (all its robots end together); the copy resets at
@@ -41,7 +42,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 from deform_env.env import FormationParallelEnv
 from deform_env.parallel import single_threaded_libraries
 from deform_env.vector import VectorFormationEnv
-from deform_policies.features import ego_features, feature_size
+from deform_policies.features import FEATURES, FeatureMap, feature_map, feature_size
 
 __all__ = ["TeamCopy", "PettingZooVecEnv", "VectorVecEnv", "make_vec_env"]
 
@@ -51,24 +52,29 @@ class TeamCopy:
 
     Args:
         env_kwargs: arguments of :class:`FormationParallelEnv` (``scenario``, ``num_robots``...).
+        features: the feature map (:data:`~deform_policies.features.FEATURE_MAPS`).
     """
 
-    def __init__(self, env_kwargs: dict[str, Any]) -> None:
+    def __init__(self, env_kwargs: dict[str, Any], features: str = FEATURES) -> None:
         self.env = FormationParallelEnv(**env_kwargs)
         self.agents = list(self.env.possible_agents)
+        self.features = features
+        self.fmap: FeatureMap | None = None
         self.ret = 0.0
         self.length = 0
 
     def spaces(self) -> tuple[int, int]:
         self.env.reset(seed=0)
+        feature_map(self.features, self.env.team_spec)  # an unknown name fails here, at construction
         return self.env.num_robots, feature_size(self.env.team_spec)
 
     def _features(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        return ego_features(self.env.team_spec, np.stack([obs[a] for a in self.agents]))
+        return self.fmap(np.stack([obs[a] for a in self.agents]), np.arange(len(self.agents)))
 
     def reset(self, seed: int | None) -> np.ndarray:
         obs, _ = self.env.reset(seed=seed)
         self.ret, self.length = 0.0, 0
+        self.fmap = feature_map(self.features, self.env.team_spec)
         return self._features(obs)
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool, list[dict]]:
@@ -90,8 +96,8 @@ class TeamCopy:
         return feats, r, done, out
 
 
-def _worker(remote, env_kwargs: dict[str, Any]) -> None:  # pragma: no cover - runs in a child process
-    copy = TeamCopy(env_kwargs)
+def _worker(remote, env_kwargs: dict[str, Any], features: str) -> None:  # pragma: no cover - runs in a child process
+    copy = TeamCopy(env_kwargs, features)
     while True:
         cmd, arg = remote.recv()
         if cmd == "spaces":
@@ -111,9 +117,9 @@ def _worker(remote, env_kwargs: dict[str, Any]) -> None:  # pragma: no cover - r
 class _Remote:
     """A :class:`TeamCopy` in a child process (same interface)."""
 
-    def __init__(self, env_kwargs: dict[str, Any], ctx) -> None:
+    def __init__(self, env_kwargs: dict[str, Any], ctx, features: str = FEATURES) -> None:
         self.remote, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker, args=(child, env_kwargs), daemon=True)
+        self.proc = ctx.Process(target=_worker, args=(child, env_kwargs, features), daemon=True)
         self.proc.start()
         child.close()
 
@@ -166,24 +172,27 @@ class PettingZooVecEnv(_RobotSlots):
         subprocess: run each copy in a child process.
         start_method: ``multiprocessing`` start method for the children (default: ``forkserver``
             where available, else ``spawn``).
+        features: the feature map (:data:`~deform_policies.features.FEATURE_MAPS`).
     """
 
-    def __init__(self, env_kwargs: dict[str, Any] | None = None, copies: int = 1, seed: int | None = None, subprocess: bool = False, start_method: str | None = None) -> None:
+    def __init__(self, env_kwargs: dict[str, Any] | None = None, copies: int = 1, seed: int | None = None, subprocess: bool = False, start_method: str | None = None,
+                 features: str = FEATURES) -> None:
         if copies < 1:
             raise ValueError(f"copies must be >= 1, got {copies}")
         self.env_kwargs = dict(env_kwargs or {})
         self.copies = copies
+        self.features = features
         if subprocess:
             single_threaded_libraries()  # each copy is one single-threaded process
             ctx = mp.get_context(start_method or ("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"))
-            self._remotes = [_Remote(self.env_kwargs, ctx) for _ in range(copies)]
+            self._remotes = [_Remote(self.env_kwargs, ctx, features) for _ in range(copies)]
             self._local: list[TeamCopy] = []
             n, f = self._remotes[0].call("spaces")
             for r in self._remotes[1:]:
                 r.call("spaces")
         else:
             self._remotes = []
-            self._local = [TeamCopy(self.env_kwargs) for _ in range(copies)]
+            self._local = [TeamCopy(self.env_kwargs, features) for _ in range(copies)]
             n, f = self._local[0].spaces()
             for c in self._local[1:]:
                 c.spaces()
@@ -259,9 +268,12 @@ class VectorVecEnv(_RobotSlots):
         copies: number of worlds B.
         seed: seed of world 0 at the first reset (world k gets ``seed + k``); None: unseeded.
         metrics: keep the worlds' episode metrics (see :class:`VectorFormationEnv`).
+        features: the feature map (:data:`~deform_policies.features.FEATURE_MAPS`; one per world,
+            reset with its episode; ego-v1 is computed for all B x N robots in one call).
     """
 
-    def __init__(self, env_kwargs: dict[str, Any] | None = None, copies: int = 1, seed: int | None = None, metrics: bool = False) -> None:
+    def __init__(self, env_kwargs: dict[str, Any] | None = None, copies: int = 1, seed: int | None = None, metrics: bool = False,
+                 features: str = FEATURES) -> None:
         if copies < 1:
             raise ValueError(f"copies must be >= 1, got {copies}")
         self.env_kwargs = dict(env_kwargs or {})
@@ -272,6 +284,8 @@ class VectorVecEnv(_RobotSlots):
         self.venv.reset(seed=0)  # the spaces, as PettingZooVecEnv's copies do it
         self.num_robots = n = self.venv.num_robots
         self.spec = self.venv.team_spec
+        self.features = features
+        self._maps = [feature_map(features, self.spec) for _ in range(copies)]
         obs_space = gym.spaces.Box(-np.inf, np.inf, (feature_size(self.spec),), np.float32)
         act_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         super().__init__(copies * n, obs_space, act_space)
@@ -281,14 +295,23 @@ class VectorVecEnv(_RobotSlots):
             self.seed(seed)
         self._actions: np.ndarray | None = None
 
+    def _stateless(self) -> bool:
+        return type(self._maps[0]) is FeatureMap
+
     def _features(self, obs: np.ndarray) -> np.ndarray:
-        return ego_features(self.spec, obs.reshape(-1, obs.shape[-1]))
+        """Features ``(B N, F)`` of observations ``(B, N, obs_size)`` (one step of every world)."""
+        if self._stateless():  # all worlds in one call
+            return self._maps[0](obs.reshape(-1, obs.shape[-1]), np.tile(np.arange(self.num_robots), len(obs)))
+        idx = np.arange(self.num_robots)
+        return np.concatenate([m(o, idx) for m, o in zip(self._maps, obs)])
 
     # -------------------------------------------------------------------------- VecEnv API
     def reset(self) -> np.ndarray:
         seeds = [self._seeds[k * self.num_robots] for k in range(self.copies)]
         obs, _ = self.venv.reset(seed=seeds)
         self._ret[:], self._len[:] = 0.0, 0
+        for m in self._maps:
+            m.reset()
         self._reset_seeds()
         self._reset_options()
         return self._features(obs)
@@ -303,10 +326,20 @@ class VectorVecEnv(_RobotSlots):
         self._ret += r.mean(axis=1)
         self._len += 1
         done = term | trunc
-        feats = self._features(obs)
         infos: list[dict] = [{"TimeLimit.truncated": False} for _ in range(self.num_envs)]
+        if not done.any():
+            feats = self._features(obs)
+        elif self._stateless():
+            feats, final = self._features(obs), self._features(info["final_obs"])
+        else:  # an ended world's map sees its last step, then starts the next episode on the reset observation
+            idx, parts, final = np.arange(n), [], np.zeros((self.num_envs, self.observation_space.shape[0]), np.float32)
+            for k, m in enumerate(self._maps):
+                if done[k]:
+                    final[k * n : (k + 1) * n] = m(info["final_obs"][k], idx)
+                    m.reset()
+                parts.append(m(obs[k], idx))
+            feats = np.concatenate(parts)
         if done.any():
-            final = self._features(info["final_obs"])
             for k in np.flatnonzero(done):
                 k = int(k)
                 ep = dict(info["episode"][k])
@@ -338,10 +371,11 @@ class VectorVecEnv(_RobotSlots):
         return self.spec
 
 
-def make_vec_env(scenario: Any = "random_corridor", num_robots: int | None = None, copies: int = 4, seed: int | None = 0, subprocess: bool = False, **env_kwargs: Any) -> PettingZooVecEnv:
+def make_vec_env(scenario: Any = "random_corridor", num_robots: int | None = None, copies: int = 4, seed: int | None = 0, subprocess: bool = False,
+                 features: str = FEATURES, **env_kwargs: Any) -> PettingZooVecEnv:
     """The adapter for ``scenario`` (a built-in name, generated family or file)."""
     kw: dict[str, Any] = {"scenario": scenario, **env_kwargs}
     if num_robots is not None:
         kw["num_robots"] = num_robots
-    return PettingZooVecEnv(kw, copies=copies, seed=seed, subprocess=subprocess)
+    return PettingZooVecEnv(kw, copies=copies, seed=seed, subprocess=subprocess, features=features)
 

@@ -6,12 +6,39 @@ a permutation matrix: robot i takes slot ``perm[i]``.  The paper's cost is the d
 Ties between equally good permutations (symmetric shapes) are broken deterministically by a
 tiny index-dependent perturbation of the costs.  The robot given slot 0 — the front-centre
 slot — becomes the leader.
+
+POT is imported without its PyTorch backend when neither POT nor torch is loaded yet: the
+assignment passes NumPy arrays only, and POT's backend module would otherwise import torch
+(about 2 s per process, in every evaluation worker).  Import ``ot`` or ``torch`` before this
+package to keep POT's torch backend in the same process.
 """
 
 from __future__ import annotations
 
+import os
+import sys
+
 import numpy as np
-import ot
+
+
+def _import_pot():
+    """``import ot``, with ``POT_BACKEND_DISABLE_PYTORCH`` set for the import only when neither
+    ``ot`` nor ``torch`` is loaded and the variable is not set already (the environment is
+    left as it was)."""
+    key = "POT_BACKEND_DISABLE_PYTORCH"
+    if "ot" in sys.modules or "torch" in sys.modules or key in os.environ:
+        import ot
+
+        return ot
+    os.environ[key] = "1"
+    try:
+        import ot
+    finally:
+        del os.environ[key]
+    return ot
+
+
+ot = _import_pot()
 
 __all__ = ["assign_slots", "leader_of"]
 
