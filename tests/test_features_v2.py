@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import deform_env
-from deform_env.rollout import RecordTeam, rollout
 from deform_env.registry import make_policy
+from deform_env.rollout import RecordTeam, rollout
 from deform_policies.deform.config import RecoveryConfig
 from deform_policies.deform.recovery import segment_clearance
 from deform_policies.features import FEATURE_MAPS, WayFeatures, ego_features, episode_features, feature_map, feature_size
