@@ -23,4 +23,20 @@ def pytest_collection_modifyitems(config, items):
     among those it does not list, the order otherwise kept): two workers that steal each other's
     work then end together, instead of one waiting while the other runs a long expert episode
     it took last.  Refresh the file after adding long tests (its numbers only order the run)."""
-    items.sort(key=lambda item: (-_DURATIONS.get(item.nodeid, 0.0), item.get_closest_marker("slow") is None))
+    # the tests of a module with an expensive module-scoped fixture run back to back, as one block
+    # placed by its total time, so that a worker sets the fixture up once (a local Ray cluster:
+    # about 5 s each time)
+    def block(item) -> str | None:
+        mod = item.nodeid.split("::")[0]
+        return mod if mod in _TOGETHER else None
+
+    totals: dict[str, float] = {}
+    for item in items:
+        if block(item):
+            totals[block(item)] = totals.get(block(item), 0.0) + _DURATIONS.get(item.nodeid, 0.0)
+    items.sort(key=lambda item: (-(totals[block(item)] if block(item) else _DURATIONS.get(item.nodeid, 0.0)), item.get_closest_marker("slow") is None,
+                                 block(item) or ""))
+
+
+#: modules whose tests share an expensive module-scoped fixture (see pytest_collection_modifyitems)
+_TOGETHER = {"tests/test_ray_backend.py"}
