@@ -22,12 +22,15 @@ Two feature maps share this layout (the same size, so every network takes either
 * ``"ego-v1"`` (:func:`ego_features`): a function of the observation alone;
 * ``"ego-v2"`` (:class:`WayFeatures`): the look-ahead block holds the robot's *way* to its
   look-ahead point instead of the point itself — the point when the straight line to it is
-  clear of every obstacle the team has seen, else the first corner of a short grid path
+  clear of every obstacle the team sees this step, else the first corner of a short grid path
   around them (the expert's planner, :class:`deform_policies.deform.recovery.LocalPlanner`,
-  on the team's shared obstacle memory and the robot's lidar).  A robot whose look-ahead point
-  lies behind a wall corner is then pointed round the corner, not at the wall.  The map keeps
-  that memory, so it is stateful: one :class:`FeatureMap` per episode, ``reset()`` at its start,
-  called once per team step.
+  on every robot's lidar and depth-camera hits).  A robot whose look-ahead point lies behind a
+  wall corner is then pointed round the corner, not at the wall.  It costs a grid plan per
+  blocked robot per step.
+
+Every map is used the same way, as a per-episode object (:class:`FeatureMap`): made for the
+episode's team, ``reset()`` at its start, called once per team step (a map may keep state
+between the steps of an episode; ego-v1 and ego-v2 keep none).
 
 The same maps serve training (the VecEnv adapters), imitation and the ``sb3:`` policy loader,
 so a saved model always sees the features it was trained on: a model's ``.json`` sidecar names
