@@ -25,7 +25,6 @@ Everything is seeded: the same seed gives the same data and the same weights.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import tempfile
@@ -48,7 +47,7 @@ from deform_env.spec import TeamSpec
 from deform_policies.encoders import team_policy_kwargs
 from deform_policies.features import FEATURE_MAPS, FEATURES, episode_features, feature_map
 
-from .ppo import PPOSettings, build_ppo, write_sidecar
+from .ppo import PPOSettings, build_ppo, resolve_features, write_sidecar
 from .seeds import check_training_seeds, dagger_seed
 from .vec_env import PettingZooVecEnv
 
@@ -481,11 +480,7 @@ def train_dagger(
     out.parent.mkdir(parents=True, exist_ok=True)
     set_random_seed(seed)
     t0 = time.perf_counter()
-    if features is None:
-        side = Path(init_from).with_suffix(".json") if init_from else None
-        features = json.loads(side.read_text()).get("features", FEATURES) if side is not None and side.exists() else FEATURES
-    if features not in FEATURE_MAPS:
-        raise ValueError(f"unknown feature map {features!r}; known: {', '.join(FEATURE_MAPS)}")
+    features = resolve_features(features, init_from)
     store = DemonstrationStore(data if data is not None else out.parent / f"{out.name}_data", features)
     if store.has("bc"):
         demos = store.get("bc")

@@ -38,7 +38,22 @@ from deform_policies.features import FEATURE_MAPS, FEATURES
 
 from .vec_env import PettingZooVecEnv, VectorVecEnv
 
-__all__ = ["PPOSettings", "build_ppo", "train_ppo", "CurveCallback", "FEATURES"]
+__all__ = ["PPOSettings", "build_ppo", "train_ppo", "CurveCallback", "FEATURES", "resolve_features"]
+
+
+def resolve_features(features: str | None, init_from: str | None) -> str:
+    """The feature map of a training run: ``features``, else the one ``init_from``'s sidecar
+    names, else :data:`~deform_policies.features.FEATURES`.
+
+    Raises:
+        ValueError: a name no feature map has.
+    """
+    if features is None:
+        side = Path(init_from).with_suffix(".json") if init_from else None
+        features = json.loads(side.read_text()).get("features", FEATURES) if side is not None and side.exists() else FEATURES
+    if features not in FEATURE_MAPS:
+        raise ValueError(f"unknown feature map {features!r}; known: {', '.join(FEATURE_MAPS)}")
+    return features
 
 
 
@@ -164,11 +179,7 @@ def train_ppo(
         kw["max_cycles"] = max_cycles
     if rewards is not None:
         kw["rewards"] = rewards
-    if features is None:
-        side = Path(init_from).with_suffix(".json") if init_from else None
-        features = json.loads(side.read_text()).get("features", FEATURES) if side is not None and side.exists() else FEATURES
-    if features not in FEATURE_MAPS:
-        raise ValueError(f"unknown feature map {features!r}; known: {', '.join(FEATURE_MAPS)}")
+    features = resolve_features(features, init_from)
     venv = (VectorVecEnv(kw, copies=copies, seed=seed, features=features) if engine == "vector"
             else PettingZooVecEnv(kw, copies=copies, seed=seed, subprocess=subprocess, features=features))
     if init_from:
