@@ -49,8 +49,6 @@ def _make(key: str, target: str | None):
 
 def fingerprint(case: tuple[str, str, str | None]) -> tuple[str, str]:
     key, scenario, target = case
-    import numpy as np
-
     import deform_env
 
     sc = scenario
@@ -63,11 +61,23 @@ def fingerprint(case: tuple[str, str, str | None]) -> tuple[str, str]:
 
     rec = RecordActions(limit=STEPS)
     rollout(deform_env.parallel_env(scenario=sc, num_robots=4), _make(key, target), 0, hooks=[rec])
+    return case_name(case), digest(rec.actions)
+
+
+def case_name(case: tuple[str, str, str | None]) -> str:
+    """The key of a case in the fingerprint file: ``policy|scenario[|target=...]``."""
+    key, scenario, target = case
+    return f"{key}|{scenario}" + (f"|target={target}" if target else "")
+
+
+def digest(actions: list) -> str:
+    """The fingerprint of the first :data:`STEPS` steps' actions (float32 ``(N, 2)`` each)."""
+    import numpy as np
+
     h = hashlib.sha256()
-    for a in rec.actions:
+    for a in actions[:STEPS]:
         h.update(np.ascontiguousarray(a, np.float32).tobytes())
-    name = f"{key}|{scenario}" + (f"|target={target}" if target else "")
-    return name, h.hexdigest()
+    return h.hexdigest()
 
 
 def kernel() -> str:

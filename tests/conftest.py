@@ -40,3 +40,23 @@ def pytest_collection_modifyitems(config, items):
 
 #: modules whose tests share an expensive module-scoped fixture (see pytest_collection_modifyitems)
 _TOGETHER = {"tests/test_ray_backend.py"}
+
+
+def pytest_configure(config):
+    """The session's directory of shared episodes (``shared_episodes.py``): made once, by the
+    process that starts the session; pytest-xdist workers inherit its environment variable."""
+    import tempfile
+
+    from shared_episodes import ENV_VAR
+
+    if not hasattr(config, "workerinput") and not os.environ.get(ENV_VAR):
+        os.environ[ENV_VAR] = config._deform_shared = tempfile.mkdtemp(prefix="deform-shared-episodes-")
+
+
+def pytest_unconfigure(config):
+    import shutil
+
+    made = getattr(config, "_deform_shared", None)
+    if made:
+        shutil.rmtree(made, ignore_errors=True)
+        os.environ.pop("DEFORM_TEST_SHARED", None)

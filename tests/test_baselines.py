@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from shared_episodes import shared_episode
 
 import deform_env
 from deform_baselines.convex_region import fit_template, grow_convex_region
@@ -22,12 +23,23 @@ BASELINES = ["park", "quan", "convex-region", "orca", "deform-no-reconfig", "def
 BUILTIN = [s for s in SCENARIO_NAMES if not s.startswith("random_")]
 
 
-def _run(policy: str, scenario: str, seed: int, steps: int) -> tuple[list[np.ndarray], dict, object]:
-    """The actions of the first ``steps`` steps, the last infos and the env (stopped there)."""
+#: corridor episodes (seed 0) other tests read too, whole or to 200 steps (shared_episodes.py)
+WHOLE = ("park", "quan", "convex-region", "orca")
+FIRST_200 = ("deform-no-reconfig", "deform-no-assign", "deform-no-refine")
+
+
+def _run(policy: str, scenario: str, seed: int, steps: int) -> tuple[list[np.ndarray], np.ndarray, object]:
+    """The actions of the first ``steps`` steps, the trajectory ``(steps + 1, N, 3)`` to there
+    and the guidance path of the world."""
+    if scenario == "corridor" and seed == 0 and (policy in WHOLE or (policy in FIRST_200 and steps <= 200)):
+        ep = shared_episode(policy, limit=None if policy in WHOLE else 200)
+        env = deform_env.parallel_env(scenario=scenario, num_robots=4)
+        env.reset(seed=seed)
+        return ep.actions[:steps], ep.trajectory[: steps + 1], env.path
     rec = RecordActions(limit=steps)
     env = deform_env.parallel_env(scenario=scenario, num_robots=4)
-    ep = rollout(env, make_policy(policy), seed, hooks=[rec])
-    return rec.actions, ep.infos, env
+    rollout(env, make_policy(policy), seed, hooks=[rec])
+    return rec.actions, env.snapshot().trajectory, env.path
 
 
 def test_every_baseline_is_registered():
@@ -43,16 +55,16 @@ def test_runs_100_steps_on_every_builtin_scenario(policy):
     the 10 s (2.2 m at full speed; 1.3 m the least seen, the outer robots in the narrowing), the
     team advances 1 m along the guidance path, and most commands are well forward."""
     for scenario in BUILTIN:
-        actions, infos, env = _run(policy, scenario, 0, 100)
+        actions, traj, path = _run(policy, scenario, 0, 100)
         assert len(actions) == 100, f"{policy} on {scenario} ended after {len(actions)} steps"
         a = np.stack(actions)
         assert np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1.0), f"{policy} on {scenario}: bad actions"
         assert (a[:, :, 0] > 0.2).mean() > 0.5, f"{policy} on {scenario}: most commands are not forward"
-        traj = env.snapshot().trajectory  # (101, N, 3): x, y, heading at steps 0..100
+        # traj (101, N, 3): x, y, heading at steps 0..100
         step = np.diff(traj[:, :, :2], axis=0)
         forward = (step[..., 0] * np.cos(traj[:-1, :, 2]) + step[..., 1] * np.sin(traj[:-1, :, 2])).sum(axis=0)
         assert np.all(forward > 1.0), f"{policy} on {scenario}: robots moved {forward.round(2)} m forward in 10 s"
-        s0, s1 = env.path.project(traj[[0, -1], :, :2].mean(axis=1), None, 0.0, 0.0)
+        s0, s1 = path.project(traj[[0, -1], :, :2].mean(axis=1), None, 0.0, 0.0)
         assert s1 - s0 > 1.0, f"{policy} on {scenario}: the team advanced {s1 - s0:.2f} m along the path"
 
 
@@ -67,6 +79,10 @@ REACH = [(p, "corridor") for p in ("park", "quan", "convex-region", "orca")] + [
 def test_every_baseline_reaches_the_goal(policy, scenario):
     from deform_lab.evaluation import run_episode_row
 
+    if scenario == "corridor":  # the episode the fingerprints and the smoke test read too
+        m = shared_episode(policy).metrics
+        assert m["success"], f"{policy} on {scenario} seed 0 did not arrive: {m}"
+        return
     r = run_episode_row(policy, scenario, 0)
     assert r["ok"], r["error"]
     assert r["success"], f"{policy} on {scenario} seed 0 did not arrive: {r}"

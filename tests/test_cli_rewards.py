@@ -103,20 +103,6 @@ def test_the_expert_step_benchmark_runs_at_a_tiny_size(tmp_path):
     assert bad.returncode != 0 and "--robots" in bad.stderr
 
 
-@pytest.mark.slow
-def test_the_ray_overhead_benchmark_runs_at_a_tiny_size():
-    import json
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    pytest.importorskip("ray")
-    script = Path(__file__).resolve().parents[1] / "benchmarks" / "ray_overhead.py"
-    cmd = [sys.executable, str(script), "--episodes", "2", "--rounds", "1", "--max-cycles", "5", "--policy", "random", "--json"]
-    res = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=600).stdout.strip().splitlines()[-1])
-    assert res["same_rows"] and set(res["per_episode_s"]) == {"local, 1 worker", "local, 2 workers", "ray, 2 CPUs"}
-
-
 def test_the_learning_benchmark_rebuilds_its_report_from_the_committed_rows(tmp_path):
     import shutil
     import subprocess

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from shared_episodes import shared_episode
 
 import deform_env
 from deform_env.formations import label_free_error
+from deform_env.registry import make_policy
 from deform_env.rollout import rollout
 from deform_policies.deform import DeformConfig, DeformPolicy
 
@@ -21,6 +23,10 @@ NAVIGATION = ["corridor", "obstacle_rich", "narrowing"]
 
 
 def _navigate(scenario: str, seed: int) -> dict:
+    if (scenario, seed) == ("corridor", 0):  # the episode the fingerprints read too (shared_episodes.py)
+        assert make_policy("deform").config == DeformPolicy().config
+        shared = shared_episode("deform")
+        return {**shared.metrics, "history": shared.formations, "diagnostics": shared.diagnostics}
     pol = DeformPolicy()
     ep = rollout(deform_env.parallel_env(scenario=scenario, num_robots=4), pol, seed)
     return {**ep.metrics, "history": ep.formations, "diagnostics": dict(pol.diagnostics)}

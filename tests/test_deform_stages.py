@@ -320,11 +320,13 @@ def test_the_released_profile_passes_the_corridor_where_it_stalled():
     """0.4.2: corridor seed 0 was truncated at 150 s (robot 0 held in avoidance mode in the
     funnel, the team widened to the square behind it); with theta* from the centroid and the
     shrink while robots avoid, as the released code does, it arrives (59.2 s when traced)."""
-    from deform_env.rollout import rollout
-    from deform_policies.deform import DeformPolicy
+    from shared_episodes import shared_episode
 
-    ep = rollout(deform_env.parallel_env(scenario="corridor", num_robots=4), DeformPolicy(DeformConfig.released_code()), 0)
-    assert ep.metrics["success"], ep.metrics
+    from deform_env.registry import make_policy
+
+    assert make_policy("deform-released").config == DeformConfig.released_code()
+    m = shared_episode("deform-released").metrics  # the episode the fingerprints read too
+    assert m["success"], m
 
 
 def _heading_with_leader(config: DeformConfig, leader: int) -> float:

@@ -12,19 +12,27 @@ from pathlib import Path
 import pytest
 from action_fingerprints import POLICIES
 
-_SCRIPT = """
-import hashlib, json, sys
-import numpy as np
-import deform_env
-from deform_env.rollout import RecordActions, rollout
-out = {}
-for key in sys.argv[1:]:
-    rec = RecordActions()
-    ep = rollout(deform_env.parallel_env(scenario="narrowing", max_cycles=40), deform_env.make_policy(key), seed=11, hooks=[rec])
-    h = hashlib.sha256(b"".join(np.ascontiguousarray(a, np.float32).tobytes() for a in rec.actions)).hexdigest()
-    out[key] = [h, ep.steps, ep.metrics["mean_path_length"]]
-print(json.dumps(out))
-"""
+
+def episode_digests(keys: list[str]) -> dict[str, list]:
+    """For each policy key: the sha256 of its actions over a whole 40-step narrowing episode
+    (seed 11), the steps taken and the episode's mean path length."""
+    import hashlib
+
+    import numpy as np
+
+    import deform_env
+    from deform_env.rollout import RecordActions, rollout
+
+    out = {}
+    for key in keys:
+        rec = RecordActions()
+        ep = rollout(deform_env.parallel_env(scenario="narrowing", max_cycles=40), deform_env.make_policy(key), seed=11, hooks=[rec])
+        h = hashlib.sha256(b"".join(np.ascontiguousarray(a, np.float32).tobytes() for a in rec.actions)).hexdigest()
+        out[key] = [h, ep.steps, ep.metrics["mean_path_length"]]
+    return out
+
+
+_SCRIPT = "import json, sys\nfrom test_determinism_processes import episode_digests\nprint(json.dumps(episode_digests(sys.argv[1:])))\n"
 
 
 def _run(hash_seed: str) -> dict:
@@ -36,7 +44,10 @@ def _run(hash_seed: str) -> dict:
 
 @pytest.mark.slow
 def test_every_shipped_policy_repeats_a_whole_episode_across_processes():
-    a, b = _run("1"), _run("4242")
+    """One run in a fresh process, one in this test process (which has run other tests before
+    it), under different hash seeds."""
+    other = "1" if os.environ.get("PYTHONHASHSEED") == "4242" else "4242"
+    a, b = _run(other), json.loads(json.dumps(episode_digests(list(POLICIES))))  # the same JSON round trip
     assert set(a) == set(POLICIES)
     for key in POLICIES:
         assert a[key][1] == 40, f"{key}: the episode is 40 steps"

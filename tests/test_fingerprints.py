@@ -14,10 +14,18 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from action_fingerprints import POLICIES, fingerprint, kernel, stored
+from action_fingerprints import POLICIES, STEPS, case_name, digest, fingerprint, kernel, stored
+from shared_episodes import shared_episode
 
 STORED = stored(str(Path(__file__).parent / "data" / "action_fingerprints.json"))
 needs_set = pytest.mark.skipif(not STORED, reason=f"no action fingerprints recorded for numerics {kernel()} (tests/action_fingerprints.py --write)")
+
+
+#: policies whose whole corridor episode (seed 0) other tests read: the arrival tests of the
+#: expert, its released profile and the baselines
+WHOLE = ("deform", "deform-released", "park", "quan", "convex-region", "orca")
+#: policies whose first STEPS corridor steps the baselines' smoke test reads too
+FIRST_200 = ("deform-no-reconfig", "deform-no-assign", "deform-no-refine")
 
 
 @pytest.mark.slow
@@ -26,8 +34,13 @@ needs_set = pytest.mark.skipif(not STORED, reason=f"no action fingerprints recor
 def test_actions_on_the_corridor_are_as_recorded(policy):
     if f"{policy}|corridor" not in STORED:
         pytest.skip(f"{policy}|corridor has no fingerprint recorded for numerics {kernel()}")
-    name, digest = fingerprint((policy, "corridor", None))
-    assert digest == STORED[name], f"{name}: the actions changed (re-record with --write if that is intended)"
+    if policy in WHOLE or policy in FIRST_200:
+        # the episode other tests read too (shared_episodes.py), its first STEPS steps
+        name = case_name((policy, "corridor", None))
+        got = digest(shared_episode(policy, limit=None if policy in WHOLE else STEPS).actions)
+    else:
+        name, got = fingerprint((policy, "corridor", None))
+    assert got == STORED[name], f"{name}: the actions changed (re-record with --write if that is intended)"
 
 
 @pytest.mark.slow

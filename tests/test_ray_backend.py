@@ -38,7 +38,7 @@ def _strip(rows):
 @pytest.mark.slow
 def test_ray_rows_are_the_local_rows(local_ray, tmp_path):
     args = (["deform", "random"], ["open"], [0, 1])
-    local = evaluate(*args, workers=2, max_cycles=40, progress=False)
+    local = evaluate(*args, workers=1, max_cycles=40, progress=False)  # in this process (1 and 2 workers agree: test_evaluation.py)
     on_ray = evaluate(*args, workers=2, max_cycles=40, progress=False, backend="ray", rows_file=tmp_path / "rows.jsonl")
     assert len(on_ray) == 4 and all(r["ok"] for r in on_ray)
     assert _strip(on_ray) == _strip(local)
@@ -78,11 +78,29 @@ def test_table2_runs_as_ray_tasks_give_the_local_rows(local_ray, tmp_path):
 
     from deform_lab.paper_tables import table2
 
-    kw = {"policies": ["deform"], "repeats": 1, "transitions": [("P1", "P2"), ("P3", "P4")], "workers": 2}
-    table2(out=str(tmp_path / "local"), **kw)
-    table2(out=str(tmp_path / "ray"), backend="ray", **kw)
+    kw = {"policies": ["deform"], "repeats": 1, "transitions": [("P1", "P2"), ("P3", "P4")]}
+    table2(out=str(tmp_path / "local"), workers=1, **kw)  # in this process
+    table2(out=str(tmp_path / "ray"), backend="ray", workers=2, **kw)
 
     def rows(d):
         return sorted(({k: v for k, v in r.items() if k != "wall_s"} for r in json.loads((tmp_path / d / "table2_rows.json").read_text())), key=str)
 
     assert rows("ray") == rows("local") and len(rows("ray")) == 2
+
+
+@pytest.mark.slow
+def test_the_ray_overhead_benchmark_runs_at_a_tiny_size(local_ray, monkeypatch, capsys):
+    """``benchmarks/ray_overhead.py --json`` at a tiny size, in this process and on the module's
+    Ray (its ``init`` joins the running one), so the suite starts one Ray, not two."""
+    import importlib.util
+    import json
+    import sys
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "ray_overhead.py"
+    spec = importlib.util.spec_from_file_location("ray_overhead", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    monkeypatch.setattr(sys, "argv", [str(path), "--episodes", "2", "--rounds", "1", "--max-cycles", "5", "--policy", "random", "--json"])
+    bench.main()
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["same_rows"] and set(res["per_episode_s"]) == {"local, 1 worker", "local, 2 workers", "ray, 2 CPUs"}

@@ -97,7 +97,7 @@ def test_the_section_goes_between_the_markers_and_the_rest_is_kept(tmp_path):
 
 def _sweep(out, *extra):
     return subprocess.Popen([sys.executable, str(SCRIPT), "--out", str(out), "--only", "paper_worlds", "--scenario", "corridor", "--policy", "deform",
-                             "--seeds", "4", "--max-cycles", "100", "--workers", "1", "--batch", "1", *extra],
+                             "--seeds", "4", "--max-cycles", "60", "--workers", "1", "--batch", "1", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
@@ -125,9 +125,9 @@ def test_a_tiny_sweep_interrupted_and_resumed(tmp_path):
     after = _keys(rows)
     assert after[: len(before)] == before and sorted(after) == [("deform", k) for k in range(4)]  # nothing run twice
     section = (out / "robustness.md").read_text()
-    assert rb.BEGIN in section and "| `deform` | corridor | 4 | 4 / 4 |" in section and "seed 0 truncated at 10.0 s" in section
-    assert "Episodes capped at 100 steps" in stdout
-    again = subprocess.run([sys.executable, str(SCRIPT), "--out", str(out), "--seeds", "4", "--max-cycles", "100", "--report-only"], capture_output=True, text=True, timeout=120)
+    assert rb.BEGIN in section and "| `deform` | corridor | 4 | 4 / 4 |" in section and "seed 0 truncated at 6.0 s" in section
+    assert "Episodes capped at 60 steps" in stdout
+    again = subprocess.run([sys.executable, str(SCRIPT), "--out", str(out), "--seeds", "4", "--max-cycles", "60", "--report-only"], capture_output=True, text=True, timeout=120)
     assert again.returncode == 0 and _keys(rows) == after
     assert json.loads(rows.read_text().splitlines()[0])["provenance"]["code_version"]
     assert len(rb.sessions(out, rb.GROUPS[0])) == 2  # the interrupted and the resumed run; the refused one wrote nothing

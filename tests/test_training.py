@@ -9,6 +9,7 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
+from shared_episodes import shared
 
 import deform_env
 from deform_lab.single_learner import SingleLearnerEnv
@@ -138,13 +139,19 @@ def test_sb3_policy_rejects_a_team_it_was_not_trained_for(tmp_path):
         make_policy(f"sb3:{tmp_path / 'm.zip'}").reset(env.team_spec)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def demos():
-    # in this process (workers=1): under pytest -n 2 the other core runs another test, and two
-    # worker processes would cost their start-up and import time on top
-    train = collect_demonstrations(["corridor"], [0, 1], max_cycles=250, workers=1)
-    held_out = collect_demonstrations(["corridor"], [5], max_cycles=250, workers=1)
-    return train, held_out
+    # made once in the session (shared_episodes.shared), not per module: the suite runs its
+    # tests longest first, so this module's tests are not back to back, and a module-scoped
+    # fixture would be made again for each of them (about 11 s each time).  In this process
+    # (workers=1): under pytest -n 2 the other core runs another test, and two worker
+    # processes would cost their start-up and import time on top
+    def make():
+        train = collect_demonstrations(["corridor"], [0, 1], max_cycles=250, workers=1)
+        held_out = collect_demonstrations(["corridor"], [5], max_cycles=250, workers=1)
+        return train, held_out
+
+    return shared("demonstrations|corridor|0,1|5|250", make)  # one collection for both workers
 
 
 def test_behaviour_cloning_lowers_the_held_out_action_error(demos):

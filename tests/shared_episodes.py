@@ -1,0 +1,96 @@
+"""Whole episodes that several tests read, run once per test session.
+
+Some tests look at the same episode: the recorded action fingerprints read the first 200 steps
+of a policy's corridor episode (seed 0, 4 robots), the baselines' smoke test its first 100 and
+the arrival tests all of it.  :func:`shared_episode` runs such an episode once, for every test
+and every pytest-xdist worker of the session, and keeps what the tests read: the actions, the
+trajectory, the metrics, the formation history and the policy's diagnostics.  An episode is the
+same whichever test asks first (the same seed gives the same episode, bit for bit; that is
+tested on its own, by ``test_determinism*.py`` and the fingerprints).
+
+The episodes are kept in a directory made by ``conftest.py`` for the session (the environment
+variable ``DEFORM_TEST_SHARED``; pytest-xdist workers inherit it), under a file lock, so that
+the first worker to ask runs the episode and the other waits for it.  Without the variable (a
+test module run on its own, or imported by a script) each call runs its episode.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import pickle
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: the environment variable naming the session's directory of shared episodes
+ENV_VAR = "DEFORM_TEST_SHARED"
+
+
+@dataclass
+class SharedEpisode:
+    """What the tests read of one whole episode.
+
+    Attributes:
+        actions: each step's actions, float32 ``(N, 2)`` in agent order (as
+            :class:`deform_env.rollout.RecordActions` keeps them).
+        trajectory: ``(steps + 1, N, 3)`` x, y (m) and heading (rad) at steps 0..steps.
+        metrics: the env's episode metrics.
+        formations: the formation history (:attr:`deform_env.rollout.Episode.formations`).
+        diagnostics: the policy's ``diagnostics`` after the episode, if it has any.
+        steps: env steps taken.
+    """
+
+    actions: list[np.ndarray]
+    trajectory: np.ndarray
+    metrics: dict[str, Any]
+    formations: list[str]
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    steps: int = 0
+
+
+def _run(policy: str, scenario: str, seed: int, num_robots: int, limit: int | None) -> SharedEpisode:
+    import deform_env
+    from deform_env.registry import make_policy
+    from deform_env.rollout import RecordActions, rollout
+
+    rec = RecordActions(limit=limit)
+    env = deform_env.parallel_env(scenario=scenario, num_robots=num_robots)
+    pol = make_policy(policy)
+    ep = rollout(env, pol, seed, hooks=[rec])
+    diag = getattr(pol, "diagnostics", None)
+    return SharedEpisode(rec.actions, np.array(env.snapshot().trajectory), dict(ep.metrics), list(ep.formations),
+                         dict(diag) if isinstance(diag, dict) else {}, int(ep.steps))
+
+
+def shared(name: str, make: Callable[[], Any]) -> Any:
+    """``make()``, made at most once per test session under ``name`` and shared by every
+    test and worker (module docstring); it must pickle."""
+    root = os.environ.get(ENV_VAR)
+    if not root:
+        return make()
+    name = name.replace("/", "_").replace(":", "_")
+    path = Path(root) / f"{name}.pkl"
+    with open(Path(root) / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # another worker making it: wait for it
+        try:
+            if path.exists():
+                with open(path, "rb") as f:
+                    return pickle.load(f)
+            value = make()
+            tmp = path.with_suffix(".tmp")
+            with open(tmp, "wb") as f:
+                pickle.dump(value, f)
+            tmp.replace(path)
+            return value
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def shared_episode(policy: str, scenario: str = "corridor", seed: int = 0, num_robots: int = 4, limit: int | None = None) -> SharedEpisode:
+    """The episode of the registered ``policy`` on ``scenario`` (to its own time limit, or to
+    ``limit`` steps), run at most once per test session (module docstring)."""
+    return shared(f"episode|{policy}|{scenario}|{seed}|{num_robots}|{limit}", lambda: _run(policy, scenario, seed, num_robots, limit))
