@@ -92,13 +92,16 @@ def test_the_expert_step_benchmark_runs_at_a_tiny_size(tmp_path):
 
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "expert_step.py"
     rows = tmp_path / "step.json"
-    out = subprocess.run([sys.executable, str(script), "--steps", "3", "--robots", "4,5", "--json", "--load", "1", "--out", str(rows)], capture_output=True, text=True, check=True, timeout=600).stdout
+    # one team size (each costs two episodes and two MPC worker processes, with the busy process running beside them)
+    out = subprocess.run([sys.executable, str(script), "--steps", "3", "--robots", "4", "--json", "--load", "1", "--out", str(rows)], capture_output=True, text=True, check=True, timeout=600).stdout
     res = json.loads(out.strip().splitlines()[-1])
-    assert [(t["num_robots"], t["workers"]) for t in res["team"]] == [(4, 1), (4, 2), (5, 1), (5, 2)] and res["mpc"]["ipopt"]["solves"] == 3
+    assert [(t["num_robots"], t["workers"]) for t in res["team"]] == [(4, 1), (4, 2)] and res["mpc"]["ipopt"]["solves"] == 3
     doc = json.loads(rows.read_text())  # --out: the same figures, stamped
     assert doc["load"] == 1 and doc["steps"] == 3 and doc["team"] == res["team"] and doc["provenance"]["code_version"]
     bad = subprocess.run([sys.executable, str(script), "--load", "-1"], capture_output=True, text=True, timeout=600)
     assert bad.returncode != 0 and "--load" in bad.stderr
+    bad = subprocess.run([sys.executable, str(script), "--robots", "4,x"], capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "--robots must be team sizes" in bad.stderr
     bad = subprocess.run([sys.executable, str(script), "--robots", "4,x"], capture_output=True, text=True, timeout=600)
     assert bad.returncode != 0 and "--robots" in bad.stderr
 
