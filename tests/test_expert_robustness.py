@@ -155,7 +155,23 @@ class _Swap(Policy):
         return out
 
 
-def _swap_min_distance(config: DeformConfig) -> float:
+class _PairBelow:
+    """A hook that ends the rollout once two robots' centres are closer than ``limit`` (m),
+    keeping the least centre distance seen."""
+
+    def __init__(self, limit: float) -> None:
+        self.limit, self.least = limit, np.inf
+
+    def on_step(self, env, step) -> bool:
+        p = env.pose[0]
+        d = np.linalg.norm(p[:, None] - p[None], axis=-1)[np.triu_indices(len(p), 1)]
+        self.least = min(self.least, float(d.min()))
+        return self.least < self.limit
+
+
+def _swap_min_distance(config: DeformConfig, stop_below: float | None = None) -> float:
+    """The least centre distance of the swap; with ``stop_below`` (m) the episode ends once it
+    is below that (the run only has to show that it gets there)."""
     scenario = {
         "name": "swap",
         "bounds": [[-5.0, -5.0], [5.0, 5.0]],
@@ -164,15 +180,16 @@ def _swap_min_distance(config: DeformConfig) -> float:
         "goal": [3.0, 3.0],
         "max_cycles": 300,
     }
-    ep = rollout(deform_env.parallel_env(scenario=scenario, num_robots=4), _Swap(config), seed=0)
-    return ep.metrics["min_pair_distance"]
+    watch = _PairBelow(stop_below if stop_below is not None else -1.0)
+    ep = rollout(deform_env.parallel_env(scenario=scenario, num_robots=4), _Swap(config), seed=0, hooks=[watch])
+    return ep.metrics["min_pair_distance"] if ep.ended else watch.least
 
 
 @pytest.mark.slow
 def test_a_symmetric_four_robot_swap_keeps_d_safe():
     assert _swap_min_distance(DeformConfig()) >= 0.3
     lit = DeformConfig.paper_literal()
-    assert _swap_min_distance(lit) < 0.3  # the paper's slack alone lets the pair close in
+    assert _swap_min_distance(lit, stop_below=0.3) < 0.3  # the paper's slack alone lets the pair close in
 
 
 # ------------------------------------------------------------------------------ worlds
@@ -273,6 +290,16 @@ def test_two_robots_blocking_each_other_in_a_gap_break_the_deadlock():
         assert not m_off["reached_goal"], f"maze seed 0 no longer tests the deadlock rule ({m_off['time']} s)"
 
 
+class _Until:
+    """A hook that ends the rollout once ``done()`` is true."""
+
+    def __init__(self, done) -> None:
+        self.done = done
+
+    def on_step(self, env, step) -> bool:
+        return bool(self.done())
+
+
 @pytest.mark.slow
 def test_a_follower_whose_slot_lies_behind_a_wall_goes_round_it():
     """When the team turns west, robot 3's slot lies behind the wall beside it: the planner's way
@@ -282,8 +309,10 @@ def test_a_follower_whose_slot_lies_behind_a_wall_goes_round_it():
     m, pol = _episode(SLOT_BEHIND_WALL, rob)
     assert m["success"] and m["collisions"] == 0, (m, pol.diagnostics)
     assert pol.diagnostics["detour_steps"] > 0 and pol.diagnostics["recovery_entries"] == 0, pol.diagnostics
-    m_np, pol_np = _episode(SLOT_BEHIND_WALL, replace(rob, recovery=replace(rob.recovery, planner=False)))
-    assert pol_np.diagnostics["recovery_entries"] >= 1 or not m_np["reached_goal"], "the wall no longer blocks robot 3's straight line"
+    # without the planner: ended as soon as the stall recovery steps in (else run to its end)
+    pol_np = DeformPolicy(replace(rob, recovery=replace(rob.recovery, planner=False)))
+    ep_np = rollout(deform_env.parallel_env(scenario=SLOT_BEHIND_WALL, num_robots=4), pol_np, 0, hooks=[_Until(lambda: pol_np.diagnostics["recovery_entries"] >= 1)])
+    assert not ep_np.ended or not ep_np.metrics["reached_goal"], "the wall no longer blocks robot 3's straight line"
     m_off, _ = _episode(SLOT_BEHIND_WALL, replace(rob, recovery=replace(rob.recovery, planner=False, enabled=False)), max_cycles=_cycles_for(m))
     assert not m_off["reached_goal"], f"the slot behind the wall no longer tests the planner ({m_off['time']} s)"
 
