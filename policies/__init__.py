@@ -15,12 +15,34 @@ Every shipped policy has a registry key (``deform_env.make_policy("deform")``); 
 
 from __future__ import annotations
 
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
 from deform_env.policy import FormationTarget, Policy
 from deform_env.registry import make_policy, registered_policies
 
-from .deform import DeformConfig, DeformPolicy
-from .path_follower import PathFollower, PathFollowerConfig
-from .random_policy import RandomPolicy
+if TYPE_CHECKING:
+    from .deform import DeformConfig, DeformPolicy
+    from .path_follower import PathFollower, PathFollowerConfig
+    from .random_policy import RandomPolicy
+
+#: the classes named here, imported when first used (PEP 562): a process that runs only the
+#: path follower does not load the expert and its solvers (POT, CasADi: about a second)
+_LAZY = {
+    "DeformConfig": ".deform",
+    "DeformPolicy": ".deform",
+    "PathFollower": ".path_follower",
+    "PathFollowerConfig": ".path_follower",
+    "RandomPolicy": ".random_policy",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [
     "Policy",
@@ -33,3 +55,7 @@ __all__ = [
     "make_policy",
     "registered_policies",
 ]
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
