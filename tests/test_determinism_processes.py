@@ -35,19 +35,23 @@ def episode_digests(keys: list[str]) -> dict[str, list]:
 _SCRIPT = "import json, sys\nfrom test_determinism_processes import episode_digests\nprint(json.dumps(episode_digests(sys.argv[1:])))\n"
 
 
-def _run(hash_seed: str) -> dict:
+def _start(hash_seed: str) -> subprocess.Popen:
     env = {**os.environ, "PYTHONHASHSEED": hash_seed}
-    out = subprocess.run([sys.executable, "-c", _SCRIPT, *POLICIES], capture_output=True, text=True, env=env, check=True,
-                         cwd=Path(__file__).parent, timeout=900).stdout
+    return subprocess.Popen([sys.executable, "-c", _SCRIPT, *POLICIES], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            cwd=Path(__file__).parent)
+
+
+def _result(proc: subprocess.Popen) -> dict:
+    out, err = proc.communicate(timeout=900)
+    assert proc.returncode == 0, err[-2000:]
     return json.loads(out.strip().splitlines()[-1])
 
 
 @pytest.mark.slow
 def test_every_shipped_policy_repeats_a_whole_episode_across_processes():
-    """One run in a fresh process, one in this test process (which has run other tests before
-    it), under different hash seeds."""
-    other = "1" if os.environ.get("PYTHONHASHSEED") == "4242" else "4242"
-    a, b = _run(other), json.loads(json.dumps(episode_digests(list(POLICIES))))  # the same JSON round trip
+    """Two fresh processes with PYTHONHASHSEED 1 and 4242, run side by side."""
+    procs = [_start("1"), _start("4242")]
+    a, b = (_result(p) for p in procs)
     assert set(a) == set(POLICIES)
     for key in POLICIES:
         assert a[key][1] == 40, f"{key}: the episode is 40 steps"
