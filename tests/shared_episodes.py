@@ -29,6 +29,13 @@ import numpy as np
 #: the environment variable naming the session's directory of shared episodes
 ENV_VAR = "DEFORM_TEST_SHARED"
 
+#: policies whose whole corridor episode (seed 0, 4 robots) several tests read: the
+#: fingerprints, the arrival tests of the expert, its released profile and the baselines, and
+#: the baselines' smoke test
+CORRIDOR_WHOLE = ("deform", "deform-released", "park", "quan", "convex-region", "orca")
+#: policies whose first 200 corridor steps the fingerprints and the baselines' smoke test read
+CORRIDOR_FIRST_200 = ("deform-no-reconfig", "deform-no-assign", "deform-no-refine")
+
 
 @dataclass
 class SharedEpisode:

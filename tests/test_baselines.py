@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from shared_episodes import shared_episode
+from shared_episodes import CORRIDOR_FIRST_200, CORRIDOR_WHOLE, shared_episode
 
 import deform_env
 from deform_baselines.convex_region import fit_template, grow_convex_region
@@ -23,16 +23,11 @@ BASELINES = ["park", "quan", "convex-region", "orca", "deform-no-reconfig", "def
 BUILTIN = [s for s in SCENARIO_NAMES if not s.startswith("random_")]
 
 
-#: corridor episodes (seed 0) other tests read too, whole or to 200 steps (shared_episodes.py)
-WHOLE = ("park", "quan", "convex-region", "orca")
-FIRST_200 = ("deform-no-reconfig", "deform-no-assign", "deform-no-refine")
-
-
 def _run(policy: str, scenario: str, seed: int, steps: int) -> tuple[list[np.ndarray], np.ndarray, object]:
     """The actions of the first ``steps`` steps, the trajectory ``(steps + 1, N, 3)`` to there
     and the guidance path of the world."""
-    if scenario == "corridor" and seed == 0 and (policy in WHOLE or (policy in FIRST_200 and steps <= 200)):
-        ep = shared_episode(policy, limit=None if policy in WHOLE else 200)
+    if scenario == "corridor" and seed == 0 and (policy in CORRIDOR_WHOLE or (policy in CORRIDOR_FIRST_200 and steps <= 200)):
+        ep = shared_episode(policy, limit=None if policy in CORRIDOR_WHOLE else 200)
         env = deform_env.parallel_env(scenario=scenario, num_robots=4)
         env.reset(seed=seed)
         return ep.actions[:steps], ep.trajectory[: steps + 1], env.path
