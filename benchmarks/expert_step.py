@@ -28,6 +28,15 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 import numpy as np  # noqa: E402
 
 
+def team_sizes(text: str) -> list[int]:
+    """``--robots``: comma-separated team sizes of at least 2, or ``[]`` if that is not what ``text`` holds."""
+    try:
+        sizes = [int(n) for n in text.split(",")]
+    except ValueError:
+        return []
+    return sizes if sizes and min(sizes) >= 2 else []
+
+
 def team_step_times(n: int, steps: int, scenario: str = "obstacle_rich", workers: int = 1) -> dict:
     """The default expert's compute per team step, its MPCs solved in ``workers`` processes."""
     from dataclasses import replace
@@ -118,11 +127,8 @@ def main() -> None:
     args = ap.parse_args()
     if args.steps < 1 or args.load < 0:
         ap.error(f"--steps must be >= 1 and --load >= 0, got {args.steps} and {args.load}")
-    try:
-        sizes = [int(n) for n in args.robots.split(",")]
-    except ValueError:
-        sizes = []
-    if not sizes or min(sizes) < 2:
+    sizes = team_sizes(args.robots)
+    if not sizes:
         ap.error(f"--robots must be team sizes of at least 2, comma-separated, got {args.robots!r}")
     stop = mp.Event()
     spinners = [mp.Process(target=_spin, args=(stop,), daemon=True) for _ in range(args.load)]

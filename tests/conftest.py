@@ -43,20 +43,30 @@ _TOGETHER = {"tests/test_ray_backend.py"}
 
 
 def pytest_configure(config):
-    """The session's directory of shared episodes (``shared_episodes.py``): made once, by the
-    process that starts the session; pytest-xdist workers inherit its environment variable."""
+    """The session's directory of shared episodes (``shared_episodes.py``): made afresh by the
+    process that starts the session, under pytest's temporary directory (whatever the variable
+    held before is put back at the end); pytest-xdist workers inherit its environment variable."""
     import tempfile
 
     from shared_episodes import ENV_VAR
 
-    if not hasattr(config, "workerinput") and not os.environ.get(ENV_VAR):
-        os.environ[ENV_VAR] = config._deform_shared = tempfile.mkdtemp(prefix="deform-shared-episodes-")
+    if hasattr(config, "workerinput"):
+        return
+    base = config._tmp_path_factory.getbasetemp() if hasattr(config, "_tmp_path_factory") else None
+    config._deform_shared = (os.environ.get(ENV_VAR), tempfile.mkdtemp(prefix="deform-shared-episodes-", dir=base))
+    os.environ[ENV_VAR] = config._deform_shared[1]
 
 
 def pytest_unconfigure(config):
     import shutil
 
+    from shared_episodes import ENV_VAR
+
     made = getattr(config, "_deform_shared", None)
     if made:
-        shutil.rmtree(made, ignore_errors=True)
-        os.environ.pop("DEFORM_TEST_SHARED", None)
+        before, path = made
+        shutil.rmtree(path, ignore_errors=True)
+        if before is None:
+            os.environ.pop(ENV_VAR, None)
+        else:
+            os.environ[ENV_VAR] = before

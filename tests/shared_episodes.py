@@ -8,10 +8,11 @@ trajectory, the metrics, the formation history and the policy's diagnostics.  An
 same whichever test asks first (the same seed gives the same episode, bit for bit; that is
 tested on its own, by ``test_determinism*.py`` and the fingerprints).
 
-The episodes are kept in a directory made by ``conftest.py`` for the session (the environment
-variable ``DEFORM_TEST_SHARED``; pytest-xdist workers inherit it), under a file lock, so that
-the first worker to ask runs the episode and the other waits for it.  Without the variable (a
-test module run on its own, or imported by a script) each call runs its episode.
+The episodes are kept in a directory that ``conftest.py`` makes afresh for each session (under
+pytest's temporary directory, named by the environment variable ``DEFORM_TEST_SHARED``, which
+pytest-xdist workers inherit), under a file lock, so that the first worker to ask runs the
+episode and the other waits for it.  Without the variable (this module imported by a script,
+or pytest run with ``--noconftest``) each call runs its episode.
 """
 
 from __future__ import annotations
@@ -45,10 +46,11 @@ class SharedEpisode:
         actions: each step's actions, float32 ``(N, 2)`` in agent order (as
             :class:`deform_env.rollout.RecordActions` keeps them).
         trajectory: ``(steps + 1, N, 3)`` x, y (m) and heading (rad) at steps 0..steps.
-        metrics: the env's episode metrics.
+        metrics: the env's episode metrics (``{}`` when ``limit`` ended the episode).
         formations: the formation history (:attr:`deform_env.rollout.Episode.formations`).
         diagnostics: the policy's ``diagnostics`` after the episode, if it has any.
         steps: env steps taken.
+        path: the world's guidance path (:class:`deform_env.guidance.GuidancePath`).
     """
 
     actions: list[np.ndarray]
@@ -57,6 +59,7 @@ class SharedEpisode:
     formations: list[str]
     diagnostics: dict[str, Any] = field(default_factory=dict)
     steps: int = 0
+    path: Any = None
 
 
 def _run(policy: str, scenario: str, seed: int, num_robots: int, limit: int | None) -> SharedEpisode:
@@ -70,7 +73,7 @@ def _run(policy: str, scenario: str, seed: int, num_robots: int, limit: int | No
     ep = rollout(env, pol, seed, hooks=[rec])
     diag = getattr(pol, "diagnostics", None)
     return SharedEpisode(rec.actions, np.array(env.snapshot().trajectory), dict(ep.metrics), list(ep.formations),
-                         dict(diag) if isinstance(diag, dict) else {}, int(ep.steps))
+                         dict(diag) if isinstance(diag, dict) else {}, int(ep.steps), env.path)
 
 
 def shared(name: str, make: Callable[[], Any]) -> Any:
@@ -101,3 +104,14 @@ def shared_episode(policy: str, scenario: str = "corridor", seed: int = 0, num_r
     """The episode of the registered ``policy`` on ``scenario`` (to its own time limit, or to
     ``limit`` steps), run at most once per test session (module docstring)."""
     return shared(f"episode|{policy}|{scenario}|{seed}|{num_robots}|{limit}", lambda: _run(policy, scenario, seed, num_robots, limit))
+
+
+def corridor_episode(policy: str, steps: int | None = None) -> SharedEpisode | None:
+    """The shared corridor episode (seed 0, 4 robots) of ``policy`` that holds its first
+    ``steps`` steps (None: the whole episode): whole for :data:`CORRIDOR_WHOLE`, to 200 steps for
+    :data:`CORRIDOR_FIRST_200`; None for another policy or more steps (the caller runs its own)."""
+    if policy in CORRIDOR_WHOLE:
+        return shared_episode(policy)
+    if policy in CORRIDOR_FIRST_200 and steps is not None and steps <= 200:
+        return shared_episode(policy, limit=200)
+    return None

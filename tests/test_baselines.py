@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from shared_episodes import CORRIDOR_FIRST_200, CORRIDOR_WHOLE, shared_episode
+from shared_episodes import corridor_episode, shared_episode
 
 import deform_env
 from deform_baselines.convex_region import fit_template, grow_convex_region
@@ -26,11 +26,9 @@ BUILTIN = [s for s in SCENARIO_NAMES if not s.startswith("random_")]
 def _run(policy: str, scenario: str, seed: int, steps: int) -> tuple[list[np.ndarray], np.ndarray, object]:
     """The actions of the first ``steps`` steps, the trajectory ``(steps + 1, N, 3)`` to there
     and the guidance path of the world."""
-    if scenario == "corridor" and seed == 0 and (policy in CORRIDOR_WHOLE or (policy in CORRIDOR_FIRST_200 and steps <= 200)):
-        ep = shared_episode(policy, limit=None if policy in CORRIDOR_WHOLE else 200)
-        env = deform_env.parallel_env(scenario=scenario, num_robots=4)
-        env.reset(seed=seed)
-        return ep.actions[:steps], ep.trajectory[: steps + 1], env.path
+    shared = corridor_episode(policy, steps) if (scenario, seed) == ("corridor", 0) else None
+    if shared is not None:  # the episode the fingerprints read too (shared_episodes.py)
+        return shared.actions[:steps], shared.trajectory[: steps + 1], shared.path
     rec = RecordActions(limit=steps)
     env = deform_env.parallel_env(scenario=scenario, num_robots=4)
     rollout(env, make_policy(policy), seed, hooks=[rec])

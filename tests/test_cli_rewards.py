@@ -102,8 +102,13 @@ def test_the_expert_step_benchmark_runs_at_a_tiny_size(tmp_path):
     assert bad.returncode != 0 and "--load" in bad.stderr
     bad = subprocess.run([sys.executable, str(script), "--robots", "4,x"], capture_output=True, text=True, timeout=600)
     assert bad.returncode != 0 and "--robots must be team sizes" in bad.stderr
-    bad = subprocess.run([sys.executable, str(script), "--robots", "4,x"], capture_output=True, text=True, timeout=600)
-    assert bad.returncode != 0 and "--robots" in bad.stderr
+    # several sizes (one is run above): the parse the loop over them reads
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("expert_step", script)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.team_sizes("4,12,15") == [4, 12, 15] and bench.team_sizes("4,x") == [] and bench.team_sizes("1") == []
 
 
 def test_the_learning_benchmark_rebuilds_its_report_from_the_committed_rows(tmp_path):

@@ -42,7 +42,11 @@ def _start(hash_seed: str) -> subprocess.Popen:
 
 
 def _result(proc: subprocess.Popen) -> dict:
-    out, err = proc.communicate(timeout=900)
+    try:
+        out, err = proc.communicate(timeout=900)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
     assert proc.returncode == 0, err[-2000:]
     return json.loads(out.strip().splitlines()[-1])
 
@@ -51,7 +55,12 @@ def _result(proc: subprocess.Popen) -> dict:
 def test_every_shipped_policy_repeats_a_whole_episode_across_processes():
     """Two fresh processes with PYTHONHASHSEED 1 and 4242, run side by side."""
     procs = [_start("1"), _start("4242")]
-    a, b = (_result(p) for p in procs)
+    try:
+        a, b = (_result(p) for p in procs)
+    finally:  # neither is left running when the other failed
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
     assert set(a) == set(POLICIES)
     for key in POLICIES:
         assert a[key][1] == 40, f"{key}: the episode is 40 steps"

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 from action_fingerprints import POLICIES, STEPS, case_name, digest, fingerprint, kernel, stored
-from shared_episodes import CORRIDOR_FIRST_200, CORRIDOR_WHOLE, shared_episode
+from shared_episodes import corridor_episode
 
 STORED = stored(str(Path(__file__).parent / "data" / "action_fingerprints.json"))
 needs_set = pytest.mark.skipif(not STORED, reason=f"no action fingerprints recorded for numerics {kernel()} (tests/action_fingerprints.py --write)")
@@ -27,10 +27,9 @@ needs_set = pytest.mark.skipif(not STORED, reason=f"no action fingerprints recor
 def test_actions_on_the_corridor_are_as_recorded(policy):
     if f"{policy}|corridor" not in STORED:
         pytest.skip(f"{policy}|corridor has no fingerprint recorded for numerics {kernel()}")
-    if policy in CORRIDOR_WHOLE or policy in CORRIDOR_FIRST_200:
-        # the episode other tests read too (shared_episodes.py), its first STEPS steps
-        name = case_name((policy, "corridor", None))
-        got = digest(shared_episode(policy, limit=None if policy in CORRIDOR_WHOLE else STEPS).actions)
+    shared = corridor_episode(policy, STEPS)  # the episode other tests read too (shared_episodes.py)
+    if shared is not None:
+        name, got = case_name((policy, "corridor", None)), digest(shared.actions)
     else:
         name, got = fingerprint((policy, "corridor", None))
     assert got == STORED[name], f"{name}: the actions changed (re-record with --write if that is intended)"
