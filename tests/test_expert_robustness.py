@@ -79,6 +79,32 @@ def _cycles_for(m: dict, factor: float = OFF_FACTOR) -> int:
     return int(round(factor * m["time"] / 0.1))
 
 
+class _Stood:
+    """A hook that ends the rollout once the team stands: no robot has moved more than ``eps``
+    (m) over the last ``window_s`` (s) of 0.1 s steps."""
+
+    def __init__(self, window_s: float = 20.0, eps: float = 0.2) -> None:
+        self.k, self.eps, self.seen = int(round(window_s / 0.1)), eps, []
+
+    def on_step(self, env, step) -> bool:
+        self.seen.append(env.pose[0][:, :2].copy())
+        return len(self.seen) > self.k and float(np.linalg.norm(self.seen[-1] - self.seen[-1 - self.k], axis=1).max()) < self.eps
+
+
+class _AllNorthOf:
+    """A hook that keeps the time (s) at which every robot's centre is first north of ``y`` (m),
+    and with ``stop`` ends the rollout then."""
+
+    def __init__(self, y: float, stop: bool = True) -> None:
+        self.y, self.stop, self.steps, self.at = y, stop, 0, None
+
+    def on_step(self, env, step) -> bool:
+        self.steps += 1
+        if self.at is None and bool((env.pose[0][:, 1] > self.y).all()):
+            self.at = round(self.steps * 0.1, 6)
+        return self.stop and self.at is not None
+
+
 # ------------------------------------------------------------------------------ parts
 def test_the_half_plane_holds_the_robot_and_separates_the_pair():
     p_i, p_j = np.array([0.0, 0.0]), np.array([0.2, 0.1])
@@ -195,11 +221,17 @@ def test_a_symmetric_four_robot_swap_keeps_d_safe():
 # ------------------------------------------------------------------------------ worlds
 @pytest.mark.slow
 def test_a_hairpin_around_a_wall_end():
-    m, pol = _episode(HAIRPIN, DeformConfig())
+    north = _AllNorthOf(0.2, stop=False)
+    m = rollout(deform_env.parallel_env(scenario=HAIRPIN, num_robots=4), DeformPolicy(DeformConfig()), 0, hooks=[north]).metrics
     assert m["success"] and m["collisions"] == 0, m
     assert m["min_pair_distance_settled"] >= 0.3, m
-    m_off, _ = _episode(HAIRPIN, DeformConfig.paper_literal(), max_cycles=_cycles_for(m))
-    assert not m_off["reached_goal"], f"the hairpin no longer tests the fix: the paper-literal expert gets through too ({m_off['time']} s)"
+    # the fixes bring every robot round the wall's end (north of it); traced to its 89 s end,
+    # the paper-literal run leaves robot 2 south of the wall: it is checked at OFF_FACTOR times
+    # the time the fixed run needed to bring them all round
+    assert north.at is not None
+    north_off = _AllNorthOf(0.2)
+    ep_off = rollout(deform_env.parallel_env(scenario=HAIRPIN, num_robots=4, max_cycles=_cycles_for({"time": north.at})), DeformPolicy(DeformConfig.paper_literal()), 0, hooks=[north_off])
+    assert north_off.at is None and not ep_off.metrics["reached_goal"], f"the hairpin no longer tests the fix: the paper-literal expert brings every robot round the wall's end too ({north_off.at} s)"
 
 
 @pytest.mark.slow
@@ -223,9 +255,11 @@ def test_obstacle_rich_seed_10_stalls_under_the_old_minimiser_unless_the_fixes_a
 
     m, pol = _episode("obstacle_rich", old(DeformConfig()), 10)
     assert m["success"] and m["collisions"] == 0 and m["min_pair_distance_settled"] >= 0.3, (m, pol.diagnostics)
-    # the literal profile, for OFF_FACTOR times the time the fixes needed (traced, it stood until the 400 s limit)
-    m_off, _ = _episode("obstacle_rich", old(DeformConfig.paper_literal()), 10, max_cycles=_cycles_for(m))
-    assert not m_off["reached_goal"], f"seed 10 no longer tests the fixes: the literal profile gets through with the old minimiser too ({m_off['time']} s)"
+    # the literal profile, for OFF_FACTOR times the time the fixes needed, or until the team
+    # stands (traced, it stood from 40 s until the 400 s limit)
+    stood = _Stood()
+    ep_off = rollout(deform_env.parallel_env(scenario="obstacle_rich", num_robots=4, max_cycles=_cycles_for(m)), DeformPolicy(old(DeformConfig.paper_literal())), 10, hooks=[stood])
+    assert not ep_off.ended or not ep_off.metrics["reached_goal"], f"seed 10 no longer tests the fixes: the literal profile gets through with the old minimiser too ({ep_off.metrics['time']} s)"
 
 
 def test_the_minimisers_of_eq_2_and_4_move_away_from_a_wall_and_a_bad_one_is_named():
