@@ -2,6 +2,8 @@ import json
 import os
 from pathlib import Path
 
+import pytest
+
 # one thread per numerical library: pytest -n 2 runs two test processes on 2 cores (see deform_env.parallel)
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -42,19 +44,23 @@ def pytest_collection_modifyitems(config, items):
 _TOGETHER = {"tests/test_ray_backend.py"}
 
 
+#: where pytest_configure keeps (the variable's value before, the directory it made)
+_SHARED = pytest.StashKey[tuple]()
+
+
 def pytest_configure(config):
     """The session's directory of shared episodes (``shared_episodes.py``): made afresh by the
-    process that starts the session, under pytest's temporary directory (whatever the variable
-    held before is put back at the end); pytest-xdist workers inherit its environment variable."""
+    process that starts the session, in the system's temporary directory, and removed at its end
+    (whatever the variable held before is put back); pytest-xdist workers inherit its environment
+    variable."""
     import tempfile
 
     from shared_episodes import ENV_VAR
 
     if hasattr(config, "workerinput"):
         return
-    base = config._tmp_path_factory.getbasetemp() if hasattr(config, "_tmp_path_factory") else None
-    config._deform_shared = (os.environ.get(ENV_VAR), tempfile.mkdtemp(prefix="deform-shared-episodes-", dir=base))
-    os.environ[ENV_VAR] = config._deform_shared[1]
+    config.stash[_SHARED] = (os.environ.get(ENV_VAR), tempfile.mkdtemp(prefix="deform-shared-episodes-"))
+    os.environ[ENV_VAR] = config.stash[_SHARED][1]
 
 
 def pytest_unconfigure(config):
@@ -62,7 +68,7 @@ def pytest_unconfigure(config):
 
     from shared_episodes import ENV_VAR
 
-    made = getattr(config, "_deform_shared", None)
+    made = config.stash.get(_SHARED, None)
     if made:
         before, path = made
         shutil.rmtree(path, ignore_errors=True)

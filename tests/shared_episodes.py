@@ -8,9 +8,9 @@ trajectory, the metrics, the formation history and the policy's diagnostics.  An
 same whichever test asks first (the same seed gives the same episode, bit for bit; that is
 tested on its own, by ``test_determinism*.py`` and the fingerprints).
 
-The episodes are kept in a directory that ``conftest.py`` makes afresh for each session (under
-pytest's temporary directory, named by the environment variable ``DEFORM_TEST_SHARED``, which
-pytest-xdist workers inherit), under a file lock, so that the first worker to ask runs the
+The episodes are kept in a directory that ``conftest.py`` makes afresh for each session and
+removes at its end (in the system's temporary directory, named by the environment variable
+``DEFORM_TEST_SHARED``, which pytest-xdist workers inherit), under a file lock, so that the first worker to ask runs the
 episode and the other waits for it.  Without the variable (this module imported by a script,
 or pytest run with ``--noconftest``) each call runs its episode.
 """
