@@ -373,7 +373,8 @@ def _cmd_train(a: argparse.Namespace) -> int:
 
         path = train_dagger(scenarios, a.rounds, a.episodes_per_round, a.seed, a.out, init_from=a.init_from, bc_episodes=a.episodes,
                             workers=a.workers, max_cycles=a.max_cycles, schedule=a.beta_schedule, beta0=a.beta0, data=a.data, mapper=_mapper(a),
-                            net=a.net, near_weight=a.near_weight, bc_epochs=a.epochs, epochs=a.round_epochs, lr_final=a.lr_final, features=a.features)
+                            net=a.net, near_weight=a.near_weight, bc_epochs=a.epochs, epochs=a.round_epochs, lr_final=a.lr_final, features=a.features,
+                            safe=a.safe_rounds)
     print(f"wrote {path} and {Path(path).with_suffix('.json')}")
     return 0
 
@@ -489,6 +490,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--features", default=None, choices=["ego-v1", "ego-v2"],
                    help="ppo/bc/dagger: the learner's feature map (deform_policies.features; ego-v2 points each robot round seen "
                         "obstacles to its look-ahead point; default: --init-from's, else ego-v1)")
+    t.add_argument("--safe-rounds", action="store_true",
+                   help="dagger: the learner drives its rounds through the safety filter (as safe: deploys it); the expert still labels every step")
     t.add_argument("--near-weight", type=float, default=0.0, help="bc/dagger: extra weight of samples within 0.6 m of a teammate or an obstacle (0: none)")
     t.add_argument("--lr-final", type=float, default=None,
                    help="bc/dagger: let each fit's learning rate (1e-3) fall linearly to this value by its last batch (default: constant)")

@@ -174,6 +174,42 @@ def test_dagger_adds_expert_labelled_learner_data(demos):
     assert np.all(np.abs(data["actions"]) <= 1.0)
 
 
+class _Forward:
+    """A stand-in learner that drives every robot straight ahead at full speed."""
+
+    def predict(self, f, deterministic=True):
+        return np.tile(np.array([1.0, 0.0], np.float32), (len(f), 1)), None
+
+
+#: a wall 1 m ahead of the team, across its whole line (the way round it is north or south)
+WALL_AHEAD = {
+    "name": "wall_ahead",
+    "bounds": [[-2.0, -3.5], [6.0, 3.5]],
+    "obstacles": [{"kind": "wall", "a": [1.0, -2.2], "b": [1.0, 2.2], "thickness": 0.1}],
+    "team": {"num_robots": 4, "start": [0.0, 0.0], "heading_deg": 0.0, "formation": "line"},
+    "goal": [5.0, 0.0],
+    "max_cycles": 60,
+}
+
+
+def test_dagger_safe_rounds_drive_the_learner_through_the_filter():
+    """``safe``: the learner's actions go through the safety filter (the expert still labels
+    every step); a learner driving straight at a wall hits it without the filter, not with it."""
+    from deform_env.registry import make_policy
+    from deform_env.rollout import rollout
+    from deform_train.imitation import DAggerMixture
+
+    def run(safe: bool):
+        mix = DAggerMixture(_Forward(), make_policy("deform"), beta=0.0, safe=safe)
+        return rollout(deform_env.parallel_env(scenario=WALL_AHEAD, num_robots=4), mix, 0), mix
+
+    ep_raw, _ = run(False)
+    ep_safe, mix = run(True)
+    assert ep_raw.metrics["collisions"] > 0, "the stand-in learner no longer reaches the wall"
+    assert ep_safe.metrics["collisions"] == 0 and mix.filter.diagnostics["filtered"] > 0, (ep_safe.metrics, mix.filter.diagnostics)
+    assert len(mix.labels) == ep_safe.steps == 60 and np.all(np.abs(np.concatenate(mix.labels)) <= 1.0)
+
+
 def test_demonstrations_concat_keeps_episodes_apart():
     a = Demonstrations(features=np.zeros((3, 2), np.float32), actions=np.zeros((3, 2), np.float32), episode=np.array([0, 0, 1]))
     c = Demonstrations.concat([a, a])

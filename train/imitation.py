@@ -12,7 +12,8 @@ loop here is small:
   PPO can start from it — by maximising the log-likelihood of the expert's actions under the
   policy's Gaussian (mini-batch Adam).
 * :func:`dagger` (Ross et al. 2011): each round the learner drives (its deterministic action,
-  or the expert's with probability ``beta``, by :func:`beta_schedule`: :class:`DAggerMixture`),
+  or the expert's with probability ``beta``, by :func:`beta_schedule`: :class:`DAggerMixture`;
+  with ``safe`` the learner's actions go through the safety filter, as ``safe:`` deploys it),
   the expert — fed the same observations, so its own state follows the episode — labels every
   visited observation, the labels join the data set, and the network is trained again on all
   of it.  The learner episodes run in worker processes; the aggregated data set lives on disk
@@ -46,6 +47,7 @@ from deform_env.rollout import RecordTeam, rollout
 from deform_env.spec import TeamSpec
 from deform_policies.encoders import team_policy_kwargs
 from deform_policies.features import FEATURE_MAPS, FEATURES, episode_features, feature_map
+from deform_policies.safety import SafetyFilter
 
 from .ppo import PPOSettings, build_ppo, resolve_features, write_sidecar
 from .seeds import check_training_seeds, dagger_seed
@@ -268,26 +270,46 @@ def behaviour_clone(model: PPO, demos: Demonstrations, epochs: int = 20, batch_s
     return losses
 
 
+class _Given(Policy):
+    """The actions it is handed (``actions``): the learner's, for the safety filter to filter."""
+
+    def __init__(self) -> None:
+        self.actions: dict[str, np.ndarray] = {}
+
+    def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
+        self.actions = {}
+
+    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return self.actions
+
+
 class DAggerMixture(Policy):
     """The DAgger behaviour policy: each step the expert labels the team's observations; the
     team then does the expert's actions with probability ``beta`` (seeded by the episode seed),
-    otherwise the learner's deterministic ones.  ``features`` and ``labels`` keep every step's
-    ``(N, F)`` features and ``(N, 2)`` expert labels.
+    otherwise the learner's deterministic ones (with ``safe``, those filtered by
+    :class:`~deform_policies.safety.SafetyFilter`, as ``safe:`` deploys the learner: the rounds
+    then visit the states the filtered learner visits).  ``features`` and ``labels`` keep every
+    step's ``(N, F)`` features and ``(N, 2)`` expert labels.
 
     Args:
         model: the learner (an SB3 PPO model on the feature map ``features``).
         expert: the labelling policy.
         beta: the probability of acting with the expert's actions.
         features: the learner's feature map (:data:`~deform_policies.features.FEATURE_MAPS`).
+        safe: filter the learner's actions (not the expert's) through the default safety filter.
     """
 
-    def __init__(self, model: PPO, expert: Any, beta: float, features: str = FEATURES) -> None:
+    def __init__(self, model: PPO, expert: Any, beta: float, features: str = FEATURES, safe: bool = False) -> None:
         self.model, self.expert, self.beta, self.feature_name = model, expert, beta, features
+        self._given = _Given()
+        self.filter = SafetyFilter(self._given) if safe else None
 
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
         self.spec = spec
         self.fmap = feature_map(self.feature_name, spec)
         self.expert.reset(spec, seed=seed)
+        if self.filter is not None:
+            self.filter.reset(spec, seed)
         self.rng = np.random.default_rng([0 if seed is None else int(seed), 0xDA])
         self.features: list[np.ndarray] = []
         self.labels: list[np.ndarray] = []
@@ -302,15 +324,19 @@ class DAggerMixture(Policy):
         if self.rng.random() < self.beta:
             return label
         a, _ = self.model.predict(f, deterministic=True)
-        return {ag: np.clip(a[i], -1, 1) for i, ag in enumerate(agents)}
+        learner = {ag: np.clip(a[i], -1, 1) for i, ag in enumerate(agents)}
+        if self.filter is None:
+            return learner
+        self._given.actions = learner
+        return self.filter.act(observations)
 
 
 def dagger_rollout(model_path: str, scenario: str, seed: int, beta: float, expert: str = "deform", num_robots: int = 4, max_cycles: int | None = None,
-                   features: str = FEATURES) -> dict[str, Any]:
+                   features: str = FEATURES, safe: bool = False) -> dict[str, Any]:
     """One DAgger episode of :class:`DAggerMixture` (the learner ``model_path`` on the feature
-    map ``features``, the expert labelling).  Returns features, expert labels and the episode's
-    outcome."""
-    mix = DAggerMixture(PPO.load(model_path, device="cpu"), make_policy(expert), beta, features)
+    map ``features``, through the safety filter with ``safe``; the expert labelling).  Returns
+    features, expert labels and the episode's outcome."""
+    mix = DAggerMixture(PPO.load(model_path, device="cpu"), make_policy(expert), beta, features, safe)
     ep = rollout(_env(scenario, num_robots, max_cycles), mix, seed)
     return {"features": np.concatenate(mix.features), "actions": np.concatenate(mix.labels).astype(np.float32),
             "success": bool(ep.metrics.get("success")), "time": ep.metrics.get("time"), "collisions": float(ep.metrics.get("collisions") or 0.0)}
@@ -338,7 +364,7 @@ def dagger(
     model: PPO, demos: Demonstrations, scenarios: list[str], rounds: int = 3, episodes_per_round: int = 4, seed: int = 0, beta0: float = 0.5,
     epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print, schedule: str = "exponential",
     store: DemonstrationStore | None = None, expert: str = "deform", mapper: Mapper | None = None, weigh: Callable[[Demonstrations], np.ndarray] | None = None,
-    first_epochs: int | None = None, checkpoint: Callable[[int, PPO], None] | None = None, lr_final: float | None = None,
+    first_epochs: int | None = None, checkpoint: Callable[[int, PPO], None] | None = None, lr_final: float | None = None, safe: bool = False,
 ) -> tuple[PPO, Demonstrations, list[dict]]:
     """DAgger rounds starting from ``model`` (usually behaviour-cloned on ``demos``).
 
@@ -353,7 +379,8 @@ def dagger(
     ``weigh(demos)``: the per-sample weights of the fit (:func:`proximity_weights`), or None.
     ``first_epochs``: the passes of this call's first fit (default ``epochs``; more for a
     model that has not been fitted yet).  ``checkpoint(r, model)`` is called after each fit.
-    ``lr_final``: each fit's learning-rate decay (:func:`behaviour_clone`).
+    ``lr_final``: each fit's learning-rate decay (:func:`behaviour_clone`).  ``safe``: the
+    learner drives through the safety filter (:class:`DAggerMixture`).
     Returns the model, the aggregated data and one summary per round.
     """
     history = []
@@ -367,7 +394,8 @@ def dagger(
             with tempfile.TemporaryDirectory() as tmp:
                 path = os.path.join(tmp, "learner.zip")
                 model.save(path)
-                jobs = [(path, scenarios[k % len(scenarios)], dagger_seed(seed, r, k), beta, expert, 4, max_cycles, demos.feature_map) for k in range(episodes_per_round)]
+                jobs = [(path, scenarios[k % len(scenarios)], dagger_seed(seed, r, k), beta, expert, 4, max_cycles, demos.feature_map, safe)
+                        for k in range(episodes_per_round)]
                 outs = (mapper or parallel_map)(_dagger_job, jobs, workers)
             new = Demonstrations.concat([Demonstrations(features=o["features"], actions=o["actions"], episode=np.zeros(len(o["actions"]), int), feature_map=demos.feature_map)
                                          for o in outs])
@@ -463,6 +491,7 @@ def train_dagger(
     bc_episodes: int = 8, epochs: int = 10, workers: int | None = None, max_cycles: int | None = None, log=print,
     schedule: str = "exponential", beta0: float = 0.5, data: str | Path | None = None, mapper: Mapper | None = None,
     net: str = "mlp", near_weight: float = 0.0, bc_epochs: int = 30, lr_final: float | None = None, features: str | None = None,
+    safe: bool = False,
 ) -> Path:
     """DAgger from a BC model (``init_from``, or a fresh BC on ``bc_episodes`` expert episodes).
 
@@ -474,7 +503,8 @@ def train_dagger(
     ``init_from`` the network is that model's); ``lr_final``: every fit's learning-rate decay
     (:func:`behaviour_clone`).  The model after each round's fit is kept as
     ``OUT_rounds/round_NNN.zip``.  ``features``: the feature map (default: ``init_from``'s, as
-    its sidecar names it, else :data:`~deform_policies.features.FEATURES`).
+    its sidecar names it, else :data:`~deform_policies.features.FEATURES`).  ``safe``: the
+    learner drives its rounds through the safety filter (:class:`DAggerMixture`).
     """
     out = Path(out).with_suffix("")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -499,14 +529,14 @@ def train_dagger(
         else:
             behaviour_clone(model, demos, epochs=bc_epochs, seed=seed, weights=weigh(demos) if weigh else None, lr_final=lr_final)
     model, demos, history = dagger(model, demos, scenarios, rounds, episodes_per_round, seed, beta0=beta0, epochs=epochs, workers=workers,
-                                   max_cycles=max_cycles, log=log, schedule=schedule, store=store, mapper=mapper, weigh=weigh, first_epochs=first, lr_final=lr_final,
+                                   max_cycles=max_cycles, log=log, schedule=schedule, store=store, mapper=mapper, weigh=weigh, first_epochs=first, lr_final=lr_final, safe=safe,
                                    checkpoint=lambda r, m: m.save(out.parent / f"{out.name}_rounds" / f"round_{r:03d}.zip"))
     wall = time.perf_counter() - t0
     path = out.with_suffix(".zip")
     model.save(path)
     write_sidecar(out, {"algo": "DAgger", "features": features, "net": net if not init_from else None, "near_weight": near_weight,
                         "scenarios": scenarios, "num_robots": 4, "seed": seed, "rounds": history, "bc_episodes": bc_episodes,
-                        "schedule": schedule, "beta0": beta0, "lr_final": lr_final, "data": str(store.directory), "samples": demos.samples, "init_from": init_from,
+                        "schedule": schedule, "beta0": beta0, "lr_final": lr_final, "safe_rounds": safe, "data": str(store.directory), "samples": demos.samples, "init_from": init_from,
                         "wall_s": round(wall, 1), "command": " ".join(sys.argv)})
     return path
 
