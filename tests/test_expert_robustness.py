@@ -7,6 +7,7 @@ the fix switched off, so the test shows that the fix is what makes the differenc
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import replace
 
 import numpy as np
@@ -84,11 +85,11 @@ class _Stood:
     (m) over the last ``window_s`` (s) of 0.1 s steps."""
 
     def __init__(self, window_s: float = 20.0, eps: float = 0.2) -> None:
-        self.k, self.eps, self.seen = int(round(window_s / 0.1)), eps, []
+        self.eps, self.seen = eps, deque(maxlen=int(round(window_s / 0.1)) + 1)
 
     def on_step(self, env, step) -> bool:
         self.seen.append(env.pose[0][:, :2].copy())
-        return len(self.seen) > self.k and float(np.linalg.norm(self.seen[-1] - self.seen[-1 - self.k], axis=1).max()) < self.eps
+        return len(self.seen) == self.seen.maxlen and float(np.linalg.norm(self.seen[-1] - self.seen[0], axis=1).max()) < self.eps
 
 
 class _AllNorthOf:
