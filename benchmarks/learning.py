@@ -231,7 +231,8 @@ def _machines(rows_path: Path, rows: list[dict]) -> str:
     seen: list[str] = []
     for prov, _ in RowsFile(rows_path).sessions():
         if prov.get("code_version") in versions:
-            what = f"{prov.get('cpu', '?')}, {prov.get('cores', '?')} cores, {prov.get('workers', '?')} worker processes"
+            w = prov.get("workers", "?")
+            what = f"{prov.get('cpu', '?')}, {prov.get('cores', '?')} cores, {w} worker process{'' if w == 1 else 'es'}"
             if what not in seen:
                 seen.append(what)
     return "; ".join(seen) or "machine not recorded"
