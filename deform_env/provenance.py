@@ -16,7 +16,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-__all__ = ["code_version", "git_commit", "openblas_cores", "blas_kernel", "numpy_simd", "numerics", "row_stamp", "is_current", "stamp_label", "provenance", "ROW_SCHEMA", "CODE_PATHS"]
+__all__ = ["code_version", "git_commit", "openblas_cores", "blas_kernel", "numpy_simd", "numerics", "bundled_solvers",
+           "row_stamp", "is_current", "stamp_label", "provenance", "ROW_SCHEMA", "CODE_PATHS"]
 
 #: the version of the evaluation row layout; rows of another schema are not reused
 ROW_SCHEMA = 4  # 4: numerics (OpenBLAS kernel, NumPy SIMD); 3: min_pair_distance, min_pair_distance_settled
@@ -148,8 +149,29 @@ def stamp_label(row: dict[str, Any]) -> str:
     return f"{v} ({', '.join(parts)})" if parts else v
 
 
+def bundled_solvers() -> dict[str, str | None]:
+    """The versions of the IPOPT and MUMPS libraries inside the installed CasADi package (its
+    wheel ships them; they are not Python packages), read from the versioned file names
+    (``libipopt.so.3.14.19``, ``libipopt.3.14.19.dylib``), without importing CasADi.  None
+    where CasADi is not installed or a library's name carries no full version."""
+    import re
+    from importlib.util import find_spec
+
+    out: dict[str, str | None] = {"ipopt": None, "mumps": None}
+    spec = find_spec("casadi")
+    if spec is None or not spec.submodule_search_locations:
+        return out
+    names = [f.name for loc in spec.submodule_search_locations for f in Path(loc).iterdir()]
+    for key, lib in (("ipopt", "libipopt"), ("mumps", "libcoinmumps")):
+        found = [m.group(1) for n in names if (m := re.fullmatch(rf"{lib}(?:\.so)?\.(\d+\.\d+\.\d+)(?:\.dylib)?", n))]
+        if found:
+            out[key] = max(found, key=lambda v: tuple(int(x) for x in v.split(".")))
+    return out
+
+
 def provenance(workers: int | None = None) -> dict[str, Any]:
-    """The code version, commit, package versions, CPU, cores, workers and the date (UTC)."""
+    """The code version, commit, package versions (with CasADi's IPOPT and MUMPS,
+    :func:`bundled_solvers`), CPU, cores, workers and the date (UTC)."""
     commit, dirty = git_commit()
     versions = {"python": platform.python_version()}
     for pkg in _PACKAGES:
@@ -157,6 +179,7 @@ def provenance(workers: int | None = None) -> dict[str, Any]:
             versions[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             versions[pkg] = None
+    versions.update(bundled_solvers())  # casadi's own IPOPT and MUMPS
     return {
         "code_version": code_version(),
         "commit": commit,
