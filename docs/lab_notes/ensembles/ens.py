@@ -1,7 +1,16 @@
-"""Experiment: the mean action of several learned team policies (an ensemble of fits)."""
+"""Experiment: the mean action of several learned team policies (an ensemble of fits).
+
+Run from the repository root with ``PYTHONPATH=docs/lab_notes/ensembles``, e.g.
+``deform eval --policy ens:corridor3 ...``; the member models are in ``models/`` beside this file.
+"""
+from pathlib import Path
+
 import numpy as np
+
 from deform_env.policy import Policy
 from deform_env.registry import make_policy
+
+M = Path(__file__).resolve().parent / "models"
 
 
 class Mean(Policy):
@@ -19,7 +28,7 @@ class Mean(Policy):
 
 
 def corridor3():
-    return Mean(["pretrained:corridor", "sb3:models/c19.zip", "sb3:models/c19b.zip"])
+    return Mean(["pretrained:corridor", f"sb3:{M / 'c19.zip'}", f"sb3:{M / 'c19b.zip'}"])
 
 
 def safe_corridor3():
@@ -28,7 +37,7 @@ def safe_corridor3():
 
 
 def general2():
-    return Mean(["pretrained:general", "sb3:models/g19r1.zip"])
+    return Mean(["pretrained:general", f"sb3:{M / 'g19r1.zip'}"])
 
 
 def safe_general2():
@@ -37,8 +46,8 @@ def safe_general2():
 
 
 def corridor2():
-    return Mean(["pretrained:corridor", "sb3:models/c19.zip"])
+    return Mean(["pretrained:corridor", f"sb3:{M / 'c19.zip'}"])
 
 
 def corridor2b():
-    return Mean(["sb3:models/c19.zip", "sb3:models/c19b.zip"])
+    return Mean([f"sb3:{M / 'c19.zip'}", f"sb3:{M / 'c19b.zip'}"])
