@@ -167,6 +167,8 @@ register_policy("sb3", "deform_policies.learned:SB3Policy", "a trained stable-ba
                 argument="PATH.zip")
 register_policy("pretrained", "deform_policies.learned:pretrained_policy", "a shipped model: pretrained:NAME", takes_argument=True,
                 argument="NAME")
+register_policy("mean", "deform_policies.learned:mean_policy", "the mean action of several learned models: mean:KEY,KEY (sb3: or pretrained: keys)",
+                takes_argument=True, argument="KEY,KEY")
 register_policy("safe", "deform_policies.safety:safe_policy", "any policy behind the safety filter: safe:KEY (e.g. safe:pretrained:corridor)",
                 takes_argument=True, argument="KEY")
 register_policy("rllib", "deform_train.rllib:RLlibPolicy", "an RLlib checkpoint of deform train rllib: rllib:DIR (needs the RLlib install)",

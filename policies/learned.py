@@ -16,6 +16,11 @@ explicitly.
 ``pretrained:corridor`` and ``pretrained:general`` are the models shipped in
 ``deform_policies/pretrained/`` (their training commands, seeds and data are in the ``.json``
 beside each).
+
+``mean:KEY,KEY[,...]`` (:class:`EnsemblePolicy`) acts with the mean of several such models'
+deterministic actions: an ensemble of fits, whose outcome varies less than one fit's
+(``docs/lab_notes/ensembles``).  Members that take the same feature map share one
+computation of it per step.
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ from deform_env.spec import TeamSpec
 
 from .features import FEATURE_MAPS, FEATURES, FeatureMap, feature_map, feature_size
 
-__all__ = ["SB3Policy", "PRETRAINED_DIR", "pretrained_path", "pretrained_policy"]
+__all__ = ["SB3Policy", "EnsemblePolicy", "PRETRAINED_DIR", "pretrained_path", "pretrained_policy", "mean_policy"]
 
 PRETRAINED_DIR = Path(__file__).with_name("pretrained")
 
@@ -109,3 +114,65 @@ class SB3Policy(Policy):
 def pretrained_policy(name: str, deterministic: bool = True) -> SB3Policy:
     """The shipped model ``name`` (``pretrained:NAME``) as a team policy."""
     return SB3Policy(pretrained_path(name), deterministic=deterministic)
+
+
+class EnsemblePolicy(Policy):
+    """The mean of several learned team policies' deterministic actions.
+
+    Each step every member's network acts on the same observations; the team's action for a
+    robot is the mean of the members' actions for it (each already clipped to [-1, 1]), so an
+    ensemble of one model acts exactly as that model.  The feature map is computed once per
+    step for all members that take it (the members' maps keep no state between steps).
+
+    Args:
+        members: at least one :class:`SB3Policy` with deterministic actions.
+
+    Raises:
+        ValueError: no member, a member that is not a deterministic :class:`SB3Policy`.
+    """
+
+    def __init__(self, members: list[SB3Policy]) -> None:
+        members = list(members)
+        if not members:
+            raise ValueError("an ensemble needs at least one member")
+        for m in members:
+            if not isinstance(m, SB3Policy) or m.actor is None:
+                raise ValueError(f"ensemble member {m!r} is not a learned model with deterministic actions (sb3:PATH or pretrained:NAME)")
+        self.members = members
+        self.spec: TeamSpec | None = None
+
+    def __repr__(self) -> str:
+        return f"EnsemblePolicy({', '.join(m.path.name for m in self.members)})"
+
+    def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
+        for m in self.members:
+            m.reset(spec, seed)
+        self.spec = spec
+
+    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        spec = self.spec
+        if spec is None:
+            raise RuntimeError("EnsemblePolicy.act() before reset(spec)")
+        agents = [a for a in spec.agents if a in observations]
+        obs = np.stack([observations[a] for a in agents])
+        idx = [spec.agents.index(a) for a in agents]
+        feats: dict[str, np.ndarray] = {}
+        acts = []
+        for m in self.members:
+            f = feats.get(m.features)
+            if f is None:
+                f = feats[m.features] = m.fmap(obs, idx)
+            acts.append(np.clip(m.actor(f), -1.0, 1.0).astype(np.float32))
+        mean = np.mean(np.stack(acts), axis=0).astype(np.float32)  # (k, 2): robot by robot
+        return {a: mean[i] for i, a in enumerate(agents)}
+
+
+def mean_policy(keys: str) -> EnsemblePolicy:
+    """The registry's ``mean:KEY,KEY[,...]``: the mean of the learned policies ``KEY``
+    (``sb3:PATH`` or ``pretrained:NAME``, comma-separated)."""
+    from deform_env.registry import make_policy
+
+    parts = [k.strip() for k in keys.split(",") if k.strip()]
+    if not parts:
+        raise ValueError("mean:KEY,KEY needs the keys of learned policies, e.g. mean:pretrained:corridor,sb3:models/other.zip")
+    return EnsemblePolicy([make_policy(k) for k in parts])
