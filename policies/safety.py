@@ -71,11 +71,13 @@ class SafetyFilter(Policy):
     """Wraps ``policy`` and filters its actions (see the module docstring).
 
     Args:
-        policy: any team policy (``reset`` / ``act``).
+        policy: any team policy (``reset`` / ``act``), or None for a filter that only filters
+            the actions handed to :meth:`filter_actions` (e.g. a learner's, inside a training
+            loop that computes them itself).
         config: the filter's parameters.
     """
 
-    def __init__(self, policy: Any, config: SafetyConfig | None = None) -> None:
+    def __init__(self, policy: Any | None, config: SafetyConfig | None = None) -> None:
         self.policy = policy
         self.config = config if config is not None else SafetyConfig()
         self.spec: TeamSpec | None = None
@@ -86,7 +88,8 @@ class SafetyFilter(Policy):
 
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
         self.spec = spec
-        self.policy.reset(spec, seed)
+        if self.policy is not None:
+            self.policy.reset(spec, seed)
         self.diagnostics_filter = {"filtered": 0, "blocked": 0}
 
     @property
@@ -102,7 +105,13 @@ class SafetyFilter(Policy):
         return self.policy.formation_history() if hasattr(self.policy, "formation_history") else None
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        actions = self.policy.act(observations)
+        if self.policy is None:
+            raise RuntimeError("SafetyFilter(None) wraps no policy: call filter_actions(observations, actions)")
+        return self.filter_actions(observations, self.policy.act(observations))
+
+    def filter_actions(self, observations: dict[str, np.ndarray], actions: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The filtered ``actions`` (agent -> ``(2,)`` normalised action) for the team's
+        ``observations``; an action no constraint binds is passed on unchanged."""
         spec = self.spec
         view = TeamView.decode(spec, observations)
         self._view, self._team_points = view, None  # obstacle_points() of this view: computed for the team at once, when first asked

@@ -106,3 +106,23 @@ def test_the_team_at_once_constraints_are_the_per_robot_ones():
             obs, *_ = env.step(act)
         assert checked > 0
     assert near_obstacles > 0  # the maze's walls are within reach: ray constraints were compared too
+
+
+def test_a_filter_without_a_policy_filters_the_actions_it_is_handed():
+    """``SafetyFilter(None).filter_actions`` gives what the wrapping filter's ``act`` gives for
+    the same actions (the DAgger rounds of ``--safe-rounds`` filter the learner this way)."""
+    env = deform_env.parallel_env(scenario=SWAP, num_robots=4)
+    obs, _ = env.reset(seed=0)
+    driver, wrapped, bare = _HeadOn(), SafetyFilter(_HeadOn()), SafetyFilter(None)
+    for p in (driver, wrapped, bare):
+        p.reset(env.team_spec, 0)
+    changed = 0
+    for _ in range(60):
+        asked = driver.act(obs)
+        a, b = wrapped.act(obs), bare.filter_actions(obs, asked)
+        assert all(np.array_equal(a[k], b[k]) for k in a)
+        changed += any(not np.array_equal(b[k], asked[k]) for k in b)
+        obs, *_ = env.step(b)
+    assert changed > 0, "the swap makes the filter act"
+    with pytest.raises(RuntimeError, match="filter_actions"):
+        bare.act(obs)

@@ -270,19 +270,6 @@ def behaviour_clone(model: PPO, demos: Demonstrations, epochs: int = 20, batch_s
     return losses
 
 
-class _Given(Policy):
-    """The actions it is handed (``actions``): the learner's, for the safety filter to filter."""
-
-    def __init__(self) -> None:
-        self.actions: dict[str, np.ndarray] = {}
-
-    def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
-        self.actions = {}
-
-    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        return self.actions
-
-
 class DAggerMixture(Policy):
     """The DAgger behaviour policy: each step the expert labels the team's observations; the
     team then does the expert's actions with probability ``beta`` (seeded by the episode seed),
@@ -301,8 +288,7 @@ class DAggerMixture(Policy):
 
     def __init__(self, model: PPO, expert: Any, beta: float, features: str = FEATURES, safe: bool = False) -> None:
         self.model, self.expert, self.beta, self.feature_name = model, expert, beta, features
-        self._given = _Given()
-        self.filter = SafetyFilter(self._given) if safe else None
+        self.filter = SafetyFilter(None) if safe else None
 
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
         self.spec = spec
@@ -327,8 +313,7 @@ class DAggerMixture(Policy):
         learner = {ag: np.clip(a[i], -1, 1) for i, ag in enumerate(agents)}
         if self.filter is None:
             return learner
-        self._given.actions = learner
-        return self.filter.act(observations)
+        return self.filter.filter_actions(observations, learner)
 
 
 def dagger_rollout(model_path: str, scenario: str, seed: int, beta: float, expert: str = "deform", num_robots: int = 4, max_cycles: int | None = None,
