@@ -1,6 +1,7 @@
 """Learned policies against the DEFORM expert (issue 13): the shipped models ``pretrained:corridor``
-and ``pretrained:general``, with and without the safety filter, on the evaluation seeds, and the
-generated tables of ``docs/results/learning.md``.
+and ``pretrained:general`` (each the mean of several fits), with and without the safety filter, on
+the evaluation seeds, with the first member of each (``corridor-1``, ``general-1``: the single
+model each was before) beside them, and the generated tables of ``docs/results/learning.md``.
 
     python benchmarks/learning.py [--stage eval|report|all] [--episodes 20] [--workers 1]
         [--rows docs/results/learning/rows.jsonl] [--doc docs/results/learning.md] [--policy KEY ...]
@@ -22,7 +23,7 @@ generated tables of ``docs/results/learning.md``.
   each was trained, on what data, for how long).
 
 Training is not redone here: each model's sidecar (``policies/pretrained/NAME.json``) holds the
-``deform train dagger`` commands that made it.
+``deform train dagger`` commands that made it (an ensemble's lists its members, each with its own).
 """
 
 from __future__ import annotations
@@ -42,6 +43,11 @@ PLAN: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("pretrained:corridor", ("corridor", "random_corridor")),
     ("safe:pretrained:general", ("obstacle_rich", "random_forest", "random_maze")),
     ("pretrained:general", ("obstacle_rich", "random_forest", "random_maze")),
+    # one member alone: what averaging the fits changes
+    ("safe:pretrained:corridor-1", ("corridor", "random_corridor")),
+    ("pretrained:corridor-1", ("corridor", "random_corridor")),
+    ("safe:pretrained:general-1", ("obstacle_rich", "random_forest", "random_maze")),
+    ("pretrained:general-1", ("obstacle_rich", "random_forest", "random_maze")),
 )
 #: expert episodes (corridor, the first evaluation seeds) measured in the same run for the compute per step
 SPEED_EPISODES = 3

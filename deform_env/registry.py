@@ -21,7 +21,7 @@ key                        policy
 ``path-follower``          pure pursuit of the guidance path, no formation
 ``random``                 uniformly random actions, seeded
 ``sb3:PATH.zip``           a trained stable-baselines3 model
-``pretrained:NAME``        a shipped model, e.g. ``pretrained:corridor``
+``pretrained:NAME``        a shipped model or ensemble, e.g. ``pretrained:corridor``
 ``safe:KEY``               any of these behind the safety filter, e.g. ``safe:pretrained:corridor``
 ``rllib:DIR``              an RLlib checkpoint of ``deform train rllib`` (the separate RLlib install)
 ``package.module:name``    a user's own factory (anything with ``reset`` and ``act``)
@@ -165,7 +165,7 @@ register_policy("path-follower", "deform_policies.path_follower:PathFollower", "
 register_policy("random", "deform_policies.random_policy:RandomPolicy", "uniformly random actions, seeded")
 register_policy("sb3", "deform_policies.learned:SB3Policy", "a trained stable-baselines3 model: sb3:PATH.zip", takes_argument=True,
                 argument="PATH.zip")
-register_policy("pretrained", "deform_policies.learned:pretrained_policy", "a shipped model: pretrained:NAME", takes_argument=True,
+register_policy("pretrained", "deform_policies.learned:pretrained_policy", "a shipped model or ensemble: pretrained:NAME", takes_argument=True,
                 argument="NAME")
 register_policy("mean", "deform_policies.learned:mean_policy", "the mean action of several learned models: mean:KEY,KEY (sb3: or pretrained: keys)",
                 takes_argument=True, argument="KEY,KEY")

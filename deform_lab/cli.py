@@ -381,15 +381,14 @@ def _cmd_train(a: argparse.Namespace) -> int:
 
 def _cmd_policies(a: argparse.Namespace) -> int:
     from deform_env.registry import registered_policies, registered_prefixes
-    from deform_policies.learned import PRETRAINED_DIR
+    from deform_policies.learned import pretrained_info, pretrained_names
 
     entries = list(registered_policies().values()) + list(registered_prefixes().values())
-    shipped = sorted(p.stem for p in PRETRAINED_DIR.glob("*.zip"))
     rows = [(e.usage, e.description) for e in entries]
-    for name in shipped:
-        side = PRETRAINED_DIR / f"{name}.json"
-        info = json.loads(side.read_text()) if side.exists() else {}
-        rows.append((f"pretrained:{name}", f"a shipped model: {info.get('net', '?')} for {info.get('num_robots', '?')} robots, "
+    for name in pretrained_names():
+        info = pretrained_info(name)
+        what = f"the mean of {', '.join(info['members'])}" if info.get("members") else "a shipped model"
+        rows.append((f"pretrained:{name}", f"{what}: {info.get('net', '?')} for {info.get('num_robots', '?')} robots, "
                                            f"trained on {', '.join(dict.fromkeys(info.get('scenarios', []))) or '?'}"))
     rows += [("module:factory", "your own policy factory (its module importable: on sys.path, e.g. PYTHONPATH=.)")]
     width = max(len(k) for k, _ in rows)

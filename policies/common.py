@@ -113,8 +113,9 @@ class TeamView:
         )
 
 
-def ray_points(pos: np.ndarray, heading: np.ndarray, ranges: np.ndarray, offsets: np.ndarray, range_max: float) -> np.ndarray:
-    """World-frame hit points ``(K, 2)`` of every ray with a return (``range < range_max``)."""
+def ray_points(pos: np.ndarray, heading: np.ndarray, ranges: np.ndarray, offsets: np.ndarray, range_max: float | np.ndarray) -> np.ndarray:
+    """World-frame hit points ``(K, 2)`` of every ray with a return (``range < range_max``;
+    ``range_max`` one value, or one per ray ``(R,)``), robot by robot in ray order."""
     ang = heading[:, None] + offsets[None, :]
     hit = ranges < range_max - 1e-4
     pts = pos[:, None, :] + ranges[..., None] * np.stack([np.cos(ang), np.sin(ang)], -1)

@@ -24,6 +24,13 @@ policy and value heads (``net_arch``) act, so behaviour cloning, DAgger and PPO 
 train the same network (a BC model's ``.zip`` is a PPO model: ``deform train ppo --init-from``).
 The input is exactly the features every learned policy sees; only the network differs.
 
+Acting (no torch): :class:`NumpyActor` computes a trained policy's mean action in numpy, and
+:class:`StackedActors` several fits of one network at once, each layer one stacked product for
+all members (an ensemble, :class:`~deform_policies.learned.EnsemblePolicy`); a single actor is a
+stack of one, so a member acts in an ensemble exactly as alone.  Their convolutions lay the rays
+out position by position (``(L, C)``, where torch has ``(C, L)``), and the ray layer's weights
+are reordered to match, so the result is torch's to float32 rounding.
+
 Import cost: torch and stable-baselines3 are imported with this module, which only the
 training code and :class:`~deform_policies.learned.SB3Policy` (through ``PPO.load``) need.
 """
@@ -38,7 +45,7 @@ import torch as th
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-__all__ = ["RayConv", "TeamEncoder", "team_policy_kwargs", "NETWORKS", "NumpyActor"]
+__all__ = ["RayConv", "TeamEncoder", "team_policy_kwargs", "NETWORKS", "NumpyActor", "StackedActors"]
 
 #: the learner networks ``deform train bc|dagger --net`` knows
 NETWORKS = ("mlp", "deepsets", "deepsets-conv")
@@ -203,7 +210,8 @@ def _layers(seq: nn.Module) -> list[tuple[np.ndarray, np.ndarray, str]]:
 
 
 def _conv_layers(conv: RayConv, rays: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, int]]:
-    """``[(window index (L, k), W (C k, O), b (O,), pool)]`` of a :class:`RayConv` on ``rays`` rays."""
+    """``[(window index (L, k), W (k C, O), b (O,), pool)]`` of a :class:`RayConv` on ``rays``
+    rays, for inputs laid out position by position (``(L, C)``): W's rows are k-major, then c."""
     out = []
     length = rays
     for layer, pool in ((conv.conv1, conv.pools[0]), (conv.conv2, conv.pools[1])):
@@ -211,32 +219,27 @@ def _conv_layers(conv: RayConv, rays: int) -> list[tuple[np.ndarray, np.ndarray,
         o, c, k = w.shape
         idx = np.arange(length)[:, None] + np.arange(k)[None, :] - k // 2  # torch's cross-correlation, same padding
         idx = idx % length if conv.circular else np.clip(idx, 0, length - 1)
-        out.append((idx, w.reshape(o, c * k).T.copy(), layer.bias.detach().numpy().astype(np.float32).copy(), pool))
+        out.append((idx, np.ascontiguousarray(w.transpose(2, 1, 0).reshape(k * c, o)), layer.bias.detach().numpy().astype(np.float32).copy(), pool))
         length //= pool
     return out
 
 
-def _run_conv(layers: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]], r: np.ndarray) -> np.ndarray:
-    """:meth:`RayConv.forward` in numpy: ``(B, R)`` -> ``(B, out_dim)`` (channel-major, as torch flattens)."""
-    x = np.stack([r, np.exp(np.float32(-10.0) * r)], axis=1)  # (B, C, L)
-    for idx, w, b, pool in layers:
-        bsz, c, length = x.shape
-        win = x[:, :, idx].transpose(0, 2, 1, 3).reshape(bsz, length, -1)  # (B, L, C k), c-major then k
-        y = win @ w + b  # (B, L, O)
-        np.maximum(y, 0.0, out=y)
-        keep = (length // pool) * pool
-        x = y[:, :keep].reshape(bsz, length // pool, pool, -1).max(axis=2).transpose(0, 2, 1)  # (B, O, L // pool)
-    return np.ascontiguousarray(x).reshape(len(x), -1)
+def _code_order(convs: list[RayConv]) -> np.ndarray:
+    """Where each of torch's ray codes (each sensor's ``(O, L')`` flattened channel-major, one
+    sensor after the other) sits in the position-major codes ``(L', O)`` this module computes."""
+    order, start = [], 0
+    for conv in convs:
+        o = conv.conv2.out_channels
+        q = np.arange(conv.out_len)
+        order.append(start + (q[:, None] + conv.out_len * np.arange(o)[None, :]).ravel())  # ours (q, o) <- torch's o L' + q
+        start += o * conv.out_len
+    return np.concatenate(order)
 
 
-def _run(layers: list[tuple[np.ndarray, np.ndarray, str]], x: np.ndarray) -> np.ndarray:
-    for w, b, act in layers:
-        x = x @ w + b
-        if act == "relu":
-            np.maximum(x, 0.0, out=x)
-        elif act == "tanh":
-            np.tanh(x, out=x)
-    return x
+def _layers_from(layers: list[tuple[np.ndarray, np.ndarray, str]], rows: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, str]]:
+    """``layers`` with the first layer's input rows reordered: input ``k`` is torch's ``rows[k]``."""
+    (w, b, act), rest = layers[0], layers[1:]
+    return [(np.ascontiguousarray(w[rows]), b, act), *rest]
 
 
 class NumpyActor:
@@ -260,41 +263,163 @@ class NumpyActor:
         ext = policy.pi_features_extractor if hasattr(policy, "pi_features_extractor") else policy.features_extractor
         self.team: dict[str, Any] | None = None
         if isinstance(ext, TeamEncoder):
+            convs = [c for c in (ext.lidar_conv, ext.depth_conv) if c is not None]
+            ray_net = _layers(ext.ray_net) if ext.ray_net is not None else None
+            if ray_net is not None and ext.ray_mode == "conv":
+                ray_net = _layers_from(ray_net, _code_order(convs))
             self.team = {"n": ext.n, "mates": ext.mates, "goal": ext.goal, "rays": ext.ray_slice, "index": ext.index,
                          "ids": ext.mate_ids.numpy().astype(np.float32), "phi": _layers(ext.phi),
-                         "ray_net": _layers(ext.ray_net) if ext.ray_net is not None else None,
-                         "lidar": ext.lidar_rays, "conv": ext.ray_mode == "conv",
+                         "ray_net": ray_net, "lidar": ext.lidar_rays, "conv": ext.ray_mode == "conv",
                          "lidar_conv": _conv_layers(ext.lidar_conv, ext.lidar_rays) if ext.lidar_conv is not None else None,
                          "depth_conv": _conv_layers(ext.depth_conv, ext.rays - ext.lidar_rays) if ext.depth_conv is not None else None}
         elif not isinstance(ext, FlattenExtractor):
             raise TypeError(f"NumpyActor: cannot run the features extractor {type(ext).__name__}")
         self.head = _layers(policy.mlp_extractor.policy_net) + _layers(policy.action_net)
+        self._net = StackedActors([self])  # the one implementation: a stack of one member
 
     def features(self, x: np.ndarray) -> np.ndarray:
-        """The extractor's output ``(B, features_dim)`` for features ``(B, F)``."""
-        t = self.team
+        """The extractor's output ``(B, features_dim)`` for features ``(B, F)`` (the ray codes
+        position-major, see :func:`_code_order`)."""
+        return self._net.features(np.asarray(x, np.float32))[0]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Mean actions ``(B, 2)`` float32 (not clipped) for features ``(B, F)``."""
+        return self._net(x)[0]
+
+
+def _stack_layers(per_member: list[list[tuple]], what: str) -> list[tuple]:
+    """Dense layers of M members, stacked: ``[(W (M, in, out), b (M, 1, out), activation)]``."""
+    first = per_member[0]
+    for m, layers in enumerate(per_member[1:], start=1):
+        if [(w.shape, act) for w, _, act in layers] != [(w.shape, act) for w, _, act in first]:
+            raise ValueError(f"StackedActors: member {m}'s {what} layers differ from member 0's")
+    return [(np.stack([ls[i][0] for ls in per_member]), np.stack([ls[i][1] for ls in per_member])[:, None], first[i][2])
+            for i in range(len(first))]
+
+
+def _stack_conv(per_member: list[list[tuple]], what: str) -> list[tuple]:
+    """Convolutions of M members (:func:`_conv_layers` each), stacked:
+    ``[(window index (L, k), W (M, 1, k C, O), b (M, 1, 1, O), pool)]``."""
+    first = per_member[0]
+    for m, layers in enumerate(per_member[1:], start=1):
+        if [(idx.tobytes(), w.shape, pool) for idx, w, _, pool in layers] != [(idx.tobytes(), w.shape, pool) for idx, w, _, pool in first]:
+            raise ValueError(f"StackedActors: member {m}'s {what} differs from member 0's")
+    return [(first[i][0], np.stack([ls[i][1] for ls in per_member])[:, None], np.stack([ls[i][2] for ls in per_member])[:, None, None], first[i][3])
+            for i in range(len(first))]
+
+
+def _run_stacked(layers: list[tuple], x: np.ndarray) -> np.ndarray:
+    """Stacked dense layers: ``x`` ``(B, in)`` (the same rows for every member) or ``(M, B, in)``
+    -> ``(M, B, out)``."""
+    for w, b, act in layers:
+        x = x @ w + b
+        if act == "relu":
+            np.maximum(x, 0.0, out=x)
+        elif act == "tanh":
+            np.tanh(x, out=x)
+    return x
+
+
+class StackedActors:
+    """Several :class:`NumpyActor` of the same architecture run as one: each layer of all M
+    members is one stacked matrix product, so the numpy calls per step do not grow with M.
+
+    Each member's output is its own :class:`NumpyActor`'s output (the same products, one per
+    member, to float32 rounding: a test compares them).  An ensemble of fits of one network
+    (:class:`~deform_policies.learned.EnsemblePolicy`) uses this.
+
+    Args:
+        actors: the members (at least one), all with the same layer shapes and extractor.
+
+    Raises:
+        ValueError: no member, or members whose layers or extractors differ.
+
+    Call: features ``(B, F)`` -> mean actions ``(M, B, 2)`` float32 (not clipped), member by member.
+    """
+
+    def __init__(self, actors: list[NumpyActor]) -> None:
+        actors = list(actors)
+        if not actors:
+            raise ValueError("StackedActors: needs at least one actor")
+        teams = [a.team for a in actors]
+        for m, t in enumerate(teams):
+            if (t is None) != (teams[0] is None):
+                raise ValueError(f"StackedActors: member {m} has {'a flat extractor' if t is None else 'a TeamEncoder'}, member 0 has not")
+        self.size = len(actors)
+        self.team: dict[str, Any] | None = None
+        t0 = teams[0]
+        if t0 is not None:
+            for m, t in enumerate(teams[1:], start=1):
+                same = (t["n"], t["mates"], t["goal"], t["rays"], t["index"], t["lidar"], t["conv"], t["ray_net"] is None,
+                        t["lidar_conv"] is None, t["depth_conv"] is None)
+                if same != (t0["n"], t0["mates"], t0["goal"], t0["rays"], t0["index"], t0["lidar"], t0["conv"], t0["ray_net"] is None,
+                            t0["lidar_conv"] is None, t0["depth_conv"] is None):
+                    raise ValueError(f"StackedActors: member {m}'s TeamEncoder differs from member 0's")
+            self.team = dict(t0)
+            self.team["phi"] = _stack_layers([t["phi"] for t in teams], "phi")
+            if t0["ray_net"] is not None:
+                self.team["ray_net"] = _stack_layers([t["ray_net"] for t in teams], "ray network")
+            for k in ("lidar_conv", "depth_conv"):
+                if t0[k] is not None:
+                    self.team[k] = _stack_conv([t[k] for t in teams], k)
+        self.head = _stack_layers([a.head for a in actors], "head")
+
+    @staticmethod
+    def _conv(layers: list[tuple], x: np.ndarray) -> np.ndarray:
+        """:meth:`RayConv.forward` of all members: ``x`` ``(B, L, 2)`` (the scaled ranges and
+        ``exp(-10 r)``, position by position) -> codes ``(M, B, L' O)``, position-major.
+
+        Each layer gathers every position's window (``(.., L, k C)``), multiplies it by the
+        member's ``(k C, O)`` weights, max-pools along the positions, then adds the bias and
+        applies the ReLU: on the pooled values, fewer, and the same as pooling ``relu(y + b)``
+        (adding one number to every value of a pool, and rounding, keeps their order)."""
+        x = x[None]  # (1, B, L, C): the same input for every member
+        for idx, w, b, pool in layers:
+            m, bsz, length = x.shape[0], x.shape[1], x.shape[2]
+            win = np.take(x, idx, axis=2).reshape(m, bsz, length, -1)  # (m, B, L, k C): k-major, then c
+            y = win @ w  # (M, B, L, O)
+            keep = (length // pool) * pool
+            x = y[:, :, 0:keep:pool]
+            for j in range(1, pool):
+                np.maximum(x, y[:, :, j:keep:pool], out=x)
+            x = x + b
+            np.maximum(x, 0.0, out=x)
+        return x.reshape(x.shape[0], x.shape[1], -1)
+
+    def features(self, x: np.ndarray) -> np.ndarray:
+        """The members' extractor outputs ``(M, B, features_dim)`` for features ``(B, F)``."""
+        t, k = self.team, self.size
         if t is None:
-            return x
+            return np.broadcast_to(x, (k, *x.shape))
         b, n = len(x), t["n"]
         own = x[:, t["index"]]
         mates = x[:, t["mates"]].reshape(b, n - 1, 5)
         dist = np.sqrt(mates[..., 0] ** 2 + mates[..., 1] ** 2 + np.float32(1e-12))[..., None]
         ids = t["ids"][np.argmax(own, axis=1)]
-        h = _run(t["phi"], np.concatenate([mates, dist, ids], axis=-1))
-        parts = [x[:, 0:2], x[:, t["goal"]], own, h.sum(axis=1), h.max(axis=1)]
+        h = np.concatenate([mates, dist, ids], axis=-1)[None]  # (1, B, N-1, 6 + N): the same rows for every member
+        for w, bias, act in t["phi"]:  # one (N-1, in) product per member and robot, as NumpyActor's
+            h = h @ w[:, None] + bias[:, None]  # (M, B, N-1, mate_dim)
+            if act == "relu":
+                np.maximum(h, 0.0, out=h)
+            elif act == "tanh":
+                np.tanh(h, out=h)
+        shared = np.concatenate([x[:, 0:2], x[:, t["goal"]], own], axis=1)
+        parts = [np.broadcast_to(shared, (k, *shared.shape)), h.sum(axis=2), h.max(axis=2)]
         if t["ray_net"] is not None:
             r = x[:, t["rays"]]
             if t["conv"]:
+                both = np.stack([r, np.exp(np.float32(-10.0) * r)], axis=-1)  # (B, L + D, 2)
                 codes = []
                 if t["lidar_conv"] is not None:
-                    codes.append(_run_conv(t["lidar_conv"], r[:, : t["lidar"]]))
+                    codes.append(self._conv(t["lidar_conv"], both[:, : t["lidar"]]))
                 if t["depth_conv"] is not None:
-                    codes.append(_run_conv(t["depth_conv"], r[:, t["lidar"] :]))
-                r = np.concatenate(codes, axis=1)
-            parts.append(_run(t["ray_net"], r))
-        return np.concatenate(parts, axis=1)
+                    codes.append(self._conv(t["depth_conv"], both[:, t["lidar"] :]))
+                parts.append(_run_stacked(t["ray_net"], np.concatenate(codes, axis=2)))
+            else:
+                parts.append(_run_stacked(t["ray_net"], r))
+        return np.concatenate(parts, axis=2)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        """Mean actions ``(B, 2)`` float32 (not clipped) for features ``(B, F)``."""
+        """Mean actions ``(M, B, 2)`` float32 (not clipped) of each member for features ``(B, F)``."""
         x = np.asarray(x, np.float32)
-        return _run(self.head, self.features(x)).astype(np.float32)
+        return _run_stacked(self.head, self.features(x)).astype(np.float32)

@@ -4,7 +4,7 @@ One shared network acts for every robot on the robot's ego-centric features
 (:func:`deform_policies.features.ego_features`) — the parameter-sharing setting it was trained
 in.  Deterministic actions by default (the Gaussian's mean, clipped to [-1, 1]), computed in
 numpy (:class:`~deform_policies.encoders.NumpyActor`: the same layers without torch's
-per-operation overhead, about 0.1 ms per team step instead of 1).  The network is SB3's MLP
+per-operation overhead).  The network is SB3's MLP
 or the DeepSets :class:`~deform_policies.encoders.TeamEncoder`.
 
 The model's ``.json`` sidecar (written by ``deform train``) names the feature map it was
@@ -13,9 +13,11 @@ the policy computes that map (a fresh one per episode, at ``reset``); loading re
 whose map this version does not know, or one with no sidecar unless ``features`` is given
 explicitly.
 
-``pretrained:corridor`` and ``pretrained:general`` are the models shipped in
-``deform_policies/pretrained/`` (their training commands, seeds and data are in the ``.json``
-beside each).
+``pretrained:NAME`` is a model shipped in ``deform_policies/pretrained/``: ``NAME.zip`` with its
+``NAME.json`` (training command, seed, data), or, where ``NAME.json`` lists ``"members"``, the
+ensemble of those shipped models.  ``pretrained:corridor`` is the mean of ``corridor-1``,
+``corridor-2`` and ``corridor-3``, ``pretrained:general`` that of ``general-1`` and
+``general-2``; each member is a key of its own (``pretrained:corridor-1``).
 
 ``mean:KEY,KEY[,...]`` (:class:`EnsemblePolicy`) acts with the mean of several such models'
 deterministic actions: an ensemble of fits, whose outcome varies less than one fit's
@@ -35,17 +37,33 @@ from deform_env.spec import TeamSpec
 
 from .features import FEATURE_MAPS, FEATURES, FeatureMap, feature_map, feature_size
 
-__all__ = ["SB3Policy", "EnsemblePolicy", "PRETRAINED_DIR", "pretrained_path", "pretrained_policy", "mean_policy"]
+__all__ = ["SB3Policy", "EnsemblePolicy", "PRETRAINED_DIR", "pretrained_names", "pretrained_info", "pretrained_path", "pretrained_policy", "mean_policy"]
 
 PRETRAINED_DIR = Path(__file__).with_name("pretrained")
 
 
+def pretrained_names() -> list[str]:
+    """The names ``pretrained:NAME`` accepts: every shipped model and every shipped ensemble."""
+    return sorted({p.stem for p in PRETRAINED_DIR.glob("*.zip")} | {p.stem for p in PRETRAINED_DIR.glob("*.json") if "members" in json.loads(p.read_text())})
+
+
+def pretrained_info(name: str) -> dict:
+    """The sidecar of the shipped model or ensemble ``name`` (how it was made); ValueError
+    naming the available ones if unknown."""
+    side = PRETRAINED_DIR / f"{name}.json"
+    if name not in pretrained_names():
+        raise ValueError(f"no pretrained model {name!r}; shipped: {', '.join(pretrained_names()) or 'none'}")
+    return json.loads(side.read_text()) if side.exists() else {}
+
+
 def pretrained_path(name: str) -> Path:
-    """The shipped model called ``name``; ValueError naming the available ones if unknown."""
+    """The ``.zip`` of the shipped model ``name`` (an ensemble has none: its members do);
+    ValueError naming the available ones if unknown."""
     path = PRETRAINED_DIR / f"{name}.zip"
     if not path.exists():
-        known = sorted(p.stem for p in PRETRAINED_DIR.glob("*.zip"))
-        raise ValueError(f"no pretrained model {name!r}; shipped: {', '.join(known) or 'none'}")
+        members = pretrained_info(name).get("members")
+        raise ValueError(f"pretrained:{name} is an ensemble of {', '.join(members)}: it has no single model file" if members else
+                         f"no pretrained model {name!r}; shipped: {', '.join(pretrained_names()) or 'none'}")
     return path
 
 
@@ -111,9 +129,19 @@ class SB3Policy(Policy):
         return {a: np.clip(act[i], -1.0, 1.0).astype(np.float32) for i, a in enumerate(agents)}
 
 
-def pretrained_policy(name: str, deterministic: bool = True) -> SB3Policy:
-    """The shipped model ``name`` (``pretrained:NAME``) as a team policy."""
-    return SB3Policy(pretrained_path(name), deterministic=deterministic)
+def pretrained_policy(name: str, deterministic: bool = True) -> SB3Policy | EnsemblePolicy:
+    """The shipped model or ensemble ``name`` (``pretrained:NAME``) as a team policy.
+
+    Raises:
+        ValueError: no such model, or ``deterministic=False`` for an ensemble (it acts with its
+            members' mean actions only).
+    """
+    members = pretrained_info(name).get("members")
+    if not members:
+        return SB3Policy(pretrained_path(name), deterministic=deterministic)
+    if not deterministic:
+        raise ValueError(f"pretrained:{name} is an ensemble ({', '.join(members)}): it acts with the mean of its members' deterministic actions only")
+    return EnsemblePolicy([SB3Policy(pretrained_path(m)) for m in members], name=f"pretrained:{name}")
 
 
 class EnsemblePolicy(Policy):
@@ -122,16 +150,22 @@ class EnsemblePolicy(Policy):
     Each step every member's network acts on the same observations; the team's action for a
     robot is the mean of the members' actions for it (each already clipped to [-1, 1]), so an
     ensemble of one model acts exactly as that model.  The feature map is computed once per
-    step for all members that take it (the members' maps keep no state between steps).
+    step for all members that take it (the members' maps keep no state between steps), and
+    members of one architecture run as one stacked network
+    (:class:`~deform_policies.encoders.StackedActors`: each member's actions are those of its
+    own network, bit for bit, in one pass for all).
 
     Args:
         members: at least one :class:`SB3Policy` with deterministic actions.
+        name: what ``repr`` calls the ensemble (default: its members' file names).
 
     Raises:
         ValueError: no member, a member that is not a deterministic :class:`SB3Policy`.
     """
 
-    def __init__(self, members: list[SB3Policy]) -> None:
+    def __init__(self, members: list[SB3Policy], name: str | None = None) -> None:
+        from .encoders import StackedActors
+
         members = list(members)
         if not members:
             raise ValueError("an ensemble needs at least one member")
@@ -139,10 +173,24 @@ class EnsemblePolicy(Policy):
             if not isinstance(m, SB3Policy) or m.actor is None:
                 raise ValueError(f"ensemble member {m!r} is not a learned model with deterministic actions (sb3:PATH or pretrained:NAME)")
         self.members = members
+        self.name = name
+        # members that share a feature map and a network shape run as one stacked network
+        self.groups: list[tuple[str, list[int], StackedActors]] = []  # (feature map, member indices, their network)
+        for i, m in enumerate(members):
+            for g, (tag, idx, _) in enumerate(self.groups):
+                if tag != m.features:
+                    continue
+                try:
+                    self.groups[g] = (tag, idx + [i], StackedActors([members[j].actor for j in idx + [i]]))
+                    break
+                except ValueError:  # another architecture: try the next group
+                    continue
+            else:
+                self.groups.append((m.features, [i], StackedActors([m.actor])))
         self.spec: TeamSpec | None = None
 
     def __repr__(self) -> str:
-        return f"EnsemblePolicy({', '.join(m.path.name for m in self.members)})"
+        return f"EnsemblePolicy({self.name or ', '.join(m.path.name for m in self.members)})"
 
     def reset(self, spec: TeamSpec, seed: int | None = None) -> None:
         for m in self.members:
@@ -157,13 +205,13 @@ class EnsemblePolicy(Policy):
         obs = np.stack([observations[a] for a in agents])
         idx = [spec.agents.index(a) for a in agents]
         feats: dict[str, np.ndarray] = {}
-        acts = []
-        for m in self.members:
-            f = feats.get(m.features)
+        acts = np.empty((len(self.members), len(agents), 2), np.float32)
+        for tag, members, net in self.groups:
+            f = feats.get(tag)
             if f is None:
-                f = feats[m.features] = m.fmap(obs, idx)
-            acts.append(np.clip(m.actor(f), -1.0, 1.0).astype(np.float32))
-        mean = np.mean(np.stack(acts), axis=0).astype(np.float32)  # (k, 2): robot by robot
+                f = feats[tag] = self.members[members[0]].fmap(obs, idx)
+            acts[members] = np.clip(net(f), -1.0, 1.0)
+        mean = np.mean(acts, axis=0).astype(np.float32)  # (k, 2): robot by robot
         return {a: mean[i] for i, a in enumerate(agents)}
 
 

@@ -114,7 +114,7 @@ class SafetyFilter(Policy):
         ``observations``; an action no constraint binds is passed on unchanged."""
         spec = self.spec
         view = TeamView.decode(spec, observations)
-        self._view, self._team_points = view, None  # obstacle_points() of this view: computed for the team at once, when first asked
+        self._view, self._team_points, self._team_constraints = view, None, None  # obstacle_points() and constraints() of this view: for the team at once, when first asked
         out = dict(actions)
         for i, agent in enumerate(view.agents):
             if agent not in actions:
@@ -131,6 +131,10 @@ class SafetyFilter(Policy):
     def constraints(self, i: int, view: TeamView) -> tuple[np.ndarray, np.ndarray]:
         """Robot i's half-planes ``(a (K, 2), s (K,))``: ``a . (p' - p_i) >= -s`` with the slack
         ``s >= 0`` its current distance inside each one (m); teammates first, then ray returns."""
+        if view is getattr(self, "_view", None):
+            if self._team_constraints is None:
+                self._team_constraints = self.team_constraints(view)
+            return self._team_constraints[i]
         c, spec = self.config, self.spec
         p = view.pos[i]
         e = p - np.delete(view.pos, i, axis=0)
@@ -147,6 +151,34 @@ class SafetyFilter(Policy):
         a_obs = e / np.maximum(d, 1e-9)[:, None]
         s_obs = np.maximum(0.0, d - (spec.radius + c.obstacle_margin))
         return np.vstack([a_team, a_obs]), np.concatenate([s_team, s_obs])
+
+    def team_constraints(self, view: TeamView) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Every robot's :meth:`constraints` (the same values, in the same order), computed for the
+        team at once: the same element-wise operations on all robots' pairs and returns."""
+        c, spec = self.config, self.spec
+        n = len(view.agents)
+        # teammates: e[i, j] = p_i - p_j, robot i's rows in the order of np.delete(pos, i)
+        other = np.array([[j for j in range(n) if j != i] for i in range(n)], dtype=np.intp).reshape(n, max(n - 1, 0))
+        e = view.pos[:, None, :] - view.pos[other]  # (n, n-1, 2)
+        d = np.hypot(e[..., 0], e[..., 1])
+        a_team = np.where(d[..., None] > 1e-9, e / np.maximum(d, 1e-9)[..., None], np.array([1.0, 0.0]))
+        s_team = 0.5 * (d - np.minimum(c.d_safe + 2.0 * c.margin, d))
+        near_team = d < c.reach
+        # ray returns: all robots' points at once, in robot order
+        pts, owner = self._returns(view)
+        e = view.pos[owner] - pts
+        d = np.hypot(e[:, 0], e[:, 1])
+        a_obs = e / np.maximum(d, 1e-9)[:, None]
+        s_obs = np.maximum(0.0, d - (spec.radius + c.obstacle_margin))
+        near_obs = d < c.reach
+        # robot by robot: its teammates' rows, then its returns' (a stable sort by robot keeps that order)
+        robot = np.concatenate([np.repeat(np.arange(n), n - 1), owner])
+        near = np.concatenate([near_team.ravel(), near_obs])
+        order = np.argsort(robot[near], kind="stable")
+        a = np.concatenate([a_team.reshape(-1, 2), a_obs])[near][order]
+        slack = np.concatenate([s_team.ravel(), s_obs])[near][order]
+        cuts = np.cumsum(np.bincount(robot[near], minlength=n))[:-1]
+        return list(zip(np.split(a, cuts), np.split(slack, cuts)))
 
     def obstacle_points(self, i: int, view: TeamView) -> np.ndarray:
         """Robot i's own lidar and depth returns ``(K, 2)`` (m), minus those on teammates."""
@@ -169,23 +201,31 @@ class SafetyFilter(Policy):
     def team_obstacle_points(self, view: TeamView) -> list[np.ndarray]:
         """Every robot's :meth:`obstacle_points` within ``config.reach`` of it (the same values, in
         the same order; the farther ones form no constraint), computed for the team at once."""
+        pts, owner = self._returns(view)
+        counts = np.bincount(owner, minlength=len(view.agents))
+        return np.split(pts, np.cumsum(counts)[:-1])
+
+    def _returns(self, view: TeamView) -> tuple[np.ndarray, np.ndarray]:
+        """All robots' returns within reach, minus those on teammates: points ``(K, 2)`` (m) in
+        robot order (each robot's lidar returns, then its depth returns) and their robots ``(K,)``."""
         spec = self.spec
         n = len(view.agents)
         near = self.config.reach + 1e-6  # a return's distance from the robot is its range (the rays start at the centre)
-        parts, owners = [], []
-        for ranges, offsets, rmax in ((view.lidar, spec.lidar_offsets, spec.lidar.range_max), (view.depth, spec.depth_offsets, spec.depth.range_max)):
-            if not ranges.shape[1]:
-                continue
-            ranges = np.where(ranges < near, ranges, rmax)
-            parts.append(ray_points(view.pos, view.heading, ranges, offsets, rmax))
-            owners.append(np.repeat(np.arange(n), (ranges < rmax - 1e-4).sum(axis=1)))
-        pts, owner = np.vstack(parts), np.concatenate(owners)
+        if not hasattr(self, "_rays") or self._rays[0] is not spec:  # both sensors' rays side by side: offsets and range_max of each
+            offsets = np.concatenate([spec.lidar_offsets, spec.depth_offsets])
+            rmax = np.concatenate([np.full(len(spec.lidar_offsets), spec.lidar.range_max), np.full(len(spec.depth_offsets), spec.depth.range_max)])
+            self._rays = (spec, offsets, rmax)
+        _, offsets, rmax = self._rays
+        ranges = np.hstack([view.lidar, view.depth])
+        ranges = np.where(ranges < near, ranges, rmax)
+        pts = ray_points(view.pos, view.heading, ranges, offsets, rmax)
+        owner = np.repeat(np.arange(n), (ranges < rmax - 1e-4).sum(axis=1))
         if len(pts) and n > 1:
             d = np.hypot(*(pts[:, None] - view.pos[None]).transpose(2, 0, 1))
             d[np.arange(len(pts)), owner] = np.inf
             keep = np.min(d, axis=1) > spec.radius + 0.05
             pts, owner = pts[keep], owner[keep]
-        return [pts[owner == i] for i in range(n)]
+        return pts, owner
 
     def command(self, i: int, view: TeamView, v: float, w: float) -> tuple[float, float]:
         """Robot i's filtered ``(v, w)`` (m/s, rad/s) for the asked ``(v, w)``."""

@@ -25,8 +25,8 @@ def _steps(policy, n=25, seed=810):
 
 
 def test_an_ensemble_of_one_model_acts_as_that_model():
-    alone = _steps(make_policy("pretrained:corridor"))
-    ens = make_policy("mean:pretrained:corridor")
+    alone = _steps(make_policy("pretrained:corridor-1"))
+    ens = make_policy("mean:pretrained:corridor-1")
     steps = _steps(ens)
     assert len(steps) == len(alone) == 25
     for (o1, a1), (o2, a2) in zip(alone, steps):
@@ -35,8 +35,8 @@ def test_an_ensemble_of_one_model_acts_as_that_model():
 
 
 def test_the_ensemble_acts_with_the_members_mean_and_computes_the_features_once():
-    ens = make_policy("mean:pretrained:corridor,pretrained:general")
-    a, b = make_policy("pretrained:corridor"), make_policy("pretrained:general")
+    ens = make_policy("mean:pretrained:corridor-1,pretrained:general-1")
+    a, b = make_policy("pretrained:corridor-1"), make_policy("pretrained:general-1")
     steps = _steps(ens, n=15)
     env = deform_env.parallel_env(scenario="corridor", num_robots=4)
     env.reset(seed=810)
@@ -67,6 +67,30 @@ def test_bad_members_are_refused_by_name():
     with pytest.raises(ValueError, match="needs the keys"):
         make_policy("mean:")
     with pytest.raises(ValueError, match="not a learned model"):
-        make_policy("mean:pretrained:corridor,path-follower")
+        make_policy("mean:pretrained:corridor-1,path-follower")
     with pytest.raises(ValueError, match="no model file"):
         make_policy("mean:sb3:/nonexistent/model.zip")
+
+
+def test_the_shipped_ensembles_are_the_mean_of_their_members_in_one_stacked_network():
+    """``pretrained:corridor`` is the mean of ``corridor-1..3`` (its sidecar lists them), the
+    three run as one stacked network, and its actions are the mean of the three members' own,
+    each acting alone, bit for bit; an ensemble refuses sampled actions."""
+    from deform_policies.learned import EnsemblePolicy, pretrained_info, pretrained_policy
+
+    ens = make_policy("pretrained:corridor")
+    assert isinstance(ens, EnsemblePolicy) and pretrained_info("corridor")["members"] == ["corridor-1", "corridor-2", "corridor-3"]
+    assert len(ens.groups) == 1 and ens.groups[0][1] == [0, 1, 2] and ens.groups[0][2].size == 3
+    steps = _steps(ens, n=20)
+    env = deform_env.parallel_env(scenario="corridor", num_robots=4)
+    env.reset(seed=810)
+    alone = [make_policy(f"pretrained:corridor-{k}") for k in (1, 2, 3)]
+    for m in alone:
+        m.reset(env.team_spec, 810)
+    for obs, act in steps:
+        own = [m.act(obs) for m in alone]
+        for a in act:
+            assert np.array_equal(act[a], np.mean([o[a] for o in own], axis=0).astype(np.float32))
+    assert [m.path.name for m in make_policy("pretrained:general").members] == ["general-1.zip", "general-2.zip"]
+    with pytest.raises(ValueError, match="is an ensemble"):
+        pretrained_policy("corridor", deterministic=False)

@@ -125,6 +125,35 @@ def test_the_numpy_actor_computes_the_networks_mean_action(team, net):
     np.testing.assert_allclose(got, want, atol=2e-5, rtol=1e-5)
 
 
+@pytest.mark.parametrize("net", ["mlp", "deepsets", "deepsets-conv"])
+def test_stacked_actors_give_each_members_own_actions(team, net):
+    """Three fits of one network run as one stacked network: member k's actions are its own
+    NumpyActor's, bit for bit (the same products, one per member); a member of another
+    architecture is refused."""
+    from deform_policies.encoders import NumpyActor, StackedActors
+    from deform_train.imitation import _model_for
+    from deform_train.ppo import PPOSettings
+
+    spec, feats = team
+    actors = []
+    for k in range(3):
+        model = _model_for("corridor", 4, k, PPOSettings(), net)
+        with th.no_grad():
+            for p in model.policy.parameters():
+                p.add_(0.1 * th.randn(p.shape, generator=th.Generator().manual_seed(p.numel() + k)))
+        actors.append(NumpyActor(model.policy))
+    rng = np.random.default_rng(1)
+    x = np.vstack([feats, np.hstack([rng.uniform(-1, 1, (8, feats.shape[1] - 4)), np.eye(4)[rng.integers(0, 4, 8)]]).astype(np.float32)])
+    got = StackedActors(actors)(x)
+    assert got.dtype == np.float32 and got.shape == (3, len(x), 2)
+    for k, actor in enumerate(actors):
+        assert got[k].tobytes() == actor(x).tobytes(), k
+    assert not np.array_equal(got[0], got[1])
+    other = "mlp" if net != "mlp" else "deepsets"
+    with pytest.raises(ValueError, match="StackedActors: member 1"):
+        StackedActors([actors[0], NumpyActor(_model_for("corridor", 4, 0, PPOSettings(), other).policy)])
+
+
 def test_the_lidar_convolution_wraps_around_and_the_depth_one_does_not():
     from deform_policies.encoders import RayConv
 

@@ -73,7 +73,7 @@ def test_a_safe_action_passes_unchanged_bit_for_bit():
 
 def test_the_registry_key_and_its_errors():
     pol = make_policy("safe:pretrained:corridor")
-    assert isinstance(pol, SafetyFilter) and type(pol.policy).__name__ == "SB3Policy"
+    assert isinstance(pol, SafetyFilter) and type(pol.policy).__name__ == "EnsemblePolicy"
     with pytest.raises(ValueError, match="safe:KEY needs"):
         make_policy("safe:")
     with pytest.raises(ValueError, match="unknown policy 'nope'"):
@@ -81,8 +81,8 @@ def test_the_registry_key_and_its_errors():
 
 
 def test_the_team_at_once_constraints_are_the_per_robot_ones():
-    """act() computes the obstacle points of the whole team in one batch (only those within
-    reach); every robot's constraints are the per-robot computation's, bit for bit."""
+    """act() computes the obstacle points and the constraints of the whole team in one batch
+    (the points only within reach); every robot's are the per-robot computation's, bit for bit."""
     from deform_policies.common import TeamView
 
     near_obstacles = 0
@@ -94,14 +94,14 @@ def test_the_team_at_once_constraints_are_the_per_robot_ones():
         checked = 0
         for _ in range(60):
             act = pol.act(obs)
-            view = TeamView.decode(env.team_spec, obs)
-            pol._view, pol._team_points = view, None
-            batched = [pol.constraints(i, view) for i in range(len(view.agents))]
-            near_obstacles += sum(len(p) for p in pol._team_points or [])
-            pol._view = None
+            view = TeamView.decode(env.team_spec, obs)  # not the view act() cached: constraints(i, view) computes robot i alone
+            batched, points = pol.team_constraints(view), pol.team_obstacle_points(view)
+            near_obstacles += sum(len(p) for p in points)
             for i, (a, s) in enumerate(batched):
                 a1, s1 = pol.constraints(i, view)
                 assert np.array_equal(a, a1) and np.array_equal(s, s1), (scenario, i)
+                alone = pol.obstacle_points(i, view)
+                assert np.array_equal(points[i], alone[np.hypot(*(alone - view.pos[i]).T) < pol.config.reach + 1e-6]), (scenario, i)
                 checked += len(s)
             obs, *_ = env.step(act)
         assert checked > 0

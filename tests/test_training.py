@@ -260,24 +260,29 @@ def test_supersuit_route_trains_a_few_hundred_steps():
 
 @pytest.mark.parametrize("name, scenario, seed, within_s", [("corridor", "corridor", 0, 80.0), ("general", "random_forest", 1, None)])
 def test_the_shipped_models_load_and_reach_the_goal(name, scenario, seed, within_s):
-    """Each shipped model loads by its key and, on its own (no filter), brings the team to the
-    goal on a seed of its training distribution (seed 0 of corridor was a demonstration of
-    ``corridor``, seed 1 of random_forest one of ``general``); the corridor in time.  A team
-    driven straight at the middle speed, the zero action, takes 99.5 s in the corridor and does
-    not reach the forest's goal at all.  The corridor model arrived at 65.9 s with the SkylakeX
-    OpenBLAS kernel and at 65.8 s with the Haswell one; the general one at 224.5 s with the SkylakeX kernel and at 404.2 s with the
-    Haswell one (its actions depend on the last bits of a BLAS product, and the episode is long),
-    so for the forest only the arrival is asserted.  Its sidecar says how each was made."""
+    """Each shipped ensemble loads by its key and, on its own (no filter), brings the team to the
+    goal on a seed of its training distribution (corridor seed 0, random_forest seed 1); the
+    corridor in time.  A team driven straight at the middle speed, the zero action, takes 99.5 s
+    in the corridor and does not reach the forest's goal at all.  The corridor ensemble arrived
+    at 74.9 s with the Haswell OpenBLAS kernel, the general one at 200.7 s (its actions depend on
+    the last bits of a BLAS product, and the episode is long, so for the forest only the arrival
+    is asserted).  The ensemble's sidecar and every member's say how each was made."""
     from deform_policies import make_policy
     from deform_policies.encoders import TeamEncoder
-    from deform_policies.learned import pretrained_path
+    from deform_policies.learned import pretrained_info, pretrained_path
 
-    path = pretrained_path(name)
-    assert path.stat().st_size < 5 * 1024 * 1024
-    info = json.loads(path.with_suffix(".json").read_text())
-    assert info["command"] and "seed" in info and info["data"] and info["features"] == "ego-v1"
+    info = pretrained_info(name)
+    assert info["command"] and "seed" in info and info["data"] and info["features"] == "ego-v1" and info["members"]
+    for member in info["members"]:
+        path = pretrained_path(member)
+        assert path.stat().st_size < 5 * 1024 * 1024
+        side = pretrained_info(member)
+        assert side["command"] and isinstance(side["seed"], int) and side["data"] and side["features"] == "ego-v1" and side["member_of"] == name
+        assert side["wall_s_total"] > 0
+    assert info["wall_s_total"] == sum(pretrained_info(m)["wall_s_total"] for m in info["members"])
     pol = make_policy(f"pretrained:{name}")
-    assert isinstance(pol.model.policy.features_extractor, TeamEncoder)
+    assert [m.path.stem for m in pol.members] == info["members"]
+    assert all(isinstance(m.model.policy.features_extractor, TeamEncoder) for m in pol.members)
     ep = deform_env.rollout(deform_env.parallel_env(scenario=scenario), pol, seed=seed)
     assert ep.metrics["reached_goal"] and (within_s is None or ep.metrics["time"] < within_s), ep.metrics
 

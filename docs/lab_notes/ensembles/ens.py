@@ -1,16 +1,16 @@
 """Experiment: the mean action of several learned team policies (an ensemble of fits).
 
 Run from the repository root with ``PYTHONPATH=docs/lab_notes/ensembles``, e.g.
-``deform eval --policy ens:corridor3 ...``; the member models are in ``models/`` beside this file.
+``deform eval --policy ens:corridor3 ...``.  The members are shipped now (``pretrained:corridor-1``
+is the model this note calls ``pretrained:corridor``, ``corridor-2`` is ``c19``, ``corridor-3``
+``c19b``; ``general-1`` is ``pretrained:general``, ``general-2`` ``g19r1``), and the ensembles
+themselves are ``pretrained:corridor`` and ``pretrained:general``.
 """
-from pathlib import Path
 
 import numpy as np
 
 from deform_env.policy import Policy
 from deform_env.registry import make_policy
-
-M = Path(__file__).resolve().parent / "models"
 
 
 class Mean(Policy):
@@ -28,7 +28,7 @@ class Mean(Policy):
 
 
 def corridor3():
-    return Mean(["pretrained:corridor", f"sb3:{M / 'c19.zip'}", f"sb3:{M / 'c19b.zip'}"])
+    return Mean(["pretrained:corridor-1", "pretrained:corridor-2", "pretrained:corridor-3"])
 
 
 def safe_corridor3():
@@ -37,7 +37,7 @@ def safe_corridor3():
 
 
 def general2():
-    return Mean(["pretrained:general", f"sb3:{M / 'g19r1.zip'}"])
+    return Mean(["pretrained:general-1", "pretrained:general-2"])
 
 
 def safe_general2():
@@ -46,8 +46,8 @@ def safe_general2():
 
 
 def corridor2():
-    return Mean(["pretrained:corridor", f"sb3:{M / 'c19.zip'}"])
+    return Mean(["pretrained:corridor-1", "pretrained:corridor-2"])
 
 
 def corridor2b():
-    return Mean([f"sb3:{M / 'c19.zip'}", f"sb3:{M / 'c19b.zip'}"])
+    return Mean(["pretrained:corridor-2", "pretrained:corridor-3"])
