@@ -28,7 +28,7 @@ import sys
 STEPS = 200
 POLICIES = ("deform", "deform-literal", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "deform-leader", "park", "quan",
             "convex-region", "orca", "path-follower", "random", "pretrained:corridor",
-            "safe:pretrained:corridor", "pretrained:general")
+            "safe:pretrained:corridor", "pretrained:general", "pretrained:corridor-1", "pretrained:general-1")
 TABLE2 = ("deform", "deform-literal", "deform-released", "deform-no-reconfig", "deform-no-assign", "deform-no-refine", "park", "quan", "convex-region", "orca")
 
 

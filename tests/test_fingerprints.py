@@ -1,6 +1,6 @@
 """Every shipped policy still acts as recorded: the corridor cases of the stored fingerprints.
 
-The whole set (every built-in scenario, 170 cases) is checked by
+The whole set (every built-in scenario, 190 cases) is checked by
 ``python tests/action_fingerprints.py --check tests/data/action_fingerprints.json``; a change
 meant to alter behaviour rewrites the file with ``--write`` and says so in its commit.  The file
 holds a set per set of numerics (OpenBLAS kernel / NumPy SIMD, see ``action_fingerprints``); the
