@@ -15,9 +15,10 @@ model each was before) beside them, and the generated tables of ``docs/results/l
   the compute per step.
 * ``speed``: the compute per team step of the expert and of every learned policy, with and
   without the filter, measured in one process, in turns (:data:`SPEED_POLICIES`, 300 steps of
-  corridor seed 900 each, 3 turns): wall time and this process's CPU time per ``act`` call
-  (on a machine shared with other jobs the wall time includes waiting for a core; the CPU time
-  does not), into ``SPEED`` (JSON, stamped with the code version).
+  corridor seed 900 each, 3 turns): wall time and this process's CPU time per ``act`` call,
+  mean, median and 95th percentile (on a machine shared with other jobs the wall time includes
+  waiting for a core; the CPU time does not), into ``SPEED`` (JSON, stamped with the code
+  version).
 * ``report``: the block ``learning-results`` of ``DOC`` (between its markers,
   :mod:`deform_lab.doc_blocks`) from ``ROWS`` and the shipped models' ``.json`` sidecars (how
   each was trained, on what data, for how long).
@@ -82,8 +83,12 @@ def measure_speed(path: Path, steps: int = SPEED_STEPS, turns: int = SPEED_TURNS
                 obs, _, term, trunc, _ = env.step(act)
                 if all(term.values()) or all(trunc.values()):
                     break
+    def stats(xs: list[float], what: str) -> dict[str, float]:
+        ms = 1e3 * np.asarray(xs)
+        return {f"{what}_ms": float(np.mean(ms)), f"{what}_ms_median": float(np.median(ms)), f"{what}_ms_p95": float(np.percentile(ms, 95))}
+
     out = {"provenance": provenance(1), "scenario": "corridor", "seed": EVAL_SEED, "steps": steps, "turns": turns, "load_at_start": load,
-           "policies": {p: {"wall_ms": 1e3 * float(np.mean(wall[p])), "cpu_ms": 1e3 * float(np.mean(cpu[p])), "calls": len(wall[p])} for p in SPEED_POLICIES}}
+           "policies": {p: {**stats(wall[p], "wall"), **stats(cpu[p], "cpu"), "calls": len(wall[p])} for p in SPEED_POLICIES}}
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=1))
     return out
@@ -144,7 +149,8 @@ def results_table(rows: list[dict]) -> str:
 
 
 def speed_table(path: Path) -> str:
-    """The ``speed`` stage's measurement as a table (ms per team step, and the expert's multiple)."""
+    """The ``speed`` stage's measurement as a table (ms per team step: median and p95 over every
+    ``act`` call, and the expert's multiple of the medians)."""
     if not path.exists():
         return "(no speed measurement yet: `--stage speed`)"
     m = json.loads(path.read_text())
@@ -152,10 +158,13 @@ def speed_table(path: Path) -> str:
     ex = pol["deform"]
     lines = [f"Compute per team step, measured in one process in turns (`--stage speed`: {m['turns']} x {m['steps']} steps of corridor seed {m['seed']} per policy, "
              f"code version `{m['provenance']['code_version']}`, {m['provenance']['cpu']}, {m['provenance']['cores']} cores"
-             + (f", 1-minute load average {m['load_at_start']:.1f} at its start" if m.get("load_at_start") is not None else "") + "):", "",
-             "| policy | CPU time per step | expert / this (CPU) | wall time per step | expert / this (wall) |", "|---|---|---|---|---|"]
+             + (f", 1-minute load average {m['load_at_start']:.1f} at its start" if m.get("load_at_start") is not None else "") + "); "
+             "median and 95th percentile over the calls, and the expert's median over the policy's:", "",
+             "| policy | CPU time per step, median | p95 | expert / this (CPU medians) | wall time per step, median | p95 | expert / this (wall medians) |",
+             "|---|---|---|---|---|---|---|"]
     for k, v in pol.items():
-        lines.append(f"| `{k}` | {v['cpu_ms']:.2f} ms | {ex['cpu_ms'] / v['cpu_ms']:.1f}x | {v['wall_ms']:.2f} ms | {ex['wall_ms'] / v['wall_ms']:.1f}x |")
+        lines.append(f"| `{k}` | {v['cpu_ms_median']:.2f} ms | {v['cpu_ms_p95']:.2f} ms | {ex['cpu_ms_median'] / v['cpu_ms_median']:.1f}x | "
+                     f"{v['wall_ms_median']:.2f} ms | {v['wall_ms_p95']:.2f} ms | {ex['wall_ms_median'] / v['wall_ms_median']:.1f}x |")
     return "\n".join(lines)
 
 
@@ -219,12 +228,12 @@ def acceptance(rows: list[dict], speed: Path) -> str:
         lines.append(f"* `{pol}` on {sc}, {want}: {_count(k, len(rs))} successes, {hits} episodes with a contact: " + ("**met**." if met else "not met."))
     if speed.exists():
         pol = json.loads(speed.read_text())["policies"]
-        ex = pol["deform"]["cpu_ms"]
+        ex = pol["deform"]["cpu_ms_median"]
         for p, v in pol.items():
             if p.startswith("safe:"):
-                ok = v["cpu_ms"] <= ACCEPT_MS and ex / v["cpu_ms"] >= ACCEPT_FACTOR
-                lines.append(f"* `{p}`, at most {ACCEPT_MS:g} ms per team step and {ACCEPT_FACTOR:g}x less than the expert (CPU time, "
-                             f"the speed measurement): {v['cpu_ms']:.2f} ms, {ex / v['cpu_ms']:.1f}x: " + ("**met**." if ok else "not met."))
+                ok = v["cpu_ms_median"] <= ACCEPT_MS and ex / v["cpu_ms_median"] >= ACCEPT_FACTOR
+                lines.append(f"* `{p}`, at most {ACCEPT_MS:g} ms per team step and {ACCEPT_FACTOR:g}x less than the expert (median CPU time, "
+                             f"the speed measurement): {v['cpu_ms_median']:.2f} ms, {ex / v['cpu_ms_median']:.1f}x: " + ("**met**." if ok else "not met."))
     return "\n".join(lines)
 
 

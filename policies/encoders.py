@@ -324,8 +324,9 @@ class StackedActors:
     """Several :class:`NumpyActor` of the same architecture run as one: each layer of all M
     members is one stacked matrix product, so the numpy calls per step do not grow with M.
 
-    Each member's output is its own :class:`NumpyActor`'s output (the same products, one per
-    member, to float32 rounding: a test compares them).  An ensemble of fits of one network
+    Each member's output is its own :class:`NumpyActor`'s output, bit for bit (the same
+    products, one per member and robot; a :class:`NumpyActor` is a stack of one, and a test
+    compares them).  An ensemble of fits of one network
     (:class:`~deform_policies.learned.EnsemblePolicy`) uses this.
 
     Args:

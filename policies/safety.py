@@ -30,6 +30,7 @@ whose action it changed) and ``blocked`` (of those, speed cut to zero).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -116,10 +117,12 @@ class SafetyFilter(Policy):
         view = TeamView.decode(spec, observations)
         self._view, self._team_points, self._team_constraints = view, None, None  # obstacle_points() and constraints() of this view: for the team at once, when first asked
         out = dict(actions)
-        for i, agent in enumerate(view.agents):
-            if agent not in actions:
-                continue
-            v, w = (float(x) for x in spec.command_from_action(np.asarray(actions[agent], float)))
+        given = [(i, agent) for i, agent in enumerate(view.agents) if agent in actions]
+        if not given:
+            return out
+        vs, ws = spec.command_from_action(np.stack([np.asarray(actions[agent], float) for _, agent in given]))  # element-wise: each robot's own
+        for k, (i, agent) in enumerate(given):
+            v, w = float(vs[k]), float(ws[k])
             v_f, w_f = self.command(i, view, v, w)
             if v_f != v or w_f != w:
                 out[agent] = spec.action_from_command(v_f, w_f)
@@ -158,7 +161,7 @@ class SafetyFilter(Policy):
         c, spec = self.config, self.spec
         n = len(view.agents)
         # teammates: e[i, j] = p_i - p_j, robot i's rows in the order of np.delete(pos, i)
-        other = np.array([[j for j in range(n) if j != i] for i in range(n)], dtype=np.intp).reshape(n, max(n - 1, 0))
+        other = _others(n)
         e = view.pos[:, None, :] - view.pos[other]  # (n, n-1, 2)
         d = np.hypot(e[..., 0], e[..., 1])
         a_team = np.where(d[..., None] > 1e-9, e / np.maximum(d, 1e-9)[..., None], np.array([1.0, 0.0]))
@@ -251,6 +254,14 @@ class SafetyFilter(Policy):
             away = np.arctan2(a[closing][k][1], a[closing][k][0])  # the constraint's normal points away from what blocks
             w = float(np.clip(2.0 * wrap_angle(away - view.heading[i]), -spec.w_max, spec.w_max))
         return v_f, w
+
+
+@functools.lru_cache(maxsize=16)
+def _others(n: int) -> np.ndarray:
+    """``(n, n-1)``: row i lists the robots other than i, in index order (read-only)."""
+    out = np.array([[j for j in range(n) if j != i] for i in range(n)], dtype=np.intp).reshape(n, max(n - 1, 0))
+    out.setflags(write=False)
+    return out
 
 
 def safe_policy(key: str, **options: Any) -> SafetyFilter:
