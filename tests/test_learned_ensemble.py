@@ -91,6 +91,6 @@ def test_the_shipped_ensembles_are_the_mean_of_their_members_in_one_stacked_netw
         own = [m.act(obs) for m in alone]
         for a in act:
             assert np.array_equal(act[a], np.mean([o[a] for o in own], axis=0).astype(np.float32))
-    assert [m.path.name for m in make_policy("pretrained:general").members] == ["general-1.zip", "general-2.zip"]
+    assert [m.path.name for m in make_policy("pretrained:general").members] == ["general-1.zip", "general-3.zip"]
     with pytest.raises(ValueError, match="is an ensemble"):
         pretrained_policy("corridor", deterministic=False)
