@@ -264,7 +264,7 @@ def test_the_shipped_models_load_and_reach_the_goal(name, scenario, seed, within
     goal on a seed of its training distribution (corridor seed 0, random_forest seed 1); the
     corridor in time.  A team driven straight at the middle speed, the zero action, takes 99.5 s
     in the corridor and does not reach the forest's goal at all.  The corridor ensemble arrived
-    at 74.9 s with the Haswell OpenBLAS kernel, the general one at 175.3 s (its actions depend on
+    at 74.5 s with the Haswell OpenBLAS kernel, the general one at 175.3 s (its actions depend on
     the last bits of a BLAS product, and the episode is long, so for the forest only the arrival
     is asserted).  The ensemble's sidecar and every member's say how each was made."""
     from deform_policies import make_policy
