@@ -11,15 +11,17 @@ Sections (``--sections single,vector,ppo``, all by default):
   actions drawn before timing; episodes reset as they end (reset cost included at each env's
   natural episode length).
 * **vector**: env-steps/s (and robot-steps/s) of ``deform_env.vector.VectorFormationEnv``
-  (``corridor``, N = 4, both sensors; metrics off and on; one thread, its default) against VMAS
-  ``navigation`` (4 agents with 12-ray lidar, CPU, continuous actions) at B = 1, 64, 1024 and
-  4096 worlds.  The work per world differs: ours casts 136 rays per robot and steps a pymunk
+  (``corridor``, N = 4, both sensors; metrics off and on) against VMAS ``navigation`` (4 agents
+  with 12-ray lidar, CPU, continuous actions) at B = 1, 64, 1024 and 4096 worlds, in two groups:
+  torch on one thread beside ours on one, and torch on its default (2 here) beside ours on as
+  many (the vector env's ``threads``).  The work per world differs: ours casts 136 rays per robot and steps a pymunk
   space with 5 sub-steps; VMAS casts 12 and integrates its own simple physics in torch.  VMAS runs on torch,
   whose default thread count and single thread give very different figures on a busy machine:
   both are measured.
 * **ppo**: SB3 PPO with the same network and hyper-parameters (``PPOSettings``) on today's
   ``PettingZooVecEnv`` (env copies stepped one after another) and on ``VectorVecEnv``
-  (``--ppo-copies`` worlds stepped together): robot-steps/s of rollout collection alone and of
+  (``--ppo-copies`` worlds stepped together, on ``--ppo-threads`` threads, 2 as in ``deform
+  train ppo``): robot-steps/s of rollout collection alone and of
   end-to-end training (collection plus the update), and the update's share.  ``--ppo-baseline
   DIR`` also times ``PettingZooVecEnv`` of another checkout (e.g. the commit before the speed
   work) in a child process, interleaved round by round.
@@ -179,21 +181,25 @@ def _vmas_runner(b: int, seed: int = 0) -> Callable[[int], float]:
 
 def vector_section(rounds: int, tiny: bool, torch_threads: int) -> dict:
     """Per B, two groups interleaved on their own: torch on one thread, and on ``torch_threads``
-    (its default unless given); ours is measured in each group (it does not use torch)."""
+    (its default unless given); in each group ours runs on as many threads as torch (numba's
+    threads of the vector env's compiled step, ``threads=``), so each ratio compares the same
+    cores."""
+    import numba
     import torch
 
     sizes = (1, 8) if tiny else (1, 64, 1024, 4096)
     groups = [1] if torch_threads == 1 else [1, torch_threads]
-    out: dict = {"sizes": list(sizes), "torch_threads": groups, "results": {}}
+    ours_threads = {f"torch{th}": min(th, numba.config.NUMBA_NUM_THREADS) for th in groups}
+    out: dict = {"sizes": list(sizes), "torch_threads": groups, "deform_threads": ours_threads, "results": {}}
     for b in sizes:
         steps = max(6, min(2000, 40_000 // b)) if not tiny else 20
-        ours = {"deform_metrics_off": _vector_runner(b, False, 1), "deform_metrics_on": _vector_runner(b, True, 1)}
         res_b = {}
         for th in groups:
             torch.set_num_threads(th)
-            runners = {"deform_metrics_off": ours["deform_metrics_off"], f"vmas_navigation_torch{th}": _vmas_runner(b)}
+            mine = ours_threads[f"torch{th}"]
+            runners = {"deform_metrics_off": _vector_runner(b, False, mine), f"vmas_navigation_torch{th}": _vmas_runner(b)}
             if th == 1:
-                runners["deform_metrics_on"] = ours["deform_metrics_on"]
+                runners["deform_metrics_on"] = _vector_runner(b, True, 1)
             for r in runners.values():
                 r(2)
             res = _interleave(runners, dict.fromkeys(runners, steps), rounds, dict.fromkeys(runners, max(1, steps // 5)))
@@ -204,7 +210,6 @@ def vector_section(rounds: int, tiny: bool, torch_threads: int) -> dict:
             res[f"ratio_vs_vmas_torch{th}"] = res["deform_metrics_off"]["env_steps_per_s"] / res[f"vmas_navigation_torch{th}"]["env_steps_per_s"]
             res_b[f"torch{th}"] = res
         out["results"][f"B{b}"] = res_b
-        del ours
     return out
 
 
@@ -236,6 +241,41 @@ for line in sys.stdin:
 """
 
 
+#: the last commit before the throughput work: ``deform train ppo`` as it was when the throughput
+#: issue was filed (its ``PettingZooVecEnv``), the reference of ``--ppo-baseline-commit``
+FILING_COMMIT = "764964b"
+
+
+def baseline_packages(commit: str) -> tuple[str, str, str]:
+    """A directory holding ``commit``'s ``deform_*`` packages (a detached git worktree of this
+    repository in a temporary directory, with links named as its ``pyproject.toml`` installs
+    the folders), for ``--ppo-baseline``.
+
+    Returns:
+        ``(packages directory, the commit's full hash, the worktree to remove afterwards)``.
+    """
+    import subprocess
+    import tempfile
+    import tomllib
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        sha = subprocess.run(["git", "-C", root, "rev-parse", "--verify", f"{commit}^{{commit}}"], check=True, capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError) as e:
+        raise SystemExit(f"--ppo-baseline-commit: {commit!r} is not a commit of this repository ({root}): {e}") from None
+    tmp = tempfile.mkdtemp(prefix=f"deform_ppo_baseline_{sha[:7]}_")
+    tree = os.path.join(tmp, "tree")
+    subprocess.run(["git", "-C", root, "worktree", "add", "--detach", "-f", tree, sha], check=True, capture_output=True)
+    meta = tomllib.loads(subprocess.run(["git", "-C", root, "show", f"{sha}:pyproject.toml"], check=True, capture_output=True, text=True).stdout)
+    dirs = {"deform_env": "deform_env", **meta.get("tool", {}).get("setuptools", {}).get("package-dir", {})}
+    pkgs = os.path.join(tmp, "pkgs")
+    os.makedirs(pkgs)
+    for name, folder in dirs.items():
+        if name and os.path.isdir(os.path.join(tree, folder)):
+            os.symlink(os.path.join(tree, folder), os.path.join(pkgs, name))
+    return pkgs, sha, tree
+
+
 class _BaselinePPO:
     """Today's ``deform train ppo`` (``PettingZooVecEnv``) from another checkout's packages, in a
     child process driven round by round."""
@@ -262,7 +302,8 @@ class _BaselinePPO:
         self.proc.wait(timeout=30)
 
 
-def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = None, epochs: int | None = None, batch: int | None = None) -> dict:
+def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = None, epochs: int | None = None, batch: int | None = None,
+                threads: int = 2) -> dict:
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -275,7 +316,7 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
         settings = dataclasses.replace(settings, n_epochs=epochs or settings.n_epochs, batch_size=batch or settings.batch_size)
     kw = {"scenario": "random_corridor", "num_robots": 4}
     engines = {"copies (PettingZooVecEnv)": lambda: PettingZooVecEnv(kw, copies=copies, seed=0),
-               "vector (VectorVecEnv)": lambda: VectorVecEnv(kw, copies=copies, seed=0)}
+               "vector (VectorVecEnv)": lambda: VectorVecEnv(kw, copies=copies, seed=0, threads=threads)}
 
     class _Clock(BaseCallback):
         def __init__(self) -> None:
@@ -326,7 +367,7 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
         base.close()
     a, b = stats["copies (PettingZooVecEnv)"], stats["vector (VectorVecEnv)"]
     out = {
-        "copies": copies, "robots": 4, "settings": {k: getattr(settings, k) for k in ("n_steps", "batch_size", "n_epochs", "net_arch")},
+        "copies": copies, "robots": 4, "vector_threads": threads, "settings": {k: getattr(settings, k) for k in ("n_steps", "batch_size", "n_epochs", "net_arch")},
         "results": stats, "rollout_ratio": b["collect_robot_steps_per_s"] / a["collect_robot_steps_per_s"],
         "train_ratio": b["train_robot_steps_per_s"] / a["train_robot_steps_per_s"],
     }
@@ -348,6 +389,9 @@ def main() -> None:
     ap.add_argument("--vmas-threads", type=int, default=None, help="vector: torch threads of VMAS's second group (default: torch's own default); one thread is always measured")
     ap.add_argument("--ppo-baseline", default=None, metavar="PKGS",
                     help="ppo: also time PettingZooVecEnv of another checkout (a directory holding its deform_* packages) in a child process, interleaved")
+    ap.add_argument("--ppo-threads", type=int, default=2, help="ppo: threads of the vector engine's compiled step (deform train ppo's default)")
+    ap.add_argument("--ppo-baseline-commit", default=None, metavar="SHA",
+                    help=f"ppo: --ppo-baseline with this commit's packages, checked out as a git worktree (e.g. {FILING_COMMIT}, the code when the throughput issue was filed)")
     ap.add_argument("--ppo-epochs", type=int, default=None, help="ppo: n_epochs of the update (default: PPOSettings')")
     ap.add_argument("--ppo-batch", type=int, default=None, help="ppo: batch_size of the update (default: PPOSettings')")
     ap.add_argument("--tiny", action="store_true", help="every section at a tiny size (a smoke test)")
@@ -370,7 +414,20 @@ def main() -> None:
 
         out["vector"] = vector_section(args.rounds, args.tiny, args.vmas_threads or torch.get_num_threads())
     if "ppo" in sections:
-        out["ppo"] = ppo_section(4 if args.tiny else args.ppo_copies, 1 if args.tiny else args.rounds, args.tiny, args.ppo_baseline, args.ppo_epochs, args.ppo_batch)
+        import numba
+
+        if args.ppo_baseline_commit:
+            if args.ppo_baseline:
+                ap.error("give --ppo-baseline or --ppo-baseline-commit, not both")
+            args.ppo_baseline, sha, tree = baseline_packages(args.ppo_baseline_commit)
+
+        out["ppo"] = ppo_section(4 if args.tiny else args.ppo_copies, 1 if args.tiny else args.rounds, args.tiny, args.ppo_baseline, args.ppo_epochs, args.ppo_batch,
+                                 min(args.ppo_threads, numba.config.NUMBA_NUM_THREADS))
+        if args.ppo_baseline_commit:
+            import subprocess
+
+            out["ppo"]["baseline_commit"] = sha
+            subprocess.run(["git", "-C", os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "worktree", "remove", "--force", tree], check=False)
     out["load_average_end"] = os.getloadavg()
     if args.out:
         from deform_env.provenance import provenance
@@ -397,7 +454,7 @@ def _print(out: dict) -> None:
         print("ratios deform / MPE2 at the same N: " + ", ".join(f"{k} {v:.2f}" for k, v in s["ratios"].items()))
     if "vector" in out:
         v = out["vector"]
-        print(f"\nvector env vs VMAS navigation (torch threads {v['torch_threads']}; ours: one thread)")
+        print(f"\nvector env vs VMAS navigation (torch threads {v['torch_threads']}; ours on as many: {v.get('deform_threads')})")
         print(f"{'B':>6} {'group':<8}{'what':<28}{'env-steps/s':>14}{'robot-steps/s':>15}{'p95 us/world-step':>19}")
         for b, groups in v["results"].items():
             for g, res in groups.items():
@@ -408,7 +465,7 @@ def _print(out: dict) -> None:
                 print(f"{'':>6} {g:<8}ratio deform (metrics off) / VMAS: {ratio:.2f}")
     if "ppo" in out:
         p = out["ppo"]
-        print(f"\nPPO, {p['copies']} copies x {p['robots']} robots, settings {p['settings']}")
+        print(f"\nPPO, {p['copies']} copies x {p['robots']} robots, settings {p['settings']}, vector engine on {p.get('vector_threads', 1)} threads")
         for k, x in p["results"].items():
             print(f"{k:<28} rollout {x['collect_robot_steps_per_s']:>9,.0f} robot-steps/s   end-to-end {x['train_robot_steps_per_s']:>9,.0f}   update share {x['update_share']:.0%}")
         print(f"ratios vector / copies: rollout {p['rollout_ratio']:.2f}, end-to-end {p['train_ratio']:.2f}")

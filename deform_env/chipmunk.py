@@ -27,7 +27,7 @@ from numba.extending import intrinsic
 from pymunk._chipmunk import ffi
 from pymunk._chipmunk import lib as _cp
 
-__all__ = ["AVAILABLE", "address", "functions", "drive", "poses"]
+__all__ = ["AVAILABLE", "address", "functions", "drive", "drive_parallel", "poses"]
 
 #: whether the compiled drive loop can be used on this platform (see the module docstring)
 AVAILABLE = sys.platform != "win32" and platform.machine().lower() in ("x86_64", "amd64", "aarch64", "arm64")
@@ -122,6 +122,27 @@ def drive(fns, spaces, bodies, controls, v, w, h, substeps, clocks):  # pragma: 
     get_angle, set_vel, set_avel, step = fns[0], fns[1], fns[2], fns[3]
     n = bodies.shape[0] // spaces.shape[0]
     for k in range(spaces.shape[0]):
+        for _ in range(substeps):
+            for i in range(k * n, (k + 1) * n):
+                th = _get_double(get_angle, bodies[i])
+                _set_vect(set_vel, controls[i], v[i] * np.cos(th), v[i] * np.sin(th))
+                _set_double(set_avel, controls[i], w[i])
+            _set_double(step, spaces[k], h)
+            clocks[k] += h
+
+
+@nb.njit(cache=True, nogil=True, parallel=True)
+def drive_parallel(fns, spaces, bodies, controls, v, w, h, substeps, clocks):  # pragma: no cover - compiled
+    """:func:`drive` with the worlds shared among numba's threads (``prange``), the GIL released.
+
+    Each world's C calls are :func:`drive`'s, in the same order, so each world ends as
+    :func:`drive` leaves it; worlds share nothing in Chipmunk.  A collision callback takes the
+    GIL itself (cffi's callbacks do), so the Python handlers of different worlds run one at a
+    time, each on its own world's objects.
+    """
+    get_angle, set_vel, set_avel, step = fns[0], fns[1], fns[2], fns[3]
+    n = bodies.shape[0] // spaces.shape[0]
+    for k in nb.prange(spaces.shape[0]):
         for _ in range(substeps):
             for i in range(k * n, (k + 1) * n):
                 th = _get_double(get_angle, bodies[i])

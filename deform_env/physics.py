@@ -328,7 +328,7 @@ class World:
 
 
 def step_worlds(worlds: list[World], v: np.ndarray, w: np.ndarray, addresses: tuple[np.ndarray, np.ndarray, np.ndarray],
-                clocks: np.ndarray, events: tuple[np.ndarray, np.ndarray]) -> None:
+                clocks: np.ndarray, events: tuple[np.ndarray, np.ndarray], parallel: bool = False) -> None:
     """One control period of several worlds of N robots each, world by world, as each world's
     :meth:`World.step` would; one compiled call when every world allows it.
 
@@ -340,6 +340,8 @@ def step_worlds(worlds: list[World], v: np.ndarray, w: np.ndarray, addresses: tu
         clocks: ``(W,)`` the array the worlds' clocks are bound to (:meth:`World.bind_clock`).
         events: ``(obstacle (W, N), robot (W, N))`` the arrays the worlds' event counters are
             bound to (:meth:`World.bind_events`); they hold the period's events afterwards.
+        parallel: share the worlds among numba's threads (:func:`deform_env.chipmunk.drive_parallel`;
+            each world ends as it would alone).
     """
     n = worlds[0].num_robots
     v = np.ascontiguousarray(v, dtype=np.float64)
@@ -351,4 +353,5 @@ def step_worlds(worlds: list[World], v: np.ndarray, w: np.ndarray, addresses: tu
     events[0][:] = 0
     events[1][:] = 0
     cfg = worlds[0].config
-    chipmunk.drive(worlds[0]._fns, *addresses, v, w, cfg.dt / cfg.substeps, cfg.substeps, clocks)
+    drive = chipmunk.drive_parallel if parallel and len(worlds) > 1 else chipmunk.drive
+    drive(worlds[0]._fns, *addresses, v, w, cfg.dt / cfg.substeps, cfg.substeps, clocks)

@@ -23,7 +23,8 @@ A step is a handful of calls, whatever B is: the actions of all B x N robots are
 converted in one compiled call, every world's robots are driven through their pymunk spaces in
 one compiled call (:func:`deform_env.physics.step_worlds`), and the rays, observations,
 clearances and shape errors of all B x N robots are one compiled call
-(:func:`deform_env.kernels.sense_observe_many`, the worlds on parallel threads).  What is left
+(:func:`deform_env.kernels.sense_observe_many`).  With ``threads`` > 1 both calls share the
+worlds among numba's threads, each world computed as it would be alone.  What is left
 per world is the episode's bookkeeping (:meth:`FormationParallelEnv.advance`), the same code
 the single env ends its step with, so each world gives exactly the observations, rewards,
 terminations and metrics of a :class:`FormationParallelEnv` with its seed and actions.
@@ -34,6 +35,7 @@ not B x N dicts.  Sensor noise is not supported here (the single env has it).
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from typing import Any
 
 import gymnasium
@@ -50,6 +52,17 @@ from .physics import step_worlds
 __all__ = ["VectorFormationEnv"]
 
 
+@contextmanager
+def _numba_threads(threads: int | None):
+    """numba's thread count set to ``threads`` (None: every thread) for the block."""
+    prev = nb.get_num_threads()
+    nb.set_num_threads(threads or nb.config.NUMBA_NUM_THREADS)
+    try:
+        yield
+    finally:
+        nb.set_num_threads(prev)
+
+
 class VectorFormationEnv(gymnasium.vector.VectorEnv):
     """B formation worlds stepped together (see the module docstring).
 
@@ -64,14 +77,18 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
             terminations and the formation error are the same, and an ended world's
             ``episode`` holds only ``returns``, ``l``, ``t``, ``reached_goal``, ``truncated``,
             ``collisions`` and ``success``.
-        threads: threads of the sensing kernel (the worlds are shared among them; None: numba's
-            default, every core).  One is the default: on a machine whose cores are busy with
-            other work, two threads measured slower than one.
+        threads: threads of the pymunk driving and of the sensing kernel (the worlds are shared
+            among them, and pymunk's collision handlers take the GIL in turn; the results are
+            those of one thread, bit for bit; None: numba's default, every core).  One is the
+            default: on a machine whose cores are busy with other work, two threads measured
+            slower than one.  ``deform train ppo`` uses two.
         **env_kwargs: the other arguments of :class:`FormationParallelEnv`.
 
     **Version history.**
 
     * 0.5.0: the first version: same-step autoreset, array infos, no sensor noise.
+    * After 0.5.0: ``threads`` > 1 also drives the worlds' pymunk spaces on parallel threads
+      (the same results).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
@@ -214,7 +231,11 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         if not self._ready:
             self._collect()
         worlds = [e.world for e in self.envs]
-        step_worlds(worlds, v, w, self._addr, self._clocks, self._ev)
+        if self.threads == 1:
+            step_worlds(worlds, v, w, self._addr, self._clocks, self._ev)
+        else:
+            with _numba_threads(self.threads):
+                step_worlds(worlds, v, w, self._addr, self._clocks, self._ev, parallel=True)
         ev_o, ev_r = self._ev[0].copy(), self._ev[1].copy()
         if chipmunk.AVAILABLE:
             p1, h1 = chipmunk.poses(self._fns, self._addr[1])
@@ -232,12 +253,8 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         if self.threads == 1:
             out = kernels.sense_observe_many(*args)
         else:
-            prev = nb.get_num_threads()
-            nb.set_num_threads(self.threads or nb.config.NUMBA_NUM_THREADS)
-            try:
+            with _numba_threads(self.threads):
                 out = kernels.sense_observe_many_parallel(*args)
-            finally:
-                nb.set_num_threads(prev)
         vel, s, look, ranges, obs, ob_clip, clear, clear_r, gd, heading, errors = out
         self._last_gd = gd.reshape(b, n)
         if self.metrics:

@@ -352,7 +352,8 @@ def _cmd_train(a: argparse.Namespace) -> int:
         path = train_ppo(scenarios[0], int(float(a.timesteps)), a.seed, a.out, copies=a.copies, subprocess=a.subprocess, engine=engine,
                          tensorboard=a.tensorboard, init_from=a.init_from, checkpoint_every=int(float(a.checkpoint_every)),
                          progress_bar=not a.no_progress, max_cycles=a.max_cycles,
-                         rewards=RewardConfig(per_robot=a.per_robot_reward, w_collision=a.collision_penalty), features=a.features)
+                         rewards=RewardConfig(per_robot=a.per_robot_reward, w_collision=a.collision_penalty), features=a.features,
+                         threads=a.threads)
     elif a.algo == "rllib":
         try:
             from deform_train.rllib import train_rllib
@@ -476,6 +477,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--subprocess", action="store_true", help="ppo: run each env copy in its own process (--engine copies)")
     t.add_argument("--engine", choices=["vector", "copies"], default=None,
                    help="ppo: the copies as the worlds of one vector env in this process (vector, the default) or as separate envs (copies)")
+    t.add_argument("--threads", type=int, default=2,
+                   help="ppo: threads of the vector engine's compiled step (pymunk and the rays of the worlds; same results on any number)")
     t.add_argument("--tensorboard", default=None, help="ppo: TensorBoard log directory")
     t.add_argument("--checkpoint-every", default="1e5", help="ppo: robot-steps between checkpoints (0: none)")
     t.add_argument("--init-from", default=None, help="ppo/dagger: start from this model (e.g. a BC model)")

@@ -50,11 +50,20 @@ def render() -> str:
     if vector:
         v, prov = vector["vector"], vector["provenance"]
         t1, t2 = v["torch_threads"]
-        out += ["", f"Many worlds, from [`{vector['_file']}`](docs/results/throughput/{vector['_file']}) (code version `{prov['code_version']}`, "
-                f"load average {vector['load_average'][0]:.1f} at the start and {vector['load_average_end'][0]:.1f} at the end; "
-                f"ours on one thread; VMAS `navigation` on CPU with {t1} torch thread and with {t2}, each group measured beside its own run of ours):", "",
-                f"| worlds B | ours, metrics off (env-steps/s) | metrics on | VMAS, torch {t1} thread | ratio | VMAS, torch {t2} threads | ratio |",
-                "|---|---|---|---|---|---|---|"]
+        mine = v.get("deform_threads")  # ours on as many threads as torch in each group (newer runs)
+        head = (f"code version `{prov['code_version']}`, load average {vector['load_average'][0]:.1f} at the start and "
+                f"{vector['load_average_end'][0]:.1f} at the end")
+        if mine:
+            m1, m2 = mine[f"torch{t1}"], mine[f"torch{t2}"]
+            out += ["", f"Many worlds, from [`{vector['_file']}`](docs/results/throughput/{vector['_file']}) ({head}; VMAS `navigation` on CPU; "
+                    f"two groups of rounds, each measured on its own: torch on {t1} thread beside ours on {m1}, and torch on {t2} beside ours on {m2}):", "",
+                    f"| worlds B | ours, {m1} thread, metrics off (env-steps/s) | metrics on | VMAS, torch {t1} thread | ratio | "
+                    f"ours, {m2} threads, metrics off | VMAS, torch {t2} threads | ratio |", "|---|---|---|---|---|---|---|---|"]
+        else:
+            out += ["", f"Many worlds, from [`{vector['_file']}`](docs/results/throughput/{vector['_file']}) ({head}; "
+                    f"ours on one thread; VMAS `navigation` on CPU with {t1} torch thread and with {t2}, each group measured beside its own run of ours):", "",
+                    f"| worlds B | ours, metrics off (env-steps/s) | metrics on | VMAS, torch {t1} thread | ratio | VMAS, torch {t2} threads | ratio |",
+                    "|---|---|---|---|---|---|---|"]
         for b, groups in v["results"].items():
             g1, g2 = groups[f"torch{t1}"], groups.get(f"torch{t2}", {})
             ours = g1["deform_metrics_off"]["env_steps_per_s"]
@@ -63,17 +72,27 @@ def render() -> str:
             r1 = g1[f"ratio_vs_vmas_torch{t1}"]
             vm2 = g2.get(f"vmas_navigation_torch{t2}", {}).get("env_steps_per_s")
             r2 = g2.get(f"ratio_vs_vmas_torch{t2}")
-            out.append(f"| {b[1:]} | {_n(ours)} | {_n(on) if on else '–'} | {_n(vm1)} | {r1:.2f} | {_n(vm2) if vm2 else '–'} | {f'{r2:.2f}' if r2 else '–'} |")
+            cells = [b[1:], _n(ours), _n(on) if on else "–", _n(vm1), f"{r1:.2f}"]
+            if mine:
+                ours2 = g2.get("deform_metrics_off", {}).get("env_steps_per_s")
+                cells.append(_n(ours2) if ours2 else "–")
+            cells += [_n(vm2) if vm2 else "–", f"{r2:.2f}" if r2 else "–"]
+            out.append("| " + " | ".join(cells) + " |")
         out.append("")
-        out.append("Each ratio is ours (metrics off) over VMAS in the same group of rounds; the second group's own run of ours is in the JSON.")
+        out.append("Each ratio is ours (metrics off) over VMAS in the same group of rounds." if mine else
+                   "Each ratio is ours (metrics off) over VMAS in the same group of rounds; the second group's own run of ours is in the JSON.")
     ppo = next((d for d in reversed(docs) if "ppo" in d), None)
     if ppo:
         p, prov = ppo["ppo"], ppo["provenance"]
         cells = "; ".join(f"{k}: rollout {_n(x['collect_robot_steps_per_s'])} robot-steps/s, end-to-end {_n(x['train_robot_steps_per_s'])}, "
                           f"update {100 * x['update_share']:.0f} % of the time" for k, x in p["results"].items())
         out += ["", f"PPO, from [`{ppo['_file']}`](docs/results/throughput/{ppo['_file']}) (code version `{prov['code_version']}`; {p['copies']} copies x "
-                f"{p['robots']} robots, settings {json.dumps(p['settings'])}, torch on one thread): {cells}. Vector over copies: rollout "
+                f"{p['robots']} robots, settings {json.dumps(p['settings'])}, torch on one thread"
+                f"{'' if 'vector_threads' not in p else ', the vector engine on ' + str(p['vector_threads']) + ' threads'}): {cells}. Vector over copies: rollout "
                 f"{p['rollout_ratio']:.2f}x, end-to-end {p['train_ratio']:.2f}x."]
+        if "baseline_commit" in p:
+            out[-1] += (f" Vector over the copies of `{p['baseline_commit'][:7]}` (`deform train ppo` when the throughput issue was filed), "
+                        f"in the same rounds: rollout {p['rollout_ratio_vs_baseline']:.2f}x, end-to-end {p['train_ratio_vs_baseline']:.2f}x.")
     return "\n".join(out).strip()
 
 

@@ -13,8 +13,8 @@ def _steer(layout, obs):
     return np.stack([np.ones(rel.shape[:-1]), np.clip(1.5 * np.arctan2(rel[..., 1], rel[..., 0]), -1, 1)], -1).astype(np.float32)
 
 
-def _compare(b, n, scenario, metrics, steps, max_cycles, actions="random", seed=10):
-    venv = VectorFormationEnv(b, scenario=scenario, num_robots=n, max_cycles=max_cycles, metrics=metrics)
+def _compare(b, n, scenario, metrics, steps, max_cycles, actions="random", seed=10, threads=1, events=None):
+    venv = VectorFormationEnv(b, scenario=scenario, num_robots=n, max_cycles=max_cycles, metrics=metrics, threads=threads)
     obs, _ = venv.reset(seed=seed)
     envs = [deform_env.parallel_env(scenario=scenario, num_robots=n, max_cycles=max_cycles) for _ in range(b)]
     for k, e in enumerate(envs):
@@ -25,6 +25,8 @@ def _compare(b, n, scenario, metrics, steps, max_cycles, actions="random", seed=
     for t in range(steps):
         act = rng.uniform(-1.2, 1.2, (b, n, 2)).astype(np.float32) if actions == "random" else _steer(venv.layout, obs)
         obs, rew, term, trunc, info = venv.step(act)
+        if events is not None:
+            events.append(int(info["collisions_obstacle"].sum() + info["collisions_robot"].sum()))
         for k, e in enumerate(envs):
             o, r, te, tr, inf = e.step({a: act[k, i] for i, a in enumerate(e.possible_agents)})
             done = bool(term[k] or trunc[k])
@@ -57,6 +59,15 @@ def test_three_worlds_are_three_parallel_envs_over_whole_episodes(metrics):
 def test_three_worlds_reach_the_goal_as_parallel_envs_do(metrics):
     ended = _compare(3, 4, "corridor", metrics, 520, None, actions="steer", seed=1)
     assert any(terminated for _, _, terminated in ended)
+
+
+@pytest.mark.parametrize("metrics", [True, False])
+def test_two_threads_give_each_world_its_own_episode(metrics):
+    """The worlds shared among two threads (pymunk driven and rays cast in parallel), with
+    collisions, episode ends and autoresets: each world is still its parallel_env."""
+    events: list[int] = []
+    ended = _compare(3, 4, "random_forest", metrics, 160, 80, actions="steer", threads=2, events=events)
+    assert len(ended) == 6 and sum(events) > 0
 
 
 def test_twelve_robots_pick_the_same_formation_candidates():

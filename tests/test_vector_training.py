@@ -35,6 +35,7 @@ def test_vector_adapter_is_the_copies_adapter(metrics):
 
 @pytest.mark.slow
 def test_ppo_learns_the_same_model_on_either_engine(tmp_path):
+    import numba
     import torch
 
     from deform_train.ppo import PPOSettings, train_ppo
@@ -44,10 +45,15 @@ def test_ppo_learns_the_same_model_on_either_engine(tmp_path):
     for engine in ("vector", "copies"):
         out = tmp_path / engine
         train_ppo("corridor", timesteps=512, seed=0, out=out, copies=2, checkpoint_every=0, progress_bar=False, settings=small, max_cycles=50, engine=engine)
-        assert json.loads(out.with_suffix(".json").read_text())["engine"] == engine
+        side = json.loads(out.with_suffix(".json").read_text())
+        assert side["engine"] == engine
+        # the vector engine on two threads (pymunk and the rays of the worlds shared among them)
+        assert side["threads"] == (min(2, numba.config.NUMBA_NUM_THREADS) if engine == "vector" else None)
         from stable_baselines3 import PPO
 
         params[engine] = PPO.load(out.with_suffix(".zip"), device="cpu").policy.state_dict()
     assert all(torch.equal(params["vector"][k], params["copies"][k]) for k in params["copies"])
+    with pytest.raises(ValueError, match="threads must be at least 1"):
+        train_ppo("corridor", timesteps=64, out=tmp_path / "x", threads=0)
     with pytest.raises(ValueError, match="engine='copies'"):
         train_ppo("corridor", timesteps=64, out=tmp_path / "x", subprocess=True, engine="vector")

@@ -28,6 +28,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
@@ -150,6 +151,7 @@ def train_ppo(
     rewards: RewardConfig | None = None,
     engine: str = "vector",
     features: str | None = None,
+    threads: int = 2,
 ) -> Path:
     """Train PPO with a shared policy; returns the path of the final model (``OUT.zip``).
 
@@ -160,7 +162,9 @@ def train_ppo(
     which may be an evaluation seed (:mod:`deform_train.seeds`).  ``engine``: ``"vector"``
     (:class:`VectorVecEnv`) or ``"copies"`` (:class:`PettingZooVecEnv`, which ``subprocess``
     needs).  ``features``: the feature map (default: ``init_from``'s, as its sidecar names it,
-    else :data:`~deform_policies.features.FEATURES`).
+    else :data:`~deform_policies.features.FEATURES`).  ``threads``: threads of the vector
+    engine's compiled step (at most numba's ``NUMBA_NUM_THREADS``, so 1 on a one-core machine);
+    the results are the same on any number.
     """
     if engine not in ("vector", "copies"):
         raise ValueError(f"engine must be 'vector' or 'copies', got {engine!r}")
@@ -180,7 +184,10 @@ def train_ppo(
     if rewards is not None:
         kw["rewards"] = rewards
     features = resolve_features(features, init_from)
-    venv = (VectorVecEnv(kw, copies=copies, seed=seed, features=features) if engine == "vector"
+    if int(threads) < 1:
+        raise ValueError(f"threads must be at least 1, got {threads}")
+    threads = min(int(threads), numba.config.NUMBA_NUM_THREADS)
+    venv = (VectorVecEnv(kw, copies=copies, seed=seed, features=features, threads=threads) if engine == "vector"
             else PettingZooVecEnv(kw, copies=copies, seed=seed, subprocess=subprocess, features=features))
     if init_from:
         model = PPO.load(init_from, env=venv, device="cpu", tensorboard_log=tensorboard)
@@ -201,7 +208,8 @@ def train_ppo(
     venv.close()
     write_sidecar(out, {
         "algo": "PPO", "features": features, "scenario": scenario, "num_robots": num_robots, "seed": seed,
-        "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "copies": copies, "engine": engine, "init_from": init_from,
+        "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "copies": copies, "engine": engine,
+        "threads": threads if engine == "vector" else None, "init_from": init_from,
         "settings": asdict(settings) if not init_from else None, "rewards": asdict(rewards) if rewards else None, "command": " ".join(sys.argv),
     })
     return path

@@ -270,17 +270,19 @@ class VectorVecEnv(_RobotSlots):
         metrics: keep the worlds' episode metrics (see :class:`VectorFormationEnv`).
         features: the feature map (:data:`~deform_policies.features.FEATURE_MAPS`; one per world,
             reset with its episode; ego-v1 is computed for all B x N robots in one call).
+        threads: threads of the worlds' compiled step (:class:`VectorFormationEnv`'s ``threads``;
+            the worlds are shared among them, with the same results as one thread).
     """
 
     def __init__(self, env_kwargs: dict[str, Any] | None = None, copies: int = 1, seed: int | None = None, metrics: bool = False,
-                 features: str = FEATURES) -> None:
+                 features: str = FEATURES, threads: int | None = 1) -> None:
         if copies < 1:
             raise ValueError(f"copies must be >= 1, got {copies}")
         self.env_kwargs = dict(env_kwargs or {})
         self.copies = copies
         kw = dict(self.env_kwargs)
         scenario, n = kw.pop("scenario", "corridor"), kw.pop("num_robots", None)
-        self.venv = VectorFormationEnv(copies, scenario=scenario, num_robots=n, metrics=metrics, **kw)
+        self.venv = VectorFormationEnv(copies, scenario=scenario, num_robots=n, metrics=metrics, threads=threads, **kw)
         self.venv.reset(seed=0)  # the spaces, as PettingZooVecEnv's copies do it
         self.num_robots = n = self.venv.num_robots
         self.spec = self.venv.team_spec
