@@ -302,8 +302,44 @@ class _BaselinePPO:
         self.proc.wait(timeout=30)
 
 
+def _profile_update(model, top: int = 12) -> dict:
+    """cProfile of one PPO update (SB3's ``train()`` after one rollout): its time, gradient steps,
+    and the functions with the most time of their own, each as a share of the update."""
+    import cProfile
+    import pstats
+
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    prof = cProfile.Profile()
+
+    class _Start(BaseCallback):
+        def _on_rollout_end(self) -> None:
+            prof.enable()
+
+        def _on_step(self) -> bool:
+            return True
+
+    t = {}
+
+    class _Timed(_Start):
+        def _on_rollout_end(self) -> None:
+            t["t0"] = time.perf_counter()
+            super()._on_rollout_end()
+
+    model.learn(model.n_steps * model.n_envs, callback=_Timed(), reset_num_timesteps=False)
+    prof.disable()
+    wall = time.perf_counter() - t["t0"]
+    st = pstats.Stats(prof)
+    total = sum(v[2] for v in st.stats.values()) or 1.0
+    rows = sorted(st.stats.items(), key=lambda kv: kv[1][2], reverse=True)[:top]
+    return {
+        "update_s": wall, "samples": model.n_steps * model.n_envs, "gradient_steps": model.n_epochs * -(-model.n_steps * model.n_envs // model.batch_size),
+        "top_tottime": [{"function": f"{os.path.basename(f)}:{line}({name})", "calls": v[1], "share": v[2] / total} for (f, line, name), v in rows],
+    }
+
+
 def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = None, epochs: int | None = None, batch: int | None = None,
-                threads: int = 2) -> dict:
+                threads: int = 2, profile: bool = False) -> dict:
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -371,6 +407,8 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
         "results": stats, "rollout_ratio": b["collect_robot_steps_per_s"] / a["collect_robot_steps_per_s"],
         "train_ratio": b["train_robot_steps_per_s"] / a["train_robot_steps_per_s"],
     }
+    if profile:
+        out["update_profile"] = _profile_update(models["vector (VectorVecEnv)"])
     if base is not None:
         c = stats["copies, baseline checkout"]
         out["baseline"] = baseline
@@ -392,6 +430,7 @@ def main() -> None:
     ap.add_argument("--ppo-threads", type=int, default=2, help="ppo: threads of the vector engine's compiled step (deform train ppo's default)")
     ap.add_argument("--ppo-baseline-commit", default=None, metavar="SHA",
                     help=f"ppo: --ppo-baseline with this commit's packages, checked out as a git worktree (e.g. {FILING_COMMIT}, the code when the throughput issue was filed)")
+    ap.add_argument("--ppo-profile", action="store_true", help="ppo: also cProfile one update of the vector engine's model (the functions with the most time)")
     ap.add_argument("--ppo-epochs", type=int, default=None, help="ppo: n_epochs of the update (default: PPOSettings')")
     ap.add_argument("--ppo-batch", type=int, default=None, help="ppo: batch_size of the update (default: PPOSettings')")
     ap.add_argument("--tiny", action="store_true", help="every section at a tiny size (a smoke test)")
@@ -422,7 +461,7 @@ def main() -> None:
             args.ppo_baseline, sha, tree = baseline_packages(args.ppo_baseline_commit)
 
         out["ppo"] = ppo_section(4 if args.tiny else args.ppo_copies, 1 if args.tiny else args.rounds, args.tiny, args.ppo_baseline, args.ppo_epochs, args.ppo_batch,
-                                 min(args.ppo_threads, numba.config.NUMBA_NUM_THREADS))
+                                 min(args.ppo_threads, numba.config.NUMBA_NUM_THREADS), args.ppo_profile)
         if args.ppo_baseline_commit:
             import subprocess
 
@@ -469,6 +508,11 @@ def _print(out: dict) -> None:
         for k, x in p["results"].items():
             print(f"{k:<28} rollout {x['collect_robot_steps_per_s']:>9,.0f} robot-steps/s   end-to-end {x['train_robot_steps_per_s']:>9,.0f}   update share {x['update_share']:.0%}")
         print(f"ratios vector / copies: rollout {p['rollout_ratio']:.2f}, end-to-end {p['train_ratio']:.2f}")
+        if "update_profile" in p:
+            u = p["update_profile"]
+            print(f"one update: {u['update_s']:.2f} s, {u['gradient_steps']} gradient steps on {u['samples']} samples; most time of their own:")
+            for r in u["top_tottime"]:
+                print(f"  {r['share']:>5.0%}  {r['calls']:>7}  {r['function']}")
         if "baseline" in p:
             print(f"ratios vector / copies of {p['baseline']}: rollout {p['rollout_ratio_vs_baseline']:.2f}, end-to-end {p['train_ratio_vs_baseline']:.2f}")
 

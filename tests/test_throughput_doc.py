@@ -81,7 +81,10 @@ def render() -> str:
         out.append("")
         out.append("Each ratio is ours (metrics off) over VMAS in the same group of rounds." if mine else
                    "Each ratio is ours (metrics off) over VMAS in the same group of rounds; the second group's own run of ours is in the JSON.")
-    ppo = next((d for d in reversed(docs) if "ppo" in d), None)
+    def variant(d: dict) -> bool:  # a run of the update's own hyper-parameters (--ppo-epochs / --ppo-batch)
+        return any(a in ("--ppo-epochs", "--ppo-batch") for a in d.get("argv", []))
+
+    ppo = next((d for d in reversed(docs) if "ppo" in d and not variant(d)), None)
     if ppo:
         p, prov = ppo["ppo"], ppo["provenance"]
         cells = "; ".join(f"{k}: rollout {_n(x['collect_robot_steps_per_s'])} robot-steps/s, end-to-end {_n(x['train_robot_steps_per_s'])}, "
@@ -93,6 +96,18 @@ def render() -> str:
         if "baseline_commit" in p:
             out[-1] += (f" Vector over the copies of `{p['baseline_commit'][:7]}` (`deform train ppo` when the throughput issue was filed), "
                         f"in the same rounds: rollout {p['rollout_ratio_vs_baseline']:.2f}x, end-to-end {p['train_ratio_vs_baseline']:.2f}x.")
+        if "update_profile" in p:
+            u = p["update_profile"]
+            tops = ", ".join(f"`{r['function']}` {100 * r['share']:.0f} %" for r in u["top_tottime"][:4])
+            out[-1] += (f" One update of the vector run under cProfile (`update_profile` in the JSON): {u['update_s']:.2f} s for "
+                        f"{u['gradient_steps']} gradient steps on {_n(u['samples'])} samples; the most time of their own: {tops}.")
+        for d in docs:
+            if "ppo" in d and variant(d) and d["provenance"]["code_version"] == prov["code_version"]:
+                q = d["ppo"]
+                out[-1] += (f" With the update's `n_epochs` {q['settings']['n_epochs']} and `batch_size` {q['settings']['batch_size']} "
+                            f"([`{d['_file']}`](docs/results/throughput/{d['_file']})): update {100 * q['results']['vector (VectorVecEnv)']['update_share']:.0f} % "
+                            f"of the vector run's time, vector over copies rollout {q['rollout_ratio']:.2f}x, end-to-end {q['train_ratio']:.2f}x"
+                            + (f", over `{q['baseline_commit'][:7]}`'s copies {q['train_ratio_vs_baseline']:.2f}x" if "baseline_commit" in q else "") + ".")
     return "\n".join(out).strip()
 
 
