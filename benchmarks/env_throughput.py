@@ -14,7 +14,8 @@ Sections (``--sections single,vector,ppo``, all by default):
   (``corridor``, N = 4, both sensors; metrics off and on) against VMAS ``navigation`` (4 agents
   with 12-ray lidar, CPU, continuous actions) at B = 1, 64, 1024 and 4096 worlds, in two groups:
   torch on one thread beside ours on one, and torch on its default (2 here) beside ours on as
-  many (the vector env's ``threads``).  The work per world differs: ours casts 136 rays per robot and steps a pymunk
+  many (the vector env's ``threads``).  Ours is also measured with VMAS's sensing
+  (``deform_lidar12_metrics_off``: a 12-ray lidar, no camera), to show what the rays cost.  The work per world differs: ours casts 136 rays per robot and steps a pymunk
   space with 5 sub-steps; VMAS casts 12 and integrates its own simple physics in torch.  VMAS runs on torch,
   whose default thread count and single thread give very different figures on a busy machine:
   both are measured.
@@ -138,10 +139,13 @@ def single_section(steps: int, rounds: int, tiny: bool) -> dict:
 
 
 # ---------------------------------------------------------------------------------- vector
-def _vector_runner(b: int, metrics: bool, threads: int, seed: int = 0) -> Callable[[int], float]:
+def _vector_runner(b: int, metrics: bool, threads: int, seed: int = 0, vmas_sensing: bool = False) -> Callable[[int], float]:
+    """``vmas_sensing``: VMAS navigation's sensing instead of ours (a 12-ray lidar, no camera)."""
+    from deform_env.sensors import DepthCameraConfig, LidarConfig
     from deform_env.vector import VectorFormationEnv
 
-    venv = VectorFormationEnv(b, scenario="corridor", num_robots=4, metrics=metrics, threads=threads)
+    kw = {"lidar": LidarConfig(num_rays=12), "depth": DepthCameraConfig(enabled=False)} if vmas_sensing else {}
+    venv = VectorFormationEnv(b, scenario="corridor", num_robots=4, metrics=metrics, threads=threads, **kw)
     venv.reset(seed=seed)
     pool = np.random.default_rng(seed).uniform(-1, 1, (8, b, 4, 2)).astype(np.float32)
     state = {"k": 0}
@@ -197,7 +201,8 @@ def vector_section(rounds: int, tiny: bool, torch_threads: int) -> dict:
         for th in groups:
             torch.set_num_threads(th)
             mine = ours_threads[f"torch{th}"]
-            runners = {"deform_metrics_off": _vector_runner(b, False, mine), f"vmas_navigation_torch{th}": _vmas_runner(b)}
+            runners = {"deform_metrics_off": _vector_runner(b, False, mine), f"vmas_navigation_torch{th}": _vmas_runner(b),
+                       "deform_lidar12_metrics_off": _vector_runner(b, False, mine, vmas_sensing=True)}
             if th == 1:
                 runners["deform_metrics_on"] = _vector_runner(b, True, 1)
             for r in runners.values():
@@ -208,6 +213,7 @@ def vector_section(rounds: int, tiny: bool, torch_threads: int) -> dict:
                 v["robot_steps_per_s"] = v["median"] * b * 4
                 v["p95_us_per_world_step"] = v["p95_us"] / b
             res[f"ratio_vs_vmas_torch{th}"] = res["deform_metrics_off"]["env_steps_per_s"] / res[f"vmas_navigation_torch{th}"]["env_steps_per_s"]
+            res[f"ratio_lidar12_vs_vmas_torch{th}"] = res["deform_lidar12_metrics_off"]["env_steps_per_s"] / res[f"vmas_navigation_torch{th}"]["env_steps_per_s"]
             res_b[f"torch{th}"] = res
         out["results"][f"B{b}"] = res_b
     return out
@@ -494,14 +500,16 @@ def _print(out: dict) -> None:
     if "vector" in out:
         v = out["vector"]
         print(f"\nvector env vs VMAS navigation (torch threads {v['torch_threads']}; ours on as many: {v.get('deform_threads')})")
-        print(f"{'B':>6} {'group':<8}{'what':<28}{'env-steps/s':>14}{'robot-steps/s':>15}{'p95 us/world-step':>19}")
+        print(f"{'B':>6} {'group':<8}{'what':<30}{'env-steps/s':>14}{'robot-steps/s':>15}{'p95 us/world-step':>19}")
         for b, groups in v["results"].items():
             for g, res in groups.items():
                 for k, x in res.items():
                     if not k.startswith("ratio"):
-                        print(f"{b[1:]:>6} {g:<8}{k:<28}{x['env_steps_per_s']:>14,.0f}{x['robot_steps_per_s']:>15,.0f}{x['p95_us_per_world_step']:>19,.1f}")
-                ratio = next(x for k, x in res.items() if k.startswith("ratio"))
-                print(f"{'':>6} {g:<8}ratio deform (metrics off) / VMAS: {ratio:.2f}")
+                        print(f"{b[1:]:>6} {g:<8}{k:<30}{x['env_steps_per_s']:>14,.0f}{x['robot_steps_per_s']:>15,.0f}{x['p95_us_per_world_step']:>19,.1f}")
+                for k, ratio in res.items():
+                    if k.startswith("ratio"):
+                        what = "deform, VMAS's 12-ray lidar, no camera" if "lidar12" in k else "deform (metrics off)"
+                        print(f"{'':>6} {g:<8}ratio {what} / VMAS: {ratio:.2f}")
     if "ppo" in out:
         p = out["ppo"]
         print(f"\nPPO, {p['copies']} copies x {p['robots']} robots, settings {p['settings']}, vector engine on {p.get('vector_threads', 1)} threads")

@@ -51,6 +51,7 @@ def render() -> str:
         v, prov = vector["vector"], vector["provenance"]
         t1, t2 = v["torch_threads"]
         mine = v.get("deform_threads")  # ours on as many threads as torch in each group (newer runs)
+        twelve = any(f"ratio_lidar12_vs_vmas_torch{t1}" in g.get(f"torch{t1}", {}) for g in v["results"].values())
         head = (f"code version `{prov['code_version']}`, load average {vector['load_average'][0]:.1f} at the start and "
                 f"{vector['load_average_end'][0]:.1f} at the end")
         if mine:
@@ -58,7 +59,9 @@ def render() -> str:
             out += ["", f"Many worlds, from [`{vector['_file']}`](docs/results/throughput/{vector['_file']}) ({head}; VMAS `navigation` on CPU; "
                     f"two groups of rounds, each measured on its own: torch on {t1} thread beside ours on {m1}, and torch on {t2} beside ours on {m2}):", "",
                     f"| worlds B | ours, {m1} thread, metrics off (env-steps/s) | metrics on | VMAS, torch {t1} thread | ratio | "
-                    f"ours, {m2} threads, metrics off | VMAS, torch {t2} threads | ratio |", "|---|---|---|---|---|---|---|---|"]
+                    f"ours, {m2} threads, metrics off | VMAS, torch {t2} threads | ratio |"
+                    + (" ours with VMAS's sensing (12-ray lidar, no camera): ratio on 1 / 2 threads |" if twelve else ""),
+                    "|---|---|---|---|---|---|---|---|" + ("---|" if twelve else "")]
         else:
             out += ["", f"Many worlds, from [`{vector['_file']}`](docs/results/throughput/{vector['_file']}) ({head}; "
                     f"ours on one thread; VMAS `navigation` on CPU with {t1} torch thread and with {t2}, each group measured beside its own run of ours):", "",
@@ -77,6 +80,9 @@ def render() -> str:
                 ours2 = g2.get("deform_metrics_off", {}).get("env_steps_per_s")
                 cells.append(_n(ours2) if ours2 else "–")
             cells += [_n(vm2) if vm2 else "–", f"{r2:.2f}" if r2 else "–"]
+            if mine and twelve:
+                q1, q2 = g1.get(f"ratio_lidar12_vs_vmas_torch{t1}"), g2.get(f"ratio_lidar12_vs_vmas_torch{t2}")
+                cells.append(f"{q1:.2f} / {q2:.2f}" if q1 and q2 else "–")
             out.append("| " + " | ".join(cells) + " |")
         out.append("")
         out.append("Each ratio is ours (metrics off) over VMAS in the same group of rounds." if mine else
