@@ -231,7 +231,7 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         if not self._ready:
             self._collect()
         worlds = [e.world for e in self.envs]
-        if self.threads == 1:
+        if self.threads == 1 or b == 1:  # one world: no threads to share it among
             step_worlds(worlds, v, w, self._addr, self._clocks, self._ev)
         else:
             with _numba_threads(self.threads):
@@ -250,7 +250,7 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
             self._box_off, self._bounds, self._goal, e0.robot.radius, se.range_max, se.n_lidar, se.limits, se.no_return, lo, hi,
             e0.layout.lidar_rays > 0, e0.layout.depth_rays > 0, e0.library.slot_array, n,
         )
-        if self.threads == 1:
+        if self.threads == 1 or b == 1:
             out = kernels.sense_observe_many(*args)
         else:
             with _numba_threads(self.threads):

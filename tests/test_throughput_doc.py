@@ -21,6 +21,12 @@ def _us(x: float) -> str:
     return f"{x / 1000:.1f} ms" if x >= 1000 else f"{x:.0f} us"
 
 
+def _fn(name: str) -> str:
+    """A profiled function's name: torch's C methods by their own name (``run_backward``)."""
+    m = re.search(r"<(?:built-in )?method '?([\w.]+)'?", name)
+    return m.group(1) if m else name
+
+
 def render() -> str:
     """The tables block, from the newest committed run that has each section."""
     docs = sorted((json.loads(p.read_text()) | {"_file": p.name} for p in ROWS.glob("*.json")), key=lambda d: d["provenance"]["date"])
@@ -104,7 +110,7 @@ def render() -> str:
                         f"in the same rounds: rollout {p['rollout_ratio_vs_baseline']:.2f}x, end-to-end {p['train_ratio_vs_baseline']:.2f}x.")
         if "update_profile" in p:
             u = p["update_profile"]
-            tops = ", ".join(f"`{r['function']}` {100 * r['share']:.0f} %" for r in u["top_tottime"][:4])
+            tops = ", ".join(f"`{_fn(r['function'])}` {100 * r['share']:.0f} %" for r in u["top_tottime"][:4])
             out[-1] += (f" One update of the vector run under cProfile (`update_profile` in the JSON): {u['update_s']:.2f} s for "
                         f"{u['gradient_steps']} gradient steps on {_n(u['samples'])} samples; the most time of their own: {tops}.")
         for d in docs:
