@@ -80,8 +80,9 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         threads: threads of the pymunk driving and of the sensing kernel (the worlds are shared
             among them, and pymunk's collision handlers take the GIL in turn; the results are
             those of one thread, bit for bit; None: numba's default, every core).  One is the
-            default: on a machine whose cores are busy with other work, two threads measured
-            slower than one.  ``deform train ppo`` uses two.
+            default, so that a process does not take cores it was not given; two were faster
+            from B = 64 worlds on in the README's throughput run, and ``deform train ppo``
+            uses two.
         **env_kwargs: the other arguments of :class:`FormationParallelEnv`.
 
     **Version history.**
