@@ -93,8 +93,8 @@ def render() -> str:
         out.append("")
         out.append("Each ratio is ours (metrics off) over VMAS in the same group of rounds." if mine else
                    "Each ratio is ours (metrics off) over VMAS in the same group of rounds; the second group's own run of ours is in the JSON.")
-    def variant(d: dict) -> bool:  # a run of the update's own hyper-parameters (--ppo-epochs / --ppo-batch)
-        return any(a in ("--ppo-epochs", "--ppo-batch") for a in d.get("argv", []))
+    def variant(d: dict) -> bool:  # a run of other settings (the update's own hyper-parameters, the number of copies)
+        return any(a in ("--ppo-epochs", "--ppo-batch", "--ppo-copies") for a in d.get("argv", []))
 
     ppo = next((d for d in reversed(docs) if "ppo" in d and not variant(d)), None)
     if ppo:
@@ -114,12 +114,14 @@ def render() -> str:
             out[-1] += (f" One update of the vector run under cProfile (`update_profile` in the JSON): {u['update_s']:.2f} s for "
                         f"{u['gradient_steps']} gradient steps on {_n(u['samples'])} samples; the most time of their own: {tops}.")
         for d in docs:
-            if "ppo" in d and variant(d) and d["provenance"]["code_version"] == prov["code_version"]:
+            if "ppo" in d and variant(d) and d["provenance"]["date"] >= ppo["provenance"]["date"]:
                 q = d["ppo"]
-                out[-1] += (f" With the update's `n_epochs` {q['settings']['n_epochs']} and `batch_size` {q['settings']['batch_size']} "
-                            f"([`{d['_file']}`](docs/results/throughput/{d['_file']})): update {100 * q['results']['vector (VectorVecEnv)']['update_share']:.0f} % "
+                other = "" if d["provenance"]["code_version"] == prov["code_version"] else f", code version `{d['provenance']['code_version']}`"
+                out[-1] += (f" With {q['copies']} copies, the update's `n_epochs` {q['settings']['n_epochs']} and `batch_size` {q['settings']['batch_size']} "
+                            f"([`{d['_file']}`](docs/results/throughput/{d['_file']}){other}): update {100 * q['results']['vector (VectorVecEnv)']['update_share']:.0f} % "
                             f"of the vector run's time, vector over copies rollout {q['rollout_ratio']:.2f}x, end-to-end {q['train_ratio']:.2f}x"
-                            + (f", over `{q['baseline_commit'][:7]}`'s copies {q['train_ratio_vs_baseline']:.2f}x" if "baseline_commit" in q else "") + ".")
+                            + (f"; over `{q['baseline_commit'][:7]}`'s copies rollout {q['rollout_ratio_vs_baseline']:.2f}x, end-to-end {q['train_ratio_vs_baseline']:.2f}x"
+                               if "baseline_commit" in q else "") + ".")
     return "\n".join(out).strip()
 
 
