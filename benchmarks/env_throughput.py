@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import json
 import os
 import statistics
@@ -215,6 +216,8 @@ def vector_section(rounds: int, tiny: bool, torch_threads: int) -> dict:
             res[f"ratio_vs_vmas_torch{th}"] = res["deform_metrics_off"]["env_steps_per_s"] / res[f"vmas_navigation_torch{th}"]["env_steps_per_s"]
             res[f"ratio_lidar12_vs_vmas_torch{th}"] = res["deform_lidar12_metrics_off"]["env_steps_per_s"] / res[f"vmas_navigation_torch{th}"]["env_steps_per_s"]
             res_b[f"torch{th}"] = res
+            del runners  # this group's worlds, before the next group builds its own
+            gc.collect()
         out["results"][f"B{b}"] = res_b
     return out
 
@@ -238,7 +241,8 @@ st = cfg["settings"]
 settings = PPOSettings(n_steps=st["n_steps"], batch_size=st["batch_size"], n_epochs=st["n_epochs"], net_arch=tuple(st["net_arch"]))
 model = build_ppo(PettingZooVecEnv(cfg["env"], copies=cfg["copies"], seed=0), settings, seed=0)
 model.learn(model.n_steps * model.n_envs)
-print("ready", flush=True)
+import deform_env, deform_policies, deform_train
+print("ready " + json.dumps({m.__name__: m.__file__ for m in (deform_env, deform_policies, deform_train)}), flush=True)
 for line in sys.stdin:
     steps = int(line)
     clock = Clock(); t0 = time.perf_counter()
@@ -271,15 +275,32 @@ def baseline_packages(commit: str) -> tuple[str, str, str]:
         raise SystemExit(f"--ppo-baseline-commit: {commit!r} is not a commit of this repository ({root}): {e}") from None
     tmp = tempfile.mkdtemp(prefix=f"deform_ppo_baseline_{sha[:7]}_")
     tree = os.path.join(tmp, "tree")
-    subprocess.run(["git", "-C", root, "worktree", "add", "--detach", "-f", tree, sha], check=True, capture_output=True)
-    meta = tomllib.loads(subprocess.run(["git", "-C", root, "show", f"{sha}:pyproject.toml"], check=True, capture_output=True, text=True).stdout)
-    dirs = {"deform_env": "deform_env", **meta.get("tool", {}).get("setuptools", {}).get("package-dir", {})}
+    try:
+        subprocess.run(["git", "-C", root, "worktree", "add", "--detach", "-f", tree, sha], check=True, capture_output=True, text=True)
+        meta = tomllib.loads(subprocess.run(["git", "-C", root, "show", f"{sha}:pyproject.toml"], check=True, capture_output=True, text=True).stdout)
+    except subprocess.CalledProcessError as e:
+        remove_baseline(tree)
+        raise SystemExit(f"--ppo-baseline-commit {commit}: {' '.join(e.cmd)} failed: {e.stderr.strip()}") from None
+    tools = meta.get("tool", {}).get("setuptools", {})
+    dirs = {name: name for name in tools.get("packages", []) if "." not in name} | tools.get("package-dir", {})
+    dirs.setdefault("deform_env", "deform_env")
     pkgs = os.path.join(tmp, "pkgs")
     os.makedirs(pkgs)
     for name, folder in dirs.items():
         if name and os.path.isdir(os.path.join(tree, folder)):
             os.symlink(os.path.join(tree, folder), os.path.join(pkgs, name))
     return pkgs, sha, tree
+
+
+def remove_baseline(tree: str) -> None:
+    """Remove the worktree :func:`baseline_packages` made and its temporary directory."""
+    import shutil
+    import subprocess
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    subprocess.run(["git", "-C", root, "worktree", "remove", "--force", tree], check=False, capture_output=True)
+    subprocess.run(["git", "-C", root, "worktree", "prune"], check=False, capture_output=True)
+    shutil.rmtree(os.path.dirname(tree), ignore_errors=True)
 
 
 class _BaselinePPO:
@@ -292,10 +313,19 @@ class _BaselinePPO:
         cfg = {"copies": copies, "env": env,
                "settings": {k: getattr(settings, k) for k in ("n_steps", "batch_size", "n_epochs")} | {"net_arch": list(settings.net_arch)}}
         envv = dict(os.environ, PYTHONPATH=pkgs)
-        self.proc = subprocess.Popen([sys.executable, "-c", _PPO_WORKER, json.dumps(cfg)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=envv)
+        # -P and a working directory outside this checkout: the child imports the packages of
+        # ``pkgs`` only (with ``python -c`` the current directory would come first on sys.path)
+        self.proc = subprocess.Popen([sys.executable, "-P", "-c", _PPO_WORKER, json.dumps(cfg)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                     env=envv, cwd=pkgs)
         line = self.proc.stdout.readline()
-        if line.strip() != "ready":
+        if not line.startswith("ready "):
             raise RuntimeError(f"the baseline PPO worker ({pkgs}) did not start: {line!r}")
+        #: where the child's deform_env, deform_policies and deform_train came from
+        self.modules: dict[str, str] = json.loads(line[len("ready "):])
+        outside = {k: v for k, v in self.modules.items() if not os.path.abspath(v).startswith(os.path.abspath(pkgs) + os.sep)}
+        if outside:
+            self.close()
+            raise RuntimeError(f"the baseline PPO worker imported packages from outside {pkgs}: {outside}")
 
     def learn(self, steps: int) -> tuple[float, float]:
         self.proc.stdin.write(f"{steps}\n")
@@ -418,6 +448,7 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
     if base is not None:
         c = stats["copies, baseline checkout"]
         out["baseline"] = baseline
+        out["baseline_modules"] = base.modules
         out["rollout_ratio_vs_baseline"] = b["collect_robot_steps_per_s"] / c["collect_robot_steps_per_s"]
         out["train_ratio_vs_baseline"] = b["train_robot_steps_per_s"] / c["train_robot_steps_per_s"]
     return out
@@ -447,6 +478,14 @@ def main() -> None:
     unknown = sections - {"single", "vector", "ppo"}
     if unknown:
         ap.error(f"unknown sections {sorted(unknown)}; choose from single, vector, ppo")
+    if args.ppo_baseline and args.ppo_baseline_commit:
+        ap.error("give --ppo-baseline or --ppo-baseline-commit, not both")
+    if args.ppo_threads < 1:
+        ap.error(f"--ppo-threads must be at least 1, got {args.ppo_threads}")
+    ppo_only = [f for f, v in (("--ppo-baseline", args.ppo_baseline), ("--ppo-baseline-commit", args.ppo_baseline_commit), ("--ppo-profile", args.ppo_profile))
+                if v]
+    if ppo_only and "ppo" not in sections:
+        ap.error(f"{', '.join(ppo_only)} need the ppo section (--sections ...,ppo)")
     steps = min(args.steps, 200) if args.tiny else args.steps
     out: dict = {"load_average": os.getloadavg(), "cpus": os.cpu_count()}
     if "single" in sections:
@@ -461,18 +500,17 @@ def main() -> None:
     if "ppo" in sections:
         import numba
 
+        tree = None
         if args.ppo_baseline_commit:
-            if args.ppo_baseline:
-                ap.error("give --ppo-baseline or --ppo-baseline-commit, not both")
             args.ppo_baseline, sha, tree = baseline_packages(args.ppo_baseline_commit)
-
-        out["ppo"] = ppo_section(4 if args.tiny else args.ppo_copies, 1 if args.tiny else args.rounds, args.tiny, args.ppo_baseline, args.ppo_epochs, args.ppo_batch,
-                                 min(args.ppo_threads, numba.config.NUMBA_NUM_THREADS), args.ppo_profile)
+        try:
+            out["ppo"] = ppo_section(4 if args.tiny else args.ppo_copies, 1 if args.tiny else args.rounds, args.tiny, args.ppo_baseline, args.ppo_epochs,
+                                     args.ppo_batch, min(args.ppo_threads, numba.config.NUMBA_NUM_THREADS), args.ppo_profile)
+        finally:
+            if tree:
+                remove_baseline(tree)
         if args.ppo_baseline_commit:
-            import subprocess
-
             out["ppo"]["baseline_commit"] = sha
-            subprocess.run(["git", "-C", os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "worktree", "remove", "--force", tree], check=False)
     out["load_average_end"] = os.getloadavg()
     if args.out:
         from deform_env.provenance import provenance

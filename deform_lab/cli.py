@@ -144,6 +144,17 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _positive_int(text: str) -> int:
+    """An argparse type: an integer of at least 1."""
+    try:
+        k = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if k < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {k}")
+    return k
+
+
 def _print_metrics(m: dict[str, Any]) -> None:
     keys = [
         "scenario", "policy", "seed", "num_robots", "success", "reached_goal", "time", "collisions",
@@ -477,7 +488,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--subprocess", action="store_true", help="ppo: run each env copy in its own process (--engine copies)")
     t.add_argument("--engine", choices=["vector", "copies"], default=None,
                    help="ppo: the copies as the worlds of one vector env in this process (vector, the default) or as separate envs (copies)")
-    t.add_argument("--threads", type=int, default=2,
+    t.add_argument("--threads", type=_positive_int, default=2,
                    help="ppo: threads of the vector engine's compiled step (pymunk and the rays of the worlds; same results on any number)")
     t.add_argument("--tensorboard", default=None, help="ppo: TensorBoard log directory")
     t.add_argument("--checkpoint-every", default="1e5", help="ppo: robot-steps between checkpoints (0: none)")

@@ -66,7 +66,7 @@ def render() -> str:
                     f"two groups of rounds, each measured on its own: torch on {t1} thread beside ours on {m1}, and torch on {t2} beside ours on {m2}):", "",
                     f"| worlds B | ours, {m1} thread, metrics off (env-steps/s) | metrics on | VMAS, torch {t1} thread | ratio | "
                     f"ours, {m2} threads, metrics off | VMAS, torch {t2} threads | ratio |"
-                    + (" ours with VMAS's sensing (12-ray lidar, no camera): ratio on 1 / 2 threads |" if twelve else ""),
+                    + (f" ours with VMAS's sensing (12-ray lidar, no camera): ratio on {m1} / {m2} threads |" if twelve else ""),
                     "|---|---|---|---|---|---|---|---|" + ("---|" if twelve else "")]
         else:
             out += ["", f"Many worlds, from [`{vector['_file']}`](docs/results/throughput/{vector['_file']}) ({head}; "
@@ -91,10 +91,10 @@ def render() -> str:
                 cells.append(f"{q1:.2f} / {q2:.2f}" if q1 and q2 else "–")
             out.append("| " + " | ".join(cells) + " |")
         out.append("")
-        out.append("Each ratio is ours (metrics off) over VMAS in the same group of rounds." if mine else
+        out.append("Each ratio is ours (metrics off) over VMAS in the same group of rounds; one world (B = 1) always steps on one thread." if mine else
                    "Each ratio is ours (metrics off) over VMAS in the same group of rounds; the second group's own run of ours is in the JSON.")
-    def variant(d: dict) -> bool:  # a run of other settings (the update's own hyper-parameters, the number of copies)
-        return any(a in ("--ppo-epochs", "--ppo-batch", "--ppo-copies") for a in d.get("argv", []))
+    def variant(d: dict) -> bool:  # a run of other settings (the update's own hyper-parameters, copies, threads, a smoke test)
+        return any(a.split("=")[0] in ("--ppo-epochs", "--ppo-batch", "--ppo-copies", "--ppo-threads", "--tiny") for a in d.get("argv", []))
 
     ppo = next((d for d in reversed(docs) if "ppo" in d and not variant(d)), None)
     if ppo:
@@ -105,7 +105,7 @@ def render() -> str:
                 f"{p['robots']} robots, settings {json.dumps(p['settings'])}, torch on one thread"
                 f"{'' if 'vector_threads' not in p else ', the vector engine on ' + str(p['vector_threads']) + ' threads'}): {cells}. Vector over copies: rollout "
                 f"{p['rollout_ratio']:.2f}x, end-to-end {p['train_ratio']:.2f}x."]
-        if "baseline_commit" in p:
+        if "baseline_modules" in p:  # runs before it imported this checkout's deform_env in the baseline's child (not shown)
             out[-1] += (f" Vector over the copies of `{p['baseline_commit'][:7]}` (`deform train ppo` when the throughput issue was filed), "
                         f"in the same rounds: rollout {p['rollout_ratio_vs_baseline']:.2f}x, end-to-end {p['train_ratio_vs_baseline']:.2f}x.")
         if "update_profile" in p:
@@ -117,11 +117,12 @@ def render() -> str:
             if "ppo" in d and variant(d) and d["provenance"]["date"] >= ppo["provenance"]["date"]:
                 q = d["ppo"]
                 other = "" if d["provenance"]["code_version"] == prov["code_version"] else f", code version `{d['provenance']['code_version']}`"
-                out[-1] += (f" With {q['copies']} copies, the update's `n_epochs` {q['settings']['n_epochs']} and `batch_size` {q['settings']['batch_size']} "
+                out[-1] += (f" With {q['copies']} copies, the vector engine on {q.get('vector_threads', 1)} threads, the update's `n_epochs` "
+                            f"{q['settings']['n_epochs']} and `batch_size` {q['settings']['batch_size']} "
                             f"([`{d['_file']}`](docs/results/throughput/{d['_file']}){other}): update {100 * q['results']['vector (VectorVecEnv)']['update_share']:.0f} % "
                             f"of the vector run's time, vector over copies rollout {q['rollout_ratio']:.2f}x, end-to-end {q['train_ratio']:.2f}x"
                             + (f"; over `{q['baseline_commit'][:7]}`'s copies rollout {q['rollout_ratio_vs_baseline']:.2f}x, end-to-end {q['train_ratio_vs_baseline']:.2f}x"
-                               if "baseline_commit" in q else "") + ".")
+                               if "baseline_modules" in q else "") + ".")
     return "\n".join(out).strip()
 
 

@@ -1,5 +1,6 @@
 """VectorFormationEnv: each of B worlds is exactly a parallel_env with its seed and actions."""
 
+import numba
 import numpy as np
 import pytest
 
@@ -61,6 +62,7 @@ def test_three_worlds_reach_the_goal_as_parallel_envs_do(metrics):
     assert any(terminated for _, _, terminated in ended)
 
 
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="numba has one thread here (NUMBA_NUM_THREADS)")
 @pytest.mark.parametrize("metrics", [True, False])
 def test_two_threads_give_each_world_its_own_episode(metrics):
     """The worlds shared among two threads (pymunk driven and rays cast in parallel), with

@@ -53,7 +53,15 @@ def test_ppo_learns_the_same_model_on_either_engine(tmp_path):
 
         params[engine] = PPO.load(out.with_suffix(".zip"), device="cpu").policy.state_dict()
     assert all(torch.equal(params["vector"][k], params["copies"][k]) for k in params["copies"])
-    with pytest.raises(ValueError, match="threads must be at least 1"):
+    with pytest.raises(ValueError, match="threads must be a whole number of at least 1"):
         train_ppo("corridor", timesteps=64, out=tmp_path / "x", threads=0)
     with pytest.raises(ValueError, match="engine='copies'"):
         train_ppo("corridor", timesteps=64, out=tmp_path / "x", subprocess=True, engine="vector")
+
+
+def test_train_refuses_a_thread_count_below_one(tmp_path, capsys):
+    from deform_lab.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["train", "ppo", "--threads", "0", "--out", str(tmp_path / "m")])
+    assert e.value.code == 2 and "--threads: must be at least 1, got 0" in capsys.readouterr().err

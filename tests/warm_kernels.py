@@ -26,7 +26,10 @@ def main() -> None:
     # short episodes through the one episode loop: random actions at N = 4 and 50, then the expert
     for scenario, n, policy in (("corridor", 4, "random"), ("open", 50, "random"), ("obstacle_rich", 4, "deform")):
         deform_env.rollout(deform_env.parallel_env(scenario=scenario, num_robots=n, max_cycles=3), make_policy(policy), 0)
-    for metrics, threads in ((True, 1), (False, 1), (False, 2)):  # two threads: the parallel kernels
+    import numba
+
+    two = min(2, numba.config.NUMBA_NUM_THREADS)
+    for metrics, threads in ((True, 1), (False, 1), (False, two)):  # two threads (where numba has them): the parallel kernels
         vec = VectorFormationEnv(2, scenario="corridor", metrics=metrics, max_cycles=3, threads=threads)
         vec.reset(seed=0)
         for _ in range(3):

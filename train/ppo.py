@@ -184,8 +184,8 @@ def train_ppo(
     if rewards is not None:
         kw["rewards"] = rewards
     features = resolve_features(features, init_from)
-    if int(threads) < 1:
-        raise ValueError(f"threads must be at least 1, got {threads}")
+    if not isinstance(threads, (int, np.integer)) or int(threads) < 1:
+        raise ValueError(f"threads must be a whole number of at least 1, got {threads!r}")
     threads = min(int(threads), numba.config.NUMBA_NUM_THREADS)
     venv = (VectorVecEnv(kw, copies=copies, seed=seed, features=features, threads=threads) if engine == "vector"
             else PettingZooVecEnv(kw, copies=copies, seed=seed, subprocess=subprocess, features=features))
