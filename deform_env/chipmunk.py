@@ -106,6 +106,20 @@ def poses(fns, bodies):  # pragma: no cover - compiled
     return p, h
 
 
+@nb.njit(cache=True, nogil=True)
+def _drive_world(fns, k, n, spaces, bodies, controls, v, w, h, substeps, clocks):  # pragma: no cover - compiled
+    """World k's control period (its robots ``k * n .. (k + 1) * n - 1``): per sub-step, every
+    robot's control body set from its command and heading, then the space stepped."""
+    get_angle, set_vel, set_avel, step = fns[0], fns[1], fns[2], fns[3]
+    for _ in range(substeps):
+        for i in range(k * n, (k + 1) * n):
+            th = _get_double(get_angle, bodies[i])
+            _set_vect(set_vel, controls[i], v[i] * np.cos(th), v[i] * np.sin(th))
+            _set_double(set_avel, controls[i], w[i])
+        _set_double(step, spaces[k], h)
+        clocks[k] += h
+
+
 @nb.njit(cache=True)
 def drive(fns, spaces, bodies, controls, v, w, h, substeps, clocks):  # pragma: no cover - compiled
     """One control period of W worlds of N robots each, as :meth:`World.step`'s Python loop does it.
@@ -119,16 +133,9 @@ def drive(fns, spaces, bodies, controls, v, w, h, substeps, clocks):  # pragma: 
         clocks: ``(W,)`` each world's simulated time, s, advanced by ``h`` after each sub-step
             (the collision handlers read it).
     """
-    get_angle, set_vel, set_avel, step = fns[0], fns[1], fns[2], fns[3]
     n = bodies.shape[0] // spaces.shape[0]
     for k in range(spaces.shape[0]):
-        for _ in range(substeps):
-            for i in range(k * n, (k + 1) * n):
-                th = _get_double(get_angle, bodies[i])
-                _set_vect(set_vel, controls[i], v[i] * np.cos(th), v[i] * np.sin(th))
-                _set_double(set_avel, controls[i], w[i])
-            _set_double(step, spaces[k], h)
-            clocks[k] += h
+        _drive_world(fns, k, n, spaces, bodies, controls, v, w, h, substeps, clocks)
 
 
 @nb.njit(cache=True, nogil=True, parallel=True)
@@ -140,13 +147,6 @@ def drive_parallel(fns, spaces, bodies, controls, v, w, h, substeps, clocks):  #
     GIL itself (cffi's callbacks do), so the Python handlers of different worlds run one at a
     time, each on its own world's objects.
     """
-    get_angle, set_vel, set_avel, step = fns[0], fns[1], fns[2], fns[3]
     n = bodies.shape[0] // spaces.shape[0]
     for k in nb.prange(spaces.shape[0]):
-        for _ in range(substeps):
-            for i in range(k * n, (k + 1) * n):
-                th = _get_double(get_angle, bodies[i])
-                _set_vect(set_vel, controls[i], v[i] * np.cos(th), v[i] * np.sin(th))
-                _set_double(set_avel, controls[i], w[i])
-            _set_double(step, spaces[k], h)
-            clocks[k] += h
+        _drive_world(fns, k, n, spaces, bodies, controls, v, w, h, substeps, clocks)
