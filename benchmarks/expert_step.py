@@ -11,9 +11,12 @@ N = 4 episode with each available CasADi plugin and prints the solve time per ro
 so the same figures can be read quiet and under load; ``--out FILE`` writes them as one JSON
 document stamped with the code version and the machine (:func:`deform_env.provenance.provenance`).
 
+``--solvers fatrop,ipopt`` times the team with each MPC solver in the same run (default: the
+default expert's, fatrop since expert 0.5.0), so that the two compare as a ratio.
+
 Usage::
 
-    python benchmarks/expert_step.py [--steps 300] [--robots 4,12,15] [--json] [--load 0] [--out FILE]
+    python benchmarks/expert_step.py [--steps 300] [--robots 4,12,15] [--solvers fatrop,ipopt] [--json] [--load 0] [--out FILE]
 """
 
 from __future__ import annotations
@@ -37,8 +40,9 @@ def team_sizes(text: str) -> list[int]:
     return sizes if sizes and min(sizes) >= 2 else []
 
 
-def team_step_times(n: int, steps: int, scenario: str = "obstacle_rich", workers: int = 1) -> dict:
-    """The default expert's compute per team step, its MPCs solved in ``workers`` processes."""
+def team_step_times(n: int, steps: int, scenario: str = "obstacle_rich", workers: int = 1, solver: str | None = None) -> dict:
+    """The default expert's compute per team step, its MPCs solved in ``workers`` processes
+    by ``solver`` (``MPCConfig.solver``; None: the default's)."""
     from dataclasses import replace
 
     import deform_env
@@ -46,13 +50,15 @@ def team_step_times(n: int, steps: int, scenario: str = "obstacle_rich", workers
     from deform_policies.deform import DeformConfig, DeformPolicy
 
     c = DeformConfig()
-    pol = DeformPolicy(replace(c, mpc=replace(c.mpc, workers=workers)))
+    solver = solver or c.mpc.solver
+    pol = DeformPolicy(replace(c, mpc=replace(c.mpc, workers=workers, solver=solver)))
     ep = rollout(deform_env.parallel_env(scenario=scenario, num_robots=n), pol, 0, hooks=[RecordActions(limit=steps + 20)])
     pol.controller.close()
     t = 1000.0 * ep.policy_s[20:]  # the first 20 steps warm the solvers up
     return {
         "num_robots": n,
         "workers": workers,
+        "solver": solver,
         "steps": len(t),
         "median_ms": float(np.median(t)),
         "p95_ms": float(np.percentile(t, 95)),
@@ -124,18 +130,24 @@ def main() -> None:
     ap.add_argument("--load", type=int, default=0, help="busy processes running beside the measurement (0: quiet)")
     ap.add_argument("--out", default=None, help="write the figures, stamped with the code version, to this JSON file")
     ap.add_argument("--robots", default="4,12,15", help="team sizes, comma-separated (default: 4,12,15)")
+    ap.add_argument("--solvers", default=None, help="MPC solvers to time the team with, comma-separated, e.g. fatrop,ipopt (default: the default expert's)")
     args = ap.parse_args()
     if args.steps < 1 or args.load < 0:
         ap.error(f"--steps must be >= 1 and --load >= 0, got {args.steps} and {args.load}")
     sizes = team_sizes(args.robots)
     if not sizes:
         ap.error(f"--robots must be team sizes of at least 2, comma-separated, got {args.robots!r}")
+    from deform_policies.deform import DeformConfig
+
+    solvers = args.solvers.split(",") if args.solvers else [DeformConfig().mpc.solver]
+    if not set(solvers) <= {"ipopt", "fatrop", "ipopt_stagewise"}:
+        ap.error(f"--solvers must name ipopt, fatrop or ipopt_stagewise, comma-separated, got {args.solvers!r}")
     stop = mp.Event()
     spinners = [mp.Process(target=_spin, args=(stop,), daemon=True) for _ in range(args.load)]
     for p in spinners:
         p.start()
     try:
-        teams = [team_step_times(n, args.steps, workers=w) for n in sizes for w in (1, 2)]
+        teams = [team_step_times(n, args.steps, workers=w, solver=sv) for n in sizes for sv in solvers for w in (1, 2)]
         plugins = mpc_plugin_times(args.steps)
     finally:
         stop.set()
@@ -154,10 +166,10 @@ def main() -> None:
     print(f"load: {args.load} busy process(es) beside the measurement" if args.load else "load: none (quiet)")
     budget = {4: "8 / 15", 12: "-", 15: "50 / 100"}
     print("expert compute per control step on obstacle_rich (0.1 s period); workers: processes solving the MPCs")
-    print(f"{'N':>3} {'workers':>7} {'median ms':>10} {'p95 ms':>9} {'budget':>9}  stages (median ms)")
+    print(f"{'N':>3} {'solver':>7} {'workers':>7} {'median ms':>10} {'p95 ms':>9} {'budget':>9}  stages (median ms)")
     for r in teams:
         st = ", ".join(f"{k} {v:.2f}" for k, v in r["stages_ms"].items() if k != "total")
-        print(f"{r['num_robots']:>3} {r['workers']:>7} {r['median_ms']:>10.1f} {r['p95_ms']:>9.1f} {budget[r['num_robots']]:>9}  {st}")
+        print(f"{r['num_robots']:>3} {r['solver']:>7} {r['workers']:>7} {r['median_ms']:>10.1f} {r['p95_ms']:>9.1f} {budget.get(r['num_robots'], '-'):>9}  {st}")
     print("\nMPC solve time per robot (robot 0's problems from an N = 4 corridor episode)")
     for name, r in plugins.items():
         if "error" in r:

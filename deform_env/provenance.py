@@ -150,20 +150,22 @@ def stamp_label(row: dict[str, Any]) -> str:
 
 
 def bundled_solvers() -> dict[str, str | None]:
-    """The versions of the IPOPT and MUMPS libraries inside the installed CasADi package (its
-    wheel ships them; they are not Python packages), read from the versioned file names
+    """The versions of the solver libraries inside the installed CasADi package (its wheel ships
+    them; they are not Python packages): IPOPT and MUMPS, and fatrop and the BLASFEO it runs on
+    (the expert's default MPC solver since expert 0.5.0), read from the versioned file names
     (``libipopt.so.3.14.19``, ``libipopt.3.14.19.dylib``), without importing CasADi.  None
     where CasADi is not installed or a library's name carries no full version."""
     import re
     from importlib.util import find_spec
 
-    out: dict[str, str | None] = {"ipopt": None, "mumps": None}
+    libs = (("ipopt", "libipopt"), ("mumps", "libcoinmumps"), ("fatrop", "libfatrop"), ("blasfeo", "libblasfeo"))
+    out: dict[str, str | None] = dict.fromkeys(k for k, _ in libs)
     spec = find_spec("casadi")
     if spec is None or not spec.submodule_search_locations:
         return out
     names = [f.name for loc in spec.submodule_search_locations for f in Path(loc).iterdir()]
-    for key, lib in (("ipopt", "libipopt"), ("mumps", "libcoinmumps")):
-        found = [m.group(1) for n in names if (m := re.fullmatch(rf"{lib}(?:\.so)?\.(\d+\.\d+\.\d+)(?:\.dylib)?", n))]
+    for key, lib in libs:
+        found = [m.group(1) for n in names if (m := re.fullmatch(rf"{lib}(?:\.so)?\.(\d+\.\d+\.\d+(?:\.\d+)?)(?:\.dylib)?", n))]
         if found:
             out[key] = max(found, key=lambda v: tuple(int(x) for x in v.split(".")))
     return out
@@ -179,7 +181,7 @@ def provenance(workers: int | None = None) -> dict[str, Any]:
             versions[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             versions[pkg] = None
-    versions.update(bundled_solvers())  # casadi's own IPOPT and MUMPS
+    versions.update(bundled_solvers())  # casadi's own IPOPT, MUMPS, fatrop and BLASFEO
     return {
         "code_version": code_version(),
         "commit": commit,

@@ -213,7 +213,12 @@ def test_released_profile_differs_where_the_code_does():
     assert code.control.form == "code" and code.mpc.d_safe == 0.4
 
 
-def test_fatrop_and_ipopt_agree_on_the_stagewise_problem():
+def test_fatrop_and_ipopt_solve_the_same_problem():
+    """fatrop's stage-ordered problem (the slack carried as a constant state) is the paper's:
+    converged, fatrop and IPOPT on the reference layout give the same plan and the same slack.
+    IPOPT on the stage-ordered layout (cold, IPOPT's own barrier start) may find the other
+    local optimum of this nonconvex problem (the neighbour passed on the other side), so only
+    its feasibility is checked."""
     from dataclasses import replace
 
     base = MPCConfig(tol=1e-8, hard_steps=0)  # compare converged solutions, not the default early stop; the hard rows: below
@@ -221,17 +226,19 @@ def test_fatrop_and_ipopt_agree_on_the_stagewise_problem():
     ipo = UnicycleMPC(replace(base, solver="ipopt_stagewise"), 3)
     ref = UnicycleMPC(base, 3)
     rng = np.random.default_rng(2)
-    for _ in range(5):
+    squeezed = 0
+    for _ in range(6):
         x0 = np.array([0.0, 0.0, rng.uniform(-0.5, 0.5)])
         nbrs = np.array([[0.8, rng.uniform(-0.2, 0.2)], [1.6, -0.4], [9.0, 9.0]])
         args = (x0, np.array([3.0, rng.uniform(-1, 1), 0.0]), np.array([0.22, 0.0]), nbrs)
         fat.reset(), ipo.reset(), ref.reset()
         a, b, c = fat.solve(*args), ipo.solve(*args), ref.solve(*args)
         assert a.ok and b.ok and c.ok
-        assert np.allclose(a.u[0], b.u[0], atol=2e-3)  # same problem, same solution
-        # the paper's single-slack problem is a different (nonconvex) NLP: it may pass the
-        # neighbour on the other side, so only its feasibility is compared
-        assert c.eps >= base.eps_min - 1e-7 and np.all(c.u[:, 0] <= base.v_max + 1e-7)
+        assert np.allclose(a.u, c.u, atol=2e-3) and np.allclose(a.x, c.x, atol=2e-3)
+        assert abs(a.eps - c.eps) < 1e-4
+        assert b.eps >= base.eps_min - 1e-7 and np.all(b.u[:, 0] <= base.v_max + 1e-7)
+        squeezed += c.eps < -1e-3
+    assert squeezed  # some cases use the slack, so the single slack is compared where it binds
 
 
 @pytest.mark.parametrize("solver", ["ipopt", "fatrop", "ipopt_stagewise"])
@@ -254,9 +261,11 @@ def test_the_hard_rows_hold_on_the_first_steps(solver):
         assert planes[0, :2] @ free.x[1, :2] < planes[0, 2]
 
 
-def test_a_solve_stopped_at_its_cap_is_applied_only_if_its_first_step_keeps_the_hard_rows():
+@pytest.mark.parametrize("solver", ["ipopt", "fatrop"])
+def test_a_solve_stopped_at_its_cap_is_applied_only_if_its_first_step_keeps_the_hard_rows(solver):
     """MPCConfig.accept_at_cap with a cap of 1 iteration: the unconverged first input is used
-    when it keeps the half-plane, refused (ok False) when it does not."""
+    when it keeps the half-plane, refused (ok False) when it does not.  (IPOPT names its cap in
+    its status; fatrop's is read off its iteration count, which counts one more.)"""
     from dataclasses import replace
 
     import numpy as np
@@ -264,12 +273,12 @@ def test_a_solve_stopped_at_its_cap_is_applied_only_if_its_first_step_keeps_the_
     from deform_policies.deform.config import MPCConfig
     from deform_policies.deform.mpc import UnicycleMPC, separating_half_plane
 
-    cfg = replace(MPCConfig(), max_iter=1, accept_at_cap=True)
+    cfg = replace(MPCConfig(), max_iter=1, accept_at_cap=True, solver=solver)
     mpc = UnicycleMPC(cfg, 1)
     x0 = np.array([0.0, 0.0, 0.0])
     far = np.array([[5.0, 5.0, 0.0, 0.0]])
     sol = mpc.solve(x0, np.array([2.0, 0.0, 0.0]), np.array([0.22, 0.0]), far, separating_half_plane(x0[:2], far[0, :2], 0.3)[None])
-    assert sol.capped and sol.ok and sol.iterations == 1
+    assert sol.capped and sol.ok and sol.iterations == (1 if solver == "ipopt" else 2)
     # the row x <= 0 (a = (-1, 0), b = 0): driving along +x breaks it, standing keeps it; x >= 0 is kept by both
     assert not mpc._first_step_keeps(x0, np.array([0.22, 0.0]), np.array([[-1.0, 0.0, 0.0]]))
     assert mpc._first_step_keeps(x0, np.array([0.0, 0.0]), np.array([[-1.0, 0.0, 0.0]]))

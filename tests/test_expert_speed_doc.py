@@ -19,8 +19,8 @@ def _span(values: list[float]) -> str:
     return f"{lo:.1f}" if f"{lo:.1f}" == f"{hi:.1f}" else f"{lo:.1f}–{hi:.1f}"
 
 
-def _table(cpu: str, docs: list[dict]) -> list[str]:
-    """The paragraph and table of the runs made on one CPU."""
+def _table(cpu: str, solver: str, docs: list[dict]) -> list[str]:
+    """The paragraph and table of the runs made on one CPU with one MPC solver."""
     versions = sorted({d["provenance"]["code_version"] for d in docs})
     kernels = sorted({", ".join(f"{k} {v}" for k, v in sorted(d["provenance"]["openblas"].items())) for d in docs if d["provenance"].get("openblas")})
     cell: dict[tuple[int, int, int], list[tuple[float, float]]] = {}
@@ -38,7 +38,7 @@ def _table(cpu: str, docs: list[dict]) -> list[str]:
         return f"{_span([m for m, _ in rs])} / {_span([p for _, p in rs])} ms"
 
     return [
-        f"**{cpu}** ({len(docs)} runs of `benchmarks/expert_step.py --steps 300`, code version {', '.join(f'`{v}`' for v in versions)}; "
+        f"**{cpu}, {solver}** ({len(docs)} runs of `benchmarks/expert_step.py --steps 300`, code version {', '.join(f'`{v}`' for v in versions)}; "
         f"OpenBLAS kernels: {'; '.join(kernels) if kernels else 'not recorded'}; {quiet} with nothing else on the machine, "
         + ", ".join(f"{runs[k]} with {k} busy process{'es' if k > 1 else ''} beside it" for k in loads)
         + "). Team compute per 0.1 s step on `obstacle_rich`, median / p95 (the range over the runs):",
@@ -50,13 +50,19 @@ def _table(cpu: str, docs: list[dict]) -> list[str]:
 
 
 def render() -> str:
-    """The table block, from the rows files: one table per CPU the runs were made on."""
+    """The table block, from the rows files: one table per CPU the runs were made on and MPC
+    solver they timed (rows before the ``solver`` field timed IPOPT, the default then)."""
     docs = [json.loads(p.read_text()) for p in sorted(ROWS.glob("*.json"))]
-    by_cpu: dict[str, list[dict]] = {}
+    groups: dict[tuple[str, str], list[dict]] = {}
     for d in docs:
-        by_cpu.setdefault(d["provenance"]["cpu"], []).append(d)
-    head = f"Rows: [`docs/results/expert_step/`](docs/results/expert_step), {len(docs)} runs on {len(by_cpu)} machines (each row file names its CPU)."
-    return "\n\n".join([head, *("\n".join(_table(cpu, by_cpu[cpu])) for cpu in sorted(by_cpu))])
+        for solver in sorted({t.get("solver", "ipopt") for t in d["team"]}):
+            part = dict(d, team=[t for t in d["team"] if t.get("solver", "ipopt") == solver])
+            groups.setdefault((d["provenance"]["cpu"], solver), []).append(part)
+    cpus = {cpu for cpu, _ in groups}
+    head = (f"Rows: [`docs/results/expert_step/`](docs/results/expert_step), {len(docs)} runs on {len(cpus)} machines (each row file names its CPU "
+            "and each team row its MPC solver; fatrop is the default since expert 0.5.0, IPOPT before).")
+    order = sorted(groups, key=lambda k: (k[0], k[1] != "fatrop", k[1]))
+    return "\n\n".join([head, *("\n".join(_table(cpu, solver, groups[(cpu, solver)])) for cpu, solver in order)])
 
 
 def test_the_readme_expert_speed_table_matches_its_rows():

@@ -19,7 +19,13 @@ centroid (``WidthConfig.heading_from="code"``), expansion only when every robot'
 allows it (``SelectionConfig.expand_from="team"``), and the shrink while robots avoid
 (``avoid_shrink``), which the traced stalls of that profile called for.  0.4.3 (every profile
 unchanged, bit for bit): ``GoalConfig.solver`` selects the minimiser of Eqs. 2 and 4, the
-compiled Gauss-Newton one or the L-BFGS-B of the versions before 0.3.
+compiled Gauss-Newton one or the L-BFGS-B of the versions before 0.3.  0.5.0: the default
+profile's MPC (and the ablations' and the baselines' built on it) is solved by fatrop
+(``MPCConfig.solver="fatrop"``) instead of IPOPT: the same problem, Eq. 8 with its single slack,
+in stage order, warm-started in primal; IPOPT's solution and fatrop's agree to the solver
+tolerance, not bit for bit, so the default's episodes differ from 0.4.3's.  About 1.7 times
+faster per team step at N = 15 (``benchmarks/expert_step.py``).  The paper-literal and the
+released-code profiles keep IPOPT and are unchanged, bit for bit.
 """
 
 from __future__ import annotations
@@ -244,10 +250,19 @@ class MPCConfig:
             and keeps ones that cannot bind).  See ``MPCController.neighbours``.
         workers: processes that solve the robots' problems of one step in parallel (robot i in
             process ``i % workers``; 1: all in this one).  The commands do not depend on it.
-        solver: ``"ipopt"`` (the reference: the paper's problem, one slack), ``"fatrop"`` (one
-            slack per stage, which fatrop's structure detection needs — a slightly different
-            problem) or ``"ipopt_stagewise"`` (IPOPT on fatrop's problem, to compare the two).
-        tol: IPOPT tolerance (1e-4: the applied input then differs from a 1e-8 solve by 1e-5
+        solver: ``"fatrop"`` (the default since 0.5.0; ours) or ``"ipopt"`` (the paper-literal and
+            released-code profiles, and the default before 0.5.0): ``"ipopt"`` is IPOPT with
+            MUMPS, warm-started in primal and dual, on the paper's problem (one slack);
+            ``"fatrop"`` is fatrop, a structure-exploiting interior point method, on the same
+            problem written in stage order with the slack carried as a constant state,
+            warm-started in primal only.  ``"ipopt_stagewise"``: IPOPT on fatrop's
+            stage-ordered problem, to compare the two.  See :mod:`.mpc`.
+        fatrop_mu_init: fatrop's initial barrier parameter (``"fatrop"`` only; ours: 1e-4, with
+            ``fatrop_bound_push``, lets the primal warm start count, as IPOPT's
+            ``warm_start_init_point`` does; fatrop's own 1e-1 starts every solve afresh).
+        fatrop_bound_push: fatrop's ``bound_push`` and ``bound_frac``, how far the start is
+            pushed inside the input bounds (ours: 1e-8; fatrop's own 1e-2).
+        tol: the solver's tolerance (1e-4: the applied input then differs from a 1e-8 solve by 1e-5
             in the median, and the solve is 30 % faster than at 1e-6; benchmarks/expert_step.py).
         max_iter: IPOPT iteration cap.
         accept_at_cap: a solve stopped by ``max_iter`` is applied when its first step keeps
@@ -276,7 +291,9 @@ class MPCConfig:
     fallback: str = "stop_turn"
     reach_predicts: bool = True
     workers: int = 1
-    solver: str = "ipopt"
+    solver: str = "fatrop"
+    fatrop_mu_init: float = 1e-4
+    fatrop_bound_push: float = 1e-8
     tol: float = 1e-4
     max_iter: int = 200
     accept_at_cap: bool = False
@@ -382,7 +399,7 @@ class DeformConfig:
             width=replace(base.width, heading_from="leader"),
             goals=replace(base.goals, avoid_progress=0.0),
             selection=replace(base.selection, while_avoiding="frozen", tail_clear=False),
-            mpc=replace(base.mpc, hard_steps=0, fallback="reference", guard_predicts=False, guard_turn_away=False, reach_predicts=False),
+            mpc=replace(base.mpc, hard_steps=0, fallback="reference", guard_predicts=False, guard_turn_away=False, reach_predicts=False, solver="ipopt"),
             recovery=replace(base.recovery, planner=False, consensus_attached=False, enabled=False, yield_s=0.0),
         )
 

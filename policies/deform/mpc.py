@@ -25,11 +25,25 @@ still satisfies it, so the problem stays feasible; and when both robots of a pai
 half-planes they end the step at least ``min(d_safe, d)`` apart — d_safe holds once reached, and
 a pair inside it never closes in.  The slack constraint of Eq. 8f still shapes the later steps.
 
-Solver: ``nlpsol`` on an SX graph with multiple shooting and IPOPT (MUMPS), warm-started from the
-previous solution shifted by one step (primal and dual) with ``warm_start_init_point``,
-``mu_strategy=adaptive``, ``mu_init=1e-3`` — variant B5 of the performance notes — with
-``tol=1e-4`` (about 2.3 ms per solve here).  A failed solve returns ``ok=False``; the policy then falls back to
-the reference input and counts it.
+Solvers (``MPCConfig.solver``), both ``nlpsol`` on an SX graph with multiple shooting:
+
+* ``"ipopt"`` (the paper-literal and released-code profiles): IPOPT (MUMPS), warm-started from
+  the previous solution shifted by one step (primal and dual) with ``warm_start_init_point``,
+  ``mu_strategy=adaptive``, ``mu_init=1e-3`` — variant B5 of the performance notes — with
+  ``tol=1e-4``.
+* ``"fatrop"`` (the default since expert 0.5.0): fatrop, an interior point method that
+  factorises the problem's stage structure by a Riccati recursion, on the same problem written
+  in stage order (:func:`_build_stagewise`: the single slack carried as a constant state), with
+  a primal warm start (fatrop takes no dual one) that counts because the barrier starts low
+  (``fatrop_mu_init``) and the start is hardly pushed off the bounds (``fatrop_bound_push``).
+  The two agree to the tolerance (``tests/test_deform_stages.py``).  fatrop is the faster here:
+  profiled on a 2-core AMD EPYC (no committed rows), an IPOPT solve of this size cost about
+  1.4 ms even for one iteration and 0.5-1 ms per iteration, spread over MUMPS, IPOPT's own
+  vector operations and memory allocation, while the functions' evaluations took 0.1-0.5 ms
+  of a whole solve.
+
+A failed solve returns ``ok=False``; the policy then falls back to ``MPCConfig.fallback`` and
+counts it.
 """
 
 from __future__ import annotations
@@ -71,17 +85,20 @@ class MPCSolution:
 
 @lru_cache(maxsize=8)
 def _build_stagewise(cfg: MPCConfig, k: int, solver: str) -> ca.Function:
-    """Eq. 8 with one slack per stage, variables in stage order (what fatrop needs).
+    """Eq. 8 in stage order (what fatrop needs), the same problem as :func:`_build`.
 
-    w = [x_0, u_0, x_1, u_1, ..., x_M] with u_m = (v, w, eps_m); constraints in stage order
-    [gap_0, initial condition and 8f of stage 0, gap_1, 8f of stage 1, ...], 8f written on the
-    next state f(x_m, u_m) so it touches only stage m.  The slack is per stage (a single global
-    slack breaks fatrop's structure detection), so this is a slightly different problem from the
-    paper's; ``solver`` may be ``"fatrop"`` or ``"ipopt"`` (to compare the two on the same NLP).
+    The single slack of Eq. 8e is carried as a fourth state that the model keeps constant,
+    ``eps_{m+1} = eps_m``, with its free initial value: the problem is the paper's (one slack
+    for the whole horizon, weighted once), and every row touches one stage only.
+    w = [s_0, u_0, s_1, u_1, ..., s_M] with s_m = (x, y, theta, eps) and u_m = (v, w);
+    constraints in stage order [gap_0, initial condition and 8f of stage 0, gap_1, 8f of stage
+    1, ...], 8f written on the next state f(x_m, u_m) so that it touches only stage m.
+    ``solver``: ``"fatrop"`` (with :attr:`MPCConfig.fatrop_mu_init` and the bound pushes, for a
+    primal warm start) or ``"ipopt"`` (to compare the two on the same NLP).
     """
     m = cfg.horizon
-    xs = [ca.SX.sym(f"x{i}", 3) for i in range(m + 1)]
-    us = [ca.SX.sym(f"u{i}", 3) for i in range(m)]
+    ss = [ca.SX.sym(f"s{i}", 4) for i in range(m + 1)]
+    us = [ca.SX.sym(f"u{i}", 2) for i in range(m)]
     x0 = ca.SX.sym("x0", 3)
     xr = ca.SX.sym("xr", 3)
     ur = ca.SX.sym("ur", 2)
@@ -89,32 +106,34 @@ def _build_stagewise(cfg: MPCConfig, k: int, solver: str) -> ca.Function:
     hp = ca.SX.sym("hp", 3, k)
     q = ca.diag(ca.DM(cfg.q))
     r = ca.diag(ca.DM(cfg.r))
-    cost = 0
+    cost = cfg.w_eps * ss[0][3] ** 2
     g, eq = [], []
     for i in range(m):
-        xi, ui = xs[i], us[i]
-        nxt = xi + cfg.dt * ca.vertcat(ui[0] * ca.cos(xi[2]), ui[0] * ca.sin(xi[2]), ui[1])
-        g.append(xs[i + 1] - nxt)
-        eq += [True] * 3
+        si, ui = ss[i], us[i]
+        nxt = si[:3] + cfg.dt * ca.vertcat(ui[0] * ca.cos(si[2]), ui[0] * ca.sin(si[2]), ui[1])
+        g.append(ss[i + 1] - ca.vertcat(nxt, si[3]))
+        eq += [True] * 4
         if i == 0:
-            g.append(xi - x0)
+            g.append(si[:3] - x0)
             eq += [True] * 3
         for j in range(k):
             d = nxt[:2] - (nb[:2, j] + (i + 1) * cfg.dt * nb[2:, j])
-            g.append(ca.dot(d, d) - (cfg.d_safe + ui[2]) ** 2)
+            g.append(ca.dot(d, d) - (cfg.d_safe + si[3]) ** 2)
             eq.append(False)
         if i < cfg.hard_steps:
             for j in range(k):
                 g.append(ca.dot(hp[:2, j], nxt[:2]) - hp[2, j])
                 eq.append(False)
         ex = nxt - xr
-        eu = ui[:2] - ur
-        cost += ca.mtimes([ex.T, q, ex]) + ca.mtimes([eu.T, r, eu]) + cfg.w_eps * ui[2] ** 2
-    w = ca.vertcat(*[v for pair in zip(xs[:-1], us) for v in pair], xs[-1])
+        eu = ui - ur
+        cost += ca.mtimes([ex.T, q, ex]) + ca.mtimes([eu.T, r, eu])
+    w = ca.vertcat(*[v for pair in zip(ss[:-1], us) for v in pair], ss[-1])
     p = ca.vertcat(x0, xr, ur, ca.reshape(nb, -1, 1), ca.reshape(hp, -1, 1))
     nlp = {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}
     if solver == "fatrop":
-        opts = {"print_time": False, "expand": True, "structure_detection": "auto", "equality": eq, "fatrop": {"print_level": 0, "tol": cfg.tol, "max_iter": cfg.max_iter}}
+        fopts = {"print_level": 0, "tol": cfg.tol, "max_iter": cfg.max_iter, "mu_init": cfg.fatrop_mu_init,
+                 "bound_push": cfg.fatrop_bound_push, "bound_frac": cfg.fatrop_bound_push}
+        opts = {"print_time": False, "expand": True, "structure_detection": "auto", "equality": eq, "fatrop": fopts}
         return ca.nlpsol("deform_mpc_fatrop", "fatrop", nlp, opts)
     opts = {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": cfg.tol, "max_iter": cfg.max_iter, "mu_strategy": "adaptive"}}
     return ca.nlpsol("deform_mpc_stagewise", "ipopt", nlp, opts)
@@ -208,12 +227,12 @@ class UnicycleMPC:
             eq = np.r_[np.ones(3 * (m + 1), bool), np.zeros(ng - 3 * (m + 1), bool)]
         elif self.stagewise:
             self.solver = _build_stagewise(config, self.k, "fatrop" if config.solver == "fatrop" else "ipopt")
-            nw = 3 * (m + 1) + 3 * m
+            nw = 6 * m + 4
             base = np.arange(m) * 6
             self.ix = np.vstack([base[:, None] + np.arange(3), [[6 * m, 6 * m + 1, 6 * m + 2]]])
-            self.iu = base[:, None] + 3 + np.arange(2)
-            self.ie = base + 5
-            eq = np.concatenate([np.r_[np.ones(3 + (3 if i == 0 else 0), bool), np.zeros(self.k * (2 if i < config.hard_steps else 1), bool)] for i in range(m)])
+            self.iu = base[:, None] + 4 + np.arange(2)
+            self.ie = np.r_[base + 3, 6 * m + 3]  # the slack, one copy per stage (all equal)
+            eq = np.concatenate([np.r_[np.ones(4 + (3 if i == 0 else 0), bool), np.zeros(self.k * (2 if i < config.hard_steps else 1), bool)] for i in range(m)])
             ng = len(eq)
         else:
             raise ValueError(f"MPCConfig.solver must be 'ipopt', 'fatrop' or 'ipopt_stagewise', got {config.solver!r}")
@@ -319,7 +338,9 @@ class UnicycleMPC:
             return fallback
         xs, us, eps = w[self.ix], w[self.iu], w[self.ie]
         capped = False
-        if not ok and cfg.accept_at_cap and stats.get("return_status") == "Maximum_Iterations_Exceeded":
+        # IPOPT names its cap; fatrop returns a code, so its cap is read off the iteration count
+        at_cap = stats.get("return_status") == "Maximum_Iterations_Exceeded" or (cfg.solver == "fatrop" and iters >= cfg.max_iter)
+        if not ok and cfg.accept_at_cap and at_cap:
             ok = capped = self._first_step_keeps(x0, us[0], hp)
         # shift by one step for the next warm start
         self._w0 = self._pack(np.vstack([xs[1:], xs[-1:]]), np.vstack([us[1:], us[-1:]]), np.r_[eps[1:], eps[-1:]])
