@@ -62,7 +62,37 @@ def render() -> str:
     head = (f"Rows: [`docs/results/expert_step/`](docs/results/expert_step), {len(docs)} runs on {len(cpus)} machines (each row file names its CPU "
             "and each team row its MPC solver; fatrop is the default since expert 0.5.0, IPOPT before).")
     order = sorted(groups, key=lambda k: (k[0], k[1] != "fatrop", k[1]))
-    return "\n\n".join([head, *("\n".join(_table(cpu, solver, groups[(cpu, solver)])) for cpu, solver in order)])
+    return "\n\n".join([head, *("\n".join(_table(cpu, solver, groups[(cpu, solver)])) for cpu, solver in order), *_ratios(docs)])
+
+
+def _ratios(docs: list[dict]) -> list[str]:
+    """IPOPT's time over fatrop's, from the runs that timed both (``--solvers fatrop,ipopt``):
+    the two solvers in the same run, one after the other."""
+    both = [d for d in docs if {t.get("solver", "ipopt") for t in d["team"]} >= {"fatrop", "ipopt"}]
+    if not both:
+        return []
+    cell: dict[tuple[int, int], list[tuple[float, float]]] = {}
+    for d in both:
+        t = {(r["solver"], r["num_robots"], r["workers"]): r for r in d["team"]}
+        for (sv, n, w), r in t.items():
+            if sv == "fatrop" and ("ipopt", n, w) in t:
+                ip = t[("ipopt", n, w)]
+                cell.setdefault((n, w), []).append((ip["median_ms"] / r["median_ms"], ip["p95_ms"] / r["p95_ms"]))
+    cpus = sorted({d["provenance"]["cpu"] for d in both})
+    quiet = sum(1 for d in both if d["load"] == 0)
+    lines = [
+        f"IPOPT's time over fatrop's in the same run ({len(both)} runs timing both, {quiet} of them quiet, on {', '.join(cpus)}), median / p95 (the range over the runs):",
+        "",
+        "| N | 1 process | 2 processes |",
+        "|---|---|---|",
+    ]
+    for n in sorted({n for n, _ in cell}):
+        figs = []
+        for w in (1, 2):
+            rs = cell.get((n, w), [])
+            figs.append(f"{_span([a for a, _ in rs])} / {_span([b for _, b in rs])}" if rs else "–")
+        lines.append(f"| {n} | {figs[0]} | {figs[1]} |")
+    return ["\n".join(lines)]
 
 
 def test_the_readme_expert_speed_table_matches_its_rows():
