@@ -172,8 +172,8 @@ def bundled_solvers() -> dict[str, str | None]:
 
 
 def provenance(workers: int | None = None) -> dict[str, Any]:
-    """The code version, commit, package versions (with CasADi's IPOPT and MUMPS,
-    :func:`bundled_solvers`), CPU, cores, workers and the date (UTC)."""
+    """The code version, commit, package versions (with CasADi's IPOPT, MUMPS, fatrop and
+    BLASFEO, :func:`bundled_solvers`), CPU, cores, workers and the date (UTC)."""
     commit, dirty = git_commit()
     versions = {"python": platform.python_version()}
     for pkg in _PACKAGES:

@@ -128,8 +128,8 @@ def test_consensus_and_reference_input():
 def test_mpc_respects_bounds_and_the_safe_distance():
     """Eq. 8c-8f on a plan that has to give way: a neighbour sits on the straight line to the
     reference.  Every predicted position keeps |p - p_j| >= d_safe + eps (8f) with the solver's
-    own slack eps in [eps_th, 0] (8e), to 1e-6 m of numerical tolerance: IPOPT (tol 1e-4) ends
-    these solves with 8f at most 2e-7 m violated, and a looser allowance would hide a shifted
+    own slack eps in [eps_th, 0] (8e), to 1e-6 m of numerical tolerance: the solvers (tol 1e-4)
+    end these solves with 8f at most 2e-7 m violated (IPOPT's figure; the default, fatrop, passes too), and a looser allowance would hide a shifted
     constraint (the former -1e-4 m did, and with eps = eps_th = -d_safe it tested d >= 0).  Not
     vacuous either: the slack stays small (d_safe + eps > 0.25 m) and 8f is active, so the robot plans
     round the neighbour at d_safe + eps instead of through it."""
@@ -265,7 +265,7 @@ def test_the_hard_rows_hold_on_the_first_steps(solver):
 def test_a_solve_stopped_at_its_cap_is_applied_only_if_its_first_step_keeps_the_hard_rows(solver):
     """MPCConfig.accept_at_cap with a cap of 1 iteration: the unconverged first input is used
     when it keeps the half-plane, refused (ok False) when it does not.  (IPOPT names its cap in
-    its status; fatrop's is read off its iteration count, which counts one more.)"""
+    its status; fatrop's is read off its iteration count: it takes one more iteration.)"""
     from dataclasses import replace
 
     import numpy as np

@@ -59,7 +59,7 @@ def render() -> str:
             part = dict(d, team=[t for t in d["team"] if t.get("solver", "ipopt") == solver])
             groups.setdefault((d["provenance"]["cpu"], solver), []).append(part)
     cpus = {cpu for cpu, _ in groups}
-    head = (f"Rows: [`docs/results/expert_step/`](docs/results/expert_step), {len(docs)} runs on {len(cpus)} machines (each row file names its CPU "
+    head = (f"Rows: [`docs/results/expert_step/`](docs/results/expert_step), {len(docs)} runs on CPUs of {len(cpus)} names (each row file names its CPU "
             "and each team row its MPC solver; fatrop is the default since expert 0.5.0, IPOPT before).")
     order = sorted(groups, key=lambda k: (k[0], k[1] != "fatrop", k[1]))
     return "\n\n".join([head, *("\n".join(_table(cpu, solver, groups[(cpu, solver)])) for cpu, solver in order), *_ratios(docs)])

@@ -22,9 +22,11 @@ unchanged, bit for bit): ``GoalConfig.solver`` selects the minimiser of Eqs. 2 a
 compiled Gauss-Newton one or the L-BFGS-B of the versions before 0.3.  0.5.0: the default
 profile's MPC (and the ablations' and the baselines' built on it) is solved by fatrop
 (``MPCConfig.solver="fatrop"``) instead of IPOPT: the same problem, Eq. 8 with its single slack,
-in stage order, warm-started in primal; IPOPT's solution and fatrop's agree to the solver
-tolerance, not bit for bit, so the default's episodes differ from 0.4.3's.  About 1.7 times
-faster per team step at N = 15 (``benchmarks/expert_step.py``).  The paper-literal and the
+in stage order, warm-started in primal; converged, fatrop gives IPOPT's plan (within 2e-3 in
+every input and state, a test without the hard rows), not bit for bit, so the default's
+episodes differ from 0.4.3's.  At N = 15, IPOPT took 1.7-2.2 times fatrop's median time per
+team step and 2.0-3.0 times its p95 (``benchmarks/expert_step.py --solvers fatrop,ipopt``, two
+runs on a 2-core AMD EPYC).  The paper-literal and the
 released-code profiles keep IPOPT and are unchanged, bit for bit.
 """
 
@@ -260,15 +262,18 @@ class MPCConfig:
         fatrop_mu_init: fatrop's initial barrier parameter (``"fatrop"`` only; ours: 1e-4, with
             ``fatrop_bound_push``, lets the primal warm start count, as IPOPT's
             ``warm_start_init_point`` does; fatrop's own 1e-1 starts every solve afresh).
-        fatrop_bound_push: fatrop's ``bound_push`` and ``bound_frac``, how far the start is
-            pushed inside the input bounds (ours: 1e-8; fatrop's own 1e-2).
-        tol: the solver's tolerance (1e-4: the applied input then differs from a 1e-8 solve by 1e-5
-            in the median, and the solve is 30 % faster than at 1e-6; benchmarks/expert_step.py).
-        max_iter: IPOPT iteration cap.
+        fatrop_bound_push: fatrop's ``bound_push`` and ``bound_frac``: how far the slack of every
+            inequality (the input and slack bounds, the Eq. 8f rows and the hard rows) starts
+            inside its bound; the primal start itself is not moved (ours: 1e-8; fatrop's own
+            1e-2).
+        tol: the solver's tolerance (1e-4, chosen with IPOPT: its applied input then differed
+            from a 1e-8 solve by 1e-5 in the median, and its solve was 30 % faster than at 1e-6).
+        max_iter: the solver's iteration cap (fatrop stops after max_iter + 1 iterations).
         accept_at_cap: a solve stopped by ``max_iter`` is applied when its first step keeps
             every hard row (``hard_steps``; it also keeps its warm start), instead of counting
-            as failed (ours; a real-time option for a low ``max_iter``, e.g. 25: the few solves
-            that need 100+ iterations set the team's worst step times).  Off by default.
+            as failed (ours; a real-time option for a low ``max_iter``, e.g. 25: with IPOPT the
+            few solves that needed 100+ iterations set the team's worst step times).  Off by
+            default.
     """
 
     horizon: int = 40

@@ -36,7 +36,10 @@ Solvers (``MPCConfig.solver``), both ``nlpsol`` on an SX graph with multiple sho
   in stage order (:func:`_build_stagewise`: the single slack carried as a constant state), with
   a primal warm start (fatrop takes no dual one) that counts because the barrier starts low
   (``fatrop_mu_init``) and the start is hardly pushed off the bounds (``fatrop_bound_push``).
-  The two agree to the tolerance (``tests/test_deform_stages.py``).  fatrop is the faster here:
+  Converged (tol 1e-8, without the hard rows), the two give the same plan: every input and
+  state within 2e-3 and the slack within 1e-4 on 6 random problems
+  (``tests/test_deform_stages.py``); at the default tol 1e-4 they are not compared, and in
+  closed loop their episodes differ.  fatrop is the faster here:
   profiled on a 2-core AMD EPYC (no committed rows), an IPOPT solve of this size cost about
   1.4 ms even for one iteration and 0.5-1 ms per iteration, spread over MUMPS, IPOPT's own
   vector operations and memory allocation, while the functions' evaluations took 0.1-0.5 ms
@@ -206,8 +209,9 @@ class UnicycleMPC:
     """Eq. 8 for one robot, with its own warm start.
 
     Args:
-        config: weights, bounds, horizon and solver (``"ipopt"``: the paper's problem with one
-            slack; ``"fatrop"`` or ``"ipopt_stagewise"``: one slack per stage, stage-ordered).
+        config: weights, bounds, horizon and solver (``"ipopt"``: the paper's problem in the
+            reference layout; ``"fatrop"`` or ``"ipopt_stagewise"``: the same problem in stage
+            order, its single slack carried as a constant state, one copy per stage).
         num_neighbours: neighbour slots K in the solver.
     """
 
@@ -257,8 +261,8 @@ class UnicycleMPC:
         Args:
             slots: for each neighbour slot of this solver, the slot of ``other`` that held the
                 same neighbour, or -1 for a neighbour new to it; its rows' duals are carried
-                over (one-slack IPOPT only) and the others start at zero.  None: no dual is
-                carried over.
+                over (IPOPT on the reference layout only; fatrop takes no dual start) and the
+                others start at zero.  None: no dual is carried over.
         """
         if other._w0 is None or other.nw != self.nw:
             return
@@ -338,8 +342,10 @@ class UnicycleMPC:
             return fallback
         xs, us, eps = w[self.ix], w[self.iu], w[self.ie]
         capped = False
-        # IPOPT names its cap; fatrop returns a code, so its cap is read off the iteration count
-        at_cap = stats.get("return_status") == "Maximum_Iterations_Exceeded" or (cfg.solver == "fatrop" and iters >= cfg.max_iter)
+        # IPOPT names its cap; fatrop returns one code for every failure, and a solve it stops at
+        # its cap has taken max_iter + 1 iterations (it tests the cap before counting), so a
+        # failure within the cap is not taken for one at it
+        at_cap = stats.get("return_status") == "Maximum_Iterations_Exceeded" or (cfg.solver == "fatrop" and iters > cfg.max_iter)
         if not ok and cfg.accept_at_cap and at_cap:
             ok = capped = self._first_step_keeps(x0, us[0], hp)
         # shift by one step for the next warm start

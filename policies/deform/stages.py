@@ -344,7 +344,7 @@ class MPCController:
         """Robot i's solver for this step and its slots (a teammate's index, or -1: empty).
 
         A teammate keeps its slot while it stays among ``near``, so the solver's warm start
-        (primal and dual) stays its own; a newcomer takes a free slot, and the solver grows to
+        (primal, and with IPOPT dual) stays its own; a newcomer takes a free slot, and the solver grows to
         the next size of ``k_ladder`` when none is free; it shrinks to the smallest size that
         holds its teammates once that has sufficed for ``_SHRINK_STEPS`` steps."""
         old, k_old = self._slots[i], self._last_k[i]
