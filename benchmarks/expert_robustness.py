@@ -5,7 +5,7 @@ Usage::
 
     python benchmarks/expert_robustness.py [--out DIR] [--reuse [--allow-stale]] [--only GROUP]
         [--policy KEY] [--scenario NAME] [--workers W] [--chunk-minutes M] [--report-only]
-        [--doc PATH] [--seeds K] [--max-cycles C] [--batch B]
+        [--doc PATH] [--seeds K] [--max-cycles C] [--batch B] [--table2 FILE]
     nohup .venv/bin/python benchmarks/expert_robustness.py --reuse --chunk-minutes 60 &
 
 The plan: the policies ``deform`` (the paper profile, with our robustness switches: the default)
@@ -195,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--doc", default=None, help="Markdown file to write the section into (default: see the module docstring)")
     ap.add_argument("--seeds", type=int, default=None, help="smoke tests: seeds 0..K-1 in every group instead of the plan's")
     ap.add_argument("--max-cycles", type=int, default=None, help="smoke tests: cap every episode at this many steps")
+    ap.add_argument("--table2", default=None, help="Table II's rows (a table2_rows.json) for the acceptance block's convergence line (default: "
+                    "docs/results/table2_rows.json with the default rows directory, none with another --out)")
     a = ap.parse_args(argv)
     out = Path(a.out) if a.out else DEFAULT_OUT
     doc = Path(a.doc) if a.doc else (DEFAULT_DOC if a.out is None or out.resolve() == DEFAULT_OUT else out / "robustness.md")
@@ -237,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     from deform_lab.doc_blocks import markers, write_block
 
     if markers(ACCEPT_BLOCK)[0] in doc.read_text():
-        write_block(doc, ACCEPT_BLOCK, acceptance(out, cells, DEFAULT_TABLE2 if out == DEFAULT_OUT else None))
+        table2 = Path(a.table2) if a.table2 else (DEFAULT_TABLE2 if out == DEFAULT_OUT else None)
+        write_block(doc, ACCEPT_BLOCK, acceptance(out, cells, table2))
     print(f"wrote the section of {doc}", flush=True)
     return 130 if status == "interrupted" else 0
 

@@ -212,3 +212,22 @@ def test_the_sessions_named_are_those_of_the_counted_rows(tmp_path):
     text = rb.report(tmp_path, rb.plan(seeds=2))
     line = next(ln for ln in text.splitlines() if ln.startswith("`paper_worlds`:"))
     assert "1 session " in line and "New CPU" in line and "Old CPU" not in line
+
+
+def test_report_only_with_another_rows_directory_takes_its_table2_rows_from_the_flag(tmp_path):
+    """``--out DIR --table2 FILE``: the acceptance block of DIR's report has Table II's line
+    from FILE (without the flag, a rows directory other than the default has none)."""
+    import json
+
+    good = [_row("deform", s, k, min_pair_distance=0.32, min_pair_distance_settled=0.32) for s in ("corridor", "obstacle_rich", "narrowing", "maze") for k in (0, 1)]
+    _write(tmp_path, "paper_worlds", good)
+    rows = [{"policy": "deform", "start": a, "target": b, "seed": 0, "t_conv_dist": ref, "code_version": "v"} for (a, b), ref in rb.TABLE2_REFERENCE.items()]
+    (tmp_path / "t2.json").write_text(json.dumps(rows))
+    doc = tmp_path / "robustness.md"
+    doc.write_text("# r\n\n<!-- sweep-acceptance:begin -->\n<!-- sweep-acceptance:end -->\n")
+    args = ["--out", str(tmp_path), "--report-only", "--seeds", "2", "--only", "paper_worlds", "--policy", "deform"]
+    assert rb.main(args) == 0
+    assert "Table II's DEFORM convergence times" not in doc.read_text()
+    assert rb.main([*args, "--table2", str(tmp_path / "t2.json")]) == 0
+    line = next(x for x in doc.read_text().splitlines() if "Table II's DEFORM convergence times" in x)
+    assert "`t2.json`, code version `v`" in line and line.endswith("**met**."), line
