@@ -231,3 +231,25 @@ def test_report_only_with_another_rows_directory_takes_its_table2_rows_from_the_
     assert rb.main([*args, "--table2", str(tmp_path / "t2.json")]) == 0
     line = next(x for x in doc.read_text().splitlines() if "Table II's DEFORM convergence times" in x)
     assert "`t2.json`, code version `v`" in line and line.endswith("**met**."), line
+
+
+def test_the_sweep_of_expert_0_5_0_is_what_its_rows_render_to():
+    """docs/results/robustness/sweep_0.5.0/robustness.md (the sweep of the fatrop expert, its
+    own rows directory): its sweep section and acceptance block are what its rows render to,
+    the acceptance with Table II's rows of the same version."""
+    from deform_lab.doc_blocks import read_block
+
+    out = rb.ROOT / "docs" / "results" / "robustness" / "sweep_0.5.0"
+    doc = out / "robustness.md"
+    text = doc.read_text()
+    i, j = text.find(rb.BEGIN), text.find(rb.END)
+    if i < 0:
+        pytest.skip("the sweep of expert 0.5.0 has no report yet")
+    rendered = rb.report(out, rb.plan(), out).strip()
+
+    def rows_only(t: str) -> str:
+        return "\n".join(ln for ln in t.splitlines() if ln.strip() and not ln.startswith("The code that wrote this report is"))
+
+    assert rows_only(text[i + len(rb.BEGIN) : j].strip()) == rows_only(rendered), "run the command in the file's header"
+    table2 = rb.ROOT / "docs" / "results" / "pending_0.5.0" / "table2_rows.json"
+    assert read_block(doc, rb.ACCEPT_BLOCK) == rb.acceptance(out, rb.plan(), table2).strip("\n")
