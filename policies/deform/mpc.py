@@ -87,8 +87,9 @@ class MPCSolution:
 
 
 @lru_cache(maxsize=8)
-def _build_stagewise(cfg: MPCConfig, k: int, solver: str) -> ca.Function:
-    """Eq. 8 in stage order (what fatrop needs), the same problem as :func:`_build`.
+def _build_stagewise(cfg: MPCConfig, k: int, solver: str) -> tuple[ca.Function, tuple[bool, ...]]:
+    """Eq. 8 in stage order (what fatrop needs), the same problem as :func:`_build`, and which
+    of its constraint rows are equalities.
 
     The single slack of Eq. 8e is carried as a fourth state that the model keeps constant,
     ``eps_{m+1} = eps_m``, with its free initial value: the problem is the paper's (one slack
@@ -137,9 +138,9 @@ def _build_stagewise(cfg: MPCConfig, k: int, solver: str) -> ca.Function:
         fopts = {"print_level": 0, "tol": cfg.tol, "max_iter": cfg.max_iter, "mu_init": cfg.fatrop_mu_init,
                  "bound_push": cfg.fatrop_bound_push, "bound_frac": cfg.fatrop_bound_push}
         opts = {"print_time": False, "expand": True, "structure_detection": "auto", "equality": eq, "fatrop": fopts}
-        return ca.nlpsol("deform_mpc_fatrop", "fatrop", nlp, opts)
+        return ca.nlpsol("deform_mpc_fatrop", "fatrop", nlp, opts), tuple(eq)
     opts = {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": cfg.tol, "max_iter": cfg.max_iter, "mu_strategy": "adaptive"}}
-    return ca.nlpsol("deform_mpc_stagewise", "ipopt", nlp, opts)
+    return ca.nlpsol("deform_mpc_stagewise", "ipopt", nlp, opts), tuple(eq)
 
 
 @lru_cache(maxsize=8)
@@ -230,13 +231,13 @@ class UnicycleMPC:
             ng = 3 * (m + 1) + self.k * m + self.k * min(config.hard_steps, m)
             eq = np.r_[np.ones(3 * (m + 1), bool), np.zeros(ng - 3 * (m + 1), bool)]
         elif self.stagewise:
-            self.solver = _build_stagewise(config, self.k, "fatrop" if config.solver == "fatrop" else "ipopt")
+            self.solver, rows = _build_stagewise(config, self.k, "fatrop" if config.solver == "fatrop" else "ipopt")
             nw = 6 * m + 4
             base = np.arange(m) * 6
             self.ix = np.vstack([base[:, None] + np.arange(3), [[6 * m, 6 * m + 1, 6 * m + 2]]])
             self.iu = base[:, None] + 4 + np.arange(2)
             self.ie = np.r_[base + 3, 6 * m + 3]  # the slack, one copy per stage (all equal)
-            eq = np.concatenate([np.r_[np.ones(4 + (3 if i == 0 else 0), bool), np.zeros(self.k * (2 if i < config.hard_steps else 1), bool)] for i in range(m)])
+            eq = np.array(rows, bool)  # the builder's own equality pattern
             ng = len(eq)
         else:
             raise ValueError(f"MPCConfig.solver must be 'ipopt', 'fatrop' or 'ipopt_stagewise', got {config.solver!r}")
