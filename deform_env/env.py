@@ -41,6 +41,7 @@ from .episode import EpisodeLog
 from .formations import FormationLibrary
 from .geometry import ObstacleSet
 from .guidance import GuidanceConfig, GuidancePath, OccupancyGrid, plan_path
+from .kinematic import KinematicWorld
 from .observations import POSITION_LIMIT, SPEED_LIMIT, TURN_LIMIT, ObservationLayout
 from .physics import PhysicsConfig, RobotConfig, World
 from .rewards import TERMS, RewardConfig
@@ -53,6 +54,10 @@ __all__ = ["FormationParallelEnv", "KernelArrays", "StepResult"]
 _REWARD_TERMS = TERMS
 #: no formation: the observation kernel computes no shape error (the closest shape is found apart)
 _NO_CANDIDATES = np.zeros(0, np.int64)
+
+
+#: the physics engines a world can be stepped with (the ``engine`` argument)
+ENGINES = ("pymunk", "kinematic")
 
 
 class KernelArrays(NamedTuple):
@@ -135,6 +140,16 @@ class FormationParallelEnv(ParallelEnv):
             inset map of the world) for rendered frames.
         render_size: ``(width, height)`` of rendered frames, pixels.
         trail_s: length of the robots' trails in rendered frames, s.
+        threads: numba threads of a step (1: one, the default, so that a process does not take
+            cores it was not given).  With 2 or more, the ray cast and the closest library shape
+            (the ``formation`` info and the formation error) are computed side by side on two
+            threads; every value is the same bit for bit.  It pays for large teams, whose
+            label-free assignments are dear (N = 50); for N = 4 the threads' start-up costs
+            about as much as it saves.
+        engine: ``"pymunk"`` (the default: :class:`deform_env.physics.World`) or ``"kinematic"``
+            (:class:`deform_env.kinematic.KinematicWorld`: the same robot model in one compiled
+            kernel, pymunk's poses bit for bit while nothing touches, close to them with
+            contacts; faster, most for large teams).
         start_noise: each robot's start position is perturbed uniformly by up to this much in x
             and y (m), drawn from the reset seed, so seeded runs of a fixed scenario differ as
             repeated runs of a real experiment do (0 = the exact layout).
@@ -157,7 +172,8 @@ class FormationParallelEnv(ParallelEnv):
       label-free assignments (the same values on the recorded episodes; see
       :func:`deform_env.formations.closest_label_free` for a near-tie within rounding);
       ``reset`` refuses options that are not a dict (a dict is ignored: it takes none), ``step``
-      before ``reset`` says so, and the AEC view checks each action when it is given.
+      before ``reset`` says so, and the AEC view checks each action when it is given;
+      ``threads`` (the same values); ``engine="kinematic"``.
     """
 
     metadata = {
@@ -189,6 +205,8 @@ class FormationParallelEnv(ParallelEnv):
         camera: str = "world",
         render_size: tuple[int, int] = (1280, 720),
         trail_s: float = 5.0,
+        threads: int = 1,
+        engine: str = "pymunk",
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
@@ -211,6 +229,12 @@ class FormationParallelEnv(ParallelEnv):
         if len(render_size) != 2 or min(int(render_size[0]), int(render_size[1])) < 64:
             raise ValueError(f"render_size must be (width, height) of at least 64 x 64 pixels, got {render_size!r}")
         self.camera, self.render_size, self.trail_s = camera, (int(render_size[0]), int(render_size[1])), float(trail_s)
+        if threads is None:
+            raise ValueError("threads must be an int between 1 and the number of numba threads, got None")
+        self.threads = kernels.check_threads(threads)
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+        self.engine = engine
         if start_noise < 0 or heading_noise_deg < 0:
             raise ValueError(f"start_noise and heading_noise_deg must be >= 0, got {start_noise}, {heading_noise_deg}")
         self.start_noise, self.heading_noise = float(start_noise), np.radians(heading_noise_deg)
@@ -312,7 +336,8 @@ class FormationParallelEnv(ParallelEnv):
         headings = np.full(self.num_robots, np.radians(sc.team.heading_deg))
         nominal_centroid = positions.mean(axis=0)
         positions, headings = self._perturb(positions, headings, rng)
-        self.world = World(list(sc.obstacles), np.asarray(sc.bounds), positions, headings, self.robot, self.physics_config)
+        world_cls = KinematicWorld if self.engine == "kinematic" else World
+        self.world = world_cls(list(sc.obstacles), np.asarray(sc.bounds), positions, headings, self.robot, self.physics_config)
         self.goal = np.asarray(sc.goal, float)
         self.path = self._guidance_path(sc, nominal_centroid)
         self._s = self.path.project(positions, None, 0.0, 0.0)
@@ -391,11 +416,18 @@ class FormationParallelEnv(ParallelEnv):
         events = self.world.step(v, w)
         p1, h1 = self.world.pose()
         g, sensors, k = self.guidance_config, self.sensors, self.kernel_arrays
-        sensed = kernels.sense(
-            p0, h0, p1, h1, self.physics_config.dt, self._s, k.path_points, k.path_s, g.window_back, g.window_ahead, g.lookahead,
-            sensors.offsets, k.segments, k.discs, self.robot.radius, sensors.range_max, sensors.n_lidar, sensors.limits, sensors.no_return,
-        )
-        res = self.advance(v, w, clipped_now, events, (p1, h1), sensed)
+        args = (p0, h0, p1, h1, self.physics_config.dt, self._s, k.path_points, k.path_s, g.window_back, g.window_ahead, g.lookahead,
+                sensors.offsets, k.segments, k.discs, self.robot.radius, sensors.range_max, sensors.n_lidar, sensors.limits, sensors.no_return)
+        closest = None
+        if self.threads > 1:  # the rays and the closest shape side by side (the same values)
+            shapes = self.log.shapes
+            cand, first, duals, cols = shapes.search(self.steps + 1, self.num_robots)
+            with kernels.numba_threads(self.threads):
+                *sensed, j, err = kernels.sense_closest(*args, self.library.slot_array, cand, first, duals, cols)
+            closest = (j, err, cand)
+        else:
+            sensed = kernels.sense(*args)
+        res = self.advance(v, w, clipped_now, events, (p1, h1), sensed, closest=closest)
         agents = list(self.agents)
         obs = dict(zip(agents, res.obs))
         rewards = dict(zip(agents, res.rewards.tolist()))
@@ -435,6 +467,7 @@ class FormationParallelEnv(ParallelEnv):
         pose: tuple[np.ndarray, np.ndarray],
         sensed: tuple,
         observed: tuple | None = None,
+        closest: tuple | None = None,
     ) -> StepResult:
         """Everything of a step after the physics and the sensing kernel; ``step`` and
         :class:`deform_env.vector.VectorFormationEnv` (once per world) both end a step with it.
@@ -447,6 +480,8 @@ class FormationParallelEnv(ParallelEnv):
             sensed: :func:`deform_env.kernels.sense`'s result for this world.
             observed: :func:`deform_env.kernels.observe`'s result with the errors of *every*
                 library shape, if computed already (a batch does); None computes it.
+            closest: ``(j, error, candidates)`` the closest library shape of this step, if
+                searched already (:func:`deform_env.kernels.sense_closest`); None searches.
         """
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
@@ -463,7 +498,7 @@ class FormationParallelEnv(ParallelEnv):
             if observed is not None:
                 raise ValueError("advance: precomputed observations cannot take sensor noise")
             lidar, depth = sensors.add_noise(lidar, depth, self._np_random)
-        obs_arr, obs_clipped, facts = self._observe(p1, h1, look, lidar, depth, observed)
+        obs_arr, obs_clipped, facts = self._observe(p1, h1, look, lidar, depth, observed, closest)
         log = self.log
         log.record(v, w, p1, h1, p1 - p0, (ev_o, ev_r), clipped, facts, self._intended)
         ev = ev_o + ev_r
@@ -478,7 +513,7 @@ class FormationParallelEnv(ParallelEnv):
 
     # ---------------------------------------------------------------------------- helpers
     def _observe(self, p: np.ndarray, h: np.ndarray, look: np.ndarray, lidar: np.ndarray | None, depth: np.ndarray | None,
-                 observed: tuple | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+                 observed: tuple | None = None, closest: tuple | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
         """Observations ``(N, size) float32``, clipped counts ``(N,)`` and the step's facts at
         poses ``p (N, 2)``, ``h (N,)`` with look-ahead points ``(N, 2)`` and the readings
         (``observed``: see :meth:`advance`)."""
@@ -494,7 +529,10 @@ class FormationParallelEnv(ParallelEnv):
                 self.robot.radius, self.library.slot_array, _NO_CANDIDATES,
             )
             # the closest shape without the assignments that cannot win (the same choice and error as the argmin of all)
-            name, err = shapes.observe(p, heading, self.steps)
+            if closest is None:
+                name, err = shapes.observe(p, heading, self.steps)
+            else:
+                name, err = shapes.take_closest(int(closest[0]), float(closest[1]), closest[2])
         else:
             obs_arr, clipped, clear, clear_r, goal_dist, _, errors = observed
             cand = shapes.candidates(self.steps)

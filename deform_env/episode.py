@@ -97,12 +97,19 @@ class ShapeObserver:
             self.sequence.append(name)
         return name, err
 
+    def search(self, step: int, num_robots: int) -> tuple[np.ndarray, int, np.ndarray, np.ndarray]:
+        """The arguments of the closest-shape search at ``step`` for a team of ``num_robots``:
+        ``(candidates, first, duals, cols)`` as :func:`~deform_env.formations.closest_label_free`
+        takes them (``first``: the last closest shape, -1 for none; ``duals``, ``cols``: the
+        warm start, updated in place by the search).  Pass its result to :meth:`take_closest`."""
+        if self._warm is None or self._warm[0].shape[1] != num_robots:
+            self._warm = warm_start(len(self.library), num_robots)
+        return self.candidates(step), -1 if self.closest is None else self.closest, self._warm[0], self._warm[1]
+
     def observe(self, positions: np.ndarray, heading: float, step: int) -> tuple[str, float]:
         """Name and label-free error (m) of the closest shape at ``step``; updates the sequence."""
-        cand = self.candidates(step)
-        if self._warm is None or self._warm[0].shape[1] != len(positions):
-            self._warm = warm_start(len(self.library), len(positions))
-        j, err = closest_label_free(positions, self.library, cand, heading, -1 if self.closest is None else self.closest, self._warm)
+        cand, first, duals, cols = self.search(step, len(positions))
+        j, err = closest_label_free(positions, self.library, cand, heading, first, (duals, cols))
         return self.take_closest(j, err, cand)
 
 

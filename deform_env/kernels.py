@@ -25,6 +25,8 @@ kernel                     what it does (shapes for N robots, L + D rays, F form
                            worlds without the episode metrics
 :func:`oracle_path`,       the oracle formation target of the episode metrics (the tangent between
 :func:`oracle_fit`         them is numpy's ``arctan2``, which differs from the C library's)
+:func:`sense_closest`      :func:`sense` on one of numba's threads and the closest library shape
+                           (:func:`deform_env.formations.closest_label_free`) on another, at once
 :func:`sense_observe_many` :func:`sense` then :func:`observe` for B worlds in one call
                            (worlds packed end to end, see :class:`deform_env.vector.VectorFormationEnv`);
                            ``sense_observe_many_parallel`` shares the worlds among numba's threads
@@ -37,21 +39,43 @@ more values, which a plain loop does not reproduce).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import numba as nb
 import numpy as np
 
-from .formations import _label_free_errors, mean_heading
+from .formations import _closest_label_free, _label_free_errors, mean_heading
 from .geometry import _cast, _clearances
 from .guidance import _point_at, _project
 from .observations import _build
 from .sensors import _scan
 
-__all__ = ["pairwise_sum", "sense", "observe", "rewards", "record", "sense_observe_many", "sense_observe_many_parallel", "finish_many", "oracle_path", "oracle_fit"]
+__all__ = ["pairwise_sum", "sense", "sense_closest", "observe", "rewards", "record", "sense_observe_many", "sense_observe_many_parallel", "finish_many", "oracle_path", "oracle_fit",
+           "numba_threads", "check_threads"]
 
 #: the centre distance below which a pair counts as closer than d_safe, m (Table I)
 D_SAFE = 0.3
 #: the start-up time excluded from ``min_pair_distance_settled``, s
 SETTLE_S = 2.0
+
+
+def check_threads(threads: int | None) -> int | None:
+    """``threads`` as an int (None stays None: every thread), or a ValueError naming the range."""
+    if threads is not None and not 1 <= int(threads) <= nb.config.NUMBA_NUM_THREADS:
+        raise ValueError(f"threads must be between 1 and {nb.config.NUMBA_NUM_THREADS} (NUMBA_NUM_THREADS), got {threads}")
+    return None if threads is None else int(threads)
+
+
+@contextmanager
+def numba_threads(threads: int | None) -> Iterator[None]:
+    """numba's thread count (of the calling thread) set to ``threads`` (None: every thread) for the block."""
+    prev = nb.get_num_threads()
+    nb.set_num_threads(threads or nb.config.NUMBA_NUM_THREADS)
+    try:
+        yield
+    finally:
+        nb.set_num_threads(prev)
 
 
 @nb.njit(cache=True)
@@ -121,6 +145,44 @@ def sense(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, o
     else:
         ranges = np.zeros((n, 0))
     return vel, s, look, ranges
+
+
+@nb.njit(cache=True, parallel=True)
+def sense_closest(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, offsets, segs, discs, radius, rmax, n_lidar, limits,
+                  no_return, slots, cand, first, duals, cols):  # pragma: no cover - compiled
+    """:func:`sense` and the closest library shape after a step, side by side on two of numba's
+    threads (the two need only the new poses; a single env with ``threads`` > 1 uses it).
+
+    Args:
+        p0 ... no_return: as :func:`sense`.
+        slots: ``(F, N, 2)`` the library's slot offsets; cand, first, duals, cols: the search's
+            candidates, first shape and warm start (:meth:`deform_env.episode.ShapeObserver.search`;
+            the warm start is updated in place).
+
+    Returns:
+        ``(vel (N, 2), s (N,), look (N, 2), ranges (N, L + D), j, error)``: :func:`sense`'s
+        values and :func:`deform_env.formations.closest_label_free`'s at the team's mean heading,
+        each computed as alone, so the same bit for bit.
+    """
+    n = p1.shape[0]
+    vel = np.empty((n, 2))
+    s = np.empty(n)
+    look = np.empty((n, 2))
+    ranges = np.empty((n, offsets.shape[0]))
+    best = np.empty(2)
+    for t in nb.prange(2):
+        if t == 0:
+            vb, sb, lb, rb = sense(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, offsets, segs, discs, radius, rmax,
+                                   n_lidar, limits, no_return)
+            vel[:] = vb
+            s[:] = sb
+            look[:] = lb
+            ranges[:] = rb
+        else:
+            j, err = _closest_label_free(p1, slots, cand, mean_heading(h1), first, duals, cols)
+            best[0] = j
+            best[1] = err
+    return vel, s, look, ranges, int(best[0]), best[1]
 
 
 @nb.njit(cache=True)

@@ -35,11 +35,9 @@ not B x N dicts.  Sensor noise is not supported here (the single env has it).
 
 from __future__ import annotations
 
-from contextlib import contextmanager
 from typing import Any
 
 import gymnasium
-import numba as nb
 import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
@@ -47,20 +45,10 @@ from gymnasium.vector.utils import batch_space
 from . import chipmunk, kernels
 from .actions import _commands
 from .env import FormationParallelEnv
+from .kinematic import KinematicBatch
 from .physics import step_worlds
 
 __all__ = ["VectorFormationEnv"]
-
-
-@contextmanager
-def _numba_threads(threads: int | None):
-    """numba's thread count set to ``threads`` (None: every thread) for the block."""
-    prev = nb.get_num_threads()
-    nb.set_num_threads(threads or nb.config.NUMBA_NUM_THREADS)
-    try:
-        yield
-    finally:
-        nb.set_num_threads(prev)
 
 
 class VectorFormationEnv(gymnasium.vector.VectorEnv):
@@ -121,12 +109,12 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         self._fns = chipmunk.functions()
         self._clocks = np.zeros(self.num_envs)
         self._ev = (np.zeros((self.num_envs, n), np.int64), np.zeros((self.num_envs, n), np.int64))  # this step's events
+        self.engine = e0.engine
+        self._kinematic = KinematicBatch(self.num_envs, n, self._clocks, self._ev) if self.engine == "kinematic" else None
         self._ready = False
         self._p: np.ndarray | None = None
         self.metrics = bool(metrics)
-        if threads is not None and not 1 <= int(threads) <= nb.config.NUMBA_NUM_THREADS:
-            raise ValueError(f"threads must be between 1 and {nb.config.NUMBA_NUM_THREADS} (NUMBA_NUM_THREADS), got {threads}")
-        self.threads = None if threads is None else int(threads)
+        self.threads = kernels.check_threads(threads)
         self._reward_w = e0.reward_config.weights()
         # the books of the metrics-off path: steps, closest shape, returns, collision events
         self._steps = np.zeros(self.num_envs, np.int64)
@@ -158,8 +146,11 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
 
     def _reset_world(self, k: int, env: FormationParallelEnv, seed: int | None) -> np.ndarray:
         o, _ = env.reset(seed=seed)
-        env.world.bind_clock(self._clocks[k : k + 1])
-        env.world.bind_events(self._ev[0][k], self._ev[1][k])
+        if self._kinematic is not None:  # its state into the batch's rows (clock and events included)
+            self._kinematic.bind(k, env.world)
+        else:
+            env.world.bind_clock(self._clocks[k : k + 1])
+            env.world.bind_events(self._ev[0][k], self._ev[1][k])
         self._steps[k], self._returns[k], self._events[k] = 0, 0.0, 0
         self._closest[k] = -1 if env.log.shapes.closest is None else env.log.shapes.closest
         self._max_cycles[k] = env.max_cycles
@@ -184,11 +175,12 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         self._boxes, self._box_off = pack(5)
         self._bounds = np.ascontiguousarray(np.stack([x.bounds for x in ka]), dtype=np.float64)
         self._goal = np.ascontiguousarray(np.stack([x.goal for x in ka]), dtype=np.float64)
-        self._addr = (
-            np.array([e.world.addresses[0] for e in self.envs], np.int64),
-            np.concatenate([e.world.addresses[1] for e in self.envs]),
-            np.concatenate([e.world.addresses[2] for e in self.envs]),
-        )
+        if self._kinematic is None:
+            self._addr = (
+                np.array([e.world.addresses[0] for e in self.envs], np.int64),
+                np.concatenate([e.world.addresses[1] for e in self.envs]),
+                np.concatenate([e.world.addresses[2] for e in self.envs]),
+            )
         self._ready = True
 
     def _load_state(self, worlds) -> None:
@@ -234,13 +226,23 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         if not self._ready:
             self._collect()
         worlds = [e.world for e in self.envs]
-        if self.threads == 1 or b == 1:  # one world: no threads to share it among
+        kin = self._kinematic
+        if kin is not None:
+            statics = (self._caps, self._cap_off, self._boxes, self._box_off, self._bounds)
+            if self.threads == 1 or b == 1:
+                kin.step(v, w, statics)
+            else:
+                with kernels.numba_threads(self.threads):
+                    kin.step(v, w, statics, parallel=True)
+        elif self.threads == 1 or b == 1:  # one world: no threads to share it among
             step_worlds(worlds, v, w, self._addr, self._clocks, self._ev)
         else:
-            with _numba_threads(self.threads):
+            with kernels.numba_threads(self.threads):
                 step_worlds(worlds, v, w, self._addr, self._clocks, self._ev, parallel=True)
         ev_o, ev_r = self._ev[0].copy(), self._ev[1].copy()
-        if chipmunk.AVAILABLE:
+        if kin is not None:
+            p1, h1 = kin.poses()
+        elif chipmunk.AVAILABLE:
             p1, h1 = chipmunk.poses(self._fns, self._addr[1])
         else:
             poses = [x.pose() for x in worlds]
@@ -256,7 +258,7 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         if self.threads == 1 or b == 1:
             out = kernels.sense_observe_many(*args)
         else:
-            with _numba_threads(self.threads):
+            with kernels.numba_threads(self.threads):
                 out = kernels.sense_observe_many_parallel(*args)
         vel, s, look, ranges, obs, ob_clip, clear, clear_r, gd, heading, errors = out
         self._last_gd = gd.reshape(b, n)
@@ -270,10 +272,13 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
             )
             self._events[:, 0] += ev_o.sum(axis=1)
             self._events[:, 1] += ev_r.sum(axis=1)
-            contact = np.zeros((b, n), bool)
-            for k, x in enumerate(worlds):
-                if x.touching:
-                    contact[k] = np.logical_or(*x.in_contact())
+            if kin is not None:
+                contact = kin.contact()
+            else:
+                contact = np.zeros((b, n), bool)
+                for k, x in enumerate(worlds):
+                    if x.touching:
+                        contact[k] = np.logical_or(*x.in_contact())
             episodes = [self._light_episode(k, terminated[k], truncated[k]) if terminated[k] or truncated[k] else None for k in range(b)]
         self._p, self._h, self._s = p1, h1, s
         obs = obs.reshape(b, n, -1)

@@ -1,5 +1,7 @@
 """The compiled step kernels (deform_env/kernels.py, chipmunk.py) against the numpy / Python paths they replace."""
 
+import pickle
+
 import numpy as np
 import pytest
 
@@ -190,3 +192,20 @@ def test_an_env_pickles_and_goes_on_the_same():
         o1, r1, _, _, _ = env.step(acts)
         o2, r2, _, _, _ = twin.step(acts)
         assert all(np.array_equal(o1[a], o2[a]) for a in o1) and r1 == r2
+
+
+@pytest.mark.skipif(__import__("numba").config.NUMBA_NUM_THREADS < 2, reason="numba has one thread here (NUMBA_NUM_THREADS)")
+@pytest.mark.parametrize("scenario,n", [("open", 50), ("corridor", 12), ("corridor", 4)])
+def test_two_threads_give_the_one_thread_episode(scenario, n):
+    """threads=2 (the rays and the closest library shape side by side): every observation,
+    reward, termination and info of 120 steps the same bit for bit, through full library
+    scans (every 10 steps for N > 8) and the three-candidate steps between them."""
+    runs = []
+    for threads in (1, 2):
+        env = deform_env.parallel_env(scenario=scenario, num_robots=n, threads=threads)
+        out = [pickle.dumps(env.reset(seed=5))]
+        rng = np.random.default_rng(5)
+        for _ in range(120):
+            out.append(pickle.dumps(env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})))
+        runs.append(out)
+    assert runs[0] == runs[1]

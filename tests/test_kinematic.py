@@ -1,0 +1,100 @@
+"""engine="kinematic": pymunk's robot model in one compiled kernel, validated against pymunk."""
+
+import pickle
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import deform_env
+from deform_env.kinematic import KinematicWorld
+from deform_env.physics import World
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import kinematic_validation  # noqa: E402
+
+
+def _spread_team(n=6, seed=0):
+    rng = np.random.default_rng(seed)
+    return np.array([[3.0 * i, 0.0] for i in range(n)]) + 2.0, rng.uniform(-np.pi, np.pi, n), rng
+
+
+def test_free_motion_is_pymunk_bit_for_bit():
+    """Apart, 400 periods of random commands (turns, stops, full speed): every pose, velocity
+    and the simulated time are pymunk's exactly."""
+    pos, hd, rng = _spread_team()
+    bounds = np.array([[-40.0, -40.0], [60.0, 60.0]])
+    ref, kin = World([], bounds, pos, hd), KinematicWorld([], bounds, pos, hd)
+    for t in range(400):
+        v, w = rng.uniform(0, 0.22, len(pos)), rng.uniform(-1.5, 1.5, len(pos))
+        if t % 50 == 7:
+            v[:] = 0.0
+        ref.step(v, w)
+        kin.step(v, w)
+        assert not ref.touching
+        p_ref, h_ref = ref.pose()
+        p_kin, h_kin = kin.pose()
+        assert np.array_equal(p_ref, p_kin) and np.array_equal(h_ref, h_kin), t
+    assert np.array_equal([(b.velocity.x, b.velocity.y) for b in ref.bodies], kin._st[2])
+    assert np.array_equal([b.angular_velocity for b in ref.bodies], kin._st[3])
+    assert ref.time == kin.time
+
+
+def test_whole_episode_without_contact_is_the_same_bit_for_bit():
+    """A whole episode of the env, no contact on pymunk: every observation, reward, termination
+    and info (the episode metrics included) the same on the kinematic engine."""
+    row = kinematic_validation.run_case("random_maze", 4, 700, "steer", 400)
+    assert row["first_contact"] is None and row["steps"] > 150
+    assert row["first_difference"] is None and row["all_outputs_equal"]
+
+
+@pytest.mark.parametrize("scenario,n,seed,policy", [
+    ("corridor", 4, 700, "forward"),
+    ("obstacle_rich", 5, 700, "steer"),
+    ("open", 12, 701, "forward"),
+    ("random_funnel", 4, 700, "steer"),
+])
+def test_with_contacts_within_the_stated_tolerance(scenario, n, seed, policy):
+    """With contacts (walls, pillars, teammates): the poses are pymunk's until the first contact
+    and stay within 1 cm of them over 200 steps replayed open loop, with the same collision
+    events (the README's tolerance; measured on many more cases by
+    benchmarks/kinematic_validation.py)."""
+    row = kinematic_validation.run_case(scenario, n, seed, policy, 200)
+    assert row["first_contact"] is not None and row["events_pymunk"] > 0
+    assert row["first_difference"] is None or row["first_difference"] >= row["first_contact"]
+    assert row["max_position_gap_m"] < 0.01
+    assert row["max_heading_gap_rad"] < 1e-6
+    assert row["events_kinematic"] == row["events_pymunk"]
+
+
+def test_a_robot_driven_into_a_wall_stops_at_it():
+    """Full speed into a wall for 5 s: the overlap stays under 1 cm (as pymunk's, tested in
+    test_physics) and the robot does not pass."""
+    from deform_env.scenarios.schema import Wall
+
+    wall = Wall(a=(1.0, -2.0), b=(1.0, 2.0), thickness=0.1)
+    kin = KinematicWorld([wall], np.array([[-3.0, -3.0], [3.0, 3.0]]), np.array([[0.0, 0.0]]), np.array([0.0]))
+    events = 0
+    for _ in range(50):
+        events += int(kin.step(np.array([0.22]), np.array([0.0]))[0].sum())
+        x = kin.positions[0, 0]
+        assert x + 0.105 - (1.0 - 0.05) < 0.01
+    assert events == 1 and kin.in_contact()[0][0]
+
+
+def test_kinematic_world_pickles_and_keeps_going():
+    pos, hd, rng = _spread_team(3)
+    kin = KinematicWorld([], np.array([[-40.0, -40.0], [60.0, 60.0]]), pos, hd)
+    kin.step(np.full(3, 0.2), np.full(3, 0.5))
+    twin = pickle.loads(pickle.dumps(kin))
+    for w in (kin, twin):
+        w.step(np.full(3, 0.2), np.full(3, -0.5))
+    assert np.array_equal(kin.pose()[0], twin.pose()[0])
+
+
+def test_bad_engine_is_named():
+    with pytest.raises(ValueError, match="engine must be one of"):
+        deform_env.parallel_env(scenario="corridor", engine="bullet")
+    with pytest.raises(ValueError, match="threads must be between 1"):
+        deform_env.parallel_env(scenario="corridor", threads=0)
