@@ -9,20 +9,24 @@ Sections (``--sections single,vector,ppo``, all by default):
   renamed the env in 1.2 (``simple_spread_v4``; ``simple_spread_v3`` before): the newest the
   installed MPE2 has is used, and its name is printed.  Random actions from a pool of 256 joint
   actions drawn before timing; episodes reset as they end (reset cost included at each env's
-  natural episode length).
+  natural episode length).  At N = 50 the same env is also timed with ``threads=2`` (the ray
+  cast and the closest library shape side by side), with ``dynamics="kinematic"`` and with both.
 * **vector**: env-steps/s (and robot-steps/s) of ``deform_env.vector.VectorFormationEnv``
   (``corridor``, N = 4, both sensors; metrics off and on) against VMAS ``navigation`` (4 agents
   with 12-ray lidar, CPU, continuous actions) at B = 1, 64, 1024 and 4096 worlds, in two groups:
   torch on one thread beside ours on one, and torch on its default (2 here) beside ours on as
   many (the vector env's ``threads``).  Ours is also measured with VMAS's sensing
-  (``deform_lidar12_metrics_off``: a 12-ray lidar, no camera), to show what the rays cost.  The work per world differs: ours casts 136 rays per robot and steps a pymunk
+  (``deform_lidar12_metrics_off``: a 12-ray lidar, no camera), to show what the rays cost, and
+  on ``dynamics="kinematic"`` (``deform_kinematic_*``: the robot model in one compiled call
+  instead of pymunk).  ``trig_floor``: what the exact ``cos`` and ``sin`` of one world's ray
+  directions alone cost, the bound they put on a thread's env-steps/s.  The work per world differs: ours casts 136 rays per robot and steps a pymunk
   space with 5 sub-steps; VMAS casts 12 and integrates its own simple physics in torch.  VMAS runs on torch,
   whose default thread count and single thread give very different figures on a busy machine:
   both are measured.
 * **ppo**: SB3 PPO with the same network and hyper-parameters (``PPOSettings``) on today's
   ``PettingZooVecEnv`` (env copies stepped one after another) and on ``VectorVecEnv``
   (``--ppo-copies`` worlds stepped together, on ``--ppo-threads`` threads, 2 as in ``deform
-  train ppo``): robot-steps/s of rollout collection alone and of
+  train ppo``; and the same on ``dynamics="kinematic"``): robot-steps/s of rollout collection alone and of
   end-to-end training (collection plus the update), and the update's share.  ``--ppo-baseline
   DIR`` also times ``PettingZooVecEnv`` of another checkout (e.g. the commit before the speed
   work) in a child process, interleaved round by round.
@@ -125,6 +129,11 @@ def single_section(steps: int, rounds: int, tiny: bool) -> dict:
         runners[f"mpe2_{name}_N{n}"] = _pz_runner(spread.parallel_env(N=n))
         runners[f"deform_{scen}_N{n}"] = _pz_runner(deform_env.parallel_env(scenario=scen, num_robots=n))
         robots[f"mpe2_{name}_N{n}"] = robots[f"deform_{scen}_N{n}"] = n
+    if 50 in sizes:  # the same env on both cores (threads=2) and on the kinematic dynamics
+        for tag, kw in (("threads2", {"threads": 2}), ("kinematic", {"dynamics": "kinematic"}), ("kinematic_threads2", {"dynamics": "kinematic", "threads": 2})):
+            if kw.get("threads", 1) <= _numba_threads():
+                runners[f"deform_open_N50_{tag}"] = _pz_runner(deform_env.parallel_env(scenario="open", num_robots=50, **kw))
+                robots[f"deform_open_N50_{tag}"] = 50
     for k in runners:
         n = robots[k]
         budget[k] = steps if n <= 4 else max(100, steps // (2 if n <= 12 else 10))
@@ -136,16 +145,28 @@ def single_section(steps: int, rounds: int, tiny: bool) -> dict:
         v["robot_steps_per_s"] = v["median"] * robots[k]
     ratios = {f"N{n}": res[f"deform_{'open' if n >= 50 else 'corridor'}_N{n}"]["median"] / res[f"mpe2_{name}_N{n}"]["median"] for n in sizes}
     ratios["N4_vs_mpe2_N3"] = res["deform_corridor_N4"]["median"] / res[f"mpe2_{name}_N3"]["median"]
+    for k in res:
+        if k.startswith("deform_open_N50_"):
+            ratios[k.removeprefix("deform_open_")] = res[k]["median"] / res[f"mpe2_{name}_N50"]["median"]
     return {"peer": f"mpe2_{name}", "results": res, "ratios": ratios}
 
 
 # ---------------------------------------------------------------------------------- vector
-def _vector_runner(b: int, metrics: bool, threads: int, seed: int = 0, vmas_sensing: bool = False) -> Callable[[int], float]:
-    """``vmas_sensing``: VMAS navigation's sensing instead of ours (a 12-ray lidar, no camera)."""
+def _numba_threads() -> int:
+    import numba
+
+    return numba.config.NUMBA_NUM_THREADS
+
+
+def _vector_runner(b: int, metrics: bool, threads: int, seed: int = 0, vmas_sensing: bool = False, dynamics: str = "pymunk") -> Callable[[int], float]:
+    """``vmas_sensing``: VMAS navigation's sensing instead of ours (a 12-ray lidar, no camera);
+    ``dynamics``: the env's (``"kinematic"``: the compiled stand-in for pymunk)."""
     from deform_env.sensors import DepthCameraConfig, LidarConfig
     from deform_env.vector import VectorFormationEnv
 
     kw = {"lidar": LidarConfig(num_rays=12), "depth": DepthCameraConfig(enabled=False)} if vmas_sensing else {}
+    if dynamics != "pymunk":
+        kw["dynamics"] = dynamics
     venv = VectorFormationEnv(b, scenario="corridor", num_robots=4, metrics=metrics, threads=threads, **kw)
     venv.reset(seed=seed)
     pool = np.random.default_rng(seed).uniform(-1, 1, (8, b, 4, 2)).astype(np.float32)
@@ -203,7 +224,9 @@ def vector_section(rounds: int, tiny: bool, torch_threads: int) -> dict:
             torch.set_num_threads(th)
             mine = ours_threads[f"torch{th}"]
             runners = {"deform_metrics_off": _vector_runner(b, False, mine), f"vmas_navigation_torch{th}": _vmas_runner(b),
-                       "deform_lidar12_metrics_off": _vector_runner(b, False, mine, vmas_sensing=True)}
+                       "deform_lidar12_metrics_off": _vector_runner(b, False, mine, vmas_sensing=True),
+                       "deform_kinematic_metrics_off": _vector_runner(b, False, mine, dynamics="kinematic"),
+                       "deform_kinematic_lidar12_metrics_off": _vector_runner(b, False, mine, vmas_sensing=True, dynamics="kinematic")}
             if th == 1:
                 runners["deform_metrics_on"] = _vector_runner(b, True, 1)
             for r in runners.values():
@@ -215,11 +238,39 @@ def vector_section(rounds: int, tiny: bool, torch_threads: int) -> dict:
                 v["p95_us_per_world_step"] = v["p95_us"] / b
             res[f"ratio_vs_vmas_torch{th}"] = res["deform_metrics_off"]["env_steps_per_s"] / res[f"vmas_navigation_torch{th}"]["env_steps_per_s"]
             res[f"ratio_lidar12_vs_vmas_torch{th}"] = res["deform_lidar12_metrics_off"]["env_steps_per_s"] / res[f"vmas_navigation_torch{th}"]["env_steps_per_s"]
+            for tag in ("kinematic", "kinematic_lidar12"):
+                res[f"ratio_{tag}_vs_vmas_torch{th}"] = res[f"deform_{tag}_metrics_off"]["env_steps_per_s"] / res[f"vmas_navigation_torch{th}"]["env_steps_per_s"]
             res_b[f"torch{th}"] = res
             del runners  # this group's worlds, before the next group builds its own
             gc.collect()
         out["results"][f"B{b}"] = res_b
+    out["trig_floor"] = trig_floor()
     return out
+
+
+def trig_floor(reps: int = 20000) -> dict:
+    """What the exact ray directions alone cost: the ``cos`` and ``sin`` of one world's 4 x 136
+    ray angles (numba's, the C library's, as the ray cast computes them), us per world-step, and
+    the env-steps/s one thread could not exceed were that the whole step."""
+    import numba
+
+    @numba.njit(cache=False)
+    def _trig(a):  # pragma: no cover - compiled
+        s = 0.0
+        for i in range(a.shape[0]):
+            s += np.cos(a[i]) + np.sin(a[i])
+        return s
+
+    a = np.random.default_rng(0).uniform(-np.pi, np.pi, 4 * 136)
+    _trig(a)
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(reps // 5):
+            _trig(a)
+        times.append((time.perf_counter() - t0) / (reps // 5))
+    us = statistics.median(times) * 1e6
+    return {"rays_per_world": 4 * 136, "us_per_world_step": us, "env_steps_per_s_one_thread_at_most": 1e6 / us}
 
 
 # ---------------------------------------------------------------------------------- ppo
@@ -388,7 +439,8 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
         settings = dataclasses.replace(settings, n_epochs=epochs or settings.n_epochs, batch_size=batch or settings.batch_size)
     kw = {"scenario": "random_corridor", "num_robots": 4}
     engines = {"copies (PettingZooVecEnv)": lambda: PettingZooVecEnv(kw, copies=copies, seed=0),
-               "vector (VectorVecEnv)": lambda: VectorVecEnv(kw, copies=copies, seed=0, threads=threads)}
+               "vector (VectorVecEnv)": lambda: VectorVecEnv(kw, copies=copies, seed=0, threads=threads),
+               "vector, kinematic dynamics (VectorVecEnv)": lambda: VectorVecEnv(kw | {"dynamics": "kinematic"}, copies=copies, seed=0, threads=threads)}
 
     class _Clock(BaseCallback):
         def __init__(self) -> None:
@@ -438,10 +490,13 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
     if base is not None:
         base.close()
     a, b = stats["copies (PettingZooVecEnv)"], stats["vector (VectorVecEnv)"]
+    k = stats["vector, kinematic dynamics (VectorVecEnv)"]
     out = {
         "copies": copies, "robots": 4, "vector_threads": threads, "settings": {k: getattr(settings, k) for k in ("n_steps", "batch_size", "n_epochs", "net_arch")},
         "results": stats, "rollout_ratio": b["collect_robot_steps_per_s"] / a["collect_robot_steps_per_s"],
         "train_ratio": b["train_robot_steps_per_s"] / a["train_robot_steps_per_s"],
+        "kinematic_rollout_ratio": k["collect_robot_steps_per_s"] / a["collect_robot_steps_per_s"],
+        "kinematic_train_ratio": k["train_robot_steps_per_s"] / a["train_robot_steps_per_s"],
     }
     if profile:
         out["update_profile"] = _profile_update(models["vector (VectorVecEnv)"])
@@ -451,6 +506,8 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
         out["baseline_modules"] = base.modules
         out["rollout_ratio_vs_baseline"] = b["collect_robot_steps_per_s"] / c["collect_robot_steps_per_s"]
         out["train_ratio_vs_baseline"] = b["train_robot_steps_per_s"] / c["train_robot_steps_per_s"]
+        out["kinematic_rollout_ratio_vs_baseline"] = k["collect_robot_steps_per_s"] / c["collect_robot_steps_per_s"]
+        out["kinematic_train_ratio_vs_baseline"] = k["train_robot_steps_per_s"] / c["train_robot_steps_per_s"]
     return out
 
 
@@ -538,21 +595,25 @@ def _print(out: dict) -> None:
     if "vector" in out:
         v = out["vector"]
         print(f"\nvector env vs VMAS navigation (torch threads {v['torch_threads']}; ours on as many: {v.get('deform_threads')})")
-        print(f"{'B':>6} {'group':<8}{'what':<30}{'env-steps/s':>14}{'robot-steps/s':>15}{'p95 us/world-step':>19}")
+        print(f"{'B':>6} {'group':<8}{'what':<38}{'env-steps/s':>14}{'robot-steps/s':>15}{'p95 us/world-step':>19}")
         for b, groups in v["results"].items():
             for g, res in groups.items():
                 for k, x in res.items():
                     if not k.startswith("ratio"):
-                        print(f"{b[1:]:>6} {g:<8}{k:<30}{x['env_steps_per_s']:>14,.0f}{x['robot_steps_per_s']:>15,.0f}{x['p95_us_per_world_step']:>19,.1f}")
+                        print(f"{b[1:]:>6} {g:<8}{k:<38}{x['env_steps_per_s']:>14,.0f}{x['robot_steps_per_s']:>15,.0f}{x['p95_us_per_world_step']:>19,.1f}")
                 for k, ratio in res.items():
                     if k.startswith("ratio"):
-                        what = "deform, VMAS's 12-ray lidar, no camera" if "lidar12" in k else "deform (metrics off)"
-                        print(f"{'':>6} {g:<8}ratio {what} / VMAS: {ratio:.2f}")
+                        what = "default" if k.startswith("ratio_vs_") else k.removeprefix("ratio_").split("_vs_")[0]
+                        print(f"{'':>6} {g:<8}ratio deform ({what}, metrics off) / VMAS: {ratio:.2f}")
+        if "trig_floor" in v:
+            f = v["trig_floor"]
+            print(f"exact cos + sin of one world's {f['rays_per_world']} ray angles: {f['us_per_world_step']:.1f} us "
+                  f"(at most {f['env_steps_per_s_one_thread_at_most']:,.0f} env-steps/s per thread were that the whole step)")
     if "ppo" in out:
         p = out["ppo"]
         print(f"\nPPO, {p['copies']} copies x {p['robots']} robots, settings {p['settings']}, vector engine on {p.get('vector_threads', 1)} threads")
         for k, x in p["results"].items():
-            print(f"{k:<28} rollout {x['collect_robot_steps_per_s']:>9,.0f} robot-steps/s   end-to-end {x['train_robot_steps_per_s']:>9,.0f}   update share {x['update_share']:.0%}")
+            print(f"{k:<42} rollout {x['collect_robot_steps_per_s']:>9,.0f} robot-steps/s   end-to-end {x['train_robot_steps_per_s']:>9,.0f}   update share {x['update_share']:.0%}")
         print(f"ratios vector / copies: rollout {p['rollout_ratio']:.2f}, end-to-end {p['train_ratio']:.2f}")
         if "update_profile" in p:
             u = p["update_profile"]
@@ -561,6 +622,8 @@ def _print(out: dict) -> None:
                 print(f"  {r['share']:>5.0%}  {r['calls']:>7}  {r['function']}")
         if "baseline" in p:
             print(f"ratios vector / copies of {p['baseline']}: rollout {p['rollout_ratio_vs_baseline']:.2f}, end-to-end {p['train_ratio_vs_baseline']:.2f}")
+            print(f"ratios vector (kinematic dynamics) / copies of {p['baseline']}: rollout {p['kinematic_rollout_ratio_vs_baseline']:.2f}, "
+                  f"end-to-end {p['kinematic_train_ratio_vs_baseline']:.2f}")
 
 
 if __name__ == "__main__":

@@ -1,10 +1,10 @@
-"""The kinematic engine against pymunk on recorded episodes: identical without contacts, and how
+"""The kinematic dynamics against pymunk on recorded episodes: identical without contacts, and how
 close with them.
 
-Each case runs an episode on the pymunk engine (``deform_env.parallel_env``, the default) with
-a seeded policy, records its actions, and replays them open loop on ``engine="kinematic"``
+Each case runs an episode on pymunk (``deform_env.parallel_env``, the default dynamics) with
+a seeded policy, records its actions, and replays them open loop on ``dynamics="kinematic"``
 from the same seed.  Per case it writes one row: the steps, the first step at which a robot
-touched something on pymunk, the first step at which the two engines' poses differ (None:
+touched something on pymunk, the first step at which the two dynamics' poses differ (None:
 never), the largest position and heading gaps over the episode, the collision events of each,
 and for an episode without contacts whether every observation, reward, termination and info
 was the same bit for bit.  Policies: ``forward`` (full speed, a seeded random turn rate, so
@@ -51,7 +51,7 @@ def run_case(scenario: str, n: int, seed: int, policy: str, steps: int) -> dict:
     import deform_env
 
     ref = deform_env.parallel_env(scenario=scenario, num_robots=n)
-    kin = deform_env.parallel_env(scenario=scenario, num_robots=n, engine="kinematic")
+    kin = deform_env.parallel_env(scenario=scenario, num_robots=n, dynamics="kinematic")
     o_ref, i_ref = ref.reset(seed=seed)
     o_kin, i_kin = kin.reset(seed=seed)
     same = pickle.dumps((o_ref, i_ref)) == pickle.dumps((o_kin, i_kin))

@@ -56,8 +56,8 @@ _REWARD_TERMS = TERMS
 _NO_CANDIDATES = np.zeros(0, np.int64)
 
 
-#: the physics engines a world can be stepped with (the ``engine`` argument)
-ENGINES = ("pymunk", "kinematic")
+#: the dynamics a world can be stepped with (the ``dynamics`` argument)
+DYNAMICS = ("pymunk", "kinematic")
 
 
 class KernelArrays(NamedTuple):
@@ -146,7 +146,7 @@ class FormationParallelEnv(ParallelEnv):
             threads; every value is the same bit for bit.  It pays for large teams, whose
             label-free assignments are dear (N = 50); for N = 4 the threads' start-up costs
             about as much as it saves.
-        engine: ``"pymunk"`` (the default: :class:`deform_env.physics.World`) or ``"kinematic"``
+        dynamics: ``"pymunk"`` (the default: :class:`deform_env.physics.World`) or ``"kinematic"``
             (:class:`deform_env.kinematic.KinematicWorld`: the same robot model in one compiled
             kernel, pymunk's poses bit for bit while nothing touches, close to them with
             contacts; faster, most for large teams).
@@ -173,7 +173,7 @@ class FormationParallelEnv(ParallelEnv):
       :func:`deform_env.formations.closest_label_free` for a near-tie within rounding);
       ``reset`` refuses options that are not a dict (a dict is ignored: it takes none), ``step``
       before ``reset`` says so, and the AEC view checks each action when it is given;
-      ``threads`` (the same values); ``engine="kinematic"``.
+      ``threads`` (the same values); ``dynamics="kinematic"``.
     """
 
     metadata = {
@@ -206,7 +206,7 @@ class FormationParallelEnv(ParallelEnv):
         render_size: tuple[int, int] = (1280, 720),
         trail_s: float = 5.0,
         threads: int = 1,
-        engine: str = "pymunk",
+        dynamics: str = "pymunk",
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
@@ -232,9 +232,9 @@ class FormationParallelEnv(ParallelEnv):
         if threads is None:
             raise ValueError("threads must be an int between 1 and the number of numba threads, got None")
         self.threads = kernels.check_threads(threads)
-        if engine not in ENGINES:
-            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
-        self.engine = engine
+        if dynamics not in DYNAMICS:
+            raise ValueError(f"dynamics must be one of {DYNAMICS}, got {dynamics!r}")
+        self.dynamics = dynamics
         if start_noise < 0 or heading_noise_deg < 0:
             raise ValueError(f"start_noise and heading_noise_deg must be >= 0, got {start_noise}, {heading_noise_deg}")
         self.start_noise, self.heading_noise = float(start_noise), np.radians(heading_noise_deg)
@@ -336,7 +336,7 @@ class FormationParallelEnv(ParallelEnv):
         headings = np.full(self.num_robots, np.radians(sc.team.heading_deg))
         nominal_centroid = positions.mean(axis=0)
         positions, headings = self._perturb(positions, headings, rng)
-        world_cls = KinematicWorld if self.engine == "kinematic" else World
+        world_cls = KinematicWorld if self.dynamics == "kinematic" else World
         self.world = world_cls(list(sc.obstacles), np.asarray(sc.bounds), positions, headings, self.robot, self.physics_config)
         self.goal = np.asarray(sc.goal, float)
         self.path = self._guidance_path(sc, nominal_centroid)
@@ -559,8 +559,9 @@ class FormationParallelEnv(ParallelEnv):
         count = (log.events_obstacle + log.events_robot).tolist()
         a_clip, a_total, o_clip = act_clipped.tolist(), log.action_clipped.tolist(), obs_clipped.tolist()
         e_o, e_r = ev_o.tolist(), ev_r.tolist()
-        if terms is not None:
-            terms_of = [dict(zip(_REWARD_TERMS, c)) for c in zip(*terms.tolist())]
+        t0, t1, t2, t3, t4 = _REWARD_TERMS
+        if terms is not None:  # a literal per robot (dict(zip(...)) costs twice as much at N = 50)
+            terms_of = [{t0: a, t1: b, t2: c, t3: d, t4: e} for a, b, c, d, e in terms.T.tolist()]
         else:
             terms_of = [dict.fromkeys(_REWARD_TERMS, 0.0) for _ in self.agents]
         name, err = facts["formation"], facts["formation_error"]

@@ -1,4 +1,4 @@
-"""A compiled stand-in for the pymunk world: ``engine="kinematic"`` of the envs.
+"""A compiled stand-in for the pymunk world: ``dynamics="kinematic"`` of the envs.
 
 :class:`deform_env.physics.World` steps a pymunk space: each robot is a dynamic disc pulled
 onto its unicycle command by a pivot and a gear joint from a kinematic control body (force and

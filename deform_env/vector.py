@@ -21,7 +21,9 @@ Arguments              ``num_envs``, ``scenario``, ``num_robots`` and every keyw
 
 A step is a handful of calls, whatever B is: the actions of all B x N robots are checked and
 converted in one compiled call, every world's robots are driven through their pymunk spaces in
-one compiled call (:func:`deform_env.physics.step_worlds`), and the rays, observations,
+one compiled call (:func:`deform_env.physics.step_worlds`; with ``dynamics="kinematic"`` the
+same robot model without pymunk, all worlds' state in shared arrays,
+:class:`deform_env.kinematic.KinematicBatch`), and the rays, observations,
 clearances and shape errors of all B x N robots are one compiled call
 (:func:`deform_env.kernels.sense_observe_many`).  With ``threads`` > 1 both calls share the
 worlds among numba's threads, each world computed as it would be alone.  What is left
@@ -73,13 +75,15 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
             two groups of rounds differed by 1.5 times at B = 1, which steps on one thread in
             both, so the gain is of the size of the machine's noise there.  ``deform train ppo``
             uses two.
-        **env_kwargs: the other arguments of :class:`FormationParallelEnv`.
+        **env_kwargs: the other arguments of :class:`FormationParallelEnv` (``dynamics``
+            included: ``"kinematic"`` steps every world's physics in one compiled call without
+            pymunk; see :mod:`deform_env.kinematic`).
 
     **Version history.**
 
     * 0.5.0: the first version: same-step autoreset, array infos, no sensor noise.
     * After 0.5.0: ``threads`` > 1 also drives the worlds' pymunk spaces on parallel threads
-      (the same results).
+      (the same results); ``dynamics="kinematic"`` (the worlds' physics in one batch).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
@@ -109,8 +113,8 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         self._fns = chipmunk.functions()
         self._clocks = np.zeros(self.num_envs)
         self._ev = (np.zeros((self.num_envs, n), np.int64), np.zeros((self.num_envs, n), np.int64))  # this step's events
-        self.engine = e0.engine
-        self._kinematic = KinematicBatch(self.num_envs, n, self._clocks, self._ev) if self.engine == "kinematic" else None
+        self.dynamics = e0.dynamics
+        self._kinematic = KinematicBatch(self.num_envs, n, self._clocks, self._ev) if self.dynamics == "kinematic" else None
         self._ready = False
         self._p: np.ndarray | None = None
         self.metrics = bool(metrics)

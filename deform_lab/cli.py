@@ -364,7 +364,7 @@ def _cmd_train(a: argparse.Namespace) -> int:
                          tensorboard=a.tensorboard, init_from=a.init_from, checkpoint_every=int(float(a.checkpoint_every)),
                          progress_bar=not a.no_progress, max_cycles=a.max_cycles,
                          rewards=RewardConfig(per_robot=a.per_robot_reward, w_collision=a.collision_penalty), features=a.features,
-                         threads=a.threads)
+                         threads=a.threads, dynamics=a.dynamics)
     elif a.algo == "rllib":
         try:
             from deform_train.rllib import train_rllib
@@ -490,6 +490,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ppo: the copies as the worlds of one vector env in this process (vector, the default) or as separate envs (copies)")
     t.add_argument("--threads", type=_positive_int, default=2,
                    help="ppo: threads of the vector engine's compiled step (pymunk and the rays of the worlds; same results on any number)")
+    t.add_argument("--dynamics", choices=["pymunk", "kinematic"], default="pymunk",
+                   help="ppo: the worlds' physics: pymunk (the default) or kinematic (the same robot model in one compiled call; "
+                        "pymunk's poses while nothing touches, close to them with contacts; faster)")
     t.add_argument("--tensorboard", default=None, help="ppo: TensorBoard log directory")
     t.add_argument("--checkpoint-every", default="1e5", help="ppo: robot-steps between checkpoints (0: none)")
     t.add_argument("--init-from", default=None, help="ppo/dagger: start from this model (e.g. a BC model)")

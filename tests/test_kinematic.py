@@ -1,4 +1,4 @@
-"""engine="kinematic": pymunk's robot model in one compiled kernel, validated against pymunk."""
+"""dynamics="kinematic": pymunk's robot model in one compiled kernel, validated against pymunk."""
 
 import pickle
 import sys
@@ -43,7 +43,7 @@ def test_free_motion_is_pymunk_bit_for_bit():
 
 def test_whole_episode_without_contact_is_the_same_bit_for_bit():
     """A whole episode of the env, no contact on pymunk: every observation, reward, termination
-    and info (the episode metrics included) the same on the kinematic engine."""
+    and info (the episode metrics included) the same on the kinematic dynamics."""
     row = kinematic_validation.run_case("random_maze", 4, 700, "steer", 400)
     assert row["first_contact"] is None and row["steps"] > 150
     assert row["first_difference"] is None and row["all_outputs_equal"]
@@ -93,8 +93,8 @@ def test_kinematic_world_pickles_and_keeps_going():
     assert np.array_equal(kin.pose()[0], twin.pose()[0])
 
 
-def test_bad_engine_is_named():
-    with pytest.raises(ValueError, match="engine must be one of"):
-        deform_env.parallel_env(scenario="corridor", engine="bullet")
+def test_bad_dynamics_is_named():
+    with pytest.raises(ValueError, match="dynamics must be one of"):
+        deform_env.parallel_env(scenario="corridor", dynamics="bullet")
     with pytest.raises(ValueError, match="threads must be between 1"):
         deform_env.parallel_env(scenario="corridor", threads=0)

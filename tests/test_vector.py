@@ -14,10 +14,10 @@ def _steer(layout, obs):
     return np.stack([np.ones(rel.shape[:-1]), np.clip(1.5 * np.arctan2(rel[..., 1], rel[..., 0]), -1, 1)], -1).astype(np.float32)
 
 
-def _compare(b, n, scenario, metrics, steps, max_cycles, actions="random", seed=10, threads=1, events=None, engine="pymunk"):
-    venv = VectorFormationEnv(b, scenario=scenario, num_robots=n, max_cycles=max_cycles, metrics=metrics, threads=threads, engine=engine)
+def _compare(b, n, scenario, metrics, steps, max_cycles, actions="random", seed=10, threads=1, events=None, dynamics="pymunk"):
+    venv = VectorFormationEnv(b, scenario=scenario, num_robots=n, max_cycles=max_cycles, metrics=metrics, threads=threads, dynamics=dynamics)
     obs, _ = venv.reset(seed=seed)
-    envs = [deform_env.parallel_env(scenario=scenario, num_robots=n, max_cycles=max_cycles, engine=engine) for _ in range(b)]
+    envs = [deform_env.parallel_env(scenario=scenario, num_robots=n, max_cycles=max_cycles, dynamics=dynamics) for _ in range(b)]
     for k, e in enumerate(envs):
         o, _ = e.reset(seed=seed + k)
         assert np.array_equal(obs[k], np.stack([o[a] for a in e.possible_agents]))
@@ -77,13 +77,13 @@ def test_two_threads_give_each_world_its_own_episode(metrics):
 @pytest.mark.parametrize("metrics", [True, False])
 @pytest.mark.parametrize("threads", [1, 2])
 def test_kinematic_worlds_are_kinematic_parallel_envs(metrics, threads):
-    """engine="kinematic": the batch's one compiled physics call gives each world the episode
-    of its own parallel_env on the same engine, with collisions, contacts and autoresets
+    """dynamics="kinematic": the batch's one compiled physics call gives each world the episode
+    of its own parallel_env on the same dynamics, with collisions, contacts and autoresets
     (into generated worlds of other shape counts), on one thread or shared among two."""
     if threads > numba.config.NUMBA_NUM_THREADS:
         pytest.skip("numba has one thread here (NUMBA_NUM_THREADS)")
     events: list[int] = []
-    ended = _compare(3, 4, "random_forest", metrics, 160, 80, actions="steer", threads=threads, events=events, engine="kinematic")
+    ended = _compare(3, 4, "random_forest", metrics, 160, 80, actions="steer", threads=threads, events=events, dynamics="kinematic")
     assert len(ended) == 6 and sum(events) > 0
 
 

@@ -152,6 +152,7 @@ def train_ppo(
     engine: str = "vector",
     features: str | None = None,
     threads: int = 2,
+    dynamics: str = "pymunk",
 ) -> Path:
     """Train PPO with a shared policy; returns the path of the final model (``OUT.zip``).
 
@@ -164,7 +165,9 @@ def train_ppo(
     needs).  ``features``: the feature map (default: ``init_from``'s, as its sidecar names it,
     else :data:`~deform_policies.features.FEATURES`).  ``threads``: threads of the vector
     engine's compiled step (at most numba's ``NUMBA_NUM_THREADS``, so 1 on a one-core machine);
-    the results are the same on any number.
+    the results are the same on any number.  ``dynamics``: the worlds' physics (the env's
+    ``dynamics``: ``"pymunk"``, or ``"kinematic"``, the same robot model in one compiled call,
+    pymunk's poses bit for bit while nothing touches and close to them with contacts).
     """
     if engine not in ("vector", "copies"):
         raise ValueError(f"engine must be 'vector' or 'copies', got {engine!r}")
@@ -183,6 +186,8 @@ def train_ppo(
         kw["max_cycles"] = max_cycles
     if rewards is not None:
         kw["rewards"] = rewards
+    if dynamics != "pymunk":
+        kw["dynamics"] = dynamics
     features = resolve_features(features, init_from)
     if not isinstance(threads, (int, np.integer)) or int(threads) < 1:
         raise ValueError(f"threads must be a whole number of at least 1, got {threads!r}")
@@ -208,7 +213,7 @@ def train_ppo(
     venv.close()
     write_sidecar(out, {
         "algo": "PPO", "features": features, "scenario": scenario, "num_robots": num_robots, "seed": seed,
-        "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "copies": copies, "engine": engine,
+        "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "copies": copies, "engine": engine, "dynamics": dynamics,
         "threads": threads if engine == "vector" else None, "init_from": init_from,
         "settings": asdict(settings) if not init_from else None, "rewards": asdict(rewards) if rewards else None, "command": " ".join(sys.argv),
     })
