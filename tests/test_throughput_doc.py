@@ -39,18 +39,20 @@ def render() -> str:
                 f"load average {single['load_average'][0]:.1f} at the start and {single['load_average_end'][0]:.1f} at the end on {single['cpus']} cores; "
                 f"steps/s at the median chunk, step time at p95):", "",
                 f"| single env (both sensors, metrics on) | steps/s | p95 step | MPE2 `{peer.removeprefix('mpe2_')}`, same N | ratio |", "|---|---|---|---|---|"]
+        variants = {"threads2": "threads=2", "kinematic": 'dynamics="kinematic"', "kinematic_threads2": 'dynamics="kinematic", threads=2'}
         for key, v in res.items():
-            m = re.fullmatch(r"deform_(\w+?)_N(\d+)", key)
+            m = re.fullmatch(r"deform_([a-z]+(?:_[a-z]+)*?)_N(\d+)(?:_(" + "|".join(variants) + "))?", key)
             if not m:
                 continue
-            world, n = m.group(1), int(m.group(2))
+            world, n, tag = m.group(1), int(m.group(2)), m.group(3)
             mpe = res.get(f"{peer}_N{n}")
             extra = ""
             if n == 4 and f"{peer}_N3" in res:
                 extra = f" (N = 3: {_n(res[f'{peer}_N3']['median'])})"
-            ratio = s["ratios"].get(f"N{n}")
-            ratio3 = s["ratios"].get(f"N{n}_vs_mpe2_N3")
-            out.append(f"| N = {n} (`{world}`) | {_n(v['median'])} | {_us(v['p95_us'])} | {(_n(mpe['median']) if mpe else '–') + extra} | "
+            ratio = s["ratios"].get(f"N{n}" + (f"_{tag}" if tag else ""))
+            ratio3 = s["ratios"].get(f"N{n}_vs_mpe2_N3") if not tag else None
+            label = f"`{world}`" + (f", `{variants[tag]}`" if tag else "")
+            out.append(f"| N = {n} ({label}) | {_n(v['median'])} | {_us(v['p95_us'])} | {(_n(mpe['median']) if mpe else '–') + extra} | "
                        f"{f'{ratio:.2f}' if ratio else '–'}{f' ({ratio3:.2f} against N = 3)' if ratio3 else ''} |")
     vector = next((d for d in reversed(docs) if "vector" in d), None)
     if vector:
@@ -93,6 +95,23 @@ def render() -> str:
         out.append("")
         out.append("Each ratio is ours (metrics off) over VMAS in the same group of rounds; one world (B = 1) always steps on one thread." if mine else
                    "Each ratio is ours (metrics off) over VMAS in the same group of rounds; the second group's own run of ours is in the JSON.")
+        if mine and any("deform_kinematic_metrics_off" in g.get(f"torch{t1}", {}) for g in v["results"].values()):
+            out += ["", f"The same rounds on `dynamics=\"kinematic\"` (the robot model in one compiled call instead of pymunk; metrics off):", "",
+                    f"| worlds B | kinematic, {m1} thread (env-steps/s) | ratio to VMAS | kinematic, {m2} threads | ratio to VMAS | "
+                    f"kinematic with VMAS's sensing: ratio on {m1} / {m2} threads |", "|---|---|---|---|---|---|"]
+            for b, groups in v["results"].items():
+                g1, g2 = groups[f"torch{t1}"], groups.get(f"torch{t2}", {})
+                k1 = g1["deform_kinematic_metrics_off"]["env_steps_per_s"]
+                k2 = g2.get("deform_kinematic_metrics_off", {}).get("env_steps_per_s")
+                q1, q2 = g1.get(f"ratio_kinematic_lidar12_vs_vmas_torch{t1}"), g2.get(f"ratio_kinematic_lidar12_vs_vmas_torch{t2}")
+                r2 = g2.get(f"ratio_kinematic_vs_vmas_torch{t2}")
+                out.append(f"| {b[1:]} | {_n(k1)} | {g1[f'ratio_kinematic_vs_vmas_torch{t1}']:.2f} | {_n(k2) if k2 else '–'} | "
+                           f"{f'{r2:.2f}' if r2 else '–'} | {f'{q1:.2f} / {q2:.2f}' if q1 and q2 else '–'} |")
+        if "trig_floor" in v:
+            f = v["trig_floor"]
+            out += ["", f"The exact `cos` and `sin` of one world's {f['rays_per_world']} ray directions alone took {f['us_per_world_step']:.1f} us in the "
+                    f"same run (`trig_floor`): one thread could not pass {_n(f['env_steps_per_s_one_thread_at_most'])} env-steps/s with our sensors "
+                    f"were that the whole step."]
     def variant(d: dict) -> bool:  # a run of other settings (the update's own hyper-parameters, copies, threads, a smoke test)
         return any(a.split("=")[0] in ("--ppo-epochs", "--ppo-batch", "--ppo-copies", "--ppo-threads", "--tiny") for a in d.get("argv", []))
 
@@ -105,9 +124,14 @@ def render() -> str:
                 f"{p['robots']} robots, settings {json.dumps(p['settings'])}, torch on one thread"
                 f"{'' if 'vector_threads' not in p else ', the vector engine on ' + str(p['vector_threads']) + ' threads'}): {cells}. Vector over copies: rollout "
                 f"{p['rollout_ratio']:.2f}x, end-to-end {p['train_ratio']:.2f}x."]
+        if "kinematic_rollout_ratio" in p:
+            out[-1] += (f" Vector on the kinematic dynamics over copies: rollout {p['kinematic_rollout_ratio']:.2f}x, "
+                        f"end-to-end {p['kinematic_train_ratio']:.2f}x.")
         if "baseline_modules" in p:  # runs before it imported this checkout's deform_env in the baseline's child (not shown)
             out[-1] += (f" Vector over the copies of `{p['baseline_commit'][:7]}` (`deform train ppo` when the throughput issue was filed), "
-                        f"in the same rounds: rollout {p['rollout_ratio_vs_baseline']:.2f}x, end-to-end {p['train_ratio_vs_baseline']:.2f}x.")
+                        f"in the same rounds: rollout {p['rollout_ratio_vs_baseline']:.2f}x, end-to-end {p['train_ratio_vs_baseline']:.2f}x"
+                        + (f"; on the kinematic dynamics rollout {p['kinematic_rollout_ratio_vs_baseline']:.2f}x, end-to-end "
+                           f"{p['kinematic_train_ratio_vs_baseline']:.2f}x" if "kinematic_rollout_ratio_vs_baseline" in p else "") + ".")
         if "update_profile" in p:
             u = p["update_profile"]
             tops = ", ".join(f"`{_fn(r['function'])}` {100 * r['share']:.0f} %" for r in u["top_tottime"][:4])
