@@ -49,7 +49,7 @@ from .formations import _closest_label_free, _label_free_errors, mean_heading
 from .geometry import _cast, _clearances
 from .guidance import _point_at, _project
 from .observations import _build
-from .sensors import _scan
+from .sensors import _scan, _scan_rows
 
 __all__ = ["pairwise_sum", "sense", "sense_closest", "observe", "rewards", "record", "sense_observe_many", "sense_observe_many_parallel", "finish_many", "oracle_path", "oracle_fit",
            "numba_threads", "check_threads"]
@@ -69,13 +69,22 @@ def check_threads(threads: int | None) -> int | None:
 
 @contextmanager
 def numba_threads(threads: int | None) -> Iterator[None]:
-    """numba's thread count (of the calling thread) set to ``threads`` (None: every thread) for the block."""
+    """numba's thread count (of the calling thread) set to ``threads`` (None: every thread) for
+    the block, parallel loops handing out their iterations one at a time (chunk size 1)."""
     prev = nb.get_num_threads()
-    nb.set_num_threads(threads or nb.config.NUMBA_NUM_THREADS)
+    want = threads or nb.config.NUMBA_NUM_THREADS
+    chunk = nb.get_parallel_chunksize()
+    if prev != want:  # each call costs a few us: set only what differs
+        nb.set_num_threads(want)
+    if chunk != 1:  # iterations handed out one at a time (the omp and tbb layers)
+        nb.set_parallel_chunksize(1)
     try:
         yield
     finally:
-        nb.set_num_threads(prev)
+        if chunk != 1:
+            nb.set_parallel_chunksize(chunk)
+        if prev != want:
+            nb.set_num_threads(prev)
 
 
 @nb.njit(cache=True)
@@ -112,6 +121,20 @@ def pairwise_sum(a):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True)
+def _velocities(p0, h0, p1, h1, dt):  # pragma: no cover - compiled
+    """``(N, 2)`` each robot's forward speed (m/s, along its mean heading) and turn rate (rad/s) over the period."""
+    n = p1.shape[0]
+    vel = np.empty((n, 2))
+    for i in range(n):
+        dh = (h1[i] - h0[i] + np.pi) % (2 * np.pi) - np.pi
+        mid = h0[i] + 0.5 * dh
+        dx, dy = p1[i, 0] - p0[i, 0], p1[i, 1] - p0[i, 1]
+        vel[i, 0] = (dx * np.cos(mid) + dy * np.sin(mid)) / dt
+        vel[i, 1] = dh / dt
+    return vel
+
+
+@nb.njit(cache=True)
 def sense(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, offsets, segs, discs, radius, rmax, n_lidar, limits, no_return):  # pragma: no cover
     """Velocities, path arc lengths, look-ahead points and raw ranges after a step.
 
@@ -130,58 +153,53 @@ def sense(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, o
     Returns:
         ``(vel (N, 2), s (N,), look (N, 2), ranges (N, L + D))``.
     """
-    n = p1.shape[0]
-    vel = np.empty((n, 2))
-    for i in range(n):
-        dh = (h1[i] - h0[i] + np.pi) % (2 * np.pi) - np.pi
-        mid = h0[i] + 0.5 * dh
-        dx, dy = p1[i, 0] - p0[i, 0], p1[i, 1] - p0[i, 1]
-        vel[i, 0] = (dx * np.cos(mid) + dy * np.sin(mid)) / dt
-        vel[i, 1] = dh / dt
+    vel = _velocities(p0, h0, p1, h1, dt)
     s = _project(p1, path_pts, path_s, s_old, back, ahead)
     look = _point_at(s + lookahead, path_pts, path_s)
     if offsets.shape[0] > 0:
         ranges = _scan(p1, h1, offsets, segs, discs, radius, rmax, n_lidar, limits[0], limits[1], limits[2], limits[3], no_return)
     else:
-        ranges = np.zeros((n, 0))
+        ranges = np.zeros((p1.shape[0], 0))
     return vel, s, look, ranges
 
 
 @nb.njit(cache=True, parallel=True)
 def sense_closest(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, offsets, segs, discs, radius, rmax, n_lidar, limits,
-                  no_return, slots, cand, first, duals, cols):  # pragma: no cover - compiled
-    """:func:`sense` and the closest library shape after a step, side by side on two of numba's
-    threads (the two need only the new poses; a single env with ``threads`` > 1 uses it).
+                  no_return, slots, cand, first, duals, cols, chunks):  # pragma: no cover - compiled
+    """:func:`sense` and the closest library shape after a step, shared among numba's threads
+    (the two need only the new poses; a single env with ``threads`` > 1 uses it).
+
+    The tasks: the closest-shape search, then the ray cast of ``chunks`` groups of robots; with
+    numba's chunk size 1 (:func:`deform_env.kernels.numba_threads` sets it) a thread that ends
+    one task takes the next, so the search and the rays share the threads evenly.
 
     Args:
         p0 ... no_return: as :func:`sense`.
         slots: ``(F, N, 2)`` the library's slot offsets; cand, first, duals, cols: the search's
             candidates, first shape and warm start (:meth:`deform_env.episode.ShapeObserver.search`;
             the warm start is updated in place).
+        chunks: groups of robots the rays are cast in (1 to N).
 
     Returns:
         ``(vel (N, 2), s (N,), look (N, 2), ranges (N, L + D), j, error)``: :func:`sense`'s
         values and :func:`deform_env.formations.closest_label_free`'s at the team's mean heading,
-        each computed as alone, so the same bit for bit.
+        each robot's readings and the search computed as alone, so the same bit for bit.
     """
     n = p1.shape[0]
-    vel = np.empty((n, 2))
-    s = np.empty(n)
-    look = np.empty((n, 2))
+    vel = _velocities(p0, h0, p1, h1, dt)
+    s = _project(p1, path_pts, path_s, s_old, back, ahead)
+    look = _point_at(s + lookahead, path_pts, path_s)
     ranges = np.empty((n, offsets.shape[0]))
+    k = min(max(chunks, 1), n) if offsets.shape[0] > 0 else 0
     best = np.empty(2)
-    for t in nb.prange(2):
+    for t in nb.prange(k + 1):
         if t == 0:
-            vb, sb, lb, rb = sense(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, offsets, segs, discs, radius, rmax,
-                                   n_lidar, limits, no_return)
-            vel[:] = vb
-            s[:] = sb
-            look[:] = lb
-            ranges[:] = rb
-        else:
             j, err = _closest_label_free(p1, slots, cand, mean_heading(h1), first, duals, cols)
             best[0] = j
             best[1] = err
+        else:
+            _scan_rows(p1, h1, offsets, segs, discs, radius, rmax, n_lidar, limits[0], limits[1], limits[2], limits[3], no_return,
+                       (t - 1) * n // k, t * n // k, ranges)
     return vel, s, look, ranges, int(best[0]), best[1]
 
 

@@ -264,8 +264,25 @@ def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touc
             v[i, 0] = v[i, 0] + jp[i, 0] * 1.0 * m_inv
             v[i, 1] = v[i, 1] + jp[i, 1] * 1.0 * m_inv
             w[i] += jg[i] * 1.0 * i_inv
-        # the solver rounds: every contact, then every joint
-        for _ in range(iterations):
+        # the solver rounds: every contact, then every joint.  A robot in no contact is on its
+        # own (its joints touch only it), and a round that leaves its velocities and joint
+        # impulses as they were leaves them so for every later round (the same inputs), so its
+        # rounds are run alone and the rest skipped (the same bits as Chipmunk's 20 rounds)
+        involved = np.zeros(n, np.bool_)
+        for c in range(m):
+            involved[int(con[c, 1])] = True
+            if con[c, 0] != 0.0:
+                involved[int(con[c, 2])] = True
+        for i in range(n):
+            if involved[i]:
+                continue
+            for _ in range(iterations):
+                vx, vy, wi, ax, ay, gi = v[i, 0], v[i, 1], w[i], jp[i, 0], jp[i, 1], jg[i]
+                _pivot(v, jp, i, body[i, 0], body[i, 1], k_a, m_inv, jmax_p)
+                _gear(w, jg, i, cmd_w[i], i_sum, i_inv, jmax_g)
+                if v[i, 0] == vx and v[i, 1] == vy and w[i] == wi and jp[i, 0] == ax and jp[i, 1] == ay and jg[i] == gi:
+                    break
+        for _ in range(iterations if m > 0 else 0):
             for c in range(m):
                 i, j = int(con[c, 1]), int(con[c, 2])
                 nx, ny = con[c, 3], con[c, 4]
@@ -292,8 +309,9 @@ def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touc
                 v[i, 0] += nx * dn
                 v[i, 1] += ny * dn
             for i in range(n):
-                _pivot(v, jp, i, body[i, 0], body[i, 1], k_a, m_inv, jmax_p)
-                _gear(w, jg, i, cmd_w[i], i_sum, i_inv, jmax_g)
+                if involved[i]:
+                    _pivot(v, jp, i, body[i, 0], body[i, 1], k_a, m_inv, jmax_p)
+                    _gear(w, jg, i, cmd_w[i], i_sum, i_inv, jmax_g)
         for c in range(m):  # the normal impulses, for the next sub-step's warm start
             i, j = int(con[c, 1]), int(con[c, 2])
             if con[c, 0] == 0.0:

@@ -197,25 +197,35 @@ class SensorSuite:
 
 
 @nb.njit(cache=True)
-def _scan(p, h, offsets, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return):  # pragma: no cover
+def _scan_rows(p, h, offsets, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return, lo_row, hi_row, out):  # pragma: no cover
+    """The readings of robots ``lo_row .. hi_row - 1`` into those rows of ``out`` ``(N, L + D)``
+    (every robot a teammate disc); each robot's readings as :func:`_scan` gives them."""
     n = p.shape[0]
-    angles = np.empty((n, offsets.shape[0]))
+    m = hi_row - lo_row
+    angles = np.empty((m, offsets.shape[0]))
     robots = np.empty((n, 3))
-    idx = np.empty(n, np.int64)
+    idx = np.empty(m, np.int64)
     for i in range(n):
         robots[i, 0], robots[i, 1], robots[i, 2] = p[i, 0], p[i, 1], radius
-        idx[i] = i
+    for r in range(m):
+        i = lo_row + r
+        idx[r] = i
         for k in range(offsets.shape[0]):
-            angles[i, k] = h[i] + offsets[k]
-    obst, mate = _cast(p, angles, segs, discs, robots, idx, rmax)
-    out = np.empty_like(obst)
-    for i in range(n):
+            angles[r, k] = h[i] + offsets[k]
+    obst, mate = _cast(p[lo_row:hi_row], angles, segs, discs, robots, idx, rmax)
+    for r in range(m):
         for k in range(offsets.shape[0]):
             if k < n_lidar:
-                d, lo, hi = min(obst[i, k], mate[i, k]), l_lo, l_hi
+                d, lo, hi = min(obst[r, k], mate[r, k]), l_lo, l_hi
             else:
-                d, lo, hi = obst[i, k], d_lo, d_hi
-                if no_return and mate[i, k] < d:
+                d, lo, hi = obst[r, k], d_lo, d_hi
+                if no_return and mate[r, k] < d:
                     d = np.inf
-            out[i, k] = min(max(d, lo), hi)
+            out[lo_row + r, k] = min(max(d, lo), hi)
+
+
+@nb.njit(cache=True)
+def _scan(p, h, offsets, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return):  # pragma: no cover
+    out = np.empty((p.shape[0], offsets.shape[0]))
+    _scan_rows(p, h, offsets, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return, 0, p.shape[0], out)
     return out

@@ -96,7 +96,7 @@ def render() -> str:
         out.append("Each ratio is ours (metrics off) over VMAS in the same group of rounds; one world (B = 1) always steps on one thread." if mine else
                    "Each ratio is ours (metrics off) over VMAS in the same group of rounds; the second group's own run of ours is in the JSON.")
         if mine and any("deform_kinematic_metrics_off" in g.get(f"torch{t1}", {}) for g in v["results"].values()):
-            out += ["", f"The same rounds on `dynamics=\"kinematic\"` (the robot model in one compiled call instead of pymunk; metrics off):", "",
+            out += ["", "The same rounds on `dynamics=\"kinematic\"` (the robot model in one compiled call instead of pymunk; metrics off):", "",
                     f"| worlds B | kinematic, {m1} thread (env-steps/s) | ratio to VMAS | kinematic, {m2} threads | ratio to VMAS | "
                     f"kinematic with VMAS's sensing: ratio on {m1} / {m2} threads |", "|---|---|---|---|---|---|"]
             for b, groups in v["results"].items():
