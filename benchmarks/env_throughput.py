@@ -37,9 +37,10 @@ printed (steps/s at the median, step time at p95).  Quote ratios measured in the
 
 Usage::
 
-    python benchmarks/env_throughput.py [--steps 3000] [--rounds 3] [--sections single,vector,ppo] [--json] [--tiny] [--out FILE]
+    python benchmarks/env_throughput.py [--steps 3000] [--rounds 3] [--sections single,vector,ppo] [--json] [--tiny] [--load K] [--out FILE]
 
-``--tiny`` shrinks every section (B up to 8, a few hundred steps) for a smoke test.
+``--load K`` runs K busy processes (one core each) beside the measurement, to read the same
+figures under load.  ``--tiny`` shrinks every section (B up to 8, a few hundred steps) for a smoke test.
 """
 
 from __future__ import annotations
@@ -57,6 +58,9 @@ from collections.abc import Callable
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # the benchmarks' own modules, however this file is loaded
+from busy import busy  # noqa: E402
 
 
 def _stats(chunks: list[tuple[int, float]]) -> dict:
@@ -528,6 +532,7 @@ def main() -> None:
     ap.add_argument("--ppo-epochs", type=int, default=None, help="ppo: n_epochs of the update (default: PPOSettings')")
     ap.add_argument("--ppo-batch", type=int, default=None, help="ppo: batch_size of the update (default: PPOSettings')")
     ap.add_argument("--tiny", action="store_true", help="every section at a tiny size (a smoke test)")
+    ap.add_argument("--load", type=int, default=0, help="busy processes running beside the measurement (0: quiet); the JSON records it")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--out", default=None, help="also write the figures, stamped with the code version and the machine, to this JSON file")
     args = ap.parse_args()
@@ -543,8 +548,30 @@ def main() -> None:
                 if v]
     if ppo_only and "ppo" not in sections:
         ap.error(f"{', '.join(ppo_only)} need the ppo section (--sections ...,ppo)")
+    if args.load < 0:
+        ap.error(f"--load must be >= 0, got {args.load}")
     steps = min(args.steps, 200) if args.tiny else args.steps
-    out: dict = {"load_average": os.getloadavg(), "cpus": os.cpu_count()}
+    out: dict = {"load_average": os.getloadavg(), "cpus": os.cpu_count(), "load": args.load}
+    with busy(args.load):
+        _measure(args, sections, steps, out)
+    out["load_average_end"] = os.getloadavg()
+    if args.out:
+        from deform_env.provenance import provenance
+
+        doc = {"provenance": provenance(1), "argv": sys.argv[1:], **out}
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        tmp = args.out + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(doc, f, indent=1)
+        os.replace(tmp, args.out)
+    if args.json:
+        print(json.dumps(out))
+        return
+    _print(out)
+
+
+def _measure(args, sections: set, steps: int, out: dict) -> None:
+    """The sections asked for, into ``out``."""
     if "single" in sections:
         s = single_section(steps, args.rounds, args.tiny)
         out["single"] = s
@@ -568,23 +595,11 @@ def main() -> None:
                 remove_baseline(tree)
         if args.ppo_baseline_commit:
             out["ppo"]["baseline_commit"] = sha
-    out["load_average_end"] = os.getloadavg()
-    if args.out:
-        from deform_env.provenance import provenance
-
-        doc = {"provenance": provenance(1), "argv": sys.argv[1:], **out}
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        tmp = args.out + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(doc, f, indent=1)
-        os.replace(tmp, args.out)
-    if args.json:
-        print(json.dumps(out))
-        return
-    _print(out)
 
 
 def _print(out: dict) -> None:
+    if out.get("load"):
+        print(f"load: {out['load']} busy process(es) beside the measurement")
     print(f"load average at start {tuple(round(x, 2) for x in out['load_average'])}, end {tuple(round(x, 2) for x in out['load_average_end'])} on {out['cpus']} cpus")
     if "single" in out:
         s = out["single"]

@@ -24,11 +24,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # the benchmarks' own modules, however this file is loaded
+from busy import busy  # noqa: E402
 
 
 def team_sizes(text: str) -> list[int]:
@@ -113,17 +117,7 @@ def mpc_plugin_times(steps: int) -> dict:
     return out
 
 
-def _spin(stop) -> None:
-    """A busy loop (one core) until ``stop`` is set: the load of ``--load``."""
-    x = 0
-    while not stop.is_set():
-        for _ in range(100_000):
-            x += 1
-
-
 def main() -> None:
-    import multiprocessing as mp
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=300, help="measured control steps per run (after 20 warm-up steps)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
@@ -142,17 +136,9 @@ def main() -> None:
     solvers = args.solvers.split(",") if args.solvers else [DeformConfig().mpc.solver]
     if not set(solvers) <= {"ipopt", "fatrop", "ipopt_stagewise"}:
         ap.error(f"--solvers must name ipopt, fatrop or ipopt_stagewise, comma-separated, got {args.solvers!r}")
-    stop = mp.Event()
-    spinners = [mp.Process(target=_spin, args=(stop,), daemon=True) for _ in range(args.load)]
-    for p in spinners:
-        p.start()
-    try:
+    with busy(args.load):
         teams = [team_step_times(n, args.steps, workers=w, solver=sv) for n in sizes for sv in solvers for w in (1, 2)]
         plugins = mpc_plugin_times(args.steps)
-    finally:
-        stop.set()
-        for p in spinners:
-            p.join(5)
     if args.out:
         from deform_env.provenance import provenance
 

@@ -29,7 +29,9 @@ def _fn(name: str) -> str:
 
 def render() -> str:
     """The tables block, from the newest committed run that has each section."""
-    docs = sorted((json.loads(p.read_text()) | {"_file": p.name} for p in ROWS.glob("*.json")), key=lambda d: d["provenance"]["date"])
+    every = sorted((json.loads(p.read_text()) | {"_file": p.name} for p in ROWS.glob("*.json")), key=lambda d: d["provenance"]["date"])
+    docs = [d for d in every if not d.get("load")]  # the tables: runs with nothing started beside them
+    loaded = [d for d in every if d.get("load")]
     out: list[str] = []
     single = next((d for d in reversed(docs) if "single" in d), None)
     if single:
@@ -147,7 +149,36 @@ def render() -> str:
                             f"of the vector run's time, vector over copies rollout {q['rollout_ratio']:.2f}x, end-to-end {q['train_ratio']:.2f}x"
                             + (f"; over `{q['baseline_commit'][:7]}`'s copies rollout {q['rollout_ratio_vs_baseline']:.2f}x, end-to-end {q['train_ratio_vs_baseline']:.2f}x"
                                if "baseline_modules" in q else "") + ".")
+    if loaded:
+        out += ["", _under_load(loaded[-1])]
     return "\n".join(out).strip()
+
+
+def _under_load(d: dict) -> str:
+    """A sentence of the newest run with busy processes beside it."""
+    prov, parts = d["provenance"], []
+    if "single" in d:
+        s = d["single"]
+        res = s["results"]
+        cells = [f"N = 4 {_n(res['deform_corridor_N4']['median'])} steps/s ({s['ratios']['N4']:.2f}x MPE2 in the same rounds)"]
+        for key, tag in (("deform_open_N50", "N = 50"), ("deform_open_N50_kinematic_threads2", 'N = 50 with `dynamics="kinematic", threads=2`')):
+            if key in res:
+                cells.append(f"{tag} {_n(res[key]['median'])} (p95 step {_us(res[key]['p95_us'])})")
+        parts.append("single env " + ", ".join(cells))
+    if "vector" in d:
+        v = d["vector"]
+        cells = []
+        for b in ("B1024", "B4096"):
+            for th in v["torch_threads"]:
+                g = v["results"].get(b, {}).get(f"torch{th}", {})
+                if g:
+                    cells.append(f"B = {b[1:]}, {th} thread{'s' if th > 1 else ''}: {g[f'ratio_vs_vmas_torch{th}']:.2f} "
+                                 f"({g[f'ratio_kinematic_vs_vmas_torch{th}']:.2f} kinematic)" if f"ratio_kinematic_vs_vmas_torch{th}" in g
+                                 else f"B = {b[1:]}, {th} thread{'s' if th > 1 else ''}: {g[f'ratio_vs_vmas_torch{th}']:.2f}")
+        parts.append("many worlds over VMAS " + "; ".join(cells))
+    return (f"Under load, from [`{d['_file']}`](docs/results/throughput/{d['_file']}) (code version `{prov['code_version']}`, {d['load']} busy "
+            f"process{'es' if d['load'] > 1 else ''} beside the run, load average {d['load_average'][0]:.1f} at the start and "
+            f"{d['load_average_end'][0]:.1f} at the end): " + "; ".join(parts) + ".")
 
 
 def test_the_readme_throughput_tables_match_their_runs():
