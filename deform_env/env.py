@@ -145,7 +145,8 @@ class FormationParallelEnv(ParallelEnv):
             (the ``formation`` info and the formation error) are computed side by side on two
             threads; every value is the same bit for bit.  It pays for large teams, whose
             label-free assignments are dear (N = 50); for N = 4 the threads' start-up costs
-            about as much as it saves.
+            about as much as it saves.  With another process busy on one of two cores it was
+            half as fast as one thread (the README's under-load run): use it on cores of its own.
         dynamics: ``"pymunk"`` (the default: :class:`deform_env.physics.World`) or ``"kinematic"``
             (:class:`deform_env.kinematic.KinematicWorld`: the same robot model in one compiled
             kernel, pymunk's poses bit for bit while nothing touches, close to them with

@@ -161,7 +161,9 @@ def _under_load(d: dict) -> str:
         s = d["single"]
         res = s["results"]
         cells = [f"N = 4 {_n(res['deform_corridor_N4']['median'])} steps/s ({s['ratios']['N4']:.2f}x MPE2 in the same rounds)"]
-        for key, tag in (("deform_open_N50", "N = 50"), ("deform_open_N50_kinematic_threads2", 'N = 50 with `dynamics="kinematic", threads=2`')):
+        for key, tag in (("deform_open_N50", "N = 50"), ("deform_open_N50_threads2", "N = 50 with `threads=2`"),
+                         ("deform_open_N50_kinematic", 'N = 50 with `dynamics="kinematic"`'),
+                         ("deform_open_N50_kinematic_threads2", 'N = 50 with `dynamics="kinematic", threads=2`')):
             if key in res:
                 cells.append(f"{tag} {_n(res[key]['median'])} (p95 step {_us(res[key]['p95_us'])})")
         parts.append("single env " + ", ".join(cells))
