@@ -75,6 +75,20 @@ def _closest_on_capsule(x, y, ax, ay, bx, by):  # pragma: no cover - compiled
     return ax + t * ex, ay + t * ey
 
 
+@nb.njit(cache=True, inline="always")
+def _disc_contact(out, m, kind, i, j, dx, dy, rr):  # pragma: no cover - compiled
+    """Row m of ``out`` for a disc pair whose centres are ``(dx, dy)`` apart (from j's to i's
+    for a static shape, from i's to j's for two robots) if they overlap (``rr``: the sum of the
+    radii); returns the next row."""
+    d2 = dx * dx + dy * dy
+    if d2 >= rr * rr:
+        return m
+    d = math.sqrt(d2)
+    nx, ny = (dx / d, dy / d) if d > 0.0 else (1.0, 0.0)
+    out[m, 0], out[m, 1], out[m, 2], out[m, 3], out[m, 4], out[m, 5] = kind, i, j, nx, ny, d - rr
+    return m + 1
+
+
 @nb.njit(cache=True)
 def _contacts(n, p, caps, boxes, bounds, radius, out):  # pragma: no cover - compiled
     """The overlapping pairs of one world's robots ``p (N, 2)``: rows of ``out`` ``[kind, i, j,
@@ -87,17 +101,7 @@ def _contacts(n, p, caps, boxes, bounds, radius, out):  # pragma: no cover - com
         x, y = p[i, 0], p[i, 1]
         for c in range(nc):
             qx, qy = _closest_on_capsule(x, y, caps[c, 0], caps[c, 1], caps[c, 2], caps[c, 3])
-            dx, dy = x - qx, y - qy
-            rr = radius + caps[c, 4]
-            d2 = dx * dx + dy * dy
-            if d2 < rr * rr:
-                d = math.sqrt(d2)
-                if d > 0.0:
-                    nx, ny = dx / d, dy / d
-                else:
-                    nx, ny = 1.0, 0.0
-                out[m, 0], out[m, 1], out[m, 2], out[m, 3], out[m, 4], out[m, 5] = 0.0, i, c, nx, ny, d - rr
-                m += 1
+            m = _disc_contact(out, m, 0.0, i, c, x - qx, y - qy, radius + caps[c, 4])
         for b in range(nb_):
             cx, cy, hx, hy, co, si = boxes[b, 0], boxes[b, 1], boxes[b, 2], boxes[b, 3], boxes[b, 4], boxes[b, 5]
             rx, ry = x - cx, y - cy
@@ -134,16 +138,7 @@ def _contacts(n, p, caps, boxes, bounds, radius, out):  # pragma: no cover - com
     rr = 2.0 * radius
     for i in range(n):
         for j in range(i + 1, n):
-            dx, dy = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1]
-            d2 = dx * dx + dy * dy
-            if d2 < rr * rr:
-                d = math.sqrt(d2)
-                if d > 0.0:
-                    nx, ny = dx / d, dy / d
-                else:
-                    nx, ny = 1.0, 0.0
-                out[m, 0], out[m, 1], out[m, 2], out[m, 3], out[m, 4], out[m, 5] = 1.0, i, j, nx, ny, d - rr
-                m += 1
+            m = _disc_contact(out, m, 1.0, i, j, p[j, 0] - p[i, 0], p[j, 1] - p[i, 1], rr)
     return m
 
 
