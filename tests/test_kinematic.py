@@ -98,3 +98,47 @@ def test_bad_dynamics_is_named():
         deform_env.parallel_env(scenario="corridor", dynamics="bullet")
     with pytest.raises(ValueError, match="threads must be between 1"):
         deform_env.parallel_env(scenario="corridor", threads=0)
+
+
+def test_a_batch_that_grows_keeps_its_worlds():
+    """A world with more shapes than the batch has room for joins while another is mid-episode:
+    the batch's arrays grow and the first world goes on as if alone (poses, contacts, events)."""
+    from deform_env.kinematic import KinematicBatch
+    from deform_env.scenarios.schema import Cylinder, Wall
+
+    bounds = np.array([[-3.0, -3.0], [3.0, 3.0]])
+    pos, hd = np.array([[0.0, 0.0], [0.5, 0.0]]), np.array([0.0, 0.1])
+    few = [Wall(a=(1.0, -2.0), b=(1.0, 2.0), thickness=0.1)]
+    many = [Cylinder(center=(-2.0 + 0.3 * k, 2.0), radius=0.05) for k in range(12)]
+    clocks, events = np.zeros(2), (np.zeros((2, 2), np.int64), np.zeros((2, 2), np.int64))
+    batch = KinematicBatch(2, 2, clocks, events)
+    alone = KinematicWorld(few, bounds, pos, hd)
+    batch.bind(0, KinematicWorld(few, bounds, pos, hd))
+    batch.bind(1, KinematicWorld(few, bounds, pos + [0.0, -1.0], hd))
+    rng = np.random.default_rng(3)
+
+    def period(k):
+        v, w = np.full(2, 0.22), rng.uniform(-0.3, 0.3, 2)
+        alone.step(v, w)
+        batch_v, batch_w = np.concatenate([v, np.full(2, 0.1)]), np.concatenate([w, np.zeros(2)])
+        batch.step(batch_v, batch_w, _statics(batch))
+        assert np.array_equal(batch.worlds[0].pose()[0], alone.pose()[0]), k
+        assert np.array_equal(batch.worlds[0].obstacle_events, alone.obstacle_events), k
+        assert [a.tolist() for a in batch.worlds[0].in_contact()] == [a.tolist() for a in alone.in_contact()], k
+
+    for k in range(40):
+        period(k)
+    assert alone.touching  # at the wall by now
+    batch.bind(1, KinematicWorld(many, bounds, pos + [0.0, -1.0], hd))  # more shapes than the batch had room for
+    assert batch.state[6].shape[1] >= 16
+    for k in range(40, 60):
+        period(k)
+
+
+def _statics(batch):
+    worlds = batch.worlds
+    caps = np.concatenate([x.obstacles.capsules for x in worlds]).reshape(-1, 5)
+    boxes = np.concatenate([x.obstacles.boxes for x in worlds]).reshape(-1, 6)
+    cap_off = np.concatenate([[0], np.cumsum([len(x.obstacles.capsules) for x in worlds])]).astype(np.int64)
+    box_off = np.concatenate([[0], np.cumsum([len(x.obstacles.boxes) for x in worlds])]).astype(np.int64)
+    return caps, cap_off, boxes, box_off, np.stack([x.obstacles.bounds for x in worlds])
