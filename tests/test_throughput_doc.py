@@ -134,10 +134,12 @@ def render() -> str:
                         f"in the same rounds: rollout {p['rollout_ratio_vs_baseline']:.2f}x, end-to-end {p['train_ratio_vs_baseline']:.2f}x"
                         + (f"; on the kinematic dynamics rollout {p['kinematic_rollout_ratio_vs_baseline']:.2f}x, end-to-end "
                            f"{p['kinematic_train_ratio_vs_baseline']:.2f}x" if "kinematic_rollout_ratio_vs_baseline" in p else "") + ".")
-        if "update_profile" in p:
-            u = p["update_profile"]
+        profiled = ppo if "update_profile" in p else next((d for d in reversed(docs) if "update_profile" in d.get("ppo", {}) and not variant(d)), None)
+        if profiled:
+            u = profiled["ppo"]["update_profile"]
+            where = "the JSON" if profiled is ppo else f"[`{profiled['_file']}`](docs/results/throughput/{profiled['_file']}), code version `{profiled['provenance']['code_version']}`"
             tops = ", ".join(f"`{_fn(r['function'])}` {100 * r['share']:.0f} %" for r in u["top_tottime"][:4])
-            out[-1] += (f" One update of the vector run under cProfile (`update_profile` in the JSON): {u['update_s']:.2f} s for "
+            out[-1] += (f" One update of the vector run under cProfile (`update_profile` in {where}): {u['update_s']:.2f} s for "
                         f"{u['gradient_steps']} gradient steps on {_n(u['samples'])} samples; the most time of their own: {tops}.")
         for d in docs:
             if "ppo" in d and variant(d) and d["provenance"]["date"] >= ppo["provenance"]["date"]:
