@@ -141,16 +141,17 @@ class FormationParallelEnv(ParallelEnv):
         render_size: ``(width, height)`` of rendered frames, pixels.
         trail_s: length of the robots' trails in rendered frames, s.
         threads: numba threads of a step (1: one, the default, so that a process does not take
-            cores it was not given).  With 2 or more, the ray cast and the closest library shape
-            (the ``formation`` info and the formation error) are computed side by side on two
-            threads; every value is the same bit for bit.  It pays for large teams, whose
+            cores it was not given).  With 2 or more, the closest library shape (the
+            ``formation`` info and the formation error) and the ray cast, in 4 x ``threads``
+            groups of robots, are shared among that many threads; every value is the same bit
+            for bit.  It pays for large teams, whose
             label-free assignments are dear (N = 50); for N = 4 the threads' start-up costs
             about as much as it saves.  With another process busy on one of two cores it was
             half as fast as one thread (the README's under-load run): use it on cores of its own.
         dynamics: ``"pymunk"`` (the default: :class:`deform_env.physics.World`) or ``"kinematic"``
             (:class:`deform_env.kinematic.KinematicWorld`: the same robot model in one compiled
-            kernel, pymunk's poses bit for bit while nothing touches, close to them with
-            contacts; faster, most for large teams).
+            kernel: pymunk's poses bit for bit until the first contact, close to them after it;
+            faster, most for large teams).
         start_noise: each robot's start position is perturbed uniformly by up to this much in x
             and y (m), drawn from the reset seed, so seeded runs of a fixed scenario differ as
             repeated runs of a real experiment do (0 = the exact layout).

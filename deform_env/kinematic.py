@@ -20,10 +20,13 @@ contacts               disc against capsule (walls, cylinders), box, the bounds 
                        with the joints by sequential impulses as Chipmunk does (normal impulse
                        and a separate bias impulse for the overlap beyond ``collision_slop``,
                        each accumulated and kept >= 0, the normal one warm-started from the
-                       pair's last sub-step).  The contact order within a round and the
-                       details of Chipmunk's collision detection differ, so with contacts the
-                       result is close to pymunk's, not equal (the tolerance is measured on
-                       recorded episodes in ``tests/test_kinematic.py``).
+                       pair's last sub-step; the bias velocity moves the robot at the next
+                       sub-step, the next period's first included, as Chipmunk's ``v_bias``).
+                       Chipmunk's polygon (box) collision detection and its warm start of a
+                       pair that touches again within three sub-steps are not reproduced, so
+                       with contacts the result is close to pymunk's, often to rounding, not
+                       equal (the tolerance is tested in ``tests/test_kinematic.py`` and
+                       measured by ``benchmarks/kinematic_validation.py``).
 collision events       Chipmunk's ``begin`` / ``separate`` rule: a pair begins when it first
                        overlaps in a sub-step and separates in the first sub-step it does not;
                        an event counts when it begins at least ``event_gap`` after it last
@@ -171,20 +174,22 @@ def _gear(w, jg, i, cw, i_sum, i_inv, jmax):  # pragma: no cover - compiled
 
 
 # the state arrays of a batch (and of one world), in this order
-_STATE = ("p", "a", "v", "w", "jp", "jg", "touch_o", "last_o", "jn_o", "touch_r", "last_r", "jn_r", "clock", "ev_o", "ev_r")
+_STATE = ("p", "a", "v", "w", "jp", "jg", "touch_o", "last_o", "jn_o", "touch_r", "last_r", "jn_r", "clock", "ev_o", "ev_r", "vb")
 
 
 @nb.njit(cache=True, nogil=True)
 def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touch_o, last_o, jn_o, touch_r, last_r, jn_r, clock, ev_o,
-                  ev_r, cst, substeps, iterations, event_gap):  # pragma: no cover - compiled
+                  ev_r, vb, cst, substeps, iterations, event_gap):  # pragma: no cover - compiled
     """One control period of one world of n robots (its rows of the state arrays)."""
     h, m_inv, k_a, i_inv, i_sum, jmax_p, jmax_g, slop, bias_coef = cst[0], cst[1], cst[2], cst[3], cst[4], cst[5], cst[6], cst[7], cst[8]
     radius = cst[9]
     ns = caps.shape[0] + boxes.shape[0] + 4
     # scratch: the contacts (kind, i, j, nx, ny, dist, bias, normal mass, jn, jbias), the control
-    # bodies' velocities and the bias velocities, the pairs overlapping in this sub-step
+    # bodies' velocities, the pairs overlapping in this sub-step.  The bias velocities ``vb``
+    # (the contacts' overlap correction) are state: Chipmunk moves a body by the last sub-step's
+    # bias velocity at the next one, the first of the next period included.
     con = np.empty((n * ns + n * (n - 1) // 2, 10))
-    body = np.zeros((n, 4))
+    body = np.zeros((n, 2))
     now_o = np.empty((n, ns), np.bool_)
     now_r = np.empty((n, n), np.bool_)
     for i in range(n):
@@ -198,10 +203,10 @@ def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touc
             body[i, 1] = cmd_v[i] * np.sin(th)
         # positions (cpBodyUpdatePosition: the last velocities plus the bias velocities)
         for i in range(n):
-            p[i, 0] = p[i, 0] + (v[i, 0] + body[i, 2]) * h
-            p[i, 1] = p[i, 1] + (v[i, 1] + body[i, 3]) * h
+            p[i, 0] = p[i, 0] + (v[i, 0] + vb[i, 0]) * h
+            p[i, 1] = p[i, 1] + (v[i, 1] + vb[i, 1]) * h
             a[i] = a[i] + (w[i] + 0.0) * h
-            body[i, 2], body[i, 3] = 0.0, 0.0
+            vb[i, 0], vb[i, 1] = 0.0, 0.0
         t = clock[0]
         m = _contacts(n, p, caps, boxes, bounds, radius, con)
         if m > 0 or touch_o.any() or touch_r.any():
@@ -282,10 +287,10 @@ def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touc
                 i, j = int(con[c, 1]), int(con[c, 2])
                 nx, ny = con[c, 3], con[c, 4]
                 if con[c, 0] == 0.0:
-                    vbn = body[i, 2] * nx + body[i, 3] * ny
+                    vbn = vb[i, 0] * nx + vb[i, 1] * ny
                     vrn = v[i, 0] * nx + v[i, 1] * ny
                 else:
-                    vbn = (body[j, 2] - body[i, 2]) * nx + (body[j, 3] - body[i, 3]) * ny
+                    vbn = (vb[j, 0] - vb[i, 0]) * nx + (vb[j, 1] - vb[i, 1]) * ny
                     vrn = (v[j, 0] - v[i, 0]) * nx + (v[j, 1] - v[i, 1]) * ny
                 old = con[c, 9]
                 con[c, 9] = max(old + (con[c, 6] - vbn) * con[c, 7], 0.0)
@@ -294,13 +299,13 @@ def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touc
                 con[c, 8] = max(old - vrn * con[c, 7], 0.0)
                 dn = (con[c, 8] - old) * m_inv
                 if con[c, 0] != 0.0:
-                    body[i, 2] -= nx * db
-                    body[i, 3] -= ny * db
+                    vb[i, 0] -= nx * db
+                    vb[i, 1] -= ny * db
                     v[i, 0] -= nx * dn
                     v[i, 1] -= ny * dn
                     i = j
-                body[i, 2] += nx * db
-                body[i, 3] += ny * db
+                vb[i, 0] += nx * db
+                vb[i, 1] += ny * db
                 v[i, 0] += nx * dn
                 v[i, 1] += ny * dn
             for i in range(n):
@@ -318,14 +323,14 @@ def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touc
 
 @nb.njit(cache=True, nogil=True)
 def _batch_world(k, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap):  # pragma: no cover
-    p, a, v, w, jp, jg, touch_o, last_o, jn_o, touch_r, last_r, jn_r, clock, ev_o, ev_r = st
+    p, a, v, w, jp, jg, touch_o, last_o, jn_o, touch_r, last_r, jn_r, clock, ev_o, ev_r, vb = st
     r0, r1 = k * n, (k + 1) * n
     cp = caps[cap_off[k] : cap_off[k + 1]]
     bx = boxes[box_off[k] : box_off[k + 1]]
     ns = cp.shape[0] + bx.shape[0] + 4
     _world_period(n, p[r0:r1], a[r0:r1], v[r0:r1], w[r0:r1], jp[r0:r1], jg[r0:r1], cmd_v[r0:r1], cmd_w[r0:r1], cp, bx, bounds[k],
                   touch_o[r0:r1, :ns], last_o[r0:r1, :ns], jn_o[r0:r1, :ns], touch_r[r0:r1], last_r[r0:r1], jn_r[r0:r1], clock[k : k + 1],
-                  ev_o[r0:r1], ev_r[r0:r1], cst, substeps, iterations, event_gap)
+                  ev_o[r0:r1], ev_r[r0:r1], vb[r0:r1], cst, substeps, iterations, event_gap)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -347,16 +352,18 @@ def _empty_state(worlds: int, n: int, shapes: int) -> list[np.ndarray]:
     return [np.zeros((m, 2)), np.zeros(m), np.zeros((m, 2)), np.zeros(m), np.zeros((m, 2)), np.zeros(m),
             np.zeros((m, shapes), np.bool_), np.full((m, shapes), -np.inf), np.zeros((m, shapes)),
             np.zeros((m, n), np.bool_), np.full((m, n), -np.inf), np.zeros((m, n)), np.zeros(worlds),
-            np.zeros(m, np.int64), np.zeros(m, np.int64)]
+            np.zeros(m, np.int64), np.zeros(m, np.int64), np.zeros((m, 2))]
 
 
 class KinematicWorld:
     """:class:`deform_env.physics.World`'s model computed in numba (see the module docstring).
 
-    The same constructor and the same interface as :class:`~deform_env.physics.World`
-    (``step``, ``pose``, ``positions``, ``headings``, ``in_contact``, ``touching``, ``time``,
-    the event counters, ``bind_clock``, ``bind_events``), so an env takes either;
-    :class:`KinematicBatch` steps many of them in one call.
+    :class:`~deform_env.physics.World`'s constructor (without ``compiled``) and the part of its
+    interface the envs use (``step``, ``pose``, ``positions``, ``headings``, ``in_contact``,
+    ``touching``, ``time``, the event counters, ``bind_clock``, ``bind_events``; no pymunk
+    ``space`` or ``bodies``), so an env takes either; :class:`KinematicBatch` steps many of
+    them in one call (a world in a batch reads and writes the batch's rows: do not rebind its
+    clock or events then).
 
     Args:
         obstacles: scenario obstacles (``Wall``/``Box``/``Cylinder``).
@@ -442,9 +449,12 @@ class KinematicWorld:
         Returns:
             ``(obstacle_events, robot_events)``: ``(N,)`` new collision events this period.
         """
+        n = self.num_robots
+        if np.shape(v) != (n,) or np.shape(w) != (n,):
+            raise ValueError(f"step: v and w must have shape ({n},), got {np.shape(v)} and {np.shape(w)}")
         st, o = self._st, self.obstacles
         _world_period(self.num_robots, *st[:6], np.ascontiguousarray(v, np.float64), np.ascontiguousarray(w, np.float64), o.capsules, o.boxes,
-                      o.bounds, *st[6:12], st[12], st[13], st[14], self.constants, self.config.substeps, self.iterations, self.config.event_gap)
+                      o.bounds, *st[6:12], st[12], st[13], st[14], st[15], self.constants, self.config.substeps, self.iterations, self.config.event_gap)
         return self.obstacle_events.copy(), self.robot_events.copy()
 
 
@@ -463,6 +473,12 @@ class KinematicBatch:
 
     def __init__(self, worlds: int, num_robots: int, clocks: np.ndarray, events: tuple[np.ndarray, np.ndarray]) -> None:
         self.num_worlds, self.num_robots = int(worlds), int(num_robots)
+        b, n = self.num_worlds, self.num_robots
+        if clocks.shape != (b,) or clocks.dtype != np.float64:
+            raise ValueError(f"clocks must be a ({b},) float64 array, got {clocks.shape} {clocks.dtype}")
+        for e in events:  # the kernel writes through views of these: they must be C-contiguous
+            if e.shape != (b, n) or e.dtype != np.int64 or not e.flags.c_contiguous:
+                raise ValueError(f"events must be two C-contiguous ({b}, {n}) int64 arrays, got {e.shape} {e.dtype}")
         self._clocks, self._events = clocks, events
         self._shapes = 0
         self.worlds: list[KinematicWorld | None] = [None] * self.num_worlds
@@ -474,7 +490,7 @@ class KinematicBatch:
         st[13], st[14] = self._events[0].reshape(-1), self._events[1].reshape(-1)
         if self._shapes:  # carry the bound worlds over
             old = self.state
-            for i in (0, 1, 2, 3, 4, 5, 9, 10, 11):
+            for i in (0, 1, 2, 3, 4, 5, 9, 10, 11, 15):
                 st[i][...] = old[i]
             for i in (6, 7, 8):
                 st[i][:, : self._shapes] = old[i]
@@ -487,12 +503,15 @@ class KinematicBatch:
         n, st = self.num_robots, self.state
         r = slice(k * n, (k + 1) * n)
         return [st[0][r], st[1][r], st[2][r], st[3][r], st[4][r], st[5][r], st[6][r, :shapes], st[7][r, :shapes], st[8][r, :shapes],
-                st[9][r], st[10][r], st[11][r], st[12][k : k + 1], st[13][r], st[14][r]]
+                st[9][r], st[10][r], st[11][r], st[12][k : k + 1], st[13][r], st[14][r], st[15][r]]
 
     def bind(self, k: int, world: KinematicWorld) -> None:
         """World ``k`` (a fresh :class:`KinematicWorld`) joins the batch: its state into row k."""
         if world.num_robots != self.num_robots:
             raise ValueError(f"bind: the world has {world.num_robots} robots, the batch {self.num_robots}")
+        ref = next((x for x in self.worlds if x is not None), None)
+        if ref is not None and not np.array_equal(ref.constants, world.constants):
+            raise ValueError("bind: the world's robot model or physics settings differ from the batch's other worlds")
         if world.num_shapes > self._shapes:
             self._alloc(max(world.num_shapes, 2 * self._shapes))
         views = self._views(k, world.num_shapes)
@@ -512,6 +531,11 @@ class KinematicBatch:
                 vector env packs them for its kernels.
             parallel: share the worlds among numba's threads (each computed as alone).
         """
+        m = self.num_worlds * self.num_robots
+        if any(x is None for x in self.worlds):
+            raise RuntimeError(f"step: worlds {[k for k, x in enumerate(self.worlds) if x is None]} are not bound (bind each after its reset)")
+        if np.shape(v) != (m,) or np.shape(w) != (m,):
+            raise ValueError(f"step: v and w must have shape ({m},), got {np.shape(v)} and {np.shape(w)}")
         x0 = self.worlds[0]
         run = _step_parallel if parallel and self.num_worlds > 1 else _step_serial
         run(self.num_robots, tuple(self.state), np.ascontiguousarray(v, np.float64), np.ascontiguousarray(w, np.float64), *statics,

@@ -142,3 +142,22 @@ def _statics(batch):
     cap_off = np.concatenate([[0], np.cumsum([len(x.obstacles.capsules) for x in worlds])]).astype(np.int64)
     box_off = np.concatenate([[0], np.cumsum([len(x.obstacles.boxes) for x in worlds])]).astype(np.int64)
     return caps, cap_off, boxes, box_off, np.stack([x.obstacles.bounds for x in worlds])
+
+
+def test_bad_batch_input_is_named():
+    from deform_env.kinematic import KinematicBatch
+
+    clocks, events = np.zeros(2), (np.zeros((2, 3), np.int64), np.zeros((2, 3), np.int64))
+    with pytest.raises(ValueError, match="events must be"):
+        KinematicBatch(2, 3, clocks, (events[0], np.zeros((3, 2), np.int64).T))
+    batch = KinematicBatch(2, 3, clocks, events)
+    with pytest.raises(RuntimeError, match=r"worlds \[0, 1\] are not bound"):
+        batch.step(np.zeros(6), np.zeros(6), ())
+    pos, hd, _ = _spread_team(3)
+    bounds = np.array([[-40.0, -40.0], [60.0, 60.0]])
+    with pytest.raises(ValueError, match="robots"):
+        batch.bind(0, KinematicWorld([], bounds, pos[:2], hd[:2]))
+    world = KinematicWorld([], bounds, pos, hd)
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        world.step(np.zeros(2), np.zeros(3))
+    world.step(np.zeros(3), np.zeros(3))  # still usable

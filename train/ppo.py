@@ -167,7 +167,7 @@ def train_ppo(
     engine's compiled step (at most numba's ``NUMBA_NUM_THREADS``, so 1 on a one-core machine);
     the results are the same on any number.  ``dynamics``: the worlds' physics (the env's
     ``dynamics``: ``"pymunk"``, or ``"kinematic"``, the same robot model in one compiled call,
-    pymunk's poses bit for bit while nothing touches and close to them with contacts).
+    pymunk's poses bit for bit until the first contact and close to them after it).
     """
     if engine not in ("vector", "copies"):
         raise ValueError(f"engine must be 'vector' or 'copies', got {engine!r}")
