@@ -24,8 +24,8 @@ contacts               disc against capsule (walls, cylinders), box, the bounds 
                        sub-step, the next period's first included, as Chipmunk's ``v_bias``).
                        Chipmunk's polygon (box) collision detection and its warm start of a
                        pair that touches again within three sub-steps are not reproduced, so
-                       with contacts the result is close to pymunk's, often to rounding, not
-                       equal (the tolerance is tested in ``tests/test_kinematic.py`` and
+                       with contacts the result is close to pymunk's (in some replays to
+                       rounding), not equal (the tolerance is tested in ``tests/test_kinematic.py`` and
                        measured by ``benchmarks/kinematic_validation.py``).
 collision events       Chipmunk's ``begin`` / ``separate`` rule: a pair begins when it first
                        overlaps in a sub-step and separates in the first sub-step it does not;

@@ -44,7 +44,8 @@ def render() -> str:
         f"* with contacts ({s['with_contact']} episodes): the poses are pymunk's until the first contact in "
         f"{s['with_contact'] - s['with_contact_differing_before_the_first_contact']} of {s['with_contact']}; the largest position gap of an "
         f"episode is {_mm(s['with_contact_median_position_gap_m'])} at the median, {_mm(float(np.percentile(gaps, 95)))} at the 95th "
-        f"percentile and {_mm(s['with_contact_max_position_gap_m'])} at most ({int((gaps < 0.01).sum())} of {len(gaps)} under 1 cm); the "
+        f"percentile and {_mm(s['with_contact_max_position_gap_m'])} at most ({int((gaps < 0.01).sum())} of {len(gaps)} under 1 cm, "
+        f"{int((gaps < 1e-9).sum())} within 1e-9 m, i.e. to rounding); the "
         f"headings differ by {s['with_contact_max_heading_gap_rad']:.0e} rad at most (frictionless contacts do not turn a robot); the "
         f"collision event count is the same in {s['with_contact_same_event_count']} of {s['with_contact']} (at most "
         f"{s['with_contact_max_event_count_gap']} apart, a robot-robot event counting for both robots).",
