@@ -25,8 +25,9 @@ kernel                     what it does (shapes for N robots, L + D rays, F form
                            worlds without the episode metrics
 :func:`oracle_path`,       the oracle formation target of the episode metrics (the tangent between
 :func:`oracle_fit`         them is numpy's ``arctan2``, which differs from the C library's)
-:func:`sense_closest`      :func:`sense` on one of numba's threads and the closest library shape
-                           (:func:`deform_env.formations.closest_label_free`) on another, at once
+:func:`sense_closest`      :func:`sense` and the closest library shape
+                           (:func:`deform_env.formations.closest_label_free`) as tasks shared among
+                           numba's threads (the search, and the rays of groups of robots)
 :func:`sense_observe_many` :func:`sense` then :func:`observe` for B worlds in one call
                            (worlds packed end to end, see :class:`deform_env.vector.VectorFormationEnv`);
                            ``sense_observe_many_parallel`` shares the worlds among numba's threads

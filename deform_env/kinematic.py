@@ -192,6 +192,7 @@ def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touc
     body = np.zeros((n, 2))
     now_o = np.empty((n, ns), np.bool_)
     now_r = np.empty((n, n), np.bool_)
+    involved = np.empty(n, np.bool_)  # the robots in some contact this sub-step
     for i in range(n):
         ev_o[i] = 0
         ev_r[i] = 0
@@ -268,7 +269,7 @@ def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touc
         # own (its joints touch only it), and a round that leaves its velocities and joint
         # impulses as they were leaves them so for every later round (the same inputs), so its
         # rounds are run alone and the rest skipped (the same bits as Chipmunk's 20 rounds)
-        involved = np.zeros(n, np.bool_)
+        involved[:] = False
         for c in range(m):
             involved[int(con[c, 1])] = True
             if con[c, 0] != 0.0:
