@@ -425,7 +425,7 @@ class FormationParallelEnv(ParallelEnv):
             shapes = self.log.shapes
             cand, first, duals, cols = shapes.search(self.steps + 1, self.num_robots)
             with kernels.numba_threads(self.threads):
-                *sensed, j, err = kernels.sense_closest(*args, self.library.slot_array, cand, first, duals, cols, 4 * self.threads)
+                *sensed, j, err = kernels.sense_closest(*args, self.library.slot_array, self.library.sorted_slots, cand, first, duals, cols, 4 * self.threads)
             closest = (j, err, cand)
         else:
             sensed = kernels.sense(*args)

@@ -138,6 +138,7 @@ class FormationLibrary:
     gap: float = DEFAULT_GAP
     _by_name: dict = field(default_factory=dict, repr=False, compare=False)
     _stacked: np.ndarray = field(default=None, init=False, repr=False, compare=False)
+    _sorted: np.ndarray = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         ordered = tuple(sorted(self.formations, key=lambda f: -f.width))
@@ -146,6 +147,7 @@ class FormationLibrary:
         if len(sizes) != 1:
             raise ValueError(f"all formations of a library need the same number of slots, got {sizes}")
         object.__setattr__(self, "_stacked", np.stack([f.slots for f in ordered]).astype(np.float64))
+        object.__setattr__(self, "_sorted", sorted_centred(self._stacked))
         self._by_name.update({f.name: f for f in ordered})
         for f in ordered:
             if f.k:
@@ -187,6 +189,12 @@ class FormationLibrary:
     def slot_array(self) -> np.ndarray:
         """``(F, N, 2)`` float64 the formations' slots, widest first (the compiled kernels' input)."""
         return self._stacked
+
+    @property
+    def sorted_slots(self) -> np.ndarray:
+        """``(F, 2, N)`` float64 each formation's centred slot x and y coordinates, each sorted
+        (the marginal bound of :func:`closest_label_free`)."""
+        return self._sorted
 
     @property
     def names(self) -> list[str]:
@@ -299,8 +307,10 @@ def _assignment_cost_warm(cost, duals, cols):  # pragma: no cover - compiled
     matrix, both updated in place to this one's.
 
     The rows take the potentials ``u_i = min_j (c_ij - v_j)`` (so every reduced cost is >= 0)
-    and keep their previous column where it is still the least, once per column; only the
-    other rows are added by shortest augmenting paths, as in :func:`_assignment_cost`.  The
+    and keep their previous column where it is still the least, once per column; then each
+    other row takes its least column where that is still free (an edge of zero reduced cost,
+    as the matching needs); only the rows left are added by shortest augmenting paths, as in
+    :func:`_assignment_cost`.  The
     result is an optimal assignment, the one :func:`_assignment_cost` finds wherever the
     optimum wins by more than rounding, and its total is summed in the same order (column by
     column), so the same float.  Where two assignments' totals differ only in the last bits
@@ -315,18 +325,24 @@ def _assignment_cost_warm(cost, duals, cols):  # pragma: no cover - compiled
     p = np.zeros(n + 1, np.int64)  # p[j]: the row (from 1) in column j (from 1), 0 for none
     way = np.zeros(n + 1, np.int64)
     matched = np.zeros(n + 1, np.bool_)
+    least = np.empty(n, np.int64)  # each row's first column of least reduced cost
     for j in range(n):
         v[j + 1] = duals[j]
     for i in range(n):
-        best = np.inf
+        best, bj = np.inf, 0
         for j in range(n):
             r = cost[i, j] - v[j + 1]
             if r < best:
-                best = r
+                best, bj = r, j
         u[i + 1] = best
+        least[i] = bj
         c = cols[i]
         if c >= 0 and p[c + 1] == 0 and cost[i, c] - v[c + 1] == best:
             p[c + 1] = i + 1
+            matched[i + 1] = True
+    for i in range(n):  # then a row whose column changed takes its least column, if still free
+        if not matched[i + 1] and p[least[i] + 1] == 0:
+            p[least[i] + 1] = i + 1
             matched[i + 1] = True
     minv = np.empty(n + 1)
     used = np.empty(n + 1, np.bool_)
@@ -371,8 +387,46 @@ def _label_free_errors(positions, slots, heading):  # pragma: no cover - compile
     return out
 
 
+def sorted_centred(slots: np.ndarray) -> np.ndarray:
+    """``(F, 2, N)``: each formation's slots ``(F, N, 2)`` centred, their x and their y
+    coordinates each sorted (the marginal bound of :func:`closest_label_free`)."""
+    c = slots - slots.mean(axis=1, keepdims=True)
+    return np.ascontiguousarray(np.sort(c.transpose(0, 2, 1), axis=2))
+
+
 @nb.njit(cache=True)
-def _closest_label_free(positions, slots, cand, heading, first, duals, cols):  # pragma: no cover - compiled
+def _marginal_bounds(px, py, sorted_slots, cand, c, s):  # pragma: no cover - compiled
+    """``(len(cand),)`` a lower bound of each candidate's assignment total (m^2), less a bound
+    of its rounding: the centred team ``px``, ``py`` turned into the formation frame (by minus
+    the heading, cosine ``c``, sine ``s``), matched coordinate by coordinate.
+
+    For every assignment, sum |a_i - t_j|^2 is the sum of its x parts and of its y parts, and
+    each part is at least the least 1-D matching of those coordinates, which pairs them in
+    sorted order (the rearrangement inequality).  A rotation keeps every distance, so the
+    bound holds for the turned slots the solver uses.  It is never below the norm bound
+    (| |P| - |T| |)^2 (Cauchy-Schwarz), and costs O(N) per formation.
+    """
+    n = px.shape[0]
+    ax = np.sort(c * px + s * py)
+    ay = np.sort(c * py - s * px)
+    norm_p = 0.0
+    for i in range(n):
+        norm_p += px[i] * px[i] + py[i] * py[i]
+    out = np.empty(cand.shape[0])
+    for j in range(cand.shape[0]):
+        ss = sorted_slots[cand[j]]
+        lb, norm_t = 0.0, 0.0
+        for i in range(n):
+            lb += (ax[i] - ss[0, i]) ** 2 + (ay[i] - ss[1, i]) ** 2
+            norm_t += ss[0, i] * ss[0, i] + ss[1, i] * ss[1, i]
+        # the rounding of the turn, the centring and the sums here and in the solver's total:
+        # a few ulps of the magnitudes summed per term, generously
+        out[j] = lb - 32.0 * n * _EPS * (norm_p + norm_t)
+    return out
+
+
+@nb.njit(cache=True)
+def _closest_label_free(positions, slots, sorted_slots, cand, heading, first, duals, cols):  # pragma: no cover - compiled
     n = positions.shape[0]
     c, s = np.cos(heading), np.sin(heading)
     px = positions[:, 0] - positions[:, 0].mean()
@@ -383,27 +437,22 @@ def _closest_label_free(positions, slots, cand, heading, first, duals, cols):  #
     for j in range(cand.shape[0]):
         if cand[j] == first:
             first_j = j
-    norm_p = np.sqrt((px * px).sum() + (py * py).sum())
+    bound = _marginal_bounds(px, py, sorted_slots, cand, c, s)
+    order = np.argsort(bound, kind="mergesort")  # the least bound first: the likeliest winners
     for t in range(cand.shape[0] + 1):
         if t == 0:
             j = first_j  # the last closest shape first: the likeliest to set a tight bound
             if j < 0:
                 continue
         else:
-            j = t - 1
+            j = order[t - 1]
             if j == first_j:
                 continue
         if best_j >= 0:
-            # the cheapest bound first: centred and turned, the slots keep their norm, and in R^2N
-            # |P - T| >= | |P| - |T| | (the triangle inequality), with a margin for its rounding
-            sl = slots[cand[j]]
-            mx, my = sl[:, 0].mean(), sl[:, 1].mean()
-            norm_t = 0.0
-            for i in range(n):
-                norm_t += (sl[i, 0] - mx) ** 2 + (sl[i, 1] - my) ** 2
-            norm_t = np.sqrt(norm_t)
-            slack = 8.0 * n * _EPS * (norm_p + norm_t)  # the rounding of the two norms, m
-            if (abs(norm_p - norm_t) - slack) / np.sqrt(n) > best_err * (1.0 + 1e-9):
+            # the cheapest bound first; the others come in increasing bound, so none of them can win
+            if bound[j] > 0.0 and np.sqrt(bound[j] / n) > best_err * (1.0 + 1e-9):
+                if t > 0:
+                    break
                 continue
         _centred_cost(px, py, slots[cand[j]], c, s, cost)
         if best_j >= 0:
@@ -444,11 +493,12 @@ def closest_label_free(positions: np.ndarray, library: FormationLibrary, cand: n
     What ``np.argmin`` picks from :func:`label_free_errors` over ``cand`` (the first of equal
     errors), and the same error bit for bit, but without solving the assignments that cannot
     win: a formation is skipped when a lower bound of its error, less a bound of the bound's
-    own rounding, exceeds the best error found.  The bounds: the norms of the centred team and
-    of the centred formation (``| |P| - |T| | <= |P - T|``), then the dual bound of the
-    formation's last potentials (weak duality; the row minima with no potentials yet).
-    ``first`` (a formation index, e.g. the last closest) is evaluated first, for a tight bound
-    early.
+    own rounding, exceeds the best error found.  The bounds: the marginal one, the team's and
+    the formation's coordinates matched axis by axis in the formation's frame
+    (:func:`_marginal_bounds`, O(N)), then the dual bound of the formation's last potentials
+    (weak duality; the row minima with no potentials yet).  ``first`` (a formation index, e.g.
+    the last closest) is evaluated first, for a tight bound early, then the others in
+    increasing marginal bound, so the search stops at the first one that bound rules out.
 
     ``warm``: ``(duals (F, N) float64, cols (F, N) int64)`` for the library's ``F`` formations,
     from :func:`warm_start` and kept between calls on the same team: each assignment starts
@@ -459,7 +509,7 @@ def closest_label_free(positions: np.ndarray, library: FormationLibrary, cand: n
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     duals, cols = warm_start(len(library), positions.shape[0]) if warm is None else warm
-    j, err = _closest_label_free(positions, library._stacked, np.ascontiguousarray(cand, dtype=np.int64),
+    j, err = _closest_label_free(positions, library._stacked, library._sorted, np.ascontiguousarray(cand, dtype=np.int64),
                                  float(heading), int(first), duals, cols)
     return int(j), float(err)
 

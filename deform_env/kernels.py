@@ -166,7 +166,7 @@ def sense(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, o
 
 @nb.njit(cache=True, parallel=True)
 def sense_closest(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, offsets, segs, discs, radius, rmax, n_lidar, limits,
-                  no_return, slots, cand, first, duals, cols, chunks):  # pragma: no cover - compiled
+                  no_return, slots, sorted_slots, cand, first, duals, cols, chunks):  # pragma: no cover - compiled
     """:func:`sense` and the closest library shape after a step, shared among numba's threads
     (the two need only the new poses; a single env with ``threads`` > 1 uses it).
 
@@ -195,7 +195,7 @@ def sense_closest(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, look
     best = np.empty(2)
     for t in nb.prange(k + 1):
         if t == 0:
-            j, err = _closest_label_free(p1, slots, cand, mean_heading(h1), first, duals, cols)
+            j, err = _closest_label_free(p1, slots, sorted_slots, cand, mean_heading(h1), first, duals, cols)
             best[0] = j
             best[1] = err
         else:
