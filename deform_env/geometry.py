@@ -216,15 +216,13 @@ def _atan2_approx(y, x):  # pragma: no cover
 
 
 @nb.njit(cache=True, inline="always")
-def _bins_of(lo, hi, mark):  # pragma: no cover
-    """Mark the bins of the directions ``[lo, hi]`` (rad) in ``mark (_BINS,)``; return
-    ``(b_lo, b_hi)``, the bins to visit (each taken modulo ``_BINS``)."""
+def _bins_of(lo, hi):  # pragma: no cover
+    """``(b_lo, b_hi)``: the bins of the directions ``[lo, hi]`` (rad) to visit, each taken
+    modulo ``_BINS`` (every bin once at most)."""
     b_lo = int(np.floor(lo * _PER_RAD))
     b_hi = int(np.floor(hi * _PER_RAD))
     if b_hi - b_lo >= _BINS - 1:
         b_lo, b_hi = 0, _BINS - 1
-    for bu in range(b_lo, b_hi + 1):
-        mark[bu & (_BINS - 1)] = True
     return b_lo, b_hi
 
 
@@ -236,12 +234,11 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
     the range is given its interval of directions as seen from the ray origin, widened by
     ``_ANG_MARGIN`` (every direction when the origin lies inside a disc, or on or next to a
     segment): for a disc an upper bound of its angular radius about its centre's direction,
-    for a segment the angle it subtends from its first end (anticlockwise).  A ray in a bin
-    that no segment's interval touches hits no segment; one in a bin that no primitive touches
-    hits nothing, and its direction is not even computed.  Every other ray is tested against
-    every segment within the range, and against the discs whose interval touches its bin.  A
-    ray left out misses, so each distance is the minimum over the same hits as testing every
-    primitive against every ray, bit for bit.
+    for a segment the angle it subtends from its first end (anticlockwise).  Each primitive is
+    tested against the rays of the bins its interval touches only (a disc, against those of
+    them within its interval), so a ray in a bin that no primitive touches hits nothing, and
+    its direction is not even computed.  A ray left out misses, so each distance is the
+    minimum over the same hits as testing every primitive against every ray, bit for bit.
     """
     n_r, n_k = angles.shape
     n_d = discs.shape[0] + robots.shape[0]
@@ -254,8 +251,8 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
     order = np.empty(n_k, np.int64)
     ray_bin = np.empty(n_k, np.int64)
     rel = np.empty((segs.shape[0], 4))  # kept segments: start relative to the origin, direction
-    seg_bin = np.empty(_BINS, np.bool_)  # bins some kept segment's directions touch
-    any_bin = np.empty(_BINS, np.bool_)  # bins some kept primitive's directions touch
+    seg_lo = np.empty(segs.shape[0], np.int64)  # and their bins
+    seg_hi = np.empty(segs.shape[0], np.int64)
     disc_lo = np.empty(n_d, np.int64)  # per disc its bins (b_lo > b_hi: out of range)
     disc_hi = np.empty(n_d, np.int64)
     disc_ac = np.empty(n_d)  # and its interval: centre direction and half-width, rad (inf: every ray)
@@ -276,7 +273,6 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
         for j in range(n_k):
             order[fill[ray_bin[j]]] = j
             fill[ray_bin[j]] += 1
-        seg_bin[:] = False
         # segments: cull those whose bounding box lies beyond the range; the others' directions
         ns = 0
         for k in range(segs.shape[0]):
@@ -296,11 +292,10 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
                 if min(lp2, lq2) < 1e-12 or sub > np.pi - 0.05 or abs(cr) <= 1e-9 * np.sqrt(lp2 * lq2):
                     # the origin on the segment, next to it, or on (or next to) its line, where the
                     # hit test's terms can be rounding alone: every direction, as the plain test
-                    seg_bin[:] = True
+                    seg_lo[ns - 1], seg_hi[ns - 1] = 0, _BINS - 1
                 else:
                     a0 = np.arctan2(py, px) if cr >= 0.0 else np.arctan2(qy, qx)
-                    _bins_of(a0 - _ANG_MARGIN, a0 + sub + _ANG_MARGIN, seg_bin)
-        any_bin[:] = seg_bin
+                    seg_lo[ns - 1], seg_hi[ns - 1] = _bins_of(a0 - _ANG_MARGIN, a0 + sub + _ANG_MARGIN)
         # discs (obstacles, then teammates): those within the range, and their directions
         for k in range(n_d):
             disc_lo[k], disc_hi[k] = 1, 0
@@ -320,25 +315,27 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
                 continue
             rw = r + 1e-6
             if d2 <= 2.0 * rw * rw:  # the origin inside the disc, or near it: every ray
-                disc_lo[k], disc_hi[k] = _bins_of(0.0, 2.0 * np.pi, any_bin)
+                disc_lo[k], disc_hi[k] = 0, _BINS - 1
                 disc_ac[k], disc_half[k] = 0.0, np.inf
             else:
                 # asin(x) <= x / sqrt(1 - x^2): rw / sqrt(d2 - rw^2) bounds the angular radius
                 ac = _atan2_approx(fy, fx)
                 half = rw / np.sqrt(d2 - rw * rw) + _ANG_MARGIN + _ATAN_ERR
-                disc_lo[k], disc_hi[k] = _bins_of(ac - half, ac + half, any_bin)
+                disc_lo[k], disc_hi[k] = _bins_of(ac - half, ac + half)
                 disc_ac[k], disc_half[k] = ac, half + _ANG_MARGIN
         have[:] = False
-        if ns > 0:
-            for j in range(n_k):
-                if not seg_bin[ray_bin[j]]:
-                    continue
-                dxr, dyr = np.cos(angles[i, j]), np.sin(angles[i, j])
-                dxs[j], dys[j] = dxr, dyr
-                have[j] = True
-                best = np.inf
-                for q in range(ns):
-                    px, py, ex, ey = rel[q, 0], rel[q, 1], rel[q, 2], rel[q, 3]
+        # every segment against the rays of the bins its interval touches (its hits, as the
+        # plain test of every ray finds them; the least over them is the same in any order)
+        for q in range(ns):
+            px, py, ex, ey = rel[q, 0], rel[q, 1], rel[q, 2], rel[q, 3]
+            for bu in range(seg_lo[q], seg_hi[q] + 1):
+                b = bu & (_BINS - 1)
+                for r_ in range(count[b], count[b + 1]):
+                    j = order[r_]
+                    if not have[j]:
+                        dxs[j], dys[j] = np.cos(angles[i, j]), np.sin(angles[i, j])
+                        have[j] = True
+                    dxr, dyr = dxs[j], dys[j]
                     den = dxr * ey - dyr * ex
                     if den != 0.0:
                         # t = nt / den and s = nu / den; a quotient has the sign of its numerator
@@ -348,9 +345,8 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
                             continue
                         t = nt / den
                         s = nu / den
-                        if t >= 0.0 and s >= 0.0 and s <= 1.0 and t < best:
-                            best = t
-                obst[i, j] = best
+                        if t >= 0.0 and s >= 0.0 and s <= 1.0 and t < obst[i, j]:
+                            obst[i, j] = t
         for k in range(n_d):
             if disc_lo[k] > disc_hi[k]:
                 continue
