@@ -131,3 +131,32 @@ def test_a_tie_between_equal_shapes_survives_the_bounds_rounding():
         errs = label_free_errors(pos, lib, h)
         assert got == (int(np.argmin(errs)), float(errs.min())), trial
 
+
+
+@pytest.mark.parametrize("n", [4, 12, 50])
+def test_the_marginal_bound_never_exceeds_the_assignment_total(n):
+    """``_marginal_bounds`` (the coordinates matched axis by axis in the formation frame) is a
+    lower bound of every formation's optimal assignment total, teams in formation to 1e-9 m
+    included, and at least the norm bound (| |P| - |T| |)^2 less its rounding margin."""
+    from deform_env.formations import _assignment_cost, _centred_cost, _marginal_bounds
+
+    lib = FormationLibrary.generated(n)
+    rng = np.random.default_rng(200 + n)
+    cand = np.arange(len(lib))
+    cost = np.empty((n, n))
+    for trial in range(30):
+        h = float(rng.uniform(-np.pi, np.pi))
+        f = lib.formations[rng.integers(len(lib))]
+        pos = rotate(f.slots, h) + rng.normal(0.0, [1e-9, 0.05, 1.0][trial % 3], (n, 2)) + rng.normal(0, 5, 2)
+        px, py = pos[:, 0] - pos[:, 0].mean(), pos[:, 1] - pos[:, 1].mean()
+        c, s = np.cos(h), np.sin(h)
+        bounds = _marginal_bounds(px, py, lib.sorted_slots, cand, c, s)
+        norm_p = np.sqrt((px ** 2).sum() + (py ** 2).sum())
+        for j in cand:
+            _centred_cost(px, py, lib.slot_array[j], c, s, cost)
+            total = _assignment_cost(cost)
+            assert bounds[j] <= total, (n, trial, j, bounds[j], total)
+            t = lib.slot_array[j] - lib.slot_array[j].mean(0)
+            norm_t = np.sqrt((t ** 2).sum())
+            margin = 64.0 * n * np.finfo(float).eps * (norm_p ** 2 + norm_t ** 2)  # the bound's own, and some
+            assert bounds[j] >= (norm_p - norm_t) ** 2 - margin, (n, trial, j)
