@@ -27,7 +27,9 @@ Sections (``--sections single,vector,ppo``, all by default):
   ``PettingZooVecEnv`` (env copies stepped one after another) and on ``VectorVecEnv``
   (``--ppo-copies`` worlds stepped together, on ``--ppo-threads`` threads, 2 as in ``deform
   train ppo``; and the same on ``dynamics="kinematic"``): robot-steps/s of rollout collection alone and of
-  end-to-end training (collection plus the update), and the update's share.  ``--ppo-baseline
+  end-to-end training (collection plus the update), and the update's share.  torch runs on one
+  thread for every engine unless ``--ppo-torch-threads`` says otherwise (0: torch's own default,
+  2 here, as ``deform train ppo`` leaves it).  ``--ppo-baseline
   DIR`` also times ``PettingZooVecEnv`` of another checkout (e.g. the commit before the speed
   work) in a child process, interleaved round by round.
 
@@ -279,7 +281,7 @@ def trig_floor(reps: int = 20000) -> dict:
 
 
 # ---------------------------------------------------------------------------------- ppo
-def _profile_update(model, top: int = 12) -> dict:
+def _profile_update(model, top: int = 12, torch_threads: int = 1) -> dict:
     """cProfile of one PPO update (SB3's ``train()`` after one rollout): its time, gradient steps,
     and the functions with the most time of their own, each as a share of the update."""
     import cProfile
@@ -300,6 +302,9 @@ def _profile_update(model, top: int = 12) -> dict:
 
     class _Timed(_Start):
         def _on_rollout_end(self) -> None:
+            import torch
+
+            torch.set_num_threads(torch_threads)  # as ppo_section's clock does
             t["t0"] = time.perf_counter()
             super()._on_rollout_end()
 
@@ -316,14 +321,14 @@ def _profile_update(model, top: int = 12) -> dict:
 
 
 def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = None, epochs: int | None = None, batch: int | None = None,
-                threads: int = 2, profile: bool = False) -> dict:
+                threads: int = 2, profile: bool = False, torch_threads: int = 1) -> dict:
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
     from deform_train.ppo import PPOSettings, build_ppo
     from deform_train.vec_env import PettingZooVecEnv, VectorVecEnv
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(torch_threads)  # for every engine, and the baseline's child
     settings = PPOSettings(n_steps=16, batch_size=256, n_epochs=1) if tiny else PPOSettings()
     if epochs is not None or batch is not None:  # the update's own hyper-parameters, to show their effect
         settings = dataclasses.replace(settings, n_epochs=epochs or settings.n_epochs, batch_size=batch or settings.batch_size)
@@ -342,6 +347,10 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
 
         def _on_rollout_end(self) -> None:
             self.collect += time.perf_counter() - self._t0
+            # numba's OpenMP layer and torch share one OpenMP runtime: a parallel numba call (the
+            # vector engine on 2 threads) leaves torch's OpenMP count at numba's; the update runs on
+            # the stated count (MKL's own count is not touched by numba)
+            torch.set_num_threads(torch_threads)
 
         def _on_step(self) -> bool:
             return True
@@ -353,7 +362,7 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
         models[name] = model
     base = None
     if baseline:
-        base = BaselinePPO(baseline, copies, settings, kw)
+        base = BaselinePPO(baseline, copies, settings, kw, torch_threads)
     names = list(engines) + (["copies, baseline checkout"] if base else [])
     stats: dict[str, dict] = {k: {"collect_s": 0.0, "total_s": 0.0, "robot_steps": 0} for k in names}
     for _ in range(rounds):
@@ -382,14 +391,15 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
     a, b = stats["copies (PettingZooVecEnv)"], stats["vector (VectorVecEnv)"]
     k = stats["vector, kinematic dynamics (VectorVecEnv)"]
     out = {
-        "copies": copies, "robots": 4, "vector_threads": threads, "settings": {k: getattr(settings, k) for k in ("n_steps", "batch_size", "n_epochs", "net_arch")},
+        "copies": copies, "robots": 4, "vector_threads": threads, "torch_threads": torch_threads,
+        "settings": {k: getattr(settings, k) for k in ("n_steps", "batch_size", "n_epochs", "net_arch")},
         "results": stats, "rollout_ratio": b["collect_robot_steps_per_s"] / a["collect_robot_steps_per_s"],
         "train_ratio": b["train_robot_steps_per_s"] / a["train_robot_steps_per_s"],
         "kinematic_rollout_ratio": k["collect_robot_steps_per_s"] / a["collect_robot_steps_per_s"],
         "kinematic_train_ratio": k["train_robot_steps_per_s"] / a["train_robot_steps_per_s"],
     }
     if profile:
-        out["update_profile"] = _profile_update(models["vector (VectorVecEnv)"])
+        out["update_profile"] = _profile_update(models["vector (VectorVecEnv)"], torch_threads=torch_threads)
     if base is not None:
         c = stats["copies, baseline checkout"]
         out["baseline"] = baseline
@@ -414,6 +424,8 @@ def main() -> None:
     ap.add_argument("--ppo-threads", type=int, default=2, help="ppo: threads of the vector engine's compiled step (deform train ppo's default)")
     ap.add_argument("--ppo-baseline-commit", default=None, metavar="SHA",
                     help=f"ppo: --ppo-baseline with this commit's packages, checked out as a git worktree (e.g. {FILING_COMMIT}, the code when the throughput issue was filed)")
+    ap.add_argument("--ppo-torch-threads", type=int, default=1,
+                    help="ppo: torch's threads for every engine and the baseline (default 1; 0: torch's own default, as deform train ppo runs)")
     ap.add_argument("--ppo-profile", action="store_true", help="ppo: also cProfile one update of the vector engine's model (the functions with the most time)")
     ap.add_argument("--ppo-epochs", type=int, default=None, help="ppo: n_epochs of the update (default: PPOSettings')")
     ap.add_argument("--ppo-batch", type=int, default=None, help="ppo: batch_size of the update (default: PPOSettings')")
@@ -430,6 +442,8 @@ def main() -> None:
         ap.error("give --ppo-baseline or --ppo-baseline-commit, not both")
     if args.ppo_threads < 1:
         ap.error(f"--ppo-threads must be at least 1, got {args.ppo_threads}")
+    if args.ppo_torch_threads < 0:
+        ap.error(f"--ppo-torch-threads must be 0 (torch's default) or more, got {args.ppo_torch_threads}")
     ppo_only = [f for f, v in (("--ppo-baseline", args.ppo_baseline), ("--ppo-baseline-commit", args.ppo_baseline_commit), ("--ppo-profile", args.ppo_profile))
                 if v]
     if ppo_only and "ppo" not in sections:
@@ -438,6 +452,10 @@ def main() -> None:
         ap.error(f"--load must be >= 0, got {args.load}")
     steps = min(args.steps, 200) if args.tiny else args.steps
     out: dict = {"load_average": os.getloadavg(), "cpus": os.cpu_count(), "load": args.load}
+    if "ppo" in sections and args.ppo_torch_threads == 0:  # torch's own default, read before the vector section sets it
+        import torch
+
+        args.ppo_torch_threads = torch.get_num_threads()
     with busy(args.load):
         _measure(args, sections, steps, out)
     out["load_average_end"] = os.getloadavg()
@@ -475,7 +493,7 @@ def _measure(args, sections: set, steps: int, out: dict) -> None:
             args.ppo_baseline, sha, tree = baseline_packages(args.ppo_baseline_commit)
         try:
             out["ppo"] = ppo_section(4 if args.tiny else args.ppo_copies, 1 if args.tiny else args.rounds, args.tiny, args.ppo_baseline, args.ppo_epochs,
-                                     args.ppo_batch, min(args.ppo_threads, numba.config.NUMBA_NUM_THREADS), args.ppo_profile)
+                                     args.ppo_batch, min(args.ppo_threads, numba.config.NUMBA_NUM_THREADS), args.ppo_profile, args.ppo_torch_threads)
         finally:
             if tree:
                 remove_baseline(tree)
@@ -512,7 +530,7 @@ def _print(out: dict) -> None:
                   f"(at most {f['env_steps_per_s_one_thread_at_most']:,.0f} env-steps/s per thread were that the whole step)")
     if "ppo" in out:
         p = out["ppo"]
-        print(f"\nPPO, {p['copies']} copies x {p['robots']} robots, settings {p['settings']}, vector engine on {p.get('vector_threads', 1)} threads")
+        print(f"\nPPO, {p['copies']} copies x {p['robots']} robots, settings {p['settings']}, vector engine on {p.get('vector_threads', 1)} threads, torch on {p.get('torch_threads', 1)}")
         for k, x in p["results"].items():
             print(f"{k:<42} rollout {x['collect_robot_steps_per_s']:>9,.0f} robot-steps/s   end-to-end {x['train_robot_steps_per_s']:>9,.0f}   update share {x['update_share']:.0%}")
         print(f"ratios vector / copies: rollout {p['rollout_ratio']:.2f}, end-to-end {p['train_ratio']:.2f}")

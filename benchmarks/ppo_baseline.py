@@ -16,8 +16,9 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from deform_train.ppo import PPOSettings, build_ppo
 from deform_train.vec_env import PettingZooVecEnv
-torch.set_num_threads(1)
 cfg = json.loads(sys.argv[1])
+if cfg.get("torch_threads", 1):  # 0: torch's own default, as deform train ppo leaves it
+    torch.set_num_threads(cfg.get("torch_threads", 1))
 class Clock(BaseCallback):
     def __init__(self):
         super().__init__(); self.collect = 0.0
@@ -94,10 +95,10 @@ class BaselinePPO:
     """Today's ``deform train ppo`` (``PettingZooVecEnv``) from another checkout's packages, in a
     child process driven round by round."""
 
-    def __init__(self, pkgs: str, copies: int, settings, env: dict) -> None:
+    def __init__(self, pkgs: str, copies: int, settings, env: dict, torch_threads: int = 1) -> None:
         import subprocess
 
-        cfg = {"copies": copies, "env": env,
+        cfg = {"copies": copies, "env": env, "torch_threads": torch_threads,
                "settings": {k: getattr(settings, k) for k in ("n_steps", "batch_size", "n_epochs")} | {"net_arch": list(settings.net_arch)}}
         envv = dict(os.environ, PYTHONPATH=pkgs)
         # -P and a working directory outside this checkout: the child imports the packages of

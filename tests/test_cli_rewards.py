@@ -79,6 +79,9 @@ def test_the_throughput_benchmark_runs_against_the_installed_mpe2():
     assert doc["provenance"]["code_version"] and doc["single"] == res["single"] and doc["argv"][-2:] == ["--out", str(rows)]
     assert res["peer"].startswith("mpe2_simple_spread_v") and res["ratio_N4_vs_mpe2"] > 0
     assert res["ppo"]["rollout_ratio"] > 0 and set(res["ppo"]["settings"]) == {"n_steps", "batch_size", "n_epochs", "net_arch"}
+    assert res["ppo"]["torch_threads"] == 1  # --ppo-torch-threads' default
+    bad = subprocess.run([sys.executable, str(script), "--sections", "ppo", "--ppo-torch-threads", "-1"], capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "--ppo-torch-threads must be 0" in bad.stderr
     if "vector" in res:
         assert res["vector"]["results"]["B8"]["torch1"]["ratio_vs_vmas_torch1"] > 0
 

@@ -27,6 +27,12 @@ def _fn(name: str) -> str:
     return m.group(1) if m else name
 
 
+def _torch(p: dict) -> str:
+    """torch's threads in a PPO run (one, unless the run says otherwise)."""
+    n = p.get("torch_threads", 1)
+    return "torch on one thread" if n == 1 else f"torch on {n} threads (for every engine and the baseline)"
+
+
 def render() -> str:
     """The tables block, from the newest committed run that has each section."""
     every = sorted((json.loads(p.read_text()) | {"_file": p.name} for p in ROWS.glob("*.json")), key=lambda d: d["provenance"]["date"])
@@ -115,7 +121,7 @@ def render() -> str:
                     f"same run (`trig_floor`): one thread could not pass {_n(f['env_steps_per_s_one_thread_at_most'])} env-steps/s with our sensors "
                     f"were that the whole step."]
     def variant(d: dict) -> bool:  # a run of other settings (the update's own hyper-parameters, copies, threads, a smoke test)
-        return any(a.split("=")[0] in ("--ppo-epochs", "--ppo-batch", "--ppo-copies", "--ppo-threads", "--tiny") for a in d.get("argv", []))
+        return any(a.split("=")[0] in ("--ppo-epochs", "--ppo-batch", "--ppo-copies", "--ppo-threads", "--ppo-torch-threads", "--tiny") for a in d.get("argv", []))
 
     ppo = next((d for d in reversed(docs) if "ppo" in d and not variant(d)), None)
     if ppo:
@@ -123,7 +129,7 @@ def render() -> str:
         cells = "; ".join(f"{k}: rollout {_n(x['collect_robot_steps_per_s'])} robot-steps/s, end-to-end {_n(x['train_robot_steps_per_s'])}, "
                           f"update {100 * x['update_share']:.0f} % of the time" for k, x in p["results"].items())
         out += ["", f"PPO, from [`{ppo['_file']}`](docs/results/throughput/{ppo['_file']}) (code version `{prov['code_version']}`; {p['copies']} copies x "
-                f"{p['robots']} robots, settings {json.dumps(p['settings'])}, torch on one thread"
+                f"{p['robots']} robots, settings {json.dumps(p['settings'])}, {_torch(p)}"
                 f"{'' if 'vector_threads' not in p else ', the vector engine on ' + str(p['vector_threads']) + ' threads'}): {cells}. Vector over copies: rollout "
                 f"{p['rollout_ratio']:.2f}x, end-to-end {p['train_ratio']:.2f}x."]
         if "kinematic_rollout_ratio" in p:
@@ -145,7 +151,7 @@ def render() -> str:
             if "ppo" in d and variant(d) and d["provenance"]["date"] >= ppo["provenance"]["date"]:
                 q = d["ppo"]
                 other = "" if d["provenance"]["code_version"] == prov["code_version"] else f", code version `{d['provenance']['code_version']}`"
-                out[-1] += (f" With {q['copies']} copies, the vector engine on {q.get('vector_threads', 1)} threads, the update's `n_epochs` "
+                out[-1] += (f" With {q['copies']} copies, the vector engine on {q.get('vector_threads', 1)} threads, {_torch(q)}, the update's `n_epochs` "
                             f"{q['settings']['n_epochs']} and `batch_size` {q['settings']['batch_size']} "
                             f"([`{d['_file']}`](docs/results/throughput/{d['_file']}){other}): update {100 * q['results']['vector (VectorVecEnv)']['update_share']:.0f} % "
                             f"of the vector run's time, vector over copies rollout {q['rollout_ratio']:.2f}x, end-to-end {q['train_ratio']:.2f}x"
