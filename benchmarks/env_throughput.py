@@ -28,8 +28,9 @@ Sections (``--sections single,vector,ppo``, all by default):
   (``--ppo-copies`` worlds stepped together, on ``--ppo-threads`` threads, 2 as in ``deform
   train ppo``; and the same on ``dynamics="kinematic"``): robot-steps/s of rollout collection alone and of
   end-to-end training (collection plus the update), and the update's share.  torch runs on one
-  thread for every engine unless ``--ppo-torch-threads`` says otherwise (0: torch's own default,
-  2 here, as ``deform train ppo`` leaves it).  ``--ppo-baseline
+  thread for every engine unless ``--ppo-torch-threads`` says otherwise (0: as ``deform train
+  ppo`` runs: torch's own default, 2 here, for the copies, the baseline and the vector engines'
+  updates, and one thread for the vector engines' rollouts).  ``--ppo-baseline
   DIR`` also times ``PettingZooVecEnv`` of another checkout (e.g. the commit before the speed
   work) in a child process, interleaved round by round.
 
@@ -321,11 +322,15 @@ def _profile_update(model, top: int = 12, torch_threads: int = 1) -> dict:
 
 
 def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = None, epochs: int | None = None, batch: int | None = None,
-                threads: int = 2, profile: bool = False, torch_threads: int = 1) -> dict:
+                threads: int = 2, profile: bool = False, torch_threads: int = 1, as_trained: bool = False) -> dict:
+    """PPO on both adapters (see the module docstring).  ``torch_threads``: torch's threads for
+    every engine and the baseline; ``as_trained``: the vector engines' rollouts on one torch
+    thread and their updates on ``torch_threads``, as ``deform train ppo`` runs them
+    (:class:`deform_train.ppo.TorchThreads`)."""
     import torch
-    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
-    from deform_train.ppo import PPOSettings, build_ppo
+    from deform_train.ppo import PPOSettings, TorchThreads, build_ppo
     from deform_train.vec_env import PettingZooVecEnv, VectorVecEnv
 
     torch.set_num_threads(torch_threads)  # for every engine, and the baseline's child
@@ -377,7 +382,8 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
             clock = _Clock()
             steps = model.n_steps * model.n_envs * (1 if tiny else 2)
             t0 = time.perf_counter()
-            model.learn(steps, callback=clock, reset_num_timesteps=False)
+            cb = CallbackList([clock, TorchThreads(1, torch_threads)]) if as_trained and name.startswith("vector") else clock
+            model.learn(steps, callback=cb, reset_num_timesteps=False)
             s = stats[name]
             s["total_s"] += time.perf_counter() - t0
             s["collect_s"] += clock.collect
@@ -391,7 +397,7 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
     a, b = stats["copies (PettingZooVecEnv)"], stats["vector (VectorVecEnv)"]
     k = stats["vector, kinematic dynamics (VectorVecEnv)"]
     out = {
-        "copies": copies, "robots": 4, "vector_threads": threads, "torch_threads": torch_threads,
+        "copies": copies, "robots": 4, "vector_threads": threads, "torch_threads": torch_threads, "torch_as_trained": as_trained,
         "settings": {k: getattr(settings, k) for k in ("n_steps", "batch_size", "n_epochs", "net_arch")},
         "results": stats, "rollout_ratio": b["collect_robot_steps_per_s"] / a["collect_robot_steps_per_s"],
         "train_ratio": b["train_robot_steps_per_s"] / a["train_robot_steps_per_s"],
@@ -425,7 +431,8 @@ def main() -> None:
     ap.add_argument("--ppo-baseline-commit", default=None, metavar="SHA",
                     help=f"ppo: --ppo-baseline with this commit's packages, checked out as a git worktree (e.g. {FILING_COMMIT}, the code when the throughput issue was filed)")
     ap.add_argument("--ppo-torch-threads", type=int, default=1,
-                    help="ppo: torch's threads for every engine and the baseline (default 1; 0: torch's own default, as deform train ppo runs)")
+                    help="ppo: torch's threads for every engine and the baseline (default 1); 0: as deform train ppo runs, torch's own default "
+                         "everywhere except the vector engines' rollouts, on one thread")
     ap.add_argument("--ppo-profile", action="store_true", help="ppo: also cProfile one update of the vector engine's model (the functions with the most time)")
     ap.add_argument("--ppo-epochs", type=int, default=None, help="ppo: n_epochs of the update (default: PPOSettings')")
     ap.add_argument("--ppo-batch", type=int, default=None, help="ppo: batch_size of the update (default: PPOSettings')")
@@ -452,10 +459,10 @@ def main() -> None:
         ap.error(f"--load must be >= 0, got {args.load}")
     steps = min(args.steps, 200) if args.tiny else args.steps
     out: dict = {"load_average": os.getloadavg(), "cpus": os.cpu_count(), "load": args.load}
-    if "ppo" in sections and args.ppo_torch_threads == 0:  # torch's own default, read before the vector section sets it
+    if "ppo" in sections:  # torch's own default, read before the vector section sets it
         import torch
 
-        args.ppo_torch_threads = torch.get_num_threads()
+        args.torch_default_threads = torch.get_num_threads()
     with busy(args.load):
         _measure(args, sections, steps, out)
     out["load_average_end"] = os.getloadavg()
@@ -493,7 +500,8 @@ def _measure(args, sections: set, steps: int, out: dict) -> None:
             args.ppo_baseline, sha, tree = baseline_packages(args.ppo_baseline_commit)
         try:
             out["ppo"] = ppo_section(4 if args.tiny else args.ppo_copies, 1 if args.tiny else args.rounds, args.tiny, args.ppo_baseline, args.ppo_epochs,
-                                     args.ppo_batch, min(args.ppo_threads, numba.config.NUMBA_NUM_THREADS), args.ppo_profile, args.ppo_torch_threads)
+                                     args.ppo_batch, min(args.ppo_threads, numba.config.NUMBA_NUM_THREADS), args.ppo_profile,
+                                     args.ppo_torch_threads or args.torch_default_threads, args.ppo_torch_threads == 0)
         finally:
             if tree:
                 remove_baseline(tree)

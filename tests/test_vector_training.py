@@ -65,3 +65,36 @@ def test_train_refuses_a_thread_count_below_one(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["train", "ppo", "--threads", "0", "--out", str(tmp_path / "m")])
     assert e.value.code == 2 and "--threads: must be at least 1, got 0" in capsys.readouterr().err
+
+
+def test_torch_threads_follow_the_ppo_phase(tmp_path):
+    """deform train ppo: the vector engine's rollouts on one torch thread, the updates on torch's
+    default count (TorchThreads); the sidecar records both, and bad counts are refused."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+    from deform_train.ppo import PPOSettings, TorchThreads, build_ppo, train_ppo
+
+    default = torch.get_num_threads()
+    seen = []
+
+    class Probe(BaseCallback):
+        def _on_step(self) -> bool:
+            seen.append(torch.get_num_threads())
+            return True
+
+    small = PPOSettings(n_steps=16, batch_size=64, n_epochs=1, net_arch=(8, 8))
+    model = build_ppo(VectorVecEnv({"scenario": "corridor", "num_robots": 4, "max_cycles": 30}, copies=1, seed=0), small, seed=0)
+    try:
+        torch.set_num_threads(2)
+        model.learn(3 * 64, callback=CallbackList([Probe(), TorchThreads(rollout=1, update=2)]))  # 3 rollouts of 16 x 4 slots
+        assert len(seen) == 48 and set(seen) == {1} and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(default)
+    out = tmp_path / "m"
+    train_ppo("corridor", timesteps=64, seed=0, out=out, copies=1, checkpoint_every=0, progress_bar=False, settings=small, max_cycles=30)
+    assert json.loads(out.with_suffix(".json").read_text())["torch_threads"] == {"rollout": 1, "update": default}
+    assert torch.get_num_threads() == default  # the last phase was an update
+    for bad in (0, 1.5):
+        with pytest.raises(ValueError, match="update threads must be a whole number of at least 1"):
+            TorchThreads(rollout=1, update=bad)

@@ -39,7 +39,7 @@ from deform_policies.features import FEATURE_MAPS, FEATURES
 
 from .vec_env import PettingZooVecEnv, VectorVecEnv
 
-__all__ = ["PPOSettings", "build_ppo", "train_ppo", "CurveCallback", "FEATURES", "resolve_features"]
+__all__ = ["PPOSettings", "build_ppo", "train_ppo", "CurveCallback", "TorchThreads", "FEATURES", "resolve_features"]
 
 
 def resolve_features(features: str | None, init_from: str | None) -> str:
@@ -89,6 +89,42 @@ def build_ppo(venv: PettingZooVecEnv | VectorVecEnv, settings: PPOSettings = PPO
         max_grad_norm=s.max_grad_norm, policy_kwargs=s.policy_kwargs(), seed=seed, device="cpu",
         tensorboard_log=tensorboard_log, verbose=verbose,
     )
+
+
+class TorchThreads(BaseCallback):
+    """torch's intra-op threads by PPO phase: ``rollout`` while the envs step, ``update`` during
+    SB3's gradient steps.
+
+    With the vector engine on several threads its compiled kernels take the cores during a
+    rollout, and torch's OpenMP threads, idle between the policy's small forward passes, would
+    spin beside them (numba's OpenMP layer and torch share one OpenMP runtime); during the
+    update the envs are idle and torch can have the cores.  ``deform train ppo`` runs the vector
+    engine's rollouts with ``rollout=1`` and its updates on torch's default count.
+
+    Args:
+        rollout: torch threads while collecting a rollout (>= 1).
+        update: torch threads for the update (>= 1).
+    """
+
+    def __init__(self, rollout: int, update: int) -> None:
+        super().__init__()
+        for name, v in (("rollout", rollout), ("update", update)):
+            if not isinstance(v, (int, np.integer)) or int(v) < 1:
+                raise ValueError(f"TorchThreads: {name} threads must be a whole number of at least 1, got {v!r}")
+        self.rollout, self.update = int(rollout), int(update)
+
+    def _on_rollout_start(self) -> None:
+        import torch
+
+        torch.set_num_threads(self.rollout)
+
+    def _on_rollout_end(self) -> None:
+        import torch
+
+        torch.set_num_threads(self.update)
+
+    def _on_step(self) -> bool:
+        return True
 
 
 class CurveCallback(BaseCallback):
@@ -165,7 +201,9 @@ def train_ppo(
     needs).  ``features``: the feature map (default: ``init_from``'s, as its sidecar names it,
     else :data:`~deform_policies.features.FEATURES`).  ``threads``: threads of the vector
     engine's compiled step (at most numba's ``NUMBA_NUM_THREADS``, so 1 on a one-core machine);
-    the results are the same on any number.  ``dynamics``: the worlds' physics (the env's
+    the results are the same on any number.  torch runs the rollouts of the vector engine on one
+    thread and the updates on its default count (:class:`TorchThreads`; the sidecar records
+    both).  ``dynamics``: the worlds' physics (the env's
     ``dynamics``: ``"pymunk"``, or ``"kinematic"``, the same robot model in one compiled call,
     pymunk's poses bit for bit until the first contact and close to them after it).
     """
@@ -202,7 +240,10 @@ def train_ppo(
     curve = out.parent / f"{out.name}_curve.csv"
     if curve.exists():
         curve.unlink()
-    cbs = [CurveCallback(curve, venv.num_robots)]
+    import torch
+
+    torch_threads = {"rollout": 1 if engine == "vector" else torch.get_num_threads(), "update": torch.get_num_threads()}
+    cbs = [CurveCallback(curve, venv.num_robots), TorchThreads(**torch_threads)]
     if checkpoint_every:
         cbs.append(CheckpointCallback(max(1, checkpoint_every // venv.num_envs), str(out.parent / f"{out.name}_checkpoints"), name_prefix=out.name))
     t0 = time.perf_counter()
@@ -214,7 +255,7 @@ def train_ppo(
     write_sidecar(out, {
         "algo": "PPO", "features": features, "scenario": scenario, "num_robots": num_robots, "seed": seed,
         "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "copies": copies, "engine": engine, "dynamics": dynamics,
-        "threads": threads if engine == "vector" else None, "init_from": init_from,
+        "threads": threads if engine == "vector" else None, "torch_threads": torch_threads, "init_from": init_from,
         "settings": asdict(settings) if not init_from else None, "rewards": asdict(rewards) if rewards else None, "command": " ".join(sys.argv),
     })
     return path
