@@ -30,6 +30,9 @@ def _fn(name: str) -> str:
 def _torch(p: dict) -> str:
     """torch's threads in a PPO run (one, unless the run says otherwise)."""
     n = p.get("torch_threads", 1)
+    if p.get("torch_as_trained"):
+        return (f"torch as `deform train ppo` runs it: {n} threads for the copies, the baseline and the vector engines' updates, "
+                f"one for the vector engines' rollouts")
     return "torch on one thread" if n == 1 else f"torch on {n} threads (for every engine and the baseline)"
 
 
@@ -156,7 +159,9 @@ def render() -> str:
                             f"([`{d['_file']}`](docs/results/throughput/{d['_file']}){other}): update {100 * q['results']['vector (VectorVecEnv)']['update_share']:.0f} % "
                             f"of the vector run's time, vector over copies rollout {q['rollout_ratio']:.2f}x, end-to-end {q['train_ratio']:.2f}x"
                             + (f"; over `{q['baseline_commit'][:7]}`'s copies rollout {q['rollout_ratio_vs_baseline']:.2f}x, end-to-end {q['train_ratio_vs_baseline']:.2f}x"
-                               if "baseline_modules" in q else "") + ".")
+                               if "baseline_modules" in q else "")
+                            + (f" (kinematic dynamics: {q['kinematic_rollout_ratio_vs_baseline']:.2f}x, {q['kinematic_train_ratio_vs_baseline']:.2f}x)"
+                               if "kinematic_train_ratio_vs_baseline" in q else "") + ".")
     if loaded:
         out += ["", _under_load(loaded[-1])]
     return "\n".join(out).strip()
