@@ -8,6 +8,8 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 ROWS = ROOT / "docs" / "results" / "throughput"
 BEGIN, END = "<!-- env-throughput:begin -->", "<!-- env-throughput:end -->"
@@ -19,6 +21,12 @@ def _n(x: float) -> str:
 
 def _us(x: float) -> str:
     return f"{x / 1000:.1f} ms" if x >= 1000 else f"{x:.0f} us"
+
+
+def _x(r: float) -> str:
+    """A ratio to two decimals, or three where two would round it up to a whole number (1.997,
+    not 2.00: the acceptance lines are whole numbers)."""
+    return f"{r:.3f}" if np.floor(round(r, 2)) != np.floor(r) else f"{r:.2f}"
 
 
 def _fn(name: str) -> str:
@@ -64,7 +72,7 @@ def render() -> str:
             ratio3 = s["ratios"].get(f"N{n}_vs_mpe2_N3") if not tag else None
             label = f"`{world}`" + (f", `{variants[tag]}`" if tag else "")
             out.append(f"| N = {n} ({label}) | {_n(v['median'])} | {_us(v['p95_us'])} | {(_n(mpe['median']) if mpe else '–') + extra} | "
-                       f"{f'{ratio:.2f}' if ratio else '–'}{f' ({ratio3:.2f} against N = 3)' if ratio3 else ''} |")
+                       f"{f'{_x(ratio)}' if ratio else '–'}{f' ({_x(ratio3)} against N = 3)' if ratio3 else ''} |")
     vector = next((d for d in reversed(docs) if "vector" in d), None)
     if vector:
         v, prov = vector["vector"], vector["provenance"]
@@ -94,14 +102,14 @@ def render() -> str:
             r1 = g1[f"ratio_vs_vmas_torch{t1}"]
             vm2 = g2.get(f"vmas_navigation_torch{t2}", {}).get("env_steps_per_s")
             r2 = g2.get(f"ratio_vs_vmas_torch{t2}")
-            cells = [b[1:], _n(ours), _n(on) if on else "–", _n(vm1), f"{r1:.2f}"]
+            cells = [b[1:], _n(ours), _n(on) if on else "–", _n(vm1), f"{_x(r1)}"]
             if mine:
                 ours2 = g2.get("deform_metrics_off", {}).get("env_steps_per_s")
                 cells.append(_n(ours2) if ours2 else "–")
-            cells += [_n(vm2) if vm2 else "–", f"{r2:.2f}" if r2 else "–"]
+            cells += [_n(vm2) if vm2 else "–", f"{_x(r2)}" if r2 else "–"]
             if mine and twelve:
                 q1, q2 = g1.get(f"ratio_lidar12_vs_vmas_torch{t1}"), g2.get(f"ratio_lidar12_vs_vmas_torch{t2}")
-                cells.append(f"{q1:.2f} / {q2:.2f}" if q1 and q2 else "–")
+                cells.append(f"{_x(q1)} / {_x(q2)}" if q1 and q2 else "–")
             out.append("| " + " | ".join(cells) + " |")
         out.append("")
         out.append("Each ratio is ours (metrics off) over VMAS in the same group of rounds; one world (B = 1) always steps on one thread." if mine else
@@ -116,8 +124,8 @@ def render() -> str:
                 k2 = g2.get("deform_kinematic_metrics_off", {}).get("env_steps_per_s")
                 q1, q2 = g1.get(f"ratio_kinematic_lidar12_vs_vmas_torch{t1}"), g2.get(f"ratio_kinematic_lidar12_vs_vmas_torch{t2}")
                 r2 = g2.get(f"ratio_kinematic_vs_vmas_torch{t2}")
-                out.append(f"| {b[1:]} | {_n(k1)} | {g1[f'ratio_kinematic_vs_vmas_torch{t1}']:.2f} | {_n(k2) if k2 else '–'} | "
-                           f"{f'{r2:.2f}' if r2 else '–'} | {f'{q1:.2f} / {q2:.2f}' if q1 and q2 else '–'} |")
+                out.append(f"| {b[1:]} | {_n(k1)} | {_x(g1[f'ratio_kinematic_vs_vmas_torch{t1}'])} | {_n(k2) if k2 else '–'} | "
+                           f"{f'{_x(r2)}' if r2 else '–'} | {f'{_x(q1)} / {_x(q2)}' if q1 and q2 else '–'} |")
         if "trig_floor" in v:
             f = v["trig_floor"]
             out += ["", f"The exact `cos` and `sin` of one world's {f['rays_per_world']} ray directions alone took {f['us_per_world_step']:.1f} us in the "
@@ -134,15 +142,15 @@ def render() -> str:
         out += ["", f"PPO, from [`{ppo['_file']}`](docs/results/throughput/{ppo['_file']}) (code version `{prov['code_version']}`; {p['copies']} copies x "
                 f"{p['robots']} robots, settings {json.dumps(p['settings'])}, {_torch(p)}"
                 f"{'' if 'vector_threads' not in p else ', the vector engine on ' + str(p['vector_threads']) + ' threads'}): {cells}. Vector over copies: rollout "
-                f"{p['rollout_ratio']:.2f}x, end-to-end {p['train_ratio']:.2f}x."]
+                f"{_x(p['rollout_ratio'])}x, end-to-end {_x(p['train_ratio'])}x."]
         if "kinematic_rollout_ratio" in p:
-            out[-1] += (f" Vector on the kinematic dynamics over copies: rollout {p['kinematic_rollout_ratio']:.2f}x, "
-                        f"end-to-end {p['kinematic_train_ratio']:.2f}x.")
+            out[-1] += (f" Vector on the kinematic dynamics over copies: rollout {_x(p['kinematic_rollout_ratio'])}x, "
+                        f"end-to-end {_x(p['kinematic_train_ratio'])}x.")
         if "baseline_modules" in p:  # runs before it imported this checkout's deform_env in the baseline's child (not shown)
             out[-1] += (f" Vector over the copies of `{p['baseline_commit'][:7]}` (`deform train ppo` when the throughput issue was filed), "
-                        f"in the same rounds: rollout {p['rollout_ratio_vs_baseline']:.2f}x, end-to-end {p['train_ratio_vs_baseline']:.2f}x"
-                        + (f"; on the kinematic dynamics rollout {p['kinematic_rollout_ratio_vs_baseline']:.2f}x, end-to-end "
-                           f"{p['kinematic_train_ratio_vs_baseline']:.2f}x" if "kinematic_rollout_ratio_vs_baseline" in p else "") + ".")
+                        f"in the same rounds: rollout {_x(p['rollout_ratio_vs_baseline'])}x, end-to-end {_x(p['train_ratio_vs_baseline'])}x"
+                        + (f"; on the kinematic dynamics rollout {_x(p['kinematic_rollout_ratio_vs_baseline'])}x, end-to-end "
+                           f"{_x(p['kinematic_train_ratio_vs_baseline'])}x" if "kinematic_rollout_ratio_vs_baseline" in p else "") + ".")
         profiled = ppo if "update_profile" in p else next((d for d in reversed(docs) if "update_profile" in d.get("ppo", {}) and not variant(d)), None)
         if profiled:
             u = profiled["ppo"]["update_profile"]
@@ -157,10 +165,10 @@ def render() -> str:
                 out[-1] += (f" With {q['copies']} copies, the vector engine on {q.get('vector_threads', 1)} threads, {_torch(q)}, the update's `n_epochs` "
                             f"{q['settings']['n_epochs']} and `batch_size` {q['settings']['batch_size']} "
                             f"([`{d['_file']}`](docs/results/throughput/{d['_file']}){other}): update {100 * q['results']['vector (VectorVecEnv)']['update_share']:.0f} % "
-                            f"of the vector run's time, vector over copies rollout {q['rollout_ratio']:.2f}x, end-to-end {q['train_ratio']:.2f}x"
-                            + (f"; over `{q['baseline_commit'][:7]}`'s copies rollout {q['rollout_ratio_vs_baseline']:.2f}x, end-to-end {q['train_ratio_vs_baseline']:.2f}x"
+                            f"of the vector run's time, vector over copies rollout {_x(q['rollout_ratio'])}x, end-to-end {_x(q['train_ratio'])}x"
+                            + (f"; over `{q['baseline_commit'][:7]}`'s copies rollout {_x(q['rollout_ratio_vs_baseline'])}x, end-to-end {_x(q['train_ratio_vs_baseline'])}x"
                                if "baseline_modules" in q else "")
-                            + (f" (kinematic dynamics: {q['kinematic_rollout_ratio_vs_baseline']:.2f}x, {q['kinematic_train_ratio_vs_baseline']:.2f}x)"
+                            + (f" (kinematic dynamics: {_x(q['kinematic_rollout_ratio_vs_baseline'])}x, {_x(q['kinematic_train_ratio_vs_baseline'])}x)"
                                if "kinematic_train_ratio_vs_baseline" in q else "") + ".")
     if loaded:
         out += ["", _under_load(loaded[-1])]
@@ -173,7 +181,7 @@ def _under_load(d: dict) -> str:
     if "single" in d:
         s = d["single"]
         res = s["results"]
-        cells = [f"N = 4 {_n(res['deform_corridor_N4']['median'])} steps/s ({s['ratios']['N4']:.2f}x MPE2 in the same rounds)"]
+        cells = [f"N = 4 {_n(res['deform_corridor_N4']['median'])} steps/s ({_x(s['ratios']['N4'])}x MPE2 in the same rounds)"]
         for key, tag in (("deform_open_N50", "N = 50"), ("deform_open_N50_threads2", "N = 50 with `threads=2`"),
                          ("deform_open_N50_kinematic", 'N = 50 with `dynamics="kinematic"`'),
                          ("deform_open_N50_kinematic_threads2", 'N = 50 with `dynamics="kinematic", threads=2`')):
@@ -187,9 +195,9 @@ def _under_load(d: dict) -> str:
             for th in v["torch_threads"]:
                 g = v["results"].get(b, {}).get(f"torch{th}", {})
                 if g:
-                    cells.append(f"B = {b[1:]}, {th} thread{'s' if th > 1 else ''}: {g[f'ratio_vs_vmas_torch{th}']:.2f} "
-                                 f"({g[f'ratio_kinematic_vs_vmas_torch{th}']:.2f} kinematic)" if f"ratio_kinematic_vs_vmas_torch{th}" in g
-                                 else f"B = {b[1:]}, {th} thread{'s' if th > 1 else ''}: {g[f'ratio_vs_vmas_torch{th}']:.2f}")
+                    cells.append(f"B = {b[1:]}, {th} thread{'s' if th > 1 else ''}: {_x(g[f'ratio_vs_vmas_torch{th}'])} "
+                                 f"({_x(g[f'ratio_kinematic_vs_vmas_torch{th}'])} kinematic)" if f"ratio_kinematic_vs_vmas_torch{th}" in g
+                                 else f"B = {b[1:]}, {th} thread{'s' if th > 1 else ''}: {_x(g[f'ratio_vs_vmas_torch{th}'])}")
         parts.append("many worlds over VMAS " + "; ".join(cells))
     return (f"Under load, from [`{d['_file']}`](docs/results/throughput/{d['_file']}) (code version `{prov['code_version']}`, {d['load']} busy "
             f"process{'es' if d['load'] > 1 else ''} beside the run, load average {d['load_average'][0]:.1f} at the start and "
