@@ -282,13 +282,14 @@ def trig_floor(reps: int = 20000) -> dict:
 
 
 # ---------------------------------------------------------------------------------- ppo
-def _profile_update(model, top: int = 12, torch_threads: int = 1) -> dict:
+def _profile_update(model, threads, top: int = 12) -> dict:
     """cProfile of one PPO update (SB3's ``train()`` after one rollout): its time, gradient steps,
-    and the functions with the most time of their own, each as a share of the update."""
+    and the functions with the most time of their own, each as a share of the update.
+    ``threads``: the run's :class:`deform_train.ppo.TorchThreads`."""
     import cProfile
     import pstats
 
-    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
     prof = cProfile.Profile()
 
@@ -303,13 +304,10 @@ def _profile_update(model, top: int = 12, torch_threads: int = 1) -> dict:
 
     class _Timed(_Start):
         def _on_rollout_end(self) -> None:
-            import torch
-
-            torch.set_num_threads(torch_threads)  # as ppo_section's clock does
             t["t0"] = time.perf_counter()
             super()._on_rollout_end()
 
-    model.learn(model.n_steps * model.n_envs, callback=_Timed(), reset_num_timesteps=False)
+    model.learn(model.n_steps * model.n_envs, callback=CallbackList([threads, _Timed()]), reset_num_timesteps=False)
     prof.disable()
     wall = time.perf_counter() - t["t0"]
     st = pstats.Stats(prof)
@@ -352,14 +350,14 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
 
         def _on_rollout_end(self) -> None:
             self.collect += time.perf_counter() - self._t0
-            # numba's OpenMP layer and torch share one OpenMP runtime: a parallel numba call (the
-            # vector engine on 2 threads) leaves torch's OpenMP count at numba's; the update runs on
-            # the stated count (MKL's own count is not touched by numba)
-            torch.set_num_threads(torch_threads)
 
         def _on_step(self) -> bool:
             return True
 
+    # torch's threads per phase, set at every rollout's start and end: numba's OpenMP layer and
+    # torch share one OpenMP runtime, so a parallel numba call (the vector engine on 2 threads)
+    # leaves torch's OpenMP count at numba's (MKL's own count is not touched)
+    threads_of = {name: TorchThreads(1 if as_trained and name.startswith("vector") else torch_threads, torch_threads) for name in engines}
     models = {}
     for name, make in engines.items():
         model = build_ppo(make(), settings, seed=0)
@@ -382,8 +380,7 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
             clock = _Clock()
             steps = model.n_steps * model.n_envs * (1 if tiny else 2)
             t0 = time.perf_counter()
-            cb = CallbackList([clock, TorchThreads(1, torch_threads)]) if as_trained and name.startswith("vector") else clock
-            model.learn(steps, callback=cb, reset_num_timesteps=False)
+            model.learn(steps, callback=CallbackList([clock, threads_of[name]]), reset_num_timesteps=False)
             s = stats[name]
             s["total_s"] += time.perf_counter() - t0
             s["collect_s"] += clock.collect
@@ -405,7 +402,7 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
         "kinematic_train_ratio": k["train_robot_steps_per_s"] / a["train_robot_steps_per_s"],
     }
     if profile:
-        out["update_profile"] = _profile_update(models["vector (VectorVecEnv)"], torch_threads=torch_threads)
+        out["update_profile"] = _profile_update(models["vector (VectorVecEnv)"], threads_of["vector (VectorVecEnv)"])
     if base is not None:
         c = stats["copies, baseline checkout"]
         out["baseline"] = baseline

@@ -30,6 +30,7 @@ from typing import Any
 
 import numba
 import numpy as np
+import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from stable_baselines3.common.utils import set_random_seed
@@ -114,13 +115,9 @@ class TorchThreads(BaseCallback):
         self.rollout, self.update = int(rollout), int(update)
 
     def _on_rollout_start(self) -> None:
-        import torch
-
         torch.set_num_threads(self.rollout)
 
     def _on_rollout_end(self) -> None:
-        import torch
-
         torch.set_num_threads(self.update)
 
     def _on_step(self) -> bool:
@@ -240,8 +237,6 @@ def train_ppo(
     curve = out.parent / f"{out.name}_curve.csv"
     if curve.exists():
         curve.unlink()
-    import torch
-
     torch_threads = {"rollout": 1 if engine == "vector" else torch.get_num_threads(), "update": torch.get_num_threads()}
     cbs = [CurveCallback(curve, venv.num_robots), TorchThreads(**torch_threads)]
     if checkpoint_every:
