@@ -97,7 +97,7 @@ class TorchThreads(BaseCallback):
     SB3's gradient steps.
 
     With the vector engine on several threads its compiled kernels take the cores during a
-    rollout, and torch's OpenMP threads, idle between the policy's small forward passes, would
+    rollout, and torch's OpenMP threads, idle between the policy's small forward passes, may
     spin beside them (numba's OpenMP layer and torch share one OpenMP runtime); during the
     update the envs are idle and torch can have the cores.  ``deform train ppo`` runs the vector
     engine's rollouts with ``rollout=1`` and its updates on torch's default count.
