@@ -228,7 +228,46 @@ def _bins_of(lo, hi):  # pragma: no cover
 
 @nb.njit(cache=True)
 def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragma: no cover
+    """Nearest hit of every ray on the static primitives and on the teammates' discs
+    (:func:`_cast_shared` without a shared order: each robot's rays sorted on their own)."""
+    none = np.empty(0)
+    return _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, none, none)
+
+
+#: |heading| (rad) up to which a robot's rays are binned in its own frame (see :func:`_cast_shared`)
+_SHARED_FRAME_MAX = 1e3
+
+
+@nb.njit(cache=True)
+def _sort_rays(angles, ray_bin, count, fill, order):  # pragma: no cover
+    """Counting sort of the rays ``angles (K,)`` (rad) into ``_BINS`` bins by direction: bin b's
+    rays are ``order[count[b]:count[b + 1]]`` (the bin of angle a is ``floor(a / width)`` modulo
+    ``_BINS``, so a and a + 2 pi share it)."""
+    count[:] = 0
+    for j in range(angles.shape[0]):
+        b = int(np.floor(angles[j] * _PER_RAD)) & (_BINS - 1)
+        ray_bin[j] = b
+        count[b + 1] += 1
+    for b in range(_BINS):
+        count[b + 1] += count[b]
+        fill[b] = count[b]
+    for j in range(angles.shape[0]):
+        order[fill[ray_bin[j]]] = j
+        fill[ray_bin[j]] += 1
+
+
+@nb.njit(cache=True)
+def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, headings, offsets):  # pragma: no cover
     """Nearest hit of every ray on the static primitives and on the teammates' discs.
+
+    ``headings (R,)`` and ``offsets (K,)`` (rad) may say that robot i's rays are
+    ``angles[i, j] = headings[i] + offsets[j]``; the rays are then sorted once, by their
+    offsets, and each robot's primitives are binned in its own frame (their directions less
+    its heading).  A ray's direction in that frame differs from its offset by rounding only,
+    about ``|heading| * 1e-16`` rad, far inside the ``_ANG_MARGIN`` the intervals are widened by;
+    a robot whose heading exceeds ``_SHARED_FRAME_MAX`` sorts its own rays.  Empty ``offsets``:
+    every robot sorts its own.  Either way the same rays are tested, so the distances are the
+    same bit for bit.
 
     A robot's rays are first sorted into ``_BINS`` bins by direction.  Every primitive within
     the range is given its interval of directions as seen from the ray origin, widened by
@@ -258,21 +297,22 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
     disc_ac = np.empty(n_d)  # and its interval: centre direction and half-width, rad (inf: every ray)
     disc_half = np.empty(n_d)
     have = np.empty(n_k, np.bool_)  # the ray's direction is computed
+    shared = offsets.shape[0] == n_k and n_k > 0
+    if shared:  # the rays by their offsets, once for every robot
+        _sort_rays(offsets, ray_bin, count, fill, order)
+    sorted_as = 0  # how the rays are sorted now: 0 by offset, 1 by the last robot's own angles
     for i in range(n_r):
         ox, oy = origins[i, 0], origins[i, 1]
-        # the rays, bucketed by direction (a counting sort; the bin of angle a is floor(a / width)
-        # modulo _BINS, so a and a + 2 pi share it)
-        count[:] = 0
-        for j in range(n_k):
-            b = int(np.floor(angles[i, j] * _PER_RAD)) & (_BINS - 1)
-            ray_bin[j] = b
-            count[b + 1] += 1
-        for b in range(_BINS):
-            count[b + 1] += count[b]
-            fill[b] = count[b]
-        for j in range(n_k):
-            order[fill[ray_bin[j]]] = j
-            fill[ray_bin[j]] += 1
+        # the rays, bucketed by direction: in the robot's frame (less its heading) when shared
+        frame = 0.0
+        if shared and abs(headings[i]) <= _SHARED_FRAME_MAX:
+            frame = headings[i]
+            if sorted_as != 0:
+                _sort_rays(offsets, ray_bin, count, fill, order)
+                sorted_as = 0
+        else:
+            _sort_rays(angles[i], ray_bin, count, fill, order)
+            sorted_as = 1
         # segments: cull those whose bounding box lies beyond the range; the others' directions
         ns = 0
         for k in range(segs.shape[0]):
@@ -295,7 +335,7 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
                     seg_lo[ns - 1], seg_hi[ns - 1] = 0, _BINS - 1
                 else:
                     a0 = np.arctan2(py, px) if cr >= 0.0 else np.arctan2(qy, qx)
-                    seg_lo[ns - 1], seg_hi[ns - 1] = _bins_of(a0 - _ANG_MARGIN, a0 + sub + _ANG_MARGIN)
+                    seg_lo[ns - 1], seg_hi[ns - 1] = _bins_of(a0 - frame - _ANG_MARGIN, a0 - frame + sub + _ANG_MARGIN)
         # discs (obstacles, then teammates): those within the range, and their directions
         for k in range(n_d):
             disc_lo[k], disc_hi[k] = 1, 0
@@ -321,7 +361,7 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
                 # asin(x) <= x / sqrt(1 - x^2): rw / sqrt(d2 - rw^2) bounds the angular radius
                 ac = _atan2_approx(fy, fx)
                 half = rw / np.sqrt(d2 - rw * rw) + _ANG_MARGIN + _ATAN_ERR
-                disc_lo[k], disc_hi[k] = _bins_of(ac - half, ac + half)
+                disc_lo[k], disc_hi[k] = _bins_of(ac - frame - half, ac - frame + half)
                 disc_ac[k], disc_half[k] = ac, half + _ANG_MARGIN
         have[:] = False
         # every segment against the rays of the bins its interval touches (its hits, as the

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .geometry import ObstacleSet, _cast
+from .geometry import ObstacleSet, _cast_shared
 
 __all__ = ["LidarConfig", "DepthCameraConfig", "Lidar", "DepthCamera", "SensorSuite"]
 
@@ -212,7 +212,7 @@ def _scan_rows(p, h, offsets, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_
         idx[r] = i
         for k in range(offsets.shape[0]):
             angles[r, k] = h[i] + offsets[k]
-    obst, mate = _cast(p[lo_row:hi_row], angles, segs, discs, robots, idx, rmax)
+    obst, mate = _cast_shared(p[lo_row:hi_row], angles, segs, discs, robots, idx, rmax, h[lo_row:hi_row], offsets)
     for r in range(m):
         for k in range(offsets.shape[0]):
             if k < n_lidar:

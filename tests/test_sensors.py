@@ -203,3 +203,28 @@ def test_the_cull_keeps_the_rays_along_a_segment_s_line():
     got = geometry._cast(origins, angles, segs, none, none, idx, 20.0)
     assert np.array_equal(want[0], got[0]), (want[0], got[0])
     assert np.isfinite(want[0]).sum() >= 3
+
+
+def test_the_cull_s_shared_ray_order_gives_every_pair_s_distances_bit_for_bit():
+    """A robot's rays ``heading + offsets`` sorted once by their offsets, each robot's
+    primitives binned in its own frame (:func:`deform_env.geometry._cast_shared`, as the sensors
+    call it): the distances of testing every pair, at headings of every size, past the
+    shared frame's bound too, where a robot sorts its own rays."""
+    rng = np.random.default_rng(11)
+    offsets = np.concatenate([np.linspace(-np.pi, np.pi, 72, endpoint=False), np.linspace(-0.6, 0.6, 64)])
+    for trial in range(30):
+        origins, _, segs, discs, robots = _random_scene(rng, 12, 136)
+        heading = rng.uniform(-np.pi, np.pi, 12) + 2 * np.pi * rng.integers(-3, 4, 12)
+        heading[6] = np.pi  # rays exactly at the bins' seam
+        heading[7] = np.arctan2(discs[1, 1] - origins[7, 1], discs[1, 0] - origins[7, 0]) - offsets[0]  # at a disc's centre
+        heading[8] = 0.5 * np.pi - offsets[100]
+        heading[9] = rng.uniform(0.5, 1.0) * geometry._SHARED_FRAME_MAX * rng.choice([-1, 1])
+        heading[10] = rng.uniform(1.0, 3.0) * geometry._SHARED_FRAME_MAX * rng.choice([-1, 1])  # sorts its own rays
+        angles = heading[:, None] + offsets[None, :]
+        idx = np.arange(len(origins))
+        for rmax in (3.5, 20.0):
+            want = _cast_every_pair(origins, angles, segs, discs, robots, idx, rmax)
+            got = geometry._cast_shared(origins, angles, segs, discs, robots, idx, rmax, heading, offsets)
+            for w, g in zip(want, got):
+                assert np.array_equal(w, g), f"trial {trial}, range {rmax}: {np.argwhere(w != g)[:5]}"
+        assert np.isfinite(want[0]).any() and np.isfinite(want[1]).any()
