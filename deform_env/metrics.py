@@ -224,23 +224,33 @@ def _sample_errors(p, t, squared):  # pragma: no cover - compiled
         e_t += d2
     e_dist = e_dist * n / (n - 1) if n > 1 else 0.0
     e_t = np.sqrt(e_t / n)
-    # normalised Laplacians of both point sets
+    # normalised Laplacians of both point sets; both matrices are symmetric bit for bit (a
+    # difference negated is exact, and so is a product's order), so each entry above the
+    # diagonal is computed once and mirrored
     lp = np.empty((n, n))
     lt = np.empty((n, n))
+    a = np.empty((n, n))
+    deg = np.empty(n)
     for which in range(2):
         q = p if which == 0 else t
-        a = np.empty((n, n))
         for i in range(n):
-            for j in range(n):
+            for j in range(i, n):
                 d = (q[i, 0] - q[j, 0]) ** 2 + (q[i, 1] - q[j, 1]) ** 2
-                a[i, j] = d if squared else np.sqrt(d)
-        deg = a.sum(axis=1)
+                a[i, j] = a[j, i] = d if squared else np.sqrt(d)
+        for i in range(n):  # a.sum(axis=1), as numba sums it: in order, from zero
+            acc = 0.0
+            for j in range(n):
+                acc += a[i, j]
+            deg[i] = acc
         out = lp if which == 0 else lt
         for i in range(n):
-            for j in range(n):
+            for j in range(i, n):
                 inv = 1.0 / np.sqrt(deg[i] * deg[j]) if deg[i] > 0 and deg[j] > 0 else 0.0
-                out[i, j] = (1.0 if i == j else 0.0) - a[i, j] * inv
-    e_sim = ((lp - lt) ** 2).sum()
+                out[i, j] = out[j, i] = (1.0 if i == j else 0.0) - a[i, j] * inv
+    e_sim = 0.0  # ((lp - lt) ** 2).sum(): numba sums in order, from zero
+    for i in range(n):
+        for j in range(n):
+            e_sim += (lp[i, j] - lt[i, j]) ** 2
     # closed-form 2-D Procrustes (rotation, and rotation + scale), no reflection
     pcx, pcy = p[:, 0] - p[:, 0].mean(), p[:, 1] - p[:, 1].mean()
     tcx, tcy = t[:, 0] - t[:, 0].mean(), t[:, 1] - t[:, 1].mean()
