@@ -133,15 +133,22 @@ class ObstacleSet:
 def _clearances(p, caps, boxes, bounds, radius):  # pragma: no cover - compiled
     d = _signed_distance(p, caps, boxes)
     n = p.shape[0]
-    rr = np.full(n, np.inf)
+    # each robot's least gap to a teammate, sqrt(d2) - 2 r minimised over them: both steps are
+    # monotone in floating point, so it is the gap of the least squared distance, bit for bit;
+    # and a pair's squared distance is the same from either end, so each pair is computed once
+    near = np.full(n, np.inf)
     for i in range(n):
         fence = min(p[i, 0] - bounds[0, 0], bounds[1, 0] - p[i, 0], p[i, 1] - bounds[0, 1], bounds[1, 1] - p[i, 1])
         d[i] = min(d[i], fence) - radius
-        for j in range(n):
-            if j != i:
-                dij = np.sqrt((p[i, 0] - p[j, 0]) ** 2 + (p[i, 1] - p[j, 1]) ** 2) - 2 * radius
-                if dij < rr[i]:
-                    rr[i] = dij
+        for j in range(i + 1, n):
+            d2 = (p[i, 0] - p[j, 0]) ** 2 + (p[i, 1] - p[j, 1]) ** 2
+            if d2 < near[i]:
+                near[i] = d2
+            if d2 < near[j]:
+                near[j] = d2
+    rr = np.empty(n)
+    for i in range(n):
+        rr[i] = np.sqrt(near[i]) - 2 * radius
     return d, rr
 
 

@@ -228,3 +228,24 @@ def test_the_cull_s_shared_ray_order_gives_every_pair_s_distances_bit_for_bit():
             for w, g in zip(want, got):
                 assert np.array_equal(w, g), f"trial {trial}, range {rmax}: {np.argwhere(w != g)[:5]}"
         assert np.isfinite(want[0]).any() and np.isfinite(want[1]).any()
+
+
+def test_each_robot_s_gap_to_its_closest_teammate_is_the_plain_minimum_bit_for_bit():
+    """:func:`deform_env.geometry._clearances` takes each pair once and the root of the least
+    squared distance; the gaps must be those of every ordered pair's ``sqrt(d2) - 2 r``,
+    coincident robots and a lone robot included."""
+    rng = np.random.default_rng(5)
+    caps = np.array([[0.0, 0.0, 5.0, 0.0, 0.1]])
+    bounds = np.array([[-9.0, -9.0], [9.0, 9.0]])
+    for n in (1, 2, 3, 12, 50):
+        for trial in range(20):
+            p = rng.uniform(-5, 5, (n, 2)) * rng.uniform(1e-3, 1.0)
+            if n > 2:
+                p[2] = p[1]
+            _, got = geometry._clearances(p, caps, np.zeros((0, 6)), bounds, 0.105)
+            want = np.full(n, np.inf)
+            for i in range(n):
+                for j in range(n):
+                    if j != i:
+                        want[i] = min(want[i], np.sqrt((p[i, 0] - p[j, 0]) ** 2 + (p[i, 1] - p[j, 1]) ** 2) - 2 * 0.105)
+            assert got.tobytes() == want.tobytes(), (n, trial)
