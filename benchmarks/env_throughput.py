@@ -438,6 +438,10 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--out", default=None, help="also write the figures, stamped with the code version and the machine, to this JSON file")
     args = ap.parse_args()
+    from deform_lab.numba_cache import refresh
+
+    if refresh():  # never time kernels built from older sources (see deform_lab.numba_cache)
+        print("kernel cache: stale, removed (the first calls compile)", file=sys.stderr, flush=True)
     sections = {s.strip() for s in args.sections.split(",") if s.strip()}
     unknown = sections - {"single", "vector", "ppo"}
     if unknown:

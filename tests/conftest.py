@@ -49,16 +49,21 @@ _SHARED = pytest.StashKey[tuple]()
 
 
 def pytest_configure(config):
-    """The session's directory of shared episodes (``shared_episodes.py``): made afresh by the
-    process that starts the session, in the system's temporary directory, and removed at its end
-    (whatever the variable held before is put back); pytest-xdist workers inherit its environment
-    variable."""
+    """The kernel cache refreshed if stale, and the session's directory of shared episodes
+    (``shared_episodes.py``), both by the process that starts the session: the directory is
+    made afresh in the system's temporary directory and removed at its end (whatever the
+    variable held before is put back); pytest-xdist workers inherit its environment variable."""
     import tempfile
 
     from shared_episodes import ENV_VAR
 
     if hasattr(config, "workerinput"):
         return
+    # numba's cache checks a kernel's own file only: drop it when any compiled module changed,
+    # so that no test runs a kernel built from older sources (deform_lab.numba_cache)
+    from deform_lab.numba_cache import refresh
+
+    refresh()
     config.stash[_SHARED] = (os.environ.get(ENV_VAR), tempfile.mkdtemp(prefix="deform-shared-episodes-"))
     os.environ[ENV_VAR] = config.stash[_SHARED][1]
 

@@ -19,6 +19,9 @@ import numpy as np
 
 def main() -> None:
     t0 = time.perf_counter()
+    from deform_lab.numba_cache import refresh
+
+    refresh()  # a cache built from other sources would be loaded, not rebuilt (see the module)
     import deform_env
     from deform_env.registry import make_policy
     from deform_env.vector import VectorFormationEnv
