@@ -13,6 +13,8 @@ The env drives its robots with :func:`action_to_command`; controllers that think
 
 from __future__ import annotations
 
+import functools
+import operator
 from typing import Any
 
 import numba as nb
@@ -93,14 +95,23 @@ def _commands(act, v_max, w_max):  # pragma: no cover - compiled
     return True, v, w, clipped
 
 
+@functools.lru_cache(maxsize=64)
+def _getter(agents: tuple[str, ...]) -> operator.itemgetter:
+    """``itemgetter`` of the agents' actions, in order (one per team of two or more)."""
+    return operator.itemgetter(*agents)
+
+
 def commands(actions: Any, agents: list[str], possible_agents: list[str], v_max: float, w_max: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The env's step input: ``(v (N,) m/s, w (N,) rad/s, clipped (N,))`` for an action dict,
     the values :func:`parse_actions`, :func:`action_to_command` and the count of out-of-range
     components give (and the same ``ValueError`` for bad input); a full, well-formed dict takes
     a compiled fast path."""
-    if isinstance(actions, dict) and len(actions) == len(agents) == len(possible_agents):
+    if isinstance(actions, dict) and len(actions) == len(agents) == len(possible_agents) and possible_agents:
         try:
-            out = np.array([actions[a] for a in possible_agents], dtype=np.float64)
+            # float32 arrays (the action space's) are stacked as they are and widened once, the
+            # same values as a float64 conversion of each; any other kind takes that conversion
+            out = np.array(_getter(tuple(possible_agents))(actions) if len(possible_agents) > 1 else [actions[possible_agents[0]]])
+            out = out.astype(np.float64) if out.dtype == np.float32 else np.array(out, dtype=np.float64)
         except (KeyError, TypeError, ValueError):
             out = None
         if out is not None and out.shape == (len(possible_agents), 2):

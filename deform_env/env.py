@@ -504,8 +504,8 @@ class FormationParallelEnv(ParallelEnv):
         log = self.log
         log.record(v, w, p1, h1, p1 - p0, (ev_o, ev_r), clipped, facts, self._intended)
         ev = ev_o + ev_r
-        reached = bool(np.all(facts["goal_dist"] <= self.goal_radius))
-        collided = bool(ev.sum() > 0)
+        reached = bool((facts["goal_dist"] <= self.goal_radius).all())
+        collided = bool(ev.any())  # events are counts
         rew, terms = kernels.rewards(self._reward_w, self._s - s_old, facts["formation_error"], ev, reached, self.reward_config.per_robot)
         log.returns += rew
         terminated = reached or (self.terminate_on_collision and collided)

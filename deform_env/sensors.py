@@ -145,7 +145,10 @@ class SensorSuite:
         lc = lidar.config if lidar is not None else LidarConfig()
         dc = depth.config if depth is not None else DepthCameraConfig()
         self._limits = (lc.range_min, lc.range_max, dc.range_min, dc.range_max)
+        self._limits_array = np.array(self._limits, np.float64)
+        self._limits_array.flags.writeable = False
         self._no_return = dc.teammates == "no_return"
+        self._noisy = any(x.config.noise_std > 0 for x in fans)
 
     def scan(
         self,
@@ -166,8 +169,8 @@ class SensorSuite:
 
     @property
     def limits(self) -> np.ndarray:
-        """``(4,)`` lidar range_min, range_max, depth range_min, range_max, m (the scan kernel's)."""
-        return np.array(self._limits, np.float64)
+        """``(4,)`` lidar range_min, range_max, depth range_min, range_max, m (the scan kernel's; read-only)."""
+        return self._limits_array
 
     @property
     def no_return(self) -> bool:
@@ -176,8 +179,8 @@ class SensorSuite:
 
     @property
     def noisy(self) -> bool:
-        """Whether either sensor adds range noise."""
-        return any(x is not None and x.config.noise_std > 0 for x in (self.lidar, self.depth))
+        """Whether either sensor adds range noise (their configs are frozen: fixed at construction)."""
+        return self._noisy
 
     def split(self, ranges: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
         """The kernel's ranges ``(N, L + D)`` as ``(lidar (N, L) or None, depth (N, D) or None)`` (views)."""
