@@ -562,7 +562,12 @@ class FormationParallelEnv(ParallelEnv):
         a_clip, a_total, o_clip = act_clipped.tolist(), log.action_clipped.tolist(), obs_clipped.tolist()
         e_o, e_r = ev_o.tolist(), ev_r.tolist()
         t0, t1, t2, t3, t4 = _REWARD_TERMS
-        if terms is not None:  # a literal per robot (dict(zip(...)) costs twice as much at N = 50)
+        if terms is not None and not self.reward_config.per_robot:
+            # team-shared rewards: every robot's terms are the same floats (kernels.rewards
+            # writes one value per term), so one dict and a copy of it per robot
+            first = dict(zip(_REWARD_TERMS, terms[:, 0].tolist()))
+            terms_of = [first] + [first.copy() for _ in range(len(self.agents) - 1)]
+        elif terms is not None:  # a literal per robot (dict(zip(...)) costs twice as much at N = 50)
             terms_of = [{t0: a, t1: b, t2: c, t3: d, t4: e} for a, b, c, d, e in terms.T.tolist()]
         else:
             terms_of = [dict.fromkeys(_REWARD_TERMS, 0.0) for _ in self.agents]

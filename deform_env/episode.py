@@ -40,6 +40,7 @@ from .formations import FormationLibrary, closest_label_free, mean_heading, warm
 from .geometry import ObstacleSet, rotate
 from .guidance import GuidancePath
 from .kernels import D_SAFE, SETTLE_S
+from .kernels import least_two as _least_two
 from .kernels import oracle_fit as _oracle_fit
 from .kernels import oracle_path as _oracle_path
 from .kernels import record as _record_kernel
@@ -166,8 +167,9 @@ class EpisodeLog:
     # ------------------------------------------------------------------------------ feeding
     def clearances(self, obstacle: np.ndarray, robot: np.ndarray) -> None:
         """This step's gaps (m) to obstacles and teammates (the reset's observation included)."""
-        self.min_clear_obstacle = min(self.min_clear_obstacle, float(obstacle.min()))
-        self.min_clear_robot = min(self.min_clear_robot, float(robot.min()))
+        lo_o, lo_r = _least_two(obstacle, robot)
+        self.min_clear_obstacle = min(self.min_clear_obstacle, lo_o)
+        self.min_clear_robot = min(self.min_clear_robot, lo_r)
 
     def record(
         self,

@@ -52,7 +52,7 @@ from .guidance import _point_at, _project
 from .observations import _build
 from .sensors import _scan, _scan_rows
 
-__all__ = ["pairwise_sum", "sense", "sense_closest", "observe", "rewards", "record", "sense_observe_many", "sense_observe_many_parallel", "finish_many", "oracle_path", "oracle_fit",
+__all__ = ["pairwise_sum", "sense", "sense_closest", "observe", "rewards", "least_two", "record", "sense_observe_many", "sense_observe_many_parallel", "finish_many", "oracle_path", "oracle_fit",
            "numba_threads", "check_threads"]
 
 #: the centre distance below which a pair counts as closer than d_safe, m (Table I)
@@ -231,6 +231,12 @@ def observe(p, h, vel, look, goal, lidar, depth, lo, hi, caps, boxes, bounds, ra
     heading = mean_heading(h)
     errors = _label_free_errors(p, slots[cand], heading)
     return obs, clipped, clear, clear_r, gd, heading, errors
+
+
+@nb.njit(cache=True)
+def least_two(a, b):  # pragma: no cover - compiled
+    """``(a.min(), b.min())`` of two non-empty arrays in one call (as numpy computes them)."""
+    return a.min(), b.min()
 
 
 @nb.njit(cache=True)
