@@ -209,13 +209,13 @@ def _build(p, h, vel, look, goal, lidar, depth, lo, hi):  # pragma: no cover - c
         for m in range(depth.shape[1]):
             row[k] = depth[i, m]
             k += 1
+        # clipped to the bounds, as selects (the compiler vectorises them; a NaN stays, uncounted)
+        out = obs[i]
+        count = 0
         for m in range(size):
             x = np.float32(row[m])
-            if x < lo[m]:
-                x = lo[m]
-                clipped[i] += 1
-            elif x > hi[m]:
-                x = hi[m]
-                clipped[i] += 1
-            obs[i, m] = x
+            below, above = x < lo[m], x > hi[m]
+            count += below | above
+            out[m] = lo[m] if below else (hi[m] if above else x)
+        clipped[i] = count
     return obs, clipped

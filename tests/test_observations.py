@@ -66,3 +66,29 @@ def test_decode_names_a_wrong_input():
     with pytest.raises(ValueError, match=f"3 values, the layout expects {layout.size}"):
         layout.decode([1.0, 2.0, 3.0])
     assert layout.decode(obs["robot_0"])["lidar"].shape == (layout.lidar_rays,)
+
+
+def test_the_observation_kernel_clips_each_component_to_its_bounds_and_counts_it():
+    """``_build``'s clip: the unbounded rows (bounds at -inf, inf) clipped by numpy, and each
+    robot's count of components outside the bounds (inputs far out of range, so many are)."""
+    from deform_env.observations import _build
+
+    env = deform_env.parallel_env(scenario="open", num_robots=6)
+    env.reset(seed=3)
+    e = env.unwrapped
+    rng = np.random.default_rng(3)
+    lo, hi = e._obs_lo, e._obs_hi
+    for _ in range(20):
+        scale = rng.uniform(0.5, 40.0)
+        p = rng.normal(0, scale, (6, 2))
+        h = rng.uniform(-np.pi, np.pi, 6)
+        vel = rng.normal(0, scale, (6, 2))
+        look = rng.normal(0, scale, (6, 2))
+        lid = rng.uniform(-1, 3 * scale, (6, len(e.sensors.offsets[: e.sensors.n_lidar])))
+        dep = rng.uniform(-1, 3 * scale, (6, len(e.sensors.offsets) - e.sensors.n_lidar))
+        goal = rng.normal(0, scale, 2)
+        raw, none = _build(p, h, vel, look, goal, lid, dep, np.full_like(lo, -np.inf), np.full_like(hi, np.inf))
+        assert not none.any()
+        got, count = _build(p, h, vel, look, goal, lid, dep, lo, hi)
+        assert got.tobytes() == np.clip(raw, lo, hi).tobytes()
+        assert np.array_equal(count, ((raw < lo) | (raw > hi)).sum(axis=1)) and count.sum() > 0
