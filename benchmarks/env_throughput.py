@@ -11,6 +11,9 @@ Sections (``--sections single,vector,ppo``, all by default):
   actions drawn before timing; episodes reset as they end (reset cost included at each env's
   natural episode length).  At N = 50 the same env is also timed with ``threads=2`` (the ray
   cast and the closest library shape side by side), with ``dynamics="kinematic"`` and with both.
+  ``--single-baseline-commit SHA`` also times that commit's env at each N on the defaults, in a
+  child process right after ours in every round (``ratios_vs_baseline``: a code change's
+  effect, whatever the machine's speed that day).
 * **vector**: env-steps/s (and robot-steps/s) of ``deform_env.vector.VectorFormationEnv``
   (``corridor``, N = 4, both sensors; metrics off and on) against VMAS ``navigation`` (4 agents
   with 12-ray lidar, CPU, continuous actions) at B = 1, 64, 1024 and 4096 worlds, in two groups:
@@ -65,6 +68,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # the benchmarks' own modules, however this file is loaded
 from busy import busy  # noqa: E402
 from ppo_baseline import FILING_COMMIT, BaselinePPO, baseline_packages, remove_baseline  # noqa: E402
+from single_baseline import BaselineSingle  # noqa: E402
 
 
 def _stats(chunks: list[tuple[int, float]]) -> dict:
@@ -124,12 +128,14 @@ def _interleave(runners: dict[str, Callable[[int], float]], budget: dict[str, in
 
 
 # ---------------------------------------------------------------------------------- single
-def single_section(steps: int, rounds: int, tiny: bool) -> dict:
+def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = None) -> dict:
+    """Our single env beside MPE2 at each N (and, given ``baseline``, a directory of another
+    checkout's packages, that checkout's env at each N on the defaults, in a child process)."""
     import deform_env
 
     name, spread = mpe2_simple_spread()
     sizes = (4,) if tiny else (4, 12, 50)
-    runners, budget, chunk, robots = {}, {}, {}, {}
+    runners, budget, chunk, robots, children = {}, {}, {}, {}, {}
     runners[f"mpe2_{name}_N3"] = _pz_runner(spread.parallel_env())
     robots[f"mpe2_{name}_N3"] = 3
     for n in sizes:
@@ -137,6 +143,9 @@ def single_section(steps: int, rounds: int, tiny: bool) -> dict:
         runners[f"mpe2_{name}_N{n}"] = _pz_runner(spread.parallel_env(N=n))
         runners[f"deform_{scen}_N{n}"] = _pz_runner(deform_env.parallel_env(scenario=scen, num_robots=n))
         robots[f"mpe2_{name}_N{n}"] = robots[f"deform_{scen}_N{n}"] = n
+        if baseline:  # right after ours in every round, the same pooled actions
+            children[f"baseline_{scen}_N{n}"] = runners[f"baseline_{scen}_N{n}"] = BaselineSingle(baseline, scen, n)
+            robots[f"baseline_{scen}_N{n}"] = n
     if 50 in sizes:  # the same env on both cores (threads=2) and on the kinematic dynamics
         for tag, kw in (("threads2", {"threads": 2}), ("kinematic", {"dynamics": "kinematic"}), ("kinematic_threads2", {"dynamics": "kinematic", "threads": 2})):
             if kw.get("threads", 1) <= _numba_threads():
@@ -147,7 +156,11 @@ def single_section(steps: int, rounds: int, tiny: bool) -> dict:
         budget[k] = steps if n <= 4 else max(100, steps // (2 if n <= 12 else 10))
         chunk[k] = max(10, budget[k] // 10)
         runners[k](20)  # warm-up: numba compilation, caches
-    res = _interleave(runners, budget, rounds, chunk)
+    try:
+        res = _interleave(runners, budget, rounds, chunk)
+    finally:
+        for c in children.values():
+            c.close()
     for k, v in res.items():
         v["num_robots"] = robots[k]
         v["robot_steps_per_s"] = v["median"] * robots[k]
@@ -156,7 +169,13 @@ def single_section(steps: int, rounds: int, tiny: bool) -> dict:
     for k in res:
         if k.startswith("deform_open_N50_"):
             ratios[k.removeprefix("deform_open_")] = res[k]["median"] / res[f"mpe2_{name}_N50"]["median"]
-    return {"peer": f"mpe2_{name}", "results": res, "ratios": ratios}
+    out = {"peer": f"mpe2_{name}", "results": res, "ratios": ratios}
+    if baseline:
+        out["baseline"] = baseline
+        out["baseline_modules"] = {k: c.modules["deform_env"] for k, c in children.items()}
+        out["ratios_vs_baseline"] = {f"N{n}": res[f"deform_{'open' if n >= 50 else 'corridor'}_N{n}"]["median"] / res[f"baseline_{'open' if n >= 50 else 'corridor'}_N{n}"]["median"]
+                                     for n in sizes}
+    return out
 
 
 # ---------------------------------------------------------------------------------- vector
@@ -425,6 +444,9 @@ def main() -> None:
     ap.add_argument("--ppo-baseline", default=None, metavar="PKGS",
                     help="ppo: also time PettingZooVecEnv of another checkout (a directory holding its deform_* packages) in a child process, interleaved")
     ap.add_argument("--ppo-threads", type=int, default=2, help="ppo: threads of the vector engine's compiled step (deform train ppo's default)")
+    ap.add_argument("--single-baseline-commit", default=None, metavar="SHA",
+                    help="single: also time this commit's env at each N on the defaults (a git worktree, in a child process), in the same rounds; "
+                         "the JSON gets ours over it (ratios_vs_baseline)")
     ap.add_argument("--ppo-baseline-commit", default=None, metavar="SHA",
                     help=f"ppo: --ppo-baseline with this commit's packages, checked out as a git worktree (e.g. {FILING_COMMIT}, the code when the throughput issue was filed)")
     ap.add_argument("--ppo-torch-threads", type=int, default=1,
@@ -456,6 +478,8 @@ def main() -> None:
                 if v]
     if ppo_only and "ppo" not in sections:
         ap.error(f"{', '.join(ppo_only)} need the ppo section (--sections ...,ppo)")
+    if args.single_baseline_commit and "single" not in sections:
+        ap.error("--single-baseline-commit needs the single section (--sections single,...)")
     if args.load < 0:
         ap.error(f"--load must be >= 0, got {args.load}")
     steps = min(args.steps, 200) if args.tiny else args.steps
@@ -485,7 +509,16 @@ def main() -> None:
 def _measure(args, sections: set, steps: int, out: dict) -> None:
     """The sections asked for, into ``out``."""
     if "single" in sections:
-        s = single_section(steps, args.rounds, args.tiny)
+        tree = None
+        if args.single_baseline_commit:
+            pkgs, sha, tree = baseline_packages(args.single_baseline_commit)
+        try:
+            s = single_section(steps, args.rounds, args.tiny, pkgs if tree else None)
+        finally:
+            if tree:
+                remove_baseline(tree)
+        if tree:
+            s["baseline_commit"] = sha
         out["single"] = s
         out["peer"] = s["peer"]  # the keys of earlier versions
         out["ratio_N4_vs_mpe2"] = s["ratios"]["N4"]
@@ -520,6 +553,9 @@ def _print(out: dict) -> None:
         for k, v in s["results"].items():
             print(f"{k:<30}{v['median']:>16,.0f}{v['p95_us']:>13,.0f}{v['robot_steps_per_s']:>15,.0f}")
         print("ratios deform / MPE2 at the same N: " + ", ".join(f"{k} {v:.2f}" for k, v in s["ratios"].items()))
+        if "ratios_vs_baseline" in s:
+            print(f"ratios deform / {s.get('baseline_commit', s['baseline'])[:12]} at the same N, same rounds: "
+                  + ", ".join(f"{k} {v:.3f}" for k, v in s["ratios_vs_baseline"].items()))
     if "vector" in out:
         v = out["vector"]
         print(f"\nvector env vs VMAS navigation (torch threads {v['torch_threads']}; ours on as many: {v.get('deform_threads')})")

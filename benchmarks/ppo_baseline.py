@@ -61,7 +61,7 @@ def baseline_packages(commit: str) -> tuple[str, str, str]:
         sha = subprocess.run(["git", "-C", root, "rev-parse", "--verify", f"{commit}^{{commit}}"], check=True, capture_output=True, text=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError) as e:
         raise SystemExit(f"--ppo-baseline-commit: {commit!r} is not a commit of this repository ({root}): {e}") from None
-    tmp = tempfile.mkdtemp(prefix=f"deform_ppo_baseline_{sha[:7]}_")
+    tmp = tempfile.mkdtemp(prefix=f"deform_baseline_{sha[:7]}_")
     tree = os.path.join(tmp, "tree")
     try:
         subprocess.run(["git", "-C", root, "worktree", "add", "--detach", "-f", tree, sha], check=True, capture_output=True, text=True)
