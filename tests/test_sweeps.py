@@ -120,9 +120,12 @@ def _swallowed_interrupt(job):
 def test_a_swallowed_ctrl_c_still_stops_the_sweep_at_the_next_job():
     from deform_env.parallel import interruptible, iter_parallel
 
+    # the handler the process started with: Python's default, or SIG_IGN where the suite was
+    # started in the background by a shell without job control (which ignores SIGINT there)
+    before = signal.getsignal(signal.SIGINT)
     done = []
     with pytest.raises(KeyboardInterrupt), interruptible():
         for job, _ in iter_parallel(_swallowed_interrupt, range(5), workers=1):
             done.append(job)
     assert done == []
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before

@@ -73,6 +73,14 @@ def render() -> str:
             label = f"`{world}`" + (f", `{variants[tag]}`" if tag else "")
             out.append(f"| N = {n} ({label}) | {_n(v['median'])} | {_us(v['p95_us'])} | {(_n(mpe['median']) if mpe else '–') + extra} | "
                        f"{f'{_x(ratio)}' if ratio else '–'}{f' ({_x(ratio3)} against N = 3)' if ratio3 else ''} |")
+        if "ratios_vs_baseline" in s:  # that commit's env in a child process, right after ours in every round
+            parts = []
+            for key, r in s["ratios_vs_baseline"].items():
+                n = int(key.removeprefix("N"))
+                theirs = res[f"baseline_{'open' if n >= 50 else 'corridor'}_N{n}"]["median"]
+                parts.append(f"N = {n} {r:.3f}x ({_n(theirs)} steps/s)")
+            out += ["", f"The same rounds timed `{s.get('baseline_commit', '')[:7]}`'s env at each N on the defaults, in a child process right after "
+                    f"ours (`--single-baseline-commit`); ours over it: {', '.join(parts)}."]
     vector = next((d for d in reversed(docs) if "vector" in d), None)
     if vector:
         v, prov = vector["vector"], vector["provenance"]
