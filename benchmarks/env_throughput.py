@@ -11,9 +11,10 @@ Sections (``--sections single,vector,ppo``, all by default):
   actions drawn before timing; episodes reset as they end (reset cost included at each env's
   natural episode length).  At N = 50 the same env is also timed with ``threads=2`` (the ray
   cast and the closest library shape side by side), with ``dynamics="kinematic"`` and with both.
-  ``--single-baseline-commit SHA`` also times that commit's env at each N on the defaults, in a
-  child process right after ours in every round (``ratios_vs_baseline``: a code change's
-  effect, whatever the machine's speed that day).
+  ``--single-baseline-commit SHA`` also times that commit's env and this checkout's at each N on
+  the defaults, each in a child process, a chunk of theirs right after each of ours
+  (``ratios_vs_baseline``: the median over the chunk pairs of their time over ours, a code
+  change's effect whatever the machine's speed that day).
 * **vector**: env-steps/s (and robot-steps/s) of ``deform_env.vector.VectorFormationEnv``
   (``corridor``, N = 4, both sensors; metrics off and on) against VMAS ``navigation`` (4 agents
   with 12-ray lidar, CPU, continuous actions) at B = 1, 64, 1024 and 4096 worlds, in two groups:
@@ -66,6 +67,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # the benchmarks' own modules, however this file is loaded
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # this checkout (its deform_env)
 from busy import busy  # noqa: E402
 from ppo_baseline import FILING_COMMIT, BaselinePPO, baseline_packages, remove_baseline  # noqa: E402
 from single_baseline import BaselineSingle  # noqa: E402
@@ -114,17 +116,31 @@ def mpe2_simple_spread():
     raise ImportError("mpe2 has neither simple_spread_v4 nor simple_spread_v3; install the dev extra (pip install -e '.[dev]')")
 
 
-def _interleave(runners: dict[str, Callable[[int], float]], budget: dict[str, int], rounds: int, chunk: dict[str, int]) -> dict[str, dict]:
-    """Each runner for ``budget[name]`` steps per round in chunks, the rounds interleaved."""
+def _interleave(runners: dict[str, Callable[[int], float]], budget: dict[str, int], rounds: int, chunk: dict[str, int],
+                pairs: dict[str, str] | None = None) -> dict[str, dict]:
+    """Each runner for ``budget[name]`` steps per round in chunks, the rounds interleaved.
+
+    ``pairs``: ``{other: ours}``; ``other`` then runs no chunks of its own, but one of the same
+    size right after each of ``ours``, and its stats get ``paired_ratio``, the median over those
+    pairs of its chunk's time over ours (chunk pairs a few ms apart see the same machine)."""
+    pairs = pairs or {}
+    partner = {ours: other for other, ours in pairs.items()}
     chunks: dict[str, list] = {k: [] for k in runners}
     for _ in range(rounds):
         for name, run in runners.items():
+            if name in pairs:
+                continue
             left = budget[name]
             while left > 0:
                 c = min(chunk[name], left)
                 chunks[name].append((c, run(c)))
+                if name in partner:
+                    chunks[partner[name]].append((c, runners[partner[name]](c)))
                 left -= c
-    return {k: _stats(v) for k, v in chunks.items()}
+    out = {k: _stats(v) for k, v in chunks.items()}
+    for other, ours in pairs.items():
+        out[other]["paired_ratio"] = statistics.median(t / u for (_, t), (_, u) in zip(chunks[other], chunks[ours]))
+    return out
 
 
 # ---------------------------------------------------------------------------------- single
@@ -143,9 +159,13 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
         runners[f"mpe2_{name}_N{n}"] = _pz_runner(spread.parallel_env(N=n))
         runners[f"deform_{scen}_N{n}"] = _pz_runner(deform_env.parallel_env(scenario=scen, num_robots=n))
         robots[f"mpe2_{name}_N{n}"] = robots[f"deform_{scen}_N{n}"] = n
-        if baseline:  # right after ours in every round, the same pooled actions
-            children[f"baseline_{scen}_N{n}"] = runners[f"baseline_{scen}_N{n}"] = BaselineSingle(baseline, scen, n)
-            robots[f"baseline_{scen}_N{n}"] = n
+        if baseline:
+            # that commit's env and this checkout's, each in a child process of its own (a child
+            # timed against the parent ran 1.5x slower than against a child of the same code),
+            # a chunk of theirs right after each of ours, with the same pooled actions
+            for who, pkgs in (("head", _ROOT), ("baseline", baseline)):
+                children[f"{who}_{scen}_N{n}"] = runners[f"{who}_{scen}_N{n}"] = BaselineSingle(pkgs, scen, n)
+                robots[f"{who}_{scen}_N{n}"] = n
     if 50 in sizes:  # the same env on both cores (threads=2) and on the kinematic dynamics
         for tag, kw in (("threads2", {"threads": 2}), ("kinematic", {"dynamics": "kinematic"}), ("kinematic_threads2", {"dynamics": "kinematic", "threads": 2})):
             if kw.get("threads", 1) <= _numba_threads():
@@ -157,7 +177,7 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
         chunk[k] = max(10, budget[k] // 10)
         runners[k](20)  # warm-up: numba compilation, caches
     try:
-        res = _interleave(runners, budget, rounds, chunk)
+        res = _interleave(runners, budget, rounds, chunk, {k: k.replace("baseline_", "head_", 1) for k in children if k.startswith("baseline_")})
     finally:
         for c in children.values():
             c.close()
@@ -173,8 +193,11 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
     if baseline:
         out["baseline"] = baseline
         out["baseline_modules"] = {k: c.modules["deform_env"] for k, c in children.items()}
-        out["ratios_vs_baseline"] = {f"N{n}": res[f"deform_{'open' if n >= 50 else 'corridor'}_N{n}"]["median"] / res[f"baseline_{'open' if n >= 50 else 'corridor'}_N{n}"]["median"]
-                                     for n in sizes}
+        # each baseline chunk ran right after one of this checkout's child of the same size: the
+        # median of the pairs' time ratios (theirs over ours), and the ratio of the two medians
+        out["ratios_vs_baseline"] = {f"N{n}": res[f"baseline_{'open' if n >= 50 else 'corridor'}_N{n}"]["paired_ratio"] for n in sizes}
+        out["median_ratios_vs_baseline"] = {f"N{n}": res[f"head_{'open' if n >= 50 else 'corridor'}_N{n}"]["median"]
+                                            / res[f"baseline_{'open' if n >= 50 else 'corridor'}_N{n}"]["median"] for n in sizes}
     return out
 
 
@@ -554,8 +577,9 @@ def _print(out: dict) -> None:
             print(f"{k:<30}{v['median']:>16,.0f}{v['p95_us']:>13,.0f}{v['robot_steps_per_s']:>15,.0f}")
         print("ratios deform / MPE2 at the same N: " + ", ".join(f"{k} {v:.2f}" for k, v in s["ratios"].items()))
         if "ratios_vs_baseline" in s:
-            print(f"ratios deform / {s.get('baseline_commit', s['baseline'])[:12]} at the same N, same rounds: "
-                  + ", ".join(f"{k} {v:.3f}" for k, v in s["ratios_vs_baseline"].items()))
+            print(f"ratios deform / {s.get('baseline_commit', s['baseline'])[:12]} at the same N, median of chunk pairs: "
+                  + ", ".join(f"{k} {v:.3f}" for k, v in s["ratios_vs_baseline"].items())
+                  + "; of the medians: " + ", ".join(f"{k} {v:.3f}" for k, v in s["median_ratios_vs_baseline"].items()))
     if "vector" in out:
         v = out["vector"]
         print(f"\nvector env vs VMAS navigation (torch threads {v['torch_threads']}; ours on as many: {v.get('deform_threads')})")

@@ -1,9 +1,11 @@
-"""``--single-baseline-commit`` of ``benchmarks/env_throughput.py``: another checkout's single env
-(its ``deform_env.parallel_env``), timed in a child process that imports that checkout's
-packages only, driven chunk by chunk within the same rounds as ours.
+"""``--single-baseline-commit`` of ``benchmarks/env_throughput.py``: a checkout's single env (its
+``deform_env.parallel_env``), timed in a child process that imports that checkout's packages
+only, driven chunk by chunk.
 
-A ratio of ours over it in the same rounds measures a change of the code whatever the machine's
-speed that day (both run on the same core in turn, with the same pooled random actions)."""
+The benchmark runs two, that commit's and this checkout's, a chunk of one right after each of
+the other's with the same pooled random actions: the ratio of each pair measures the change of
+the code whatever the machine's speed that day.  Both sides in children: one timed against the
+parent process itself came out 1.5 times slower than against a child of the same code."""
 
 from __future__ import annotations
 
@@ -38,7 +40,7 @@ for line in sys.stdin:
 
 
 class BaselineSingle:
-    """Another checkout's ``parallel_env(scenario, num_robots, **kwargs)`` in a child process,
+    """A checkout's ``parallel_env(scenario, num_robots, **kwargs)`` in a child process,
     stepped as the benchmark's own single-env runner steps ours (seeded pooled actions).
 
     Args:

@@ -77,10 +77,11 @@ def render() -> str:
             parts = []
             for key, r in s["ratios_vs_baseline"].items():
                 n = int(key.removeprefix("N"))
-                theirs = res[f"baseline_{'open' if n >= 50 else 'corridor'}_N{n}"]["median"]
-                parts.append(f"N = {n} {r:.3f}x ({_n(theirs)} steps/s)")
-            out += ["", f"The same rounds timed `{s.get('baseline_commit', '')[:7]}`'s env at each N on the defaults, in a child process right after "
-                    f"ours (`--single-baseline-commit`); ours over it: {', '.join(parts)}."]
+                w = "open" if n >= 50 else "corridor"
+                parts.append(f"N = {n} {r:.3f}x ({_n(res[f'head_{w}_N{n}']['median'])} and {_n(res[f'baseline_{w}_N{n}']['median'])} steps/s)")
+            out += ["", f"The same rounds timed `{s.get('baseline_commit', '')[:7]}`'s env and this code's at each N on the defaults, each in a "
+                    f"child process, a chunk of the one right after each of the other's (`--single-baseline-commit`); the median over the chunk "
+                    f"pairs of `{s.get('baseline_commit', '')[:7]}`'s time over ours: {', '.join(parts)}."]
     vector = next((d for d in reversed(docs) if "vector" in d), None)
     if vector:
         v, prov = vector["vector"], vector["provenance"]
