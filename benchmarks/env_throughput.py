@@ -121,8 +121,9 @@ def _interleave(runners: dict[str, Callable[[int], float]], budget: dict[str, in
     """Each runner for ``budget[name]`` steps per round in chunks, the rounds interleaved.
 
     ``pairs``: ``{other: ours}``; ``other`` then runs no chunks of its own, but one of the same
-    size right after each of ``ours``, and its stats get ``paired_ratio``, the median over those
-    pairs of its chunk's time over ours (chunk pairs a few ms apart see the same machine)."""
+    size beside each of ``ours`` (after it, then before the next, in turn), and its stats get
+    ``paired_ratio``, the median over those pairs of its chunk's time over ours (chunk pairs a
+    few ms apart see the same machine)."""
     pairs = pairs or {}
     partner = {ours: other for other, ours in pairs.items()}
     chunks: dict[str, list] = {k: [] for k in runners}
@@ -131,12 +132,18 @@ def _interleave(runners: dict[str, Callable[[int], float]], budget: dict[str, in
             if name in pairs:
                 continue
             left = budget[name]
+            k = 0
             while left > 0:
                 c = min(chunk[name], left)
-                chunks[name].append((c, run(c)))
-                if name in partner:
+                if name in partner and k % 2:  # the pair's order alternates, so neither is always first
                     chunks[partner[name]].append((c, runners[partner[name]](c)))
+                    chunks[name].append((c, run(c)))
+                else:
+                    chunks[name].append((c, run(c)))
+                    if name in partner:
+                        chunks[partner[name]].append((c, runners[partner[name]](c)))
                 left -= c
+                k += 1
     out = {k: _stats(v) for k, v in chunks.items()}
     for other, ours in pairs.items():
         out[other]["paired_ratio"] = statistics.median(t / u for (_, t), (_, u) in zip(chunks[other], chunks[ours]))
@@ -152,31 +159,31 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
     name, spread = mpe2_simple_spread()
     sizes = (4,) if tiny else (4, 12, 50)
     runners, budget, chunk, robots, children = {}, {}, {}, {}, {}
-    runners[f"mpe2_{name}_N3"] = _pz_runner(spread.parallel_env())
-    robots[f"mpe2_{name}_N3"] = 3
-    for n in sizes:
-        scen = "open" if n >= 50 else "corridor"
-        runners[f"mpe2_{name}_N{n}"] = _pz_runner(spread.parallel_env(N=n))
-        runners[f"deform_{scen}_N{n}"] = _pz_runner(deform_env.parallel_env(scenario=scen, num_robots=n))
-        robots[f"mpe2_{name}_N{n}"] = robots[f"deform_{scen}_N{n}"] = n
-        if baseline:
-            # that commit's env and this checkout's, each in a child process of its own (a child
-            # timed against the parent ran 1.5x slower than against a child of the same code),
-            # a chunk of theirs right after each of ours, with the same pooled actions
-            for who, pkgs in (("head", _ROOT), ("baseline", baseline)):
-                children[f"{who}_{scen}_N{n}"] = runners[f"{who}_{scen}_N{n}"] = BaselineSingle(pkgs, scen, n)
-                robots[f"{who}_{scen}_N{n}"] = n
-    if 50 in sizes:  # the same env on both cores (threads=2) and on the kinematic dynamics
-        for tag, kw in (("threads2", {"threads": 2}), ("kinematic", {"dynamics": "kinematic"}), ("kinematic_threads2", {"dynamics": "kinematic", "threads": 2})):
-            if kw.get("threads", 1) <= _numba_threads():
-                runners[f"deform_open_N50_{tag}"] = _pz_runner(deform_env.parallel_env(scenario="open", num_robots=50, **kw))
-                robots[f"deform_open_N50_{tag}"] = 50
-    for k in runners:
-        n = robots[k]
-        budget[k] = steps if n <= 4 else max(100, steps // (2 if n <= 12 else 10))
-        chunk[k] = max(10, budget[k] // 10)
-        runners[k](20)  # warm-up: numba compilation, caches
-    try:
+    try:  # the children end whatever happens
+        runners[f"mpe2_{name}_N3"] = _pz_runner(spread.parallel_env())
+        robots[f"mpe2_{name}_N3"] = 3
+        for n in sizes:
+            scen = "open" if n >= 50 else "corridor"
+            runners[f"mpe2_{name}_N{n}"] = _pz_runner(spread.parallel_env(N=n))
+            runners[f"deform_{scen}_N{n}"] = _pz_runner(deform_env.parallel_env(scenario=scen, num_robots=n))
+            robots[f"mpe2_{name}_N{n}"] = robots[f"deform_{scen}_N{n}"] = n
+            if baseline:
+                # that commit's env and this checkout's, each in a child process of its own (a child
+                # timed against the parent ran 1.5x slower than against a child of the same code),
+                # a chunk of theirs beside each of ours, with the same pooled actions
+                for who, pkgs in (("head", _ROOT), ("baseline", baseline)):
+                    children[f"{who}_{scen}_N{n}"] = runners[f"{who}_{scen}_N{n}"] = BaselineSingle(pkgs, scen, n)
+                    robots[f"{who}_{scen}_N{n}"] = n
+        if 50 in sizes:  # the same env on both cores (threads=2) and on the kinematic dynamics
+            for tag, kw in (("threads2", {"threads": 2}), ("kinematic", {"dynamics": "kinematic"}), ("kinematic_threads2", {"dynamics": "kinematic", "threads": 2})):
+                if kw.get("threads", 1) <= _numba_threads():
+                    runners[f"deform_open_N50_{tag}"] = _pz_runner(deform_env.parallel_env(scenario="open", num_robots=50, **kw))
+                    robots[f"deform_open_N50_{tag}"] = 50
+        for k in runners:
+            n = robots[k]
+            budget[k] = steps if n <= 4 else max(100, steps // (2 if n <= 12 else 10))
+            chunk[k] = max(10, budget[k] // 10)
+            runners[k](20)  # warm-up: numba compilation, caches
         res = _interleave(runners, budget, rounds, chunk, {k: k.replace("baseline_", "head_", 1) for k in children if k.startswith("baseline_")})
     finally:
         for c in children.values():
@@ -534,7 +541,7 @@ def _measure(args, sections: set, steps: int, out: dict) -> None:
     if "single" in sections:
         tree = None
         if args.single_baseline_commit:
-            pkgs, sha, tree = baseline_packages(args.single_baseline_commit)
+            pkgs, sha, tree = baseline_packages(args.single_baseline_commit, "--single-baseline-commit")
         try:
             s = single_section(steps, args.rounds, args.tiny, pkgs if tree else None)
         finally:

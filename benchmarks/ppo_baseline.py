@@ -44,7 +44,7 @@ for line in sys.stdin:
 FILING_COMMIT = "764964b"
 
 
-def baseline_packages(commit: str) -> tuple[str, str, str]:
+def baseline_packages(commit: str, option: str = "--ppo-baseline-commit") -> tuple[str, str, str]:
     """A directory holding ``commit``'s ``deform_*`` packages (a detached git worktree of this
     repository in a temporary directory, with links named as its ``pyproject.toml`` installs
     the folders), for ``--ppo-baseline``.
@@ -60,7 +60,7 @@ def baseline_packages(commit: str) -> tuple[str, str, str]:
     try:
         sha = subprocess.run(["git", "-C", root, "rev-parse", "--verify", f"{commit}^{{commit}}"], check=True, capture_output=True, text=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError) as e:
-        raise SystemExit(f"--ppo-baseline-commit: {commit!r} is not a commit of this repository ({root}): {e}") from None
+        raise SystemExit(f"{option}: {commit!r} is not a commit of this repository ({root}): {e}") from None
     tmp = tempfile.mkdtemp(prefix=f"deform_baseline_{sha[:7]}_")
     tree = os.path.join(tmp, "tree")
     try:
@@ -68,7 +68,7 @@ def baseline_packages(commit: str) -> tuple[str, str, str]:
         meta = tomllib.loads(subprocess.run(["git", "-C", root, "show", f"{sha}:pyproject.toml"], check=True, capture_output=True, text=True).stdout)
     except subprocess.CalledProcessError as e:
         remove_baseline(tree)
-        raise SystemExit(f"--ppo-baseline-commit {commit}: {' '.join(e.cmd)} failed: {e.stderr.strip()}") from None
+        raise SystemExit(f"{option} {commit}: {' '.join(e.cmd)} failed: {e.stderr.strip()}") from None
     tools = meta.get("tool", {}).get("setuptools", {})
     dirs = {name: name for name in tools.get("packages", []) if "." not in name} | tools.get("package-dir", {})
     dirs.setdefault("deform_env", "deform_env")

@@ -60,6 +60,7 @@ class BaselineSingle:
                                      text=True, env=envv, cwd=pkgs)
         line = self.proc.stdout.readline()
         if not line.startswith("ready "):
+            self.close()
             raise RuntimeError(f"the baseline env worker ({pkgs}) did not start: {line!r}")
         #: where the child's deform_env came from
         self.modules: dict[str, str] = json.loads(line[len("ready "):])
@@ -75,5 +76,12 @@ class BaselineSingle:
         return float(json.loads(self.proc.stdout.readline()))
 
     def close(self) -> None:
-        self.proc.stdin.close()
-        self.proc.wait(timeout=30)
+        """End the child (killed if it has not ended 30 s after its input closed)."""
+        import subprocess
+
+        try:
+            self.proc.stdin.close()
+            self.proc.wait(timeout=30)
+        except (OSError, subprocess.TimeoutExpired):
+            self.proc.kill()
+            self.proc.wait()

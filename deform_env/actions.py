@@ -110,8 +110,9 @@ def commands(actions: Any, agents: list[str], possible_agents: list[str], v_max:
         try:
             # float32 arrays (the action space's) are stacked as they are and widened once, the
             # same values as a float64 conversion of each; any other kind takes that conversion
-            out = np.array(_getter(tuple(possible_agents))(actions) if len(possible_agents) > 1 else [actions[possible_agents[0]]])
-            out = out.astype(np.float64) if out.dtype == np.float32 else np.array(out, dtype=np.float64)
+            vals = _getter(tuple(possible_agents))(actions) if len(possible_agents) > 1 else [actions[possible_agents[0]]]
+            out = np.array(vals)
+            out = out.astype(np.float64) if out.dtype == np.float32 else np.array(vals, dtype=np.float64)
         except (KeyError, TypeError, ValueError):
             out = None
         if out is not None and out.shape == (len(possible_agents), 2):

@@ -11,12 +11,19 @@ measure the old code.
 module that uses numba differ from those the cache was built from (a SHA-256 of them is kept
 beside the cache).  The test suite (``tests/conftest.py``), the throughput benchmark and
 ``tests/warm_kernels.py`` call it first; by hand: ``python -m deform_lab.numba_cache``.
+
+Limits: a process that does not call it (``deform run``, a notebook) still loads what is
+cached, and one that compiled from sources since edited back can leave kernels the digest then
+calls current; run it by hand after such edits.  With ``NUMBA_CACHE_DIR`` set the cache lies
+elsewhere: :func:`refresh` then only warns.
 """
 
 from __future__ import annotations
 
 import hashlib
 import importlib.util
+import os
+import warnings
 from pathlib import Path
 
 __all__ = ["PACKAGES", "package_roots", "sources_digest", "refresh"]
@@ -66,6 +73,10 @@ def refresh(roots: list[Path] | None = None) -> bool:
     installation without write access) nothing is removed and False is returned."""
     roots = package_roots() if roots is None else roots
     if not roots:
+        return False
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        warnings.warn(f"NUMBA_CACHE_DIR is set ({os.environ['NUMBA_CACHE_DIR']}): the kernel cache there is not checked against the sources",
+                      stacklevel=2)
         return False
     digest = sources_digest(roots)
     stamp = roots[0] / "__pycache__" / _STAMP

@@ -24,6 +24,7 @@ def _good(env):
         ("robot_1", np.array([0.0, np.inf]), "robot_1.*NaN or inf"),
         ("robot_3", np.zeros(3), "robot_3.*shape"),
         ("robot_0", "fast", "robot_0.*not numeric"),
+        ("robot_1", [1 + 2j, 0.0], "robot_1.*not numeric"),  # a list of complex numbers (a review's case)
     ],
 )
 def test_bad_values(env, agent, value, msg):

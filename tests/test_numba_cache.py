@@ -38,3 +38,14 @@ def test_the_digest_covers_every_module_of_the_project_that_uses_numba():
     rel = {f"{f.parent.name}/{f.name}" for f in _compiled_sources(package_roots())}
     assert {"deform_env/geometry.py", "deform_env/kernels.py", "deform_env/metrics.py", "deform/goals.py"} <= rel, sorted(rel)
     assert len(sources_digest()) == 64
+
+
+def test_a_cache_kept_elsewhere_is_left_alone_with_a_warning(tmp_path, monkeypatch):
+    import pytest
+
+    pkg = _package(tmp_path)
+    _cache(pkg)
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
+    with pytest.warns(UserWarning, match="NUMBA_CACHE_DIR"):
+        assert refresh([pkg]) is False
+    assert len(_cached(pkg)) == 2
