@@ -70,6 +70,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # the benchmarks
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # this checkout (its deform_env)
 from busy import busy  # noqa: E402
 from ppo_baseline import FILING_COMMIT, BaselinePPO, baseline_packages, remove_baseline  # noqa: E402
+from pz_runner import pz_runner as _pz_runner  # noqa: E402
 from single_baseline import BaselineSingle  # noqa: E402
 
 
@@ -79,29 +80,6 @@ def _stats(chunks: list[tuple[int, float]]) -> dict:
     rates = [n / t for n, t in chunks]
     p95 = per_step[min(len(per_step) - 1, int(np.ceil(0.95 * len(per_step))) - 1)]
     return {"median": statistics.median(rates), "p95_us": p95 * 1e6, "chunks": len(chunks)}
-
-
-def _pz_runner(env, seed: int = 0) -> Callable[[int], float]:
-    """A function timing ``k`` steps of a PettingZoo parallel env with pooled random actions."""
-    env.reset(seed=seed)
-    for a in env.possible_agents:
-        env.action_space(a).seed(seed)
-    pool = [{a: env.action_space(a).sample() for a in env.possible_agents} for _ in range(256)]
-    state = {"k": 0}
-
-    def run(steps: int) -> float:
-        t0 = time.perf_counter()
-        k = state["k"]
-        for _ in range(steps):
-            if not env.agents:
-                env.reset()
-            acts = pool[k % 256]
-            env.step({a: acts[a] for a in env.agents})
-            k += 1
-        state["k"] = k
-        return time.perf_counter() - t0
-
-    return run
 
 
 def mpe2_simple_spread():

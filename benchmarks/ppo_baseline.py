@@ -8,7 +8,7 @@ import json
 import os
 import sys
 
-__all__ = ["FILING_COMMIT", "baseline_packages", "remove_baseline", "BaselinePPO"]
+__all__ = ["FILING_COMMIT", "baseline_packages", "remove_baseline", "start_child", "end_child", "BaselinePPO"]
 
 _PPO_WORKER = r"""
 import json, sys, time
@@ -91,29 +91,48 @@ def remove_baseline(tree: str) -> None:
     shutil.rmtree(os.path.dirname(tree), ignore_errors=True)
 
 
+def start_child(script: str, cfg: dict, pkgs: str, what: str):
+    """``python -c script json(cfg)`` importing the packages of ``pkgs`` only; the child prints
+    ``ready {module: file}`` first.  Returns ``(process, modules)``; RuntimeError (the child
+    ended) if it did not start or imported a package from elsewhere."""
+    import subprocess
+
+    env = dict(os.environ, PYTHONPATH=pkgs)
+    # -P and a working directory outside this checkout: the child imports the packages of
+    # ``pkgs`` only (with ``python -c`` the current directory would come first on sys.path)
+    proc = subprocess.Popen([sys.executable, "-P", "-c", script, json.dumps(cfg)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                            env=env, cwd=pkgs)
+    line = proc.stdout.readline()
+    modules = json.loads(line[len("ready "):]) if line.startswith("ready ") else None
+    outside = {k: v for k, v in (modules or {}).items() if not os.path.abspath(v).startswith(os.path.abspath(pkgs) + os.sep)}
+    if modules is None or outside:
+        end_child(proc)
+        raise RuntimeError(f"the {what} ({pkgs}) " + (f"imported packages from outside it: {outside}" if modules else f"did not start: {line!r}"))
+    return proc, modules
+
+
+def end_child(proc) -> None:
+    """Close a :func:`start_child` process's input and wait for it (killed after 30 s)."""
+    import subprocess
+
+    try:
+        proc.stdin.close()
+        proc.wait(timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        proc.kill()
+        proc.wait()
+
+
 class BaselinePPO:
     """Today's ``deform train ppo`` (``PettingZooVecEnv``) from another checkout's packages, in a
     child process driven round by round."""
 
     def __init__(self, pkgs: str, copies: int, settings, env: dict, torch_threads: int = 1) -> None:
-        import subprocess
 
         cfg = {"copies": copies, "env": env, "torch_threads": torch_threads,
                "settings": {k: getattr(settings, k) for k in ("n_steps", "batch_size", "n_epochs")} | {"net_arch": list(settings.net_arch)}}
-        envv = dict(os.environ, PYTHONPATH=pkgs)
-        # -P and a working directory outside this checkout: the child imports the packages of
-        # ``pkgs`` only (with ``python -c`` the current directory would come first on sys.path)
-        self.proc = subprocess.Popen([sys.executable, "-P", "-c", _PPO_WORKER, json.dumps(cfg)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                                     env=envv, cwd=pkgs)
-        line = self.proc.stdout.readline()
-        if not line.startswith("ready "):
-            raise RuntimeError(f"the baseline PPO worker ({pkgs}) did not start: {line!r}")
         #: where the child's deform_env, deform_policies and deform_train came from
-        self.modules: dict[str, str] = json.loads(line[len("ready "):])
-        outside = {k: v for k, v in self.modules.items() if not os.path.abspath(v).startswith(os.path.abspath(pkgs) + os.sep)}
-        if outside:
-            self.close()
-            raise RuntimeError(f"the baseline PPO worker imported packages from outside {pkgs}: {outside}")
+        self.proc, self.modules = start_child(_PPO_WORKER, cfg, pkgs, "baseline PPO worker")
 
     def learn(self, steps: int) -> tuple[float, float]:
         self.proc.stdin.write(f"{steps}\n")
@@ -122,5 +141,4 @@ class BaselinePPO:
         return r["collect_s"], r["total_s"]
 
     def close(self) -> None:
-        self.proc.stdin.close()
-        self.proc.wait(timeout=30)
+        end_child(self.proc)

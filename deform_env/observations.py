@@ -209,7 +209,7 @@ def _build(p, h, vel, look, goal, lidar, depth, lo, hi):  # pragma: no cover - c
         for m in range(depth.shape[1]):
             row[k] = depth[i, m]
             k += 1
-        # clipped to the bounds, as selects (the compiler vectorises them; a NaN stays, uncounted)
+        # clipped to the bounds, as selects without branches (a NaN stays, uncounted)
         out = obs[i]
         count = 0
         for m in range(size):

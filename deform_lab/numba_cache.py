@@ -23,6 +23,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+import re
 import warnings
 from pathlib import Path
 
@@ -32,6 +33,7 @@ __all__ = ["PACKAGES", "package_roots", "sources_digest", "refresh"]
 PACKAGES = ("deform_env", "deform_policies", "deform_baselines", "deform_train", "deform_lab")
 
 _STAMP = "numba-sources.sha256"
+_USES_NUMBA = re.compile(rb"^\s*(?:import|from) numba\b", re.MULTILINE)  # an import line, not a mention
 
 
 def package_roots() -> list[Path]:
@@ -48,8 +50,7 @@ def _compiled_sources(roots: list[Path]) -> list[Path]:
     out = []
     for root in roots:
         for f in sorted(root.rglob("*.py")):
-            text = f.read_bytes()
-            if b"import numba" in text or b"from numba" in text:
+            if _USES_NUMBA.search(f.read_bytes()):
                 out.append(f)
     return out
 
