@@ -27,8 +27,6 @@ from numba.extending import intrinsic
 from pymunk._chipmunk import ffi
 from pymunk._chipmunk import lib as _cp
 
-from .libm import sincos
-
 __all__ = ["AVAILABLE", "address", "functions", "drive", "drive_parallel", "poses"]
 
 #: whether the compiled drive loop can be used on this platform (see the module docstring)
@@ -116,8 +114,7 @@ def _drive_world(fns, k, n, spaces, bodies, controls, v, w, h, substeps, clocks)
     for _ in range(substeps):
         for i in range(k * n, (k + 1) * n):
             th = _get_double(get_angle, bodies[i])
-            s, c = sincos(th)
-            _set_vect(set_vel, controls[i], v[i] * c, v[i] * s)
+            _set_vect(set_vel, controls[i], v[i] * np.cos(th), v[i] * np.sin(th))
             _set_double(set_avel, controls[i], w[i])
         _set_double(step, spaces[k], h)
         clocks[k] += h

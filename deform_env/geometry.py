@@ -25,8 +25,6 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .libm import sincos
-
 __all__ = ["ObstacleSet", "cast_rays", "wrap_angle", "rotate"]
 
 
@@ -382,7 +380,7 @@ def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, he
                 for r_ in range(count[b], count[b + 1]):
                     j = order[r_]
                     if not have[j]:
-                        dys[j], dxs[j] = sincos(angles[i, j])
+                        dxs[j], dys[j] = np.cos(angles[i, j]), np.sin(angles[i, j])
                         have[j] = True
                     dxr, dyr = dxs[j], dys[j]
                     den = dxr * ey - dyr * ex
@@ -416,7 +414,7 @@ def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, he
                     if abs(d) > disc_half[k]:
                         continue
                     if not have[j]:
-                        dys[j], dxs[j] = sincos(angles[i, j])
+                        dxs[j], dys[j] = np.cos(angles[i, j]), np.sin(angles[i, j])
                         have[j] = True
                     t = _ray_disc(ox, oy, dxs[j], dys[j], cx, cy, r)
                     if t < out[i, j]:

@@ -49,7 +49,6 @@ import numpy as np
 from .formations import _closest_label_free, _label_free_errors, mean_heading
 from .geometry import _cast, _clearances
 from .guidance import _point_at, _project
-from .libm import sincos
 from .observations import _build
 from .sensors import _scan, _scan_rows
 
@@ -131,8 +130,7 @@ def _velocities(p0, h0, p1, h1, dt):  # pragma: no cover - compiled
         dh = (h1[i] - h0[i] + np.pi) % (2 * np.pi) - np.pi
         mid = h0[i] + 0.5 * dh
         dx, dy = p1[i, 0] - p0[i, 0], p1[i, 1] - p0[i, 1]
-        s, c = sincos(mid)
-        vel[i, 0] = (dx * c + dy * s) / dt
+        vel[i, 0] = (dx * np.cos(mid) + dy * np.sin(mid)) / dt
         vel[i, 1] = dh / dt
     return vel
 

@@ -44,7 +44,6 @@ import numba as nb
 import numpy as np
 
 from .geometry import ObstacleSet
-from .libm import sincos
 from .physics import PhysicsConfig, RobotConfig
 
 __all__ = ["KinematicWorld", "KinematicBatch", "constants"]
@@ -201,9 +200,8 @@ def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touc
         # the control bodies from the commands at the current headings (World.step's order)
         for i in range(n):
             th = a[i]
-            s, c = sincos(th)
-            body[i, 0] = cmd_v[i] * c
-            body[i, 1] = cmd_v[i] * s
+            body[i, 0] = cmd_v[i] * np.cos(th)
+            body[i, 1] = cmd_v[i] * np.sin(th)
         # positions (cpBodyUpdatePosition: the last velocities plus the bias velocities)
         for i in range(n):
             p[i, 0] = p[i, 0] + (v[i, 0] + vb[i, 0]) * h

@@ -37,8 +37,6 @@ import numba as nb
 import numpy as np
 from gymnasium import spaces
 
-from .libm import sincos
-
 __all__ = ["ObservationLayout", "POSITION_LIMIT", "SPEED_LIMIT", "TURN_LIMIT"]
 
 POSITION_LIMIT = 1000.0
@@ -199,7 +197,7 @@ def _build(p, h, vel, look, goal, lidar, depth, lo, hi):  # pragma: no cover - c
                 row[k], row[k + 1], row[k + 2], row[k + 3], row[k + 4] = p[j, 0], p[j, 1], h[j], vel[j, 0], vel[j, 1]
                 k += 5
         row[k], row[k + 1], row[k + 2], row[k + 3] = look[i, 0], look[i, 1], goal[0], goal[1]
-        s, c = sincos(h[i])
+        c, s = np.cos(h[i]), np.sin(h[i])
         dx, dy = look[i, 0] - p[i, 0], look[i, 1] - p[i, 1]
         row[k + 4], row[k + 5] = c * dx + s * dy, -s * dx + c * dy
         dx, dy = goal[0] - p[i, 0], goal[1] - p[i, 1]
