@@ -5,7 +5,7 @@ call these kernels once per control step instead of a few dozen numpy calls.  Ea
 composition of the compiled pieces the modules already have (the ray cast of
 :mod:`.sensors`, the observation packing of :mod:`.observations`, the clearance queries of
 :mod:`.geometry`, the path projection of :mod:`.guidance`, the label-free shape errors of
-:mod:`.formations`), so every value is computed by the same floating-point operations in the
+:mod:`.label_free`), so every value is computed by the same floating-point operations in the
 same order as before, bit for bit:
 
 =========================  ======================================================================
@@ -46,9 +46,9 @@ from contextlib import contextmanager
 import numba as nb
 import numpy as np
 
-from .formations import _closest_label_free, _label_free_errors, mean_heading
 from .geometry import _cast, _clearances
 from .guidance import _point_at, _project
+from .label_free import _closest_label_free, _label_free_errors, mean_heading
 from .observations import _build
 from .sensors import _scan, _scan_rows
 

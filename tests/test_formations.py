@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from deform_env.formations import FormationLibrary, _assignment_cost, label_free_error, rotate
+from deform_env.formations import FormationLibrary, label_free_error, rotate
+from deform_env.label_free import _assignment_cost
 
 
 def test_n4_library_is_the_papers_fig5():
@@ -88,7 +89,8 @@ def test_the_warm_started_assignments_give_the_cold_errors_bit_for_bit(n):
     """A team that drifts step by step, the warm start kept between the calls as the
     episode's shape observer keeps it: every step the choice and the error are exactly those
     of the cold solves (``label_free_errors``), and so is each warm assignment's total."""
-    from deform_env.formations import _assignment_cost, _assignment_cost_warm, closest_label_free, label_free_errors, warm_start
+    from deform_env.formations import closest_label_free, label_free_errors, warm_start
+    from deform_env.label_free import _assignment_cost, _assignment_cost_warm
 
     lib = FormationLibrary.generated(n)
     rng = np.random.default_rng(100 + n)
@@ -138,7 +140,7 @@ def test_the_marginal_bound_never_exceeds_the_assignment_total(n):
     """``_marginal_bounds`` (the coordinates matched axis by axis in the formation frame) is a
     lower bound of every formation's optimal assignment total, teams in formation to 1e-9 m
     included, and at least the norm bound (| |P| - |T| |)^2 less its rounding margin."""
-    from deform_env.formations import _assignment_cost, _centred_cost, _marginal_bounds
+    from deform_env.label_free import _assignment_cost, _centred_cost, _marginal_bounds
 
     lib = FormationLibrary.generated(n)
     rng = np.random.default_rng(200 + n)

@@ -1,0 +1,277 @@
+"""The compiled arithmetic of the label-free formation error: robots matched to slots by an
+optimal assignment, on arrays only.
+
+:func:`deform_env.formations.label_free_error` (the RMS slot error of a team against a
+formation turned to the team's heading and centred on its centroid, whichever robot holds which
+slot) solves :func:`_assignment_cost`, a Hungarian method on the squared distances.
+:func:`deform_env.formations.closest_label_free` runs :func:`_closest_label_free`: the library
+shape of least error without solving the assignments that cannot win (the marginal and the
+dual lower bounds, then solves warm-started from each shape's last one,
+:func:`_assignment_cost_warm`).  The env's compiled step (:mod:`deform_env.kernels`) calls
+the same functions.  The shapes and the functions taking them live in
+:mod:`deform_env.formations`.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+__all__ = ["mean_heading", "sorted_centred", "warm_start"]
+
+@nb.njit(cache=True, inline="always")
+def _add_row(cost, i, u, v, p, way, minv, used):  # pragma: no cover - compiled
+    """Add row ``i`` (from 1) to the assignment ``p`` (``p[j]``: the row in column j, 0 for
+    none; both from 1) by a shortest augmenting path in the reduced costs
+    ``cost[r - 1, j - 1] - u[r] - v[j]``, updating the potentials ``u``, ``v``; ``way``,
+    ``minv`` and ``used`` are ``(n + 1,)`` work arrays."""
+    n = cost.shape[0]
+    p[0] = i
+    j0 = 0
+    minv[:] = np.inf
+    used[:] = False
+    while True:
+        used[j0] = True
+        i0 = p[j0]
+        delta = np.inf
+        j1 = 0
+        for j in range(1, n + 1):
+            if not used[j]:
+                cur = cost[i0 - 1, j - 1] - u[i0] - v[j]
+                if cur < minv[j]:
+                    minv[j] = cur
+                    way[j] = j0
+                if minv[j] < delta:
+                    delta = minv[j]
+                    j1 = j
+        for j in range(n + 1):
+            if used[j]:
+                u[p[j]] += delta
+                v[j] -= delta
+            else:
+                minv[j] -= delta
+        j0 = j1
+        if p[j0] == 0:
+            break
+    while True:
+        j1 = way[j0]
+        p[j0] = p[j1]
+        j0 = j1
+        if j0 == 0:
+            break
+
+
+@nb.njit(cache=True)
+def _assignment_cost(cost):  # pragma: no cover - compiled
+    """Minimum total of a square cost matrix over permutations (Hungarian, O(n^3))."""
+    n = cost.shape[0]
+    u = np.zeros(n + 1)
+    v = np.zeros(n + 1)
+    p = np.zeros(n + 1, np.int64)
+    way = np.zeros(n + 1, np.int64)
+    minv = np.empty(n + 1)
+    used = np.empty(n + 1, np.bool_)
+    for i in range(1, n + 1):
+        _add_row(cost, i, u, v, p, way, minv, used)
+    total = 0.0
+    for j in range(1, n + 1):
+        total += cost[p[j] - 1, j - 1]
+    return total
+
+
+_EPS = float(np.finfo(np.float64).eps)
+
+
+@nb.njit(cache=True)
+def _assignment_cost_warm(cost, duals, cols):  # pragma: no cover - compiled
+    """:func:`_assignment_cost` started from a previous solution: the column potentials
+    ``duals (n,)`` and each row's column ``cols (n,)`` (-1: none) of an earlier, similar cost
+    matrix, both updated in place to this one's.
+
+    The rows take the potentials ``u_i = min_j (c_ij - v_j)`` (so every reduced cost is >= 0)
+    and keep their previous column where it is still the least, once per column; then each
+    other row takes its least column where that is still free (an edge of zero reduced cost,
+    as the matching needs); only the rows left are added by shortest augmenting paths, as in
+    :func:`_assignment_cost`.  The
+    result is an optimal assignment, the one :func:`_assignment_cost` finds wherever the
+    optimum wins by more than rounding, and its total is summed in the same order (column by
+    column), so the same float.  Where two assignments' totals differ only in the last bits
+    (a near-tie; both solvers are exact only up to rounding) either one may be returned, whose
+    totals differ in the last bits.  Between control periods few rows change column: a 50 x 50
+    problem costs a fraction of a cold solve.  The potentials are stored shifted to mean zero
+    (a common shift keeps them optimal; the solver only lowers them).
+    """
+    n = cost.shape[0]
+    u = np.zeros(n + 1)
+    v = np.zeros(n + 1)
+    p = np.zeros(n + 1, np.int64)  # p[j]: the row (from 1) in column j (from 1), 0 for none
+    way = np.zeros(n + 1, np.int64)
+    matched = np.zeros(n + 1, np.bool_)
+    least = np.empty(n, np.int64)  # each row's first column of least reduced cost
+    for j in range(n):
+        v[j + 1] = duals[j]
+    for i in range(n):
+        best, bj = np.inf, 0
+        for j in range(n):
+            r = cost[i, j] - v[j + 1]
+            if r < best:
+                best, bj = r, j
+        u[i + 1] = best
+        least[i] = bj
+        c = cols[i]
+        if c >= 0 and p[c + 1] == 0 and cost[i, c] - v[c + 1] == best:
+            p[c + 1] = i + 1
+            matched[i + 1] = True
+    for i in range(n):  # then a row whose column changed takes its least column, if still free
+        if not matched[i + 1] and p[least[i] + 1] == 0:
+            p[least[i] + 1] = i + 1
+            matched[i + 1] = True
+    minv = np.empty(n + 1)
+    used = np.empty(n + 1, np.bool_)
+    for i in range(1, n + 1):
+        if matched[i]:
+            continue
+        _add_row(cost, i, u, v, p, way, minv, used)
+    total = 0.0
+    shift = v[1:].mean()  # potentials only fall; a common shift keeps them near zero (and optimal)
+    for j in range(1, n + 1):
+        total += cost[p[j] - 1, j - 1]
+        duals[j - 1] = v[j] - shift
+        cols[p[j] - 1] = j - 1
+    return total
+
+
+@nb.njit(cache=True, inline="always")
+def _centred_cost(px, py, slots, c, s, cost):  # pragma: no cover - compiled
+    """``cost[i, j]``: squared distance from centred robot i (``px``, ``py``) to slot j of
+    ``slots (N, 2)``, centred and turned by the heading whose cosine and sine are ``c``, ``s``."""
+    n = px.shape[0]
+    mx = slots[:, 0].mean()
+    my = slots[:, 1].mean()
+    for j in range(n):
+        sx, sy = slots[j, 0] - mx, slots[j, 1] - my
+        tx, ty = c * sx - s * sy, s * sx + c * sy
+        for i in range(n):
+            cost[i, j] = (px[i] - tx) ** 2 + (py[i] - ty) ** 2
+
+
+@nb.njit(cache=True)
+def _label_free_errors(positions, slots, heading):  # pragma: no cover - compiled
+    n = positions.shape[0]
+    c, s = np.cos(heading), np.sin(heading)
+    px = positions[:, 0] - positions[:, 0].mean()
+    py = positions[:, 1] - positions[:, 1].mean()
+    out = np.empty(slots.shape[0])
+    cost = np.empty((n, n))
+    for f in range(slots.shape[0]):
+        _centred_cost(px, py, slots[f], c, s, cost)
+        out[f] = np.sqrt(_assignment_cost(cost) / n)
+    return out
+
+
+def sorted_centred(slots: np.ndarray) -> np.ndarray:
+    """``(F, 2, N)``: each formation's slots ``(F, N, 2)`` centred, their x and their y
+    coordinates each sorted (the marginal bound of :func:`closest_label_free`)."""
+    c = slots - slots.mean(axis=1, keepdims=True)
+    return np.ascontiguousarray(np.sort(c.transpose(0, 2, 1), axis=2))
+
+
+@nb.njit(cache=True)
+def _marginal_bounds(px, py, sorted_slots, cand, c, s):  # pragma: no cover - compiled
+    """``(len(cand),)`` a lower bound of each candidate's assignment total (m^2), less a bound
+    of its rounding: the centred team ``px``, ``py`` turned into the formation frame (by minus
+    the heading, cosine ``c``, sine ``s``), matched coordinate by coordinate.
+
+    For every assignment, sum |a_i - t_j|^2 is the sum of its x parts and of its y parts, and
+    each part is at least the least 1-D matching of those coordinates, which pairs them in
+    sorted order (the rearrangement inequality).  A rotation keeps every distance, so the
+    bound holds for the turned slots the solver uses.  It is never below the norm bound
+    (| |P| - |T| |)^2 (Cauchy-Schwarz), and costs O(N) per formation.
+    """
+    n = px.shape[0]
+    ax = np.sort(c * px + s * py)
+    ay = np.sort(c * py - s * px)
+    norm_p = 0.0
+    for i in range(n):
+        norm_p += px[i] * px[i] + py[i] * py[i]
+    out = np.empty(cand.shape[0])
+    for j in range(cand.shape[0]):
+        ss = sorted_slots[cand[j]]
+        lb, norm_t = 0.0, 0.0
+        for i in range(n):
+            lb += (ax[i] - ss[0, i]) ** 2 + (ay[i] - ss[1, i]) ** 2
+            norm_t += ss[0, i] * ss[0, i] + ss[1, i] * ss[1, i]
+        # the rounding of the turn, the centring and the sums here and in the solver's total:
+        # a few ulps of the magnitudes summed per term, generously
+        out[j] = lb - 32.0 * n * _EPS * (norm_p + norm_t)
+    return out
+
+
+@nb.njit(cache=True)
+def _closest_label_free(positions, slots, sorted_slots, cand, heading, first, duals, cols):  # pragma: no cover - compiled
+    n = positions.shape[0]
+    c, s = np.cos(heading), np.sin(heading)
+    px = positions[:, 0] - positions[:, 0].mean()
+    py = positions[:, 1] - positions[:, 1].mean()
+    cost = np.empty((n, n))
+    best_err, best_j = np.inf, -1
+    first_j = -1
+    for j in range(cand.shape[0]):
+        if cand[j] == first:
+            first_j = j
+    bound = _marginal_bounds(px, py, sorted_slots, cand, c, s)
+    order = np.argsort(bound, kind="mergesort")  # the least bound first: the likeliest winners
+    for t in range(cand.shape[0] + 1):
+        if t == 0:
+            j = first_j  # the last closest shape first: the likeliest to set a tight bound
+            if j < 0:
+                continue
+        else:
+            j = order[t - 1]
+            if j == first_j:
+                continue
+        if best_j >= 0:
+            # the cheapest bound first; the others come in increasing bound, so none of them can win
+            if bound[j] > 0.0 and np.sqrt(bound[j] / n) > best_err * (1.0 + 1e-9):
+                if t > 0:
+                    break
+                continue
+        _centred_cost(px, py, slots[cand[j]], c, s, cost)
+        if best_j >= 0:
+            # a lower bound of the assignment's total, the dual one of the shape's last potentials
+            # v (zero at first): with u_i the least c_ij - v_j, sum u + sum v <= the total of
+            # every assignment (weak duality); skipped with a margin for its rounding
+            v = duals[cand[j]]
+            v_max = np.abs(v).max()
+            lb, scale = 0.0, 0.0
+            for i in range(n):
+                m = np.inf
+                for jj in range(n):
+                    m = min(m, cost[i, jj] - v[jj])
+                lb += m + v[i]
+                scale += abs(m) + abs(v[i]) + 2.0 * v_max
+            # less a bound of its rounding (each difference and each partial sum, a few ulps of
+            # the magnitudes summed), so that it bounds the total as the solver sums it
+            lb -= 8.0 * n * _EPS * scale
+            if lb > 0.0 and np.sqrt(lb / n) > best_err * (1.0 + 1e-9):
+                continue
+        err = np.sqrt(_assignment_cost_warm(cost, duals[cand[j]], cols[cand[j]]) / n)
+        if err < best_err or (err == best_err and j < best_j):
+            best_err, best_j = err, j
+    return best_j, best_err
+
+
+def warm_start(formations: int, robots: int) -> tuple[np.ndarray, np.ndarray]:
+    """The empty warm start of :func:`closest_label_free`: zero potentials, no columns,
+    ``(formations, robots)`` each."""
+    return np.zeros((formations, robots)), np.full((formations, robots), -1, np.int64)
+
+
+@nb.njit(cache=True)
+def mean_heading(headings):  # pragma: no cover - compiled
+    """Circular mean of headings ``(N,)``, rad."""
+    sx, sy = 0.0, 0.0
+    for t in headings:
+        sx += np.cos(t)
+        sy += np.sin(t)
+    return np.arctan2(sy, sx)
