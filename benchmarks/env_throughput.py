@@ -14,7 +14,9 @@ Sections (``--sections single,vector,ppo``, all by default):
   ``--single-baseline-commit SHA`` also times that commit's env and this checkout's at each N on
   the defaults, each in a child process, a chunk of theirs right after each of ours
   (``ratios_vs_baseline``: the median over the chunk pairs of their time over ours, a code
-  change's effect whatever the machine's speed that day).
+  change's effect whatever the machine's speed that day).  ``--single-profile`` then runs our
+  env at the largest N under cProfile (``profile``: the functions with the most time of their
+  own, per step; :mod:`profiles`).
 * **vector**: env-steps/s (and robot-steps/s) of ``deform_env.vector.VectorFormationEnv``
   (``corridor``, N = 4, both sensors; metrics off and on) against VMAS ``navigation`` (4 agents
   with 12-ray lidar, CPU, continuous actions) at B = 1, 64, 1024 and 4096 worlds, in two groups:
@@ -70,6 +72,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # the benchmarks
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # this checkout (its deform_env)
 from busy import busy  # noqa: E402
 from ppo_baseline import FILING_COMMIT, BaselinePPO, baseline_packages, remove_baseline  # noqa: E402
+from profiles import profile_steps, profile_update  # noqa: E402
 from pz_runner import pz_runner as _pz_runner  # noqa: E402
 from single_baseline import BaselineSingle  # noqa: E402
 
@@ -129,9 +132,10 @@ def _interleave(runners: dict[str, Callable[[int], float]], budget: dict[str, in
 
 
 # ---------------------------------------------------------------------------------- single
-def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = None) -> dict:
+def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = None, profile: bool = False) -> dict:
     """Our single env beside MPE2 at each N (and, given ``baseline``, a directory of another
-    checkout's packages, that checkout's env at each N on the defaults, in a child process)."""
+    checkout's packages, that checkout's env at each N on the defaults, in a child process;
+    given ``profile``, a cProfile of our env's steps at the largest N on the defaults)."""
     import deform_env
 
     name, spread = mpe2_simple_spread()
@@ -163,6 +167,9 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
             chunk[k] = max(10, budget[k] // 10)
             runners[k](20)  # warm-up: numba compilation, caches
         res = _interleave(runners, budget, rounds, chunk, {k: k.replace("baseline_", "head_", 1) for k in children if k.startswith("baseline_")})
+        if profile:  # after the timing, so that it cannot disturb it
+            key = f"deform_{'open' if sizes[-1] >= 50 else 'corridor'}_N{sizes[-1]}"
+            prof = {"env": key, **profile_steps(runners[key], budget[key])}
     finally:
         for c in children.values():
             c.close()
@@ -175,6 +182,8 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
         if k.startswith("deform_open_N50_"):
             ratios[k.removeprefix("deform_open_")] = res[k]["median"] / res[f"mpe2_{name}_N50"]["median"]
     out = {"peer": f"mpe2_{name}", "results": res, "ratios": ratios}
+    if profile:
+        out["profile"] = prof
     if baseline:
         out["baseline"] = baseline
         out["baseline_modules"] = {k: c.modules["deform_env"] for k, c in children.items()}
@@ -309,43 +318,6 @@ def trig_floor(reps: int = 20000) -> dict:
 
 
 # ---------------------------------------------------------------------------------- ppo
-def _profile_update(model, threads, top: int = 12) -> dict:
-    """cProfile of one PPO update (SB3's ``train()`` after one rollout): its time, gradient steps,
-    and the functions with the most time of their own, each as a share of the update.
-    ``threads``: the run's :class:`deform_train.ppo.TorchThreads`."""
-    import cProfile
-    import pstats
-
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-
-    prof = cProfile.Profile()
-
-    class _Start(BaseCallback):
-        def _on_rollout_end(self) -> None:
-            prof.enable()
-
-        def _on_step(self) -> bool:
-            return True
-
-    t = {}
-
-    class _Timed(_Start):
-        def _on_rollout_end(self) -> None:
-            t["t0"] = time.perf_counter()
-            super()._on_rollout_end()
-
-    model.learn(model.n_steps * model.n_envs, callback=CallbackList([threads, _Timed()]), reset_num_timesteps=False)
-    prof.disable()
-    wall = time.perf_counter() - t["t0"]
-    st = pstats.Stats(prof)
-    total = sum(v[2] for v in st.stats.values()) or 1.0
-    rows = sorted(st.stats.items(), key=lambda kv: kv[1][2], reverse=True)[:top]
-    return {
-        "update_s": wall, "samples": model.n_steps * model.n_envs, "gradient_steps": model.n_epochs * -(-model.n_steps * model.n_envs // model.batch_size),
-        "top_tottime": [{"function": f"{os.path.basename(f)}:{line}({name})", "calls": v[1], "share": v[2] / total} for (f, line, name), v in rows],
-    }
-
-
 def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = None, epochs: int | None = None, batch: int | None = None,
                 threads: int = 2, profile: bool = False, torch_threads: int = 1, as_trained: bool = False) -> dict:
     """PPO on both adapters (see the module docstring).  ``torch_threads``: torch's threads for
@@ -429,7 +401,7 @@ def ppo_section(copies: int, rounds: int, tiny: bool, baseline: str | None = Non
         "kinematic_train_ratio": k["train_robot_steps_per_s"] / a["train_robot_steps_per_s"],
     }
     if profile:
-        out["update_profile"] = _profile_update(models["vector (VectorVecEnv)"], threads_of["vector (VectorVecEnv)"])
+        out["update_profile"] = profile_update(models["vector (VectorVecEnv)"], threads_of["vector (VectorVecEnv)"])
     if base is not None:
         c = stats["copies, baseline checkout"]
         out["baseline"] = baseline
@@ -460,6 +432,7 @@ def main() -> None:
     ap.add_argument("--ppo-torch-threads", type=int, default=1,
                     help="ppo: torch's threads for every engine and the baseline (default 1); 0: as deform train ppo runs, torch's own default "
                          "everywhere except the vector engines' rollouts, on one thread")
+    ap.add_argument("--single-profile", action="store_true", help="single: also cProfile our env's steps at the largest N (the functions with the most time)")
     ap.add_argument("--ppo-profile", action="store_true", help="ppo: also cProfile one update of the vector engine's model (the functions with the most time)")
     ap.add_argument("--ppo-epochs", type=int, default=None, help="ppo: n_epochs of the update (default: PPOSettings')")
     ap.add_argument("--ppo-batch", type=int, default=None, help="ppo: batch_size of the update (default: PPOSettings')")
@@ -485,9 +458,10 @@ def main() -> None:
     ppo_only = [f for f, v in (("--ppo-baseline", args.ppo_baseline), ("--ppo-baseline-commit", args.ppo_baseline_commit), ("--ppo-profile", args.ppo_profile))
                 if v]
     if ppo_only and "ppo" not in sections:
-        ap.error(f"{', '.join(ppo_only)} need the ppo section (--sections ...,ppo)")
-    if args.single_baseline_commit and "single" not in sections:
-        ap.error("--single-baseline-commit needs the single section (--sections single,...)")
+        ap.error(f"{', '.join(ppo_only)} need{'s' if len(ppo_only) == 1 else ''} the ppo section (--sections ...,ppo)")
+    single_only = [f for f, v in (("--single-baseline-commit", args.single_baseline_commit), ("--single-profile", args.single_profile)) if v]
+    if single_only and "single" not in sections:
+        ap.error(f"{', '.join(single_only)} need{'s' if len(single_only) == 1 else ''} the single section (--sections single,...)")
     if args.load < 0:
         ap.error(f"--load must be >= 0, got {args.load}")
     steps = min(args.steps, 200) if args.tiny else args.steps
@@ -521,7 +495,7 @@ def _measure(args, sections: set, steps: int, out: dict) -> None:
         if args.single_baseline_commit:
             pkgs, sha, tree = baseline_packages(args.single_baseline_commit, "--single-baseline-commit")
         try:
-            s = single_section(steps, args.rounds, args.tiny, pkgs if tree else None)
+            s = single_section(steps, args.rounds, args.tiny, pkgs if tree else None, args.single_profile)
         finally:
             if tree:
                 remove_baseline(tree)
@@ -565,6 +539,11 @@ def _print(out: dict) -> None:
             print(f"ratios deform / {s.get('baseline_commit', s['baseline'])[:12]} at the same N, median of chunk pairs: "
                   + ", ".join(f"{k} {v:.3f}" for k, v in s["ratios_vs_baseline"].items())
                   + "; of the medians: " + ", ".join(f"{k} {v:.3f}" for k, v in s["median_ratios_vs_baseline"].items()))
+        if "profile" in s:
+            u = s["profile"]
+            print(f"{u['env']} under cProfile: {u['profiled_us_per_step']:,.0f} us per step over {u['steps']} steps; most time of their own (us per step):")
+            for r in u["top_tottime"]:
+                print(f"  {r['share']:>5.0%} {r['us_per_step']:>7.1f}  {r['calls'] / u['steps']:>5.1f}/step  {r['function']}")
     if "vector" in out:
         v = out["vector"]
         print(f"\nvector env vs VMAS navigation (torch threads {v['torch_threads']}; ours on as many: {v.get('deform_threads')})")

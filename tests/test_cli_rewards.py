@@ -73,13 +73,18 @@ def test_the_throughput_benchmark_runs_against_the_installed_mpe2():
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "env_throughput.py"
     sections = "single,vector,ppo" if importlib.util.find_spec("vmas") is not None else "single,ppo"
     rows = Path(tempfile.mkdtemp()) / "throughput.json"
-    cmd = [sys.executable, str(script), "--steps", "60", "--rounds", "1", "--tiny", "--sections", sections, "--json", "--out", str(rows)]
+    cmd = [sys.executable, str(script), "--steps", "60", "--rounds", "1", "--tiny", "--sections", sections, "--single-profile", "--json", "--out", str(rows)]
     res = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1])
     doc = json.loads(rows.read_text())  # --out: the same figures, stamped
     assert doc["provenance"]["code_version"] and doc["single"] == res["single"] and doc["argv"][-2:] == ["--out", str(rows)]
     assert res["peer"].startswith("mpe2_simple_spread_v") and res["ratio_N4_vs_mpe2"] > 0
     assert res["ppo"]["rollout_ratio"] > 0 and set(res["ppo"]["settings"]) == {"n_steps", "batch_size", "n_epochs", "net_arch"}
     assert res["ppo"]["torch_threads"] == 1  # --ppo-torch-threads' default
+    prof = res["single"]["profile"]  # --single-profile: the largest N's steps under cProfile (N = 4 when tiny)
+    assert prof["env"] == "deform_corridor_N4" and prof["profiled_us_per_step"] > 0
+    assert any(r["function"].endswith("(sense)") and r["us_per_step"] > 0 for r in prof["top_tottime"])
+    bad = subprocess.run([sys.executable, str(script), "--sections", "ppo", "--single-profile"], capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "--single-profile needs the single section" in bad.stderr
     bad = subprocess.run([sys.executable, str(script), "--sections", "ppo", "--ppo-torch-threads", "-1"], capture_output=True, text=True, timeout=600)
     assert bad.returncode != 0 and "--ppo-torch-threads must be 0" in bad.stderr
     if "vector" in res:

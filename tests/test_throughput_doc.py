@@ -35,6 +35,12 @@ def _fn(name: str) -> str:
     return m.group(1) if m else name
 
 
+def _where(function: str) -> str:
+    """A profiled Python function as ``file:name`` (``chipmunk.py:drive``)."""
+    m = re.fullmatch(r"(.+?):\d+\((.+)\)", function)
+    return f"{m.group(1)}:{m.group(2)}" if m else function
+
+
 def _torch(p: dict) -> str:
     """torch's threads in a PPO run (one, unless the run says otherwise)."""
     n = p.get("torch_threads", 1)
@@ -47,7 +53,9 @@ def _torch(p: dict) -> str:
 def render() -> str:
     """The tables block, from the newest committed run that has each section."""
     every = sorted((json.loads(p.read_text()) | {"_file": p.name} for p in ROWS.glob("*.json")), key=lambda d: d["provenance"]["date"])
-    docs = [d for d in every if not d.get("load")]  # the tables: runs with nothing started beside them
+    # the tables: runs with nothing started beside them, and not an experiment (a run of code that
+    # was tried and not kept: ``*_experiment.json``, cited in the prose only)
+    docs = [d for d in every if not d.get("load") and "_experiment" not in d["_file"]]
     loaded = [d for d in every if d.get("load")]
     out: list[str] = []
     single = next((d for d in reversed(docs) if "single" in d), None)
@@ -82,6 +90,13 @@ def render() -> str:
             out += ["", f"The same rounds timed `{s.get('baseline_commit', '')[:7]}`'s env and this code's at each N on the defaults, each in a "
                     f"child process, a chunk of the one right after each of the other's (`--single-baseline-commit`); the median over the chunk "
                     f"pairs of `{s.get('baseline_commit', '')[:7]}`'s time over ours: {', '.join(parts)}."]
+        if "profile" in s:  # --single-profile: the steps of the largest N under cProfile
+            u = s["profile"]
+            tops = ", ".join(f"`{_where(r['function'])}` {r['us_per_step']:.0f} us" for r in u["top_tottime"][:8])
+            out += ["", f"`{u['env']}` under cProfile in the same run (`--single-profile`, {_n(u['steps'])} steps after the timing): "
+                    f"{_n(u['profiled_us_per_step'])} us per step, against {_n(1e6 / res[u['env']]['median'])} us timed at the median chunk "
+                    f"(cProfile adds a cost to every Python call); the most time of their own per step: {tops} "
+                    f"(a compiled kernel's row is its whole compiled time; pymunk's C step is inside `chipmunk.py:drive`)."]
     vector = next((d for d in reversed(docs) if "vector" in d), None)
     if vector:
         v, prov = vector["vector"], vector["provenance"]
