@@ -540,7 +540,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
+    _fresh_kernels()
     return int(a.func(a))
+
+
+def _fresh_kernels() -> None:
+    """Drop a kernel cache built from older sources before any kernel loads (an editable
+    checkout edited since; :func:`deform_lab.numba_cache.refresh`), quietly: a cache elsewhere
+    (``NUMBA_CACHE_DIR``) is the user's to keep."""
+    import warnings
+
+    from .numba_cache import refresh
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if refresh():
+            print("deform: the compiled kernels' sources changed; their cache was removed (the first calls compile)", file=sys.stderr)
 
 
 if __name__ == "__main__":  # pragma: no cover

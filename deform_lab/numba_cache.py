@@ -9,12 +9,13 @@ measure the old code.
 
 :func:`refresh` removes every cached kernel of the project's packages once the sources of any
 module that uses numba differ from those the cache was built from (a SHA-256 of them is kept
-beside the cache).  The test suite (``tests/conftest.py``), the throughput benchmark and
-``tests/warm_kernels.py`` call it first; by hand: ``python -m deform_lab.numba_cache``.
+beside the cache).  The ``deform`` command, the test suite (``tests/conftest.py``), the
+throughput benchmark and ``tests/warm_kernels.py`` call it first; by hand (or first in a
+notebook): ``python -m deform_lab.numba_cache``.
 
-Limits: a process that does not call it (``deform run``, a notebook) still loads what is
-cached, and one that compiled from sources since edited back can leave kernels the digest then
-calls current; run it by hand after such edits.  With ``NUMBA_CACHE_DIR`` set the cache lies
+Limits: a process that does not call it (a notebook, a script) still loads what is cached, and
+one that compiled from sources since edited back can leave kernels the digest then calls
+current; run it by hand after such edits.  With ``NUMBA_CACHE_DIR`` set the cache lies
 elsewhere: :func:`refresh` then only warns.
 """
 

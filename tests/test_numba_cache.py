@@ -49,3 +49,20 @@ def test_a_cache_kept_elsewhere_is_left_alone_with_a_warning(tmp_path, monkeypat
     with pytest.warns(UserWarning, match="NUMBA_CACHE_DIR"):
         assert refresh([pkg]) is False
     assert len(_cached(pkg)) == 2
+
+
+def test_the_deform_command_checks_the_cache_first(monkeypatch, capsys):
+    """``deform`` refreshes the kernel cache before its subcommand runs (an edited checkout's
+    ``deform run`` must not load kernels of older sources)."""
+    import deform_lab.cli as cli
+    import deform_lab.numba_cache as nc
+
+    order = []
+    monkeypatch.setattr(nc, "refresh", lambda: order.append("refresh") or True)
+    parser = cli.build_parser()
+    args = parser.parse_args(["scenarios"])
+    monkeypatch.setattr(cli, "build_parser", lambda: type("P", (), {"parse_args": lambda self, argv: args})())
+    monkeypatch.setattr(args, "func", lambda a: order.append("command") or 0)
+    assert cli.main(["scenarios"]) == 0
+    assert order == ["refresh", "command"]
+    assert "cache was removed" in capsys.readouterr().err
