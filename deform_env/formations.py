@@ -248,17 +248,17 @@ def closest_label_free(positions: np.ndarray, library: FormationLibrary, cand: n
     win: a formation is skipped when a lower bound of its error, less a bound of the bound's
     own rounding, exceeds the best error found.  The bounds: the marginal one, the team's and
     the formation's coordinates matched axis by axis in the formation's frame
-    (:func:`_marginal_bounds`, O(N)), then the dual bound of the formation's last potentials
+    (:func:`.label_free._marginal_bounds`, O(N)), then the dual bound of the formation's last potentials
     (weak duality; the row minima with no potentials yet).  ``first`` (a formation index, e.g.
     the last closest) is evaluated first, for a tight bound early, then the others in
     increasing marginal bound, so the search stops at the first one that bound rules out.
 
     ``warm``: ``(duals (F, N) float64, cols (F, N) int64)`` for the library's ``F`` formations,
     from :func:`warm_start` and kept between calls on the same team: each assignment starts
-    from that formation's last solution (:func:`_assignment_cost_warm`) and leaves its own
+    from that formation's last solution (:func:`.label_free._assignment_cost_warm`) and leaves its own
     there.  None: a cold start.  The result is that of the cold solves wherever each
     formation's optimal assignment wins by more than rounding (see
-    :func:`_assignment_cost_warm` for a near-tie within rounding).
+    :func:`.label_free._assignment_cost_warm` for a near-tie within rounding).
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     duals, cols = warm_start(len(library), positions.shape[0]) if warm is None else warm

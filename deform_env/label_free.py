@@ -19,6 +19,7 @@ import numpy as np
 
 __all__ = ["mean_heading", "sorted_centred", "warm_start"]
 
+
 @nb.njit(cache=True, inline="always")
 def _add_row(cost, i, u, v, p, way, minv, used):  # pragma: no cover - compiled
     """Add row ``i`` (from 1) to the assignment ``p`` (``p[j]``: the row in column j, 0 for
@@ -171,7 +172,7 @@ def _label_free_errors(positions, slots, heading):  # pragma: no cover - compile
 
 def sorted_centred(slots: np.ndarray) -> np.ndarray:
     """``(F, 2, N)``: each formation's slots ``(F, N, 2)`` centred, their x and their y
-    coordinates each sorted (the marginal bound of :func:`closest_label_free`)."""
+    coordinates each sorted (the marginal bound of :func:`deform_env.formations.closest_label_free`)."""
     c = slots - slots.mean(axis=1, keepdims=True)
     return np.ascontiguousarray(np.sort(c.transpose(0, 2, 1), axis=2))
 
@@ -262,7 +263,7 @@ def _closest_label_free(positions, slots, sorted_slots, cand, heading, first, du
 
 
 def warm_start(formations: int, robots: int) -> tuple[np.ndarray, np.ndarray]:
-    """The empty warm start of :func:`closest_label_free`: zero potentials, no columns,
+    """The empty warm start of :func:`deform_env.formations.closest_label_free`: zero potentials, no columns,
     ``(formations, robots)`` each."""
     return np.zeros((formations, robots)), np.full((formations, robots), -1, np.int64)
 

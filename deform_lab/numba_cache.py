@@ -69,7 +69,8 @@ def sources_digest(roots: list[Path] | None = None) -> str:
 
 def refresh(roots: list[Path] | None = None) -> bool:
     """Remove the cached kernels (``*.nbi``, ``*.nbc``) under ``roots`` (default: the project's
-    packages) if their compiled modules' sources changed since the last call; True if it did.
+    packages) if their compiled modules' sources changed since the last call (or no digest was
+    kept yet); True if it removed any.
 
     The digest is kept in the first root's ``__pycache__``; where that cannot be written (an
     installation without write access) nothing is removed and False is returned."""
@@ -85,16 +86,18 @@ def refresh(roots: list[Path] | None = None) -> bool:
     try:
         if stamp.exists() and stamp.read_text().strip() == digest:
             return False
+        removed = False
         for root in roots:
             for pattern in ("*.nbi", "*.nbc"):
                 for f in root.rglob(pattern):
                     f.unlink(missing_ok=True)
+                    removed = True
         stamp.parent.mkdir(exist_ok=True)
         stamp.write_text(digest + "\n")
     except OSError:
         return False
-    return True
+    return removed
 
 
 if __name__ == "__main__":
-    print("removed the stale kernel cache" if refresh() else "the kernel cache matches the sources")
+    print("removed the stale kernel cache" if refresh() else "no stale kernels cached")

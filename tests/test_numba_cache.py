@@ -30,6 +30,10 @@ def test_a_changed_compiled_module_drops_every_cached_kernel_and_only_then(tmp_p
     assert refresh([pkg]) is False and len(_cached(pkg)) == 2
     (pkg / "kern.py").write_text((pkg / "kern.py").read_text() + "# changed\n")
     assert refresh([pkg]) is True and _cached(pkg) == []
+    (pkg / "kern.py").write_text((pkg / "kern.py").read_text() + "# again\n")
+    assert refresh([pkg]) is False  # changed, but nothing was cached: nothing to remove (the digest is kept)
+    _cache(pkg)
+    assert refresh([pkg]) is False and len(_cached(pkg)) == 2  # built from these sources: kept
 
 
 def test_the_digest_covers_every_module_of_the_project_that_uses_numba():

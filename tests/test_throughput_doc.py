@@ -55,8 +55,9 @@ def render() -> str:
     every = sorted((json.loads(p.read_text()) | {"_file": p.name} for p in ROWS.glob("*.json")), key=lambda d: d["provenance"]["date"])
     # the tables: runs with nothing started beside them, and not an experiment (a run of code that
     # was tried and not kept: ``*_experiment.json``, cited in the prose only)
-    docs = [d for d in every if not d.get("load") and "_experiment" not in d["_file"]]
-    loaded = [d for d in every if d.get("load")]
+    kept = [d for d in every if not d["_file"].endswith("_experiment.json")]
+    docs = [d for d in kept if not d.get("load")]
+    loaded = [d for d in kept if d.get("load")]
     out: list[str] = []
     single = next((d for d in reversed(docs) if "single" in d), None)
     if single:
