@@ -132,6 +132,11 @@ def _interleave(runners: dict[str, Callable[[int], float]], budget: dict[str, in
 
 
 # ---------------------------------------------------------------------------------- single
+def _world(n: int) -> str:
+    """The single env's scenario at N robots: ``open`` from N = 50 on, else ``corridor``."""
+    return "open" if n >= 50 else "corridor"
+
+
 def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = None, profile: bool = False) -> dict:
     """Our single env beside MPE2 at each N (and, given ``baseline``, a directory of another
     checkout's packages, that checkout's env at each N on the defaults, in a child process;
@@ -145,7 +150,7 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
         runners[f"mpe2_{name}_N3"] = _pz_runner(spread.parallel_env())
         robots[f"mpe2_{name}_N3"] = 3
         for n in sizes:
-            scen = "open" if n >= 50 else "corridor"
+            scen = _world(n)
             runners[f"mpe2_{name}_N{n}"] = _pz_runner(spread.parallel_env(N=n))
             runners[f"deform_{scen}_N{n}"] = _pz_runner(deform_env.parallel_env(scenario=scen, num_robots=n))
             robots[f"mpe2_{name}_N{n}"] = robots[f"deform_{scen}_N{n}"] = n
@@ -168,7 +173,7 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
             runners[k](20)  # warm-up: numba compilation, caches
         res = _interleave(runners, budget, rounds, chunk, {k: k.replace("baseline_", "head_", 1) for k in children if k.startswith("baseline_")})
         if profile:  # after the timing, so that it cannot disturb it
-            key = f"deform_{'open' if sizes[-1] >= 50 else 'corridor'}_N{sizes[-1]}"
+            key = f"deform_{_world(sizes[-1])}_N{sizes[-1]}"
             prof = {"env": key, **profile_steps(runners[key], budget[key])}
     finally:
         for c in children.values():
@@ -176,7 +181,7 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
     for k, v in res.items():
         v["num_robots"] = robots[k]
         v["robot_steps_per_s"] = v["median"] * robots[k]
-    ratios = {f"N{n}": res[f"deform_{'open' if n >= 50 else 'corridor'}_N{n}"]["median"] / res[f"mpe2_{name}_N{n}"]["median"] for n in sizes}
+    ratios = {f"N{n}": res[f"deform_{_world(n)}_N{n}"]["median"] / res[f"mpe2_{name}_N{n}"]["median"] for n in sizes}
     ratios["N4_vs_mpe2_N3"] = res["deform_corridor_N4"]["median"] / res[f"mpe2_{name}_N3"]["median"]
     for k in res:
         if k.startswith("deform_open_N50_"):
@@ -189,9 +194,9 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
         out["baseline_modules"] = {k: c.modules["deform_env"] for k, c in children.items()}
         # each baseline chunk ran right after one of this checkout's child of the same size: the
         # median of the pairs' time ratios (theirs over ours), and the ratio of the two medians
-        out["ratios_vs_baseline"] = {f"N{n}": res[f"baseline_{'open' if n >= 50 else 'corridor'}_N{n}"]["paired_ratio"] for n in sizes}
-        out["median_ratios_vs_baseline"] = {f"N{n}": res[f"head_{'open' if n >= 50 else 'corridor'}_N{n}"]["median"]
-                                            / res[f"baseline_{'open' if n >= 50 else 'corridor'}_N{n}"]["median"] for n in sizes}
+        out["ratios_vs_baseline"] = {f"N{n}": res[f"baseline_{_world(n)}_N{n}"]["paired_ratio"] for n in sizes}
+        out["median_ratios_vs_baseline"] = {f"N{n}": res[f"head_{_world(n)}_N{n}"]["median"]
+                                            / res[f"baseline_{_world(n)}_N{n}"]["median"] for n in sizes}
     return out
 
 

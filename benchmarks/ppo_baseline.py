@@ -128,7 +128,6 @@ class BaselinePPO:
     child process driven round by round."""
 
     def __init__(self, pkgs: str, copies: int, settings, env: dict, torch_threads: int = 1) -> None:
-
         cfg = {"copies": copies, "env": env, "torch_threads": torch_threads,
                "settings": {k: getattr(settings, k) for k in ("n_steps", "batch_size", "n_epochs")} | {"net_arch": list(settings.net_arch)}}
         #: where the child's deform_env, deform_policies and deform_train came from
