@@ -142,9 +142,9 @@ class FormationParallelEnv(ParallelEnv):
         trail_s: length of the robots' trails in rendered frames, s.
         threads: numba threads of a step (1: one, the default, so that a process does not take
             cores it was not given).  With 2 or more, the closest library shape (the
-            ``formation`` info and the formation error) and the ray cast, in 4 x ``threads``
-            groups of robots, are shared among that many threads; every value is the same bit
-            for bit.  It pays for large teams, whose
+            ``formation`` info and the formation error) and the ray cast are shared among that
+            many threads, one piece of work each (:func:`deform_env.kernels.sense_closest`);
+            every value is the same bit for bit.  It pays for large teams, whose
             label-free assignments are dear (N = 50); for N = 4 the threads' start-up costs
             about as much as it saves.  With another process busy on one of two cores it was
             half as fast as one thread (the README's under-load run): use it on cores of its own.
@@ -425,7 +425,9 @@ class FormationParallelEnv(ParallelEnv):
             shapes = self.log.shapes
             cand, first, duals, cols = shapes.search(self.steps + 1, self.num_robots)
             with kernels.numba_threads(self.threads):
-                *sensed, j, err = kernels.sense_closest(*args, self.library.slot_array, self.library.sorted_slots, cand, first, duals, cols, 4 * self.threads)
+                lead = kernels.closest_lead(self.num_robots, len(cand), len(self.library), self.threads)
+                *sensed, j, err = kernels.sense_closest(*args, self.library.slot_array, self.library.sorted_slots, cand, first, duals, cols,
+                                                        self.threads, lead)
             closest = (j, err, cand)
         else:
             sensed = kernels.sense(*args)

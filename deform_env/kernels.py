@@ -26,8 +26,9 @@ kernel                     what it does (shapes for N robots, L + D rays, F form
 :func:`oracle_path`,       the oracle formation target of the episode metrics (the tangent between
 :func:`oracle_fit`         them is numpy's ``arctan2``, which differs from the C library's)
 :func:`sense_closest`      :func:`sense` and the closest library shape
-                           (:func:`deform_env.formations.closest_label_free`) as tasks shared among
-                           numba's threads (the search, and the rays of groups of robots)
+                           (:func:`deform_env.formations.closest_label_free`) as one piece of work
+                           per numba thread (the search and some robots' rays, the others' rays);
+                           :func:`closest_lead` balances the pieces
 :func:`sense_observe_many` :func:`sense` then :func:`observe` for B worlds in one call
                            (worlds packed end to end, see :class:`deform_env.vector.VectorFormationEnv`);
                            ``sense_observe_many_parallel`` shares the worlds among numba's threads
@@ -53,7 +54,7 @@ from .observations import _build
 from .sensors import _scan, _scan_rows
 
 __all__ = ["pairwise_sum", "sense", "sense_closest", "observe", "rewards", "least_two", "record", "sense_observe_many", "sense_observe_many_parallel", "finish_many", "oracle_path", "oracle_fit",
-           "numba_threads", "check_threads"]
+           "numba_threads", "check_threads", "closest_lead"]
 
 #: the centre distance below which a pair counts as closer than d_safe, m (Table I)
 D_SAFE = 0.3
@@ -71,13 +72,15 @@ def check_threads(threads: int | None) -> int | None:
 @contextmanager
 def numba_threads(threads: int | None) -> Iterator[None]:
     """numba's thread count (of the calling thread) set to ``threads`` (None: every thread) for
-    the block, parallel loops handing out their iterations one at a time (chunk size 1)."""
+    the block, with numba's parallel chunk size 1 (a schedule entry per iteration).  The OpenMP
+    layer still gives each thread one contiguous block of the entries (measured with numba 0.68),
+    so a kernel whose iterations cost unevenly cuts its work itself (:func:`sense_closest`)."""
     prev = nb.get_num_threads()
     want = threads or nb.config.NUMBA_NUM_THREADS
     chunk = nb.get_parallel_chunksize()
     if prev != want:  # each call costs a few us: set only what differs
         nb.set_num_threads(want)
-    if chunk != 1:  # iterations handed out one at a time (the omp and tbb layers)
+    if chunk != 1:  # a schedule entry per iteration
         nb.set_parallel_chunksize(1)
     try:
         yield
@@ -166,20 +169,24 @@ def sense(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, o
 
 @nb.njit(cache=True, parallel=True)
 def sense_closest(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, offsets, segs, discs, radius, rmax, n_lidar, limits,
-                  no_return, slots, sorted_slots, cand, first, duals, cols, chunks):  # pragma: no cover - compiled
+                  no_return, slots, sorted_slots, cand, first, duals, cols, tasks, lead):  # pragma: no cover - compiled
     """:func:`sense` and the closest library shape after a step, shared among numba's threads
     (the two need only the new poses; a single env with ``threads`` > 1 uses it).
 
-    The tasks: the closest-shape search, then the ray cast of ``chunks`` groups of robots; with
-    numba's chunk size 1 (:func:`deform_env.kernels.numba_threads` sets it) a thread that ends
-    one task takes the next, so the search and the rays share the threads evenly.
+    The work is cut into ``tasks`` pieces, one per thread: piece 0 is the closest-shape search
+    and the rays of robots ``0 .. lead - 1``; pieces 1 .. ``tasks`` - 1 share the other robots'
+    rays evenly.  numba's OpenMP layer gives each thread one contiguous block of a parallel
+    loop's iterations whatever the chunk size (measured with numba 0.68), so a thread does not
+    take a task another has left: the caller balances the pieces with ``lead``
+    (:func:`closest_lead`).  How the work is cut changes no value.
 
     Args:
         p0 ... no_return: as :func:`sense`.
         slots: ``(F, N, 2)`` the library's slot offsets; cand, first, duals, cols: the search's
             candidates, first shape and warm start (:meth:`deform_env.episode.ShapeObserver.search`;
             the warm start is updated in place).
-        chunks: groups of robots the rays are cast in (1 to N).
+        tasks: pieces (1 or more; 1: the search then every ray, on one thread).
+        lead: robots (0 to N) whose rays piece 0 casts after the search.
 
     Returns:
         ``(vel (N, 2), s (N,), look (N, 2), ranges (N, L + D), j, error)``: :func:`sense`'s
@@ -191,17 +198,37 @@ def sense_closest(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, look
     s = _project(p1, path_pts, path_s, s_old, back, ahead)
     look = _point_at(s + lookahead, path_pts, path_s)
     ranges = np.empty((n, offsets.shape[0]))
-    k = min(max(chunks, 1), n) if offsets.shape[0] > 0 else 0
+    rays = offsets.shape[0] > 0
+    k = max(tasks, 1)
+    m = min(max(lead, 0), n) if k > 1 else n
     best = np.empty(2)
-    for t in nb.prange(k + 1):
+    for t in nb.prange(k):
         if t == 0:
             j, err = _closest_label_free(p1, slots, sorted_slots, cand, mean_heading(h1), first, duals, cols)
             best[0] = j
             best[1] = err
+            lo, hi = 0, m
         else:
-            _scan_rows(p1, h1, offsets, segs, discs, radius, rmax, n_lidar, limits[0], limits[1], limits[2], limits[3], no_return,
-                       (t - 1) * n // k, t * n // k, ranges)
+            lo, hi = m + (t - 1) * (n - m) // (k - 1), m + t * (n - m) // (k - 1)
+        if rays and hi > lo:
+            _scan_rows(p1, h1, offsets, segs, discs, radius, rmax, n_lidar, limits[0], limits[1], limits[2], limits[3], no_return, lo, hi, ranges)
     return vel, s, look, ranges, int(best[0]), best[1]
+
+
+def closest_lead(num_robots: int, candidates: int, library_size: int, tasks: int) -> int:
+    """``lead`` of :func:`sense_closest`: the robots whose rays the search's thread casts too,
+    so that the ``tasks`` pieces take about as long.
+
+    The search's cost relative to the whole ray cast, ``q``, as measured on two cores at N = 50
+    with both sensors: about 0.45 on a step that evaluates at most three shapes, 1.4 on a full
+    scan of a large library (more than 8 shapes, every 10 steps), and almost nothing for a
+    small one.  Piece 0 then takes the share ``(1 - q (tasks - 1)) / tasks`` of the robots (none
+    when negative).  A poor guess costs time only, never a value.
+    """
+    if tasks <= 1:
+        return num_robots
+    q = 0.45 if candidates <= 3 else (1.4 if library_size > 8 else 0.05)
+    return int(max(0.0, (1.0 - q * (tasks - 1)) / tasks) * num_robots)
 
 
 @nb.njit(cache=True)

@@ -209,3 +209,44 @@ def test_two_threads_give_the_one_thread_episode(scenario, n):
             out.append(pickle.dumps(env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})))
         runs.append(out)
     assert runs[0] == runs[1]
+
+
+@pytest.mark.parametrize("tasks", [1, 2, 3, 5])
+def test_every_cut_of_the_shared_step_gives_the_plain_one(tasks):
+    """sense_closest's pieces (the search with the rays of ``lead`` robots, the others' rays
+    shared evenly) cast every robot's rays once, whatever the cut: the same ranges as
+    :func:`kernels.sense`, and the closest shape of ``closest_label_free``, bit for bit."""
+    from deform_env.formations import closest_label_free
+    from deform_env.label_free import mean_heading
+
+    env = deform_env.parallel_env(scenario="corridor", num_robots=12)
+    env.reset(seed=3)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})
+    p0, h0 = env.pose
+    p1, h1 = p0 + rng.normal(0, 0.01, p0.shape), h0 + rng.normal(0, 0.05, h0.shape)
+    g, se, k = env.guidance_config, env.sensors, env.kernel_arrays
+    args = (p0, h0, p1, h1, env.physics_config.dt, env.arc_lengths, k.path_points, k.path_s, g.window_back, g.window_ahead, g.lookahead,
+            se.offsets, k.segments, k.discs, env.robot.radius, se.range_max, se.n_lidar, se.limits, se.no_return)
+    want = kernels.sense(*args)
+    lib = env.library
+    cand = np.arange(len(lib))
+    duals, cols = env.log.shapes.search(env.steps + 1, 12)[2:]
+    j0, e0 = closest_label_free(p1, lib, cand, float(mean_heading(h1)), -1, (duals.copy(), cols.copy()))
+    n = p1.shape[0]
+    for lead in sorted({0, 1, n // 3, n - 1, n, kernels.closest_lead(n, len(cand), len(lib), tasks)}):
+        with kernels.numba_threads(min(tasks, __import__("numba").config.NUMBA_NUM_THREADS)):
+            *got, j, err = kernels.sense_closest(*args, lib.slot_array, lib.sorted_slots, cand, -1, duals.copy(), cols.copy(), tasks, lead)
+        assert all(np.array_equal(a, b) for a, b in zip(got, want)), (tasks, lead)
+        assert (j, err) == (j0, e0), (tasks, lead)
+
+
+def test_the_search_lead_balances_the_pieces():
+    """closest_lead: every robot's rays with the search on one thread; on more, the search's
+    thread takes fewer robots than an even share, none on a large library's full scan."""
+    assert kernels.closest_lead(50, 3, 50, 1) == 50
+    assert 0 < kernels.closest_lead(50, 3, 50, 2) < 25
+    assert kernels.closest_lead(50, 50, 50, 2) == 0
+    assert kernels.closest_lead(4, 4, 4, 2) == 1  # a small library's full scan costs almost nothing
+    assert kernels.closest_lead(50, 3, 50, 4) == 0
