@@ -144,10 +144,12 @@ class FormationParallelEnv(ParallelEnv):
             cores it was not given).  With 2 or more, the closest library shape (the
             ``formation`` info and the formation error) and the ray cast are shared among that
             many threads, one piece of work each (:func:`deform_env.kernels.sense_closest`);
-            every value is the same bit for bit.  It pays for large teams, whose
-            label-free assignments are dear (N = 50); for N = 4 the threads' start-up costs
-            about as much as it saves.  With another process busy on one of two cores it was
-            half as fast as one thread (the README's under-load run): use it on cores of its own.
+            every value is the same bit for bit.  Meant for large teams, whose label-free
+            assignments are dear (N = 50); for N = 4 the threads' start-up costs about as much
+            as it saves.  On the 2-core machine of the README's throughput runs it did not beat
+            one thread at N = 50 on the defaults in any run since its ``run15.json``, and with
+            another process busy on one of the two cores it was half as fast: measure it on
+            your cores before you use it.
         dynamics: ``"pymunk"`` (the default: :class:`deform_env.physics.World`) or ``"kinematic"``
             (:class:`deform_env.kinematic.KinematicWorld`: the same robot model in one compiled
             kernel: pymunk's poses bit for bit until the first contact, close to them after it;
