@@ -87,7 +87,9 @@ def render() -> str:
             for key, r in s["ratios_vs_baseline"].items():
                 n = int(key.removeprefix("N"))
                 w = "open" if n >= 50 else "corridor"
-                parts.append(f"N = {n} {r:.3f}x ({_n(res[f'head_{w}_N{n}']['median'])} and {_n(res[f'baseline_{w}_N{n}']['median'])} steps/s)")
+                base = s.get("baseline_commit", "")[:7]
+                parts.append(f"N = {n} {r:.3f}x (ours {_n(res[f'head_{w}_N{n}']['median'])} and `{base}`'s {_n(res[f'baseline_{w}_N{n}']['median'])} "
+                             f"steps/s at the median chunk)")
             out += ["", f"The same rounds timed `{s.get('baseline_commit', '')[:7]}`'s env and this code's at each N on the defaults, each in a "
                     f"child process, a chunk of the one right after each of the other's (`--single-baseline-commit`); the median over the chunk "
                     f"pairs of `{s.get('baseline_commit', '')[:7]}`'s time over ours: {', '.join(parts)}."]
