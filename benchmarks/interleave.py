@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["interleave", "numba_threads", "stats"]
+__all__ = ["interleave", "numba_thread_count", "stats"]
 
 
 def stats(chunks: list[tuple[int, float]]) -> dict:
@@ -54,7 +54,8 @@ def interleave(runners: dict[str, Callable[[int], float]], budget: dict[str, int
     return out
 
 
-def numba_threads() -> int:
+def numba_thread_count() -> int:
+    """numba's threads in this process (``NUMBA_NUM_THREADS``): the most a variant may ask for."""
     import numba
 
     return numba.config.NUMBA_NUM_THREADS

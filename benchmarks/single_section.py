@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 
-from interleave import interleave, numba_threads
+from interleave import interleave, numba_thread_count
 from profiles import profile_steps
 from pz_runner import pz_runner
 from single_baseline import BaselineSingle
@@ -58,7 +58,7 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
                     robots[f"{who}_{scen}_N{n}"] = n
         if 50 in sizes:  # the same env on both cores (threads=2) and on the kinematic dynamics
             for tag, kw in (("threads2", {"threads": 2}), ("kinematic", {"dynamics": "kinematic"}), ("kinematic_threads2", {"dynamics": "kinematic", "threads": 2})):
-                if kw.get("threads", 1) <= numba_threads():
+                if kw.get("threads", 1) <= numba_thread_count():
                     runners[f"deform_open_N50_{tag}"] = pz_runner(deform_env.parallel_env(scenario="open", num_robots=50, **kw))
                     robots[f"deform_open_N50_{tag}"] = 50
         for k in runners:

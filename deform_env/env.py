@@ -427,7 +427,7 @@ class FormationParallelEnv(ParallelEnv):
             shapes = self.log.shapes
             cand, first, duals, cols = shapes.search(self.steps + 1, self.num_robots)
             with kernels.numba_threads(self.threads):
-                lead = kernels.closest_lead(self.num_robots, len(cand), len(self.library), self.threads)
+                lead = kernels.closest_lead(self.num_robots, len(cand), self.threads)
                 *sensed, j, err = kernels.sense_closest(*args, self.library.slot_array, self.library.sorted_slots, cand, first, duals, cols,
                                                         self.threads, lead)
             closest = (j, err, cand)

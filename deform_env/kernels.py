@@ -215,19 +215,19 @@ def sense_closest(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, look
     return vel, s, look, ranges, int(best[0]), best[1]
 
 
-def closest_lead(num_robots: int, candidates: int, library_size: int, tasks: int) -> int:
+def closest_lead(num_robots: int, candidates: int, tasks: int) -> int:
     """``lead`` of :func:`sense_closest`: the robots whose rays the search's thread casts too,
     so that the ``tasks`` pieces take about as long.
 
     The search's cost relative to the whole ray cast, ``q``, as measured on two cores at N = 50
-    with both sensors: about 0.45 on a step that evaluates at most three shapes, 1.4 on a full
-    scan of a large library (more than 8 shapes, every 10 steps), and almost nothing for a
-    small one.  Piece 0 then takes the share ``(1 - q (tasks - 1)) / tasks`` of the robots (none
+    with both sensors: about 0.45 on a step that evaluates at most three candidate shapes, 1.4
+    on one that evaluates more than 8 (a large library's full scan, every 10 steps), and almost
+    nothing in between (a small library, scanned in full every step).  Piece 0 then takes the share ``(1 - q (tasks - 1)) / tasks`` of the robots (none
     when negative).  A poor guess costs time only, never a value.
     """
     if tasks <= 1:
         return num_robots
-    q = 0.45 if candidates <= 3 else (1.4 if library_size > 8 else 0.05)
+    q = 0.45 if candidates <= 3 else (1.4 if candidates > 8 else 0.05)
     return int(max(0.0, (1.0 - q * (tasks - 1)) / tasks) * num_robots)
 
 

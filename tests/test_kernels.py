@@ -235,7 +235,7 @@ def test_every_cut_of_the_shared_step_gives_the_plain_one(tasks):
     duals, cols = env.log.shapes.search(env.steps + 1, 12)[2:]
     j0, e0 = closest_label_free(p1, lib, cand, float(mean_heading(h1)), -1, (duals.copy(), cols.copy()))
     n = p1.shape[0]
-    for lead in sorted({0, 1, n // 3, n - 1, n, kernels.closest_lead(n, len(cand), len(lib), tasks)}):
+    for lead in sorted({0, 1, n // 3, n - 1, n, kernels.closest_lead(n, len(cand), tasks)}):
         with kernels.numba_threads(min(tasks, __import__("numba").config.NUMBA_NUM_THREADS)):
             *got, j, err = kernels.sense_closest(*args, lib.slot_array, lib.sorted_slots, cand, -1, duals.copy(), cols.copy(), tasks, lead)
         assert all(np.array_equal(a, b) for a, b in zip(got, want)), (tasks, lead)
@@ -245,8 +245,8 @@ def test_every_cut_of_the_shared_step_gives_the_plain_one(tasks):
 def test_the_search_lead_balances_the_pieces():
     """closest_lead: every robot's rays with the search on one thread; on more, the search's
     thread takes fewer robots than an even share, none on a large library's full scan."""
-    assert kernels.closest_lead(50, 3, 50, 1) == 50
-    assert 0 < kernels.closest_lead(50, 3, 50, 2) < 25
-    assert kernels.closest_lead(50, 50, 50, 2) == 0
-    assert kernels.closest_lead(4, 4, 4, 2) == 1  # a small library's full scan costs almost nothing
-    assert kernels.closest_lead(50, 3, 50, 4) == 0
+    assert kernels.closest_lead(50, 3, 1) == 50
+    assert 0 < kernels.closest_lead(50, 3, 2) < 25
+    assert kernels.closest_lead(50, 50, 2) == 0
+    assert kernels.closest_lead(4, 4, 2) == 1  # a small library's full scan costs almost nothing
+    assert kernels.closest_lead(50, 3, 4) == 0
