@@ -57,7 +57,9 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
                     children[f"{who}_{scen}_N{n}"] = runners[f"{who}_{scen}_N{n}"] = BaselineSingle(pkgs, scen, n)
                     robots[f"{who}_{scen}_N{n}"] = n
         if 50 in sizes:  # the same env on both cores (threads=2) and on the kinematic dynamics
-            for tag, kw in (("threads2", {"threads": 2}), ("kinematic", {"dynamics": "kinematic"}), ("kinematic_threads2", {"dynamics": "kinematic", "threads": 2})):
+            # lazy_infos: the loop reads no infos, so with it on they are never built
+            for tag, kw in (("threads2", {"threads": 2}), ("kinematic", {"dynamics": "kinematic"}), ("kinematic_threads2", {"dynamics": "kinematic", "threads": 2}),
+                            ("lazy_infos", {"lazy_infos": True}), ("kinematic_lazy_infos", {"dynamics": "kinematic", "lazy_infos": True})):
                 if kw.get("threads", 1) <= numba_thread_count():
                     runners[f"deform_open_N50_{tag}"] = pz_runner(deform_env.parallel_env(scenario="open", num_robots=50, **kw))
                     robots[f"deform_open_N50_{tag}"] = 50

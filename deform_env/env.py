@@ -41,17 +41,17 @@ from .episode import EpisodeLog
 from .formations import FormationLibrary
 from .geometry import ObstacleSet
 from .guidance import GuidanceConfig, GuidancePath, OccupancyGrid, plan_path
+from .infos import InfoRecord, LazyInfos, build_infos
 from .kinematic import KinematicWorld
 from .observations import POSITION_LIMIT, SPEED_LIMIT, TURN_LIMIT, ObservationLayout
 from .physics import PhysicsConfig, RobotConfig, World
-from .rewards import TERMS, RewardConfig
+from .rewards import RewardConfig
 from .scenarios import Scenario, ScenarioError, ScenarioSource, place_team
 from .sensors import DepthCamera, DepthCameraConfig, Lidar, LidarConfig, SensorSuite
 from .spec import TeamSpec
 
 __all__ = ["FormationParallelEnv", "KernelArrays", "StepResult"]
 
-_REWARD_TERMS = TERMS
 #: no formation: the observation kernel computes no shape error (the closest shape is found apart)
 _NO_CANDIDATES = np.zeros(0, np.int64)
 
@@ -154,6 +154,11 @@ class FormationParallelEnv(ParallelEnv):
             (:class:`deform_env.kinematic.KinematicWorld`: the same robot model in one compiled
             kernel: pymunk's poses bit for bit until the first contact, close to them after it;
             faster, most for large teams).
+        lazy_infos: build each step's ``infos`` when something first reads them
+            (:class:`deform_env.infos.LazyInfos`, a ``dict`` subclass with the same dicts and
+            values) instead of at once.  At N = 50 building them takes about a tenth of a step,
+            which a training loop that never reads them need not pay.  Off by default, so that
+            ``infos`` stays a plain ``dict``.
         start_noise: each robot's start position is perturbed uniformly by up to this much in x
             and y (m), drawn from the reset seed, so seeded runs of a fixed scenario differ as
             repeated runs of a real experiment do (0 = the exact layout).
@@ -177,7 +182,8 @@ class FormationParallelEnv(ParallelEnv):
       :func:`deform_env.formations.closest_label_free` for a near-tie within rounding);
       ``reset`` refuses options that are not a dict (a dict is ignored: it takes none), ``step``
       before ``reset`` says so, and the AEC view checks each action when it is given;
-      ``threads`` (the same values); ``dynamics="kinematic"``.
+      ``threads`` (the same values); ``dynamics="kinematic"``; ``lazy_infos`` (the same
+      values, built when first read).
     """
 
     metadata = {
@@ -211,6 +217,7 @@ class FormationParallelEnv(ParallelEnv):
         trail_s: float = 5.0,
         threads: int = 1,
         dynamics: str = "pymunk",
+        lazy_infos: bool = False,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
@@ -239,6 +246,9 @@ class FormationParallelEnv(ParallelEnv):
         if dynamics not in DYNAMICS:
             raise ValueError(f"dynamics must be one of {DYNAMICS}, got {dynamics!r}")
         self.dynamics = dynamics
+        if not isinstance(lazy_infos, (bool, np.bool_)):
+            raise ValueError(f"lazy_infos must be True or False, got {lazy_infos!r}")
+        self.lazy_infos = bool(lazy_infos)
         if start_noise < 0 or heading_noise_deg < 0:
             raise ValueError(f"start_noise and heading_noise_deg must be >= 0, got {start_noise}, {heading_noise_deg}")
         self.start_noise, self.heading_noise = float(start_noise), np.radians(heading_noise_deg)
@@ -557,47 +567,33 @@ class FormationParallelEnv(ParallelEnv):
 
     def _infos(self, facts: dict, obs_clipped: np.ndarray, act_clipped: np.ndarray, ev_o: np.ndarray, ev_r: np.ndarray,
                terms: np.ndarray | None, episode: dict | None) -> dict[str, dict]:
-        """``infos`` of every live agent (see the class docstring); ``terms`` ``(5, N)`` or None
-        (all zero, at reset), ``episode`` the summary on the last step or None."""
+        """``infos`` of every live agent (see the class docstring and :mod:`deform_env.infos`),
+        with ``lazy_infos`` built when first read; ``terms`` ``(5, N)`` or None (all zero, at
+        reset), ``episode`` the summary on the last step or None.  The record holds this step's own arrays: the
+        episode counters are copied, as the next step adds to them."""
         log = self.log
-        contact, clear, clear_r = facts["contact"].tolist(), facts["clearance"].tolist(), facts["robot_clearance"].tolist()
-        arrived = (facts["goal_dist"] <= self.goal_radius).tolist()
-        count = (log.events_obstacle + log.events_robot).tolist()
-        a_clip, a_total, o_clip = act_clipped.tolist(), log.action_clipped.tolist(), obs_clipped.tolist()
-        e_o, e_r = ev_o.tolist(), ev_r.tolist()
-        t0, t1, t2, t3, t4 = _REWARD_TERMS
-        if terms is not None and not self.reward_config.per_robot:
-            # team-shared rewards: every robot's terms are the same floats (kernels.rewards
-            # writes one value per term), so one dict and a copy of it per robot
-            first = dict(zip(_REWARD_TERMS, terms[:, 0].tolist()))
-            terms_of = [first] + [first.copy() for _ in range(len(self.agents) - 1)]
-        elif terms is not None:  # a literal per robot (dict(zip(...)) costs twice as much at N = 50)
-            terms_of = [{t0: a, t1: b, t2: c, t3: d, t4: e} for a, b, c, d, e in terms.T.tolist()]
-        else:
-            terms_of = [dict.fromkeys(_REWARD_TERMS, 0.0) for _ in self.agents]
-        name, err = facts["formation"], facts["formation_error"]
-        infos = {}
-        for a, eo, er, cnt, con, cl, clr, arr, ac, at, oc, rt in zip(self.agents, e_o, e_r, count, contact, clear, clear_r, arrived, a_clip,
-                                                                     a_total, o_clip, terms_of):
-            infos[a] = {
-                "collisions": {"obstacle": eo, "robot": er},
-                "collision_count": cnt,
-                "in_contact": con,
-                "clearance": cl,
-                "robot_clearance": clr,
-                "formation": name,
-                "formation_error": err,
-                "arrived": arr,
-                "action_clipped": ac,
-                "action_clipped_total": at,
-                "obs_clipped": oc,
-                "reward_terms": rt,
-            }
-        if episode is not None:
-            for i, a in enumerate(self.agents):
-                # r, l, t: the episode record of Gymnasium/SB3 monitors (this robot's return, steps, s)
-                infos[a]["episode"] = {**episode, "r": float(log.returns[i]), "l": int(self.steps), "t": episode["time"]}
-        return infos
+        record = InfoRecord(  # keywords: the fields' names say which array is which
+            agents=tuple(self.agents),
+            contact=facts["contact"],
+            clearance=facts["clearance"],
+            robot_clearance=facts["robot_clearance"],
+            goal_dist=facts["goal_dist"],
+            goal_radius=self.goal_radius,
+            collision_count=log.events_obstacle + log.events_robot,
+            formation=facts["formation"],
+            formation_error=facts["formation_error"],
+            events_obstacle=ev_o,
+            events_robot=ev_r,
+            action_clipped=act_clipped,
+            action_clipped_total=log.action_clipped.copy(),
+            obs_clipped=obs_clipped,
+            terms=terms,
+            shared_terms=not self.reward_config.per_robot,
+            episode=episode,
+            returns=None if episode is None else log.returns.copy(),
+            steps=int(self.steps),
+        )
+        return LazyInfos(record) if self.lazy_infos else build_infos(record)
 
     # ---------------------------------------------------------------------------- extras
     def state(self) -> np.ndarray:

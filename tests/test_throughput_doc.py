@@ -67,7 +67,8 @@ def render() -> str:
                 f"load average {single['load_average'][0]:.1f} at the start and {single['load_average_end'][0]:.1f} at the end on {single['cpus']} cores; "
                 f"steps/s at the median chunk, step time at p95):", "",
                 f"| single env (both sensors, metrics on) | steps/s | p95 step | MPE2 `{peer.removeprefix('mpe2_')}`, same N | ratio |", "|---|---|---|---|---|"]
-        variants = {"threads2": "threads=2", "kinematic": 'dynamics="kinematic"', "kinematic_threads2": 'dynamics="kinematic", threads=2'}
+        variants = {"threads2": "threads=2", "kinematic": 'dynamics="kinematic"', "kinematic_threads2": 'dynamics="kinematic", threads=2',
+                    "lazy_infos": "lazy_infos=True", "kinematic_lazy_infos": 'dynamics="kinematic", lazy_infos=True'}
         for key, v in res.items():
             m = re.fullmatch(r"deform_([a-z]+(?:_[a-z]+)*?)_N(\d+)(?:_(" + "|".join(variants) + "))?", key)
             if not m:
@@ -211,7 +212,9 @@ def _under_load(d: dict) -> str:
         cells = [f"N = 4 {_n(res['deform_corridor_N4']['median'])} steps/s ({_x(s['ratios']['N4'])}x MPE2 in the same rounds)"]
         for key, tag in (("deform_open_N50", "N = 50"), ("deform_open_N50_threads2", "N = 50 with `threads=2`"),
                          ("deform_open_N50_kinematic", 'N = 50 with `dynamics="kinematic"`'),
-                         ("deform_open_N50_kinematic_threads2", 'N = 50 with `dynamics="kinematic", threads=2`')):
+                         ("deform_open_N50_kinematic_threads2", 'N = 50 with `dynamics="kinematic", threads=2`'),
+                         ("deform_open_N50_lazy_infos", "N = 50 with `lazy_infos=True`"),
+                         ("deform_open_N50_kinematic_lazy_infos", 'N = 50 with `dynamics="kinematic", lazy_infos=True`')):
             if key in res:
                 cells.append(f"{tag} {_n(res[key]['median'])} (p95 step {_us(res[key]['p95_us'])})")
         parts.append("single env " + ", ".join(cells))
