@@ -44,8 +44,11 @@ This script is the command line; each section lives in a module of its own (``si
 ``vector_section``, ``ppo_section``), all timed by the one loop of ``interleave``.
 
 Every figure interleaves the measured things in rounds so machine noise hits them alike; each
-round's time is split into chunks, and the median and 95th percentile over the chunks are
-printed (steps/s at the median, step time at p95).  Quote ratios measured in the same run.
+round's time is split into chunks, the runners taking turns chunk by chunk, and the median and
+95th percentile over the chunks are printed (steps/s at the median, step time at p95).  Each
+N = 50 variant of the single env is also timed against the defaults' chunk of the same turn
+(``time_ratio_vs``: the median of its time per step over theirs).  Quote ratios measured in
+the same run.
 
 Usage::
 
@@ -194,6 +197,10 @@ def _print(out: dict) -> None:
         for k, v in s["results"].items():
             print(f"{k:<30}{v['median']:>16,.0f}{v['p95_us']:>13,.0f}{v['robot_steps_per_s']:>15,.0f}")
         print("ratios deform / MPE2 at the same N: " + ", ".join(f"{k} {v:.2f}" for k, v in s["ratios"].items()))
+        turns = [f"{k.removeprefix('deform_open_')} / {ref.removeprefix('deform_open_')} {r:.3f}" for k, v in s["results"].items()
+                 for ref, r in v.get("time_ratio_vs", {}).items()]
+        if turns:
+            print("time per step over the same turn's: " + ", ".join(turns))
         if "ratios_vs_baseline" in s:
             print(f"ratios deform / {s.get('baseline_commit', s['baseline'])[:12]} at the same N, median of chunk pairs: "
                   + ", ".join(f"{k} {v:.3f}" for k, v in s["ratios_vs_baseline"].items())

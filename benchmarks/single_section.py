@@ -68,7 +68,12 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
             budget[k] = steps if n <= 4 else max(100, steps // (2 if n <= 12 else 10))
             chunk[k] = max(10, budget[k] // 10)
             runners[k](20)  # warm-up: numba compilation, caches
-        res = interleave(runners, budget, rounds, chunk, {k: k.replace("baseline_", "head_", 1) for k in children if k.startswith("baseline_")})
+        # every N = 50 variant against the defaults in the same pass (and lazy infos against their dynamics' own)
+        compare = [(k, "deform_open_N50") for k in runners if k.startswith("deform_open_N50_")]
+        if "deform_open_N50_kinematic_lazy_infos" in runners:
+            compare.append(("deform_open_N50_kinematic_lazy_infos", "deform_open_N50_kinematic"))
+        res = interleave(runners, budget, rounds, chunk, {k: k.replace("baseline_", "head_", 1) for k in children if k.startswith("baseline_")},
+                         compare)
         if profile:  # after the timing, so that it cannot disturb it
             key = f"deform_{world(sizes[-1])}_N{sizes[-1]}"
             prof = {"env": key, **profile_steps(runners[key], budget[key])}

@@ -83,6 +83,14 @@ def render() -> str:
             label = f"`{world}`" + (f", `{variants[tag]}`" if tag else "")
             out.append(f"| N = {n} ({label}) | {_n(v['median'])} | {_us(v['p95_us'])} | {(_n(mpe['median']) if mpe else '–') + extra} | "
                        f"{f'{_x(ratio)}' if ratio else '–'}{f' ({_x(ratio3)} against N = 3)' if ratio3 else ''} |")
+        turns = [(key, ref, r) for key, v in res.items() for ref, r in v.get("time_ratio_vs", {}).items()]
+        if turns:  # each N = 50 variant against the defaults' chunk of the same turn (newer runs)
+            def _tag(key: str) -> str:
+                t = key.removeprefix("deform_open_N50").removeprefix("_")
+                return "the defaults" if not t else f"`{variants[t]}`"
+
+            out += ["", "Each N = 50 variant against a reference's chunk of the same turn, the median over the turns of its time per step over the "
+                    "reference's (below 1: faster): " + ", ".join(f"{_tag(k)} over {_tag(ref)} {r:.3f}" for k, ref, r in turns) + "."]
         if "ratios_vs_baseline" in s:  # that commit's env in a child process, right after ours in every round
             parts = []
             for key, r in s["ratios_vs_baseline"].items():
