@@ -41,7 +41,7 @@ from .episode import EpisodeLog
 from .formations import FormationLibrary
 from .geometry import ObstacleSet
 from .guidance import GuidanceConfig, GuidancePath, OccupancyGrid, plan_path
-from .infos import InfoRecord, LazyInfos, build_infos
+from .infos import LazyInfos, build_infos
 from .kinematic import KinematicWorld
 from .observations import POSITION_LIMIT, SPEED_LIMIT, TURN_LIMIT, ObservationLayout
 from .physics import PhysicsConfig, RobotConfig, World
@@ -569,31 +569,19 @@ class FormationParallelEnv(ParallelEnv):
                terms: np.ndarray | None, episode: dict | None) -> dict[str, dict]:
         """``infos`` of every live agent (see the class docstring and :mod:`deform_env.infos`),
         with ``lazy_infos`` built when first read; ``terms`` ``(5, N)`` or None (all zero, at
-        reset), ``episode`` the summary on the last step or None.  The record holds this step's own arrays: the
-        episode counters are copied, as the next step adds to them."""
-        log = self.log
-        record = InfoRecord(  # keywords: the fields' names say which array is which
-            agents=tuple(self.agents),
-            contact=facts["contact"],
-            clearance=facts["clearance"],
-            robot_clearance=facts["robot_clearance"],
-            goal_dist=facts["goal_dist"],
-            goal_radius=self.goal_radius,
-            collision_count=log.events_obstacle + log.events_robot,
-            formation=facts["formation"],
-            formation_error=facts["formation_error"],
-            events_obstacle=ev_o,
-            events_robot=ev_r,
-            action_clipped=act_clipped,
-            action_clipped_total=log.action_clipped.copy(),
-            obs_clipped=obs_clipped,
-            terms=terms,
-            shared_terms=not self.reward_config.per_robot,
-            episode=episode,
-            returns=None if episode is None else log.returns.copy(),
-            steps=int(self.steps),
+        reset), ``episode`` the summary on the last step or None."""
+        log, lazy = self.log, self.lazy_infos
+        # build_infos' arguments; only a record read later needs its own copies of the agents
+        # and of the counters the next step adds to
+        record = (
+            tuple(self.agents) if lazy else self.agents,
+            facts["contact"], facts["clearance"], facts["robot_clearance"], facts["goal_dist"], self.goal_radius,
+            log.events_obstacle + log.events_robot, facts["formation"], facts["formation_error"], ev_o, ev_r,
+            act_clipped, log.action_clipped.copy() if lazy else log.action_clipped, obs_clipped,
+            terms, not self.reward_config.per_robot, episode,
+            None if episode is None else (log.returns.copy() if lazy else log.returns), int(self.steps),
         )
-        return LazyInfos(record) if self.lazy_infos else build_infos(record)
+        return LazyInfos(record) if lazy else build_infos(*record)
 
     # ---------------------------------------------------------------------------- extras
     def state(self) -> np.ndarray:

@@ -35,26 +35,30 @@ entry             value (per robot)
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from typing import Any, NamedTuple
+from collections.abc import Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
 from .rewards import TERMS as REWARD_TERMS
 
-__all__ = ["InfoRecord", "LazyInfos", "build_infos"]
+__all__ = ["LazyInfos", "build_infos"]
 
 
-class InfoRecord(NamedTuple):
-    """What one step's ``infos`` are made from; every array is the step's own (nothing the env
-    writes again later).  A named tuple: it is made every step, and a tuple is quick to make.
+def build_infos(
+    agents: Sequence[str], contact: np.ndarray, clearance: np.ndarray, robot_clearance: np.ndarray, goal_dist: np.ndarray, goal_radius: float,
+    collision_count: np.ndarray, formation: str, formation_error: float, events_obstacle: np.ndarray, events_robot: np.ndarray,
+    action_clipped: np.ndarray, action_clipped_total: np.ndarray, obs_clipped: np.ndarray, terms: np.ndarray | None, shared_terms: bool,
+    episode: dict | None, returns: np.ndarray | None, steps: int,
+) -> dict[str, dict]:
+    """Every agent's info dict of a step (the table of the module docstring).
 
-    Attributes:
+    Args:
         agents: the live agents, in order.
         contact, clearance, robot_clearance, goal_dist: ``(N,)`` per robot (bool, m, m, m).
         goal_radius: the arrival radius, m (``arrived``: ``goal_dist <= goal_radius``).
         collision_count: ``(N,)`` collision events so far.
-        formation, formation_error: the closest shape's name and error (m).
+        formation, formation_error: the closest shape's name and its error (m).
         events_obstacle, events_robot: ``(N,)`` this step's collision events.
         action_clipped, action_clipped_total, obs_clipped: ``(N,)`` clipped components.
         terms: ``(5, N)`` reward terms, or None (all zero: a reset).
@@ -63,47 +67,22 @@ class InfoRecord(NamedTuple):
         returns: ``(N,)`` each robot's return (read only with ``episode``).
         steps: control steps so far.
     """
-
-    agents: tuple[str, ...]
-    contact: np.ndarray
-    clearance: np.ndarray
-    robot_clearance: np.ndarray
-    goal_dist: np.ndarray
-    goal_radius: float
-    collision_count: np.ndarray
-    formation: str
-    formation_error: float
-    events_obstacle: np.ndarray
-    events_robot: np.ndarray
-    action_clipped: np.ndarray
-    action_clipped_total: np.ndarray
-    obs_clipped: np.ndarray
-    terms: np.ndarray | None
-    shared_terms: bool
-    episode: dict | None
-    returns: np.ndarray | None
-    steps: int
-
-
-def build_infos(r: InfoRecord) -> dict[str, dict]:
-    """Every agent's info dict from a step's record (the table of the module docstring)."""
     t0, t1, t2, t3, t4 = REWARD_TERMS
-    n = len(r.agents)
-    if r.terms is not None and r.shared_terms:
+    n = len(agents)
+    if terms is not None and shared_terms:
         # team-shared rewards: every robot's terms are the same floats (kernels.rewards writes
         # one value per term), so one dict and a copy of it per robot
-        first = dict(zip(REWARD_TERMS, r.terms[:, 0].tolist()))
+        first = dict(zip(REWARD_TERMS, terms[:, 0].tolist()))
         terms_of = [first] + [first.copy() for _ in range(n - 1)]
-    elif r.terms is not None:  # a literal per robot (dict(zip(...)) costs twice as much at N = 50)
-        terms_of = [{t0: a, t1: b, t2: c, t3: d, t4: e} for a, b, c, d, e in r.terms.T.tolist()]
+    elif terms is not None:  # a literal per robot (dict(zip(...)) costs twice as much at N = 50)
+        terms_of = [{t0: a, t1: b, t2: c, t3: d, t4: e} for a, b, c, d, e in terms.T.tolist()]
     else:
         terms_of = [dict.fromkeys(REWARD_TERMS, 0.0) for _ in range(n)]
-    name, err = r.formation, r.formation_error
     infos = {}
     for a, eo, er, cnt, con, cl, clr, arr, ac, at, oc, rt in zip(
-        r.agents, r.events_obstacle.tolist(), r.events_robot.tolist(), r.collision_count.tolist(), r.contact.tolist(),
-        r.clearance.tolist(), r.robot_clearance.tolist(), (r.goal_dist <= r.goal_radius).tolist(), r.action_clipped.tolist(),
-        r.action_clipped_total.tolist(), r.obs_clipped.tolist(), terms_of,
+        agents, events_obstacle.tolist(), events_robot.tolist(), collision_count.tolist(), contact.tolist(),
+        clearance.tolist(), robot_clearance.tolist(), (goal_dist <= goal_radius).tolist(), action_clipped.tolist(),
+        action_clipped_total.tolist(), obs_clipped.tolist(), terms_of,
     ):
         infos[a] = {
             "collisions": {"obstacle": eo, "robot": er},
@@ -111,19 +90,18 @@ def build_infos(r: InfoRecord) -> dict[str, dict]:
             "in_contact": con,
             "clearance": cl,
             "robot_clearance": clr,
-            "formation": name,
-            "formation_error": err,
+            "formation": formation,
+            "formation_error": formation_error,
             "arrived": arr,
             "action_clipped": ac,
             "action_clipped_total": at,
             "obs_clipped": oc,
             "reward_terms": rt,
         }
-    if r.episode is not None:
-        episode = r.episode
-        for i, a in enumerate(r.agents):
+    if episode is not None:
+        for i, a in enumerate(agents):
             # r, l, t: the episode record of Gymnasium/SB3 monitors (this robot's return, steps, s)
-            infos[a]["episode"] = {**episode, "r": float(r.returns[i]), "l": int(r.steps), "t": episode["time"]}
+            infos[a]["episode"] = {**episode, "r": float(returns[i]), "l": int(steps), "t": episode["time"]}
     return infos
 
 
@@ -145,21 +123,22 @@ class LazyInfos(dict):
     """``{agent: info dict}`` of one step, built by :func:`build_infos` when first read.
 
     Args:
-        record: the step's :class:`InfoRecord`.
+        record: the step's arguments of :func:`build_infos`, positional: its own arrays, none
+            that the env writes again later (None: an empty mapping).
     """
 
     __slots__ = ("_record",)
 
-    def __init__(self, record: InfoRecord | None = None) -> None:
-        super().__init__(dict.fromkeys(record.agents) if record is not None else ())
-        self._record: InfoRecord | None = record
+    def __init__(self, record: tuple | None = None) -> None:
+        super().__init__(dict.fromkeys(record[0]) if record is not None else ())
+        self._record: tuple | None = record
 
     def materialize(self) -> LazyInfos:
         """Build every agent's dict now (once; later calls do nothing) and return ``self``."""
         r = self._record
         if r is not None:
             self._record = None
-            dict.update(self, build_infos(r))
+            dict.update(self, build_infos(*r))
         return self
 
     @property

@@ -40,6 +40,7 @@ it does not know).
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from deform_env.spec import TeamSpec
@@ -63,7 +64,12 @@ def feature_size(spec: TeamSpec) -> int:
 
 
 def ego_features(spec: TeamSpec, observations: np.ndarray, index: np.ndarray | None = None) -> np.ndarray:
-    """Features ``(B, F)`` of observation vectors ``(B, obs_size)``.
+    """Features ``(B, F)`` float32 of observation vectors ``(B, obs_size)`` (the table above).
+
+    The cosines and sines are NumPy's (of the headings and of the teammates' relative headings);
+    the rest is assembled in one compiled call (:func:`_assemble`) of the same float64
+    operations in the same order as the NumPy formula it replaced, so every value is the same,
+    bit for bit (``tests/test_features.py`` holds the formula and checks it).
 
     Args:
         spec: the team spec (layout, limits, sensor ranges).
@@ -71,27 +77,67 @@ def ego_features(spec: TeamSpec, observations: np.ndarray, index: np.ndarray | N
         index: ``(B,)`` robot index of each row (default: row i is robot i).
     """
     obs = np.atleast_2d(np.asarray(observations, np.float64))
-    b, n = len(obs), spec.num_robots
-    f = spec.layout.decode(obs)
-    idx = np.arange(b) % n if index is None else np.asarray(index, int)
-    x, y, th = f["pose"][:, 0], f["pose"][:, 1], f["pose"][:, 2]
-    c, s = np.cos(th), np.sin(th)
-    mates = f["teammates"].reshape(b, n - 1, 5)
-    dx, dy = mates[..., 0] - x[:, None], mates[..., 1] - y[:, None]
-    rel = np.stack([(c[:, None] * dx + s[:, None] * dy) / 3.0, (-s[:, None] * dx + c[:, None] * dy) / 3.0,
-                    np.cos(mates[..., 2] - th[:, None]), np.sin(mates[..., 2] - th[:, None]), mates[..., 3] / spec.v_max], axis=-1)
-    look = f["lookahead_rel"] / max(spec.lookahead, 1e-6)
-    g = f["goal_rel"]
-    gd = np.linalg.norm(g, axis=1, keepdims=True)
-    goal = np.hstack([g / np.maximum(gd, 1e-6), np.minimum(gd, 5.0) / 5.0])
-    vel = f["velocity"] / np.array([spec.v_max, spec.w_max])
-    parts = [vel, rel.reshape(b, -1), look, goal]
-    if spec.layout.lidar_rays:
-        parts.append(f["lidar"] / spec.lidar.range_max)
-    if spec.layout.depth_rays:
-        parts.append(f["depth"] / spec.depth.range_max)
-    parts.append(np.eye(n)[idx])
-    return np.hstack(parts).astype(np.float32)
+    lay, n = spec.layout, spec.num_robots
+    if obs.ndim != 2 or obs.shape[1] != lay.size:
+        raise ValueError(f"observations must be (B, {lay.size}) robot observation vectors, got shape {np.shape(observations)}")
+    b = len(obs)
+    idx = np.arange(b) % n if index is None else np.asarray(index, np.int64).reshape(-1)
+    if idx.shape != (b,) or (b and (idx.min() < 0 or idx.max() >= n)):
+        raise ValueError(f"index must hold {b} robot indices in [0, {n}), got {np.asarray(index).tolist()}")
+    sl = lay.slices
+    th = obs[:, sl["pose"].start + 2]
+    mate_h = obs[:, sl["teammates"]].reshape(b, n - 1, 5)[..., 2] - th[:, None]
+    return _assemble(
+        obs, np.ascontiguousarray(idx), np.cos(th), np.sin(th), np.cos(mate_h), np.sin(mate_h), n,
+        np.array([sl[k].start for k in _FIELDS], np.int64), lay.lidar_rays, lay.depth_rays,
+        float(spec.v_max), float(spec.w_max), max(spec.lookahead, 1e-6), float(spec.lidar.range_max), float(spec.depth.range_max),
+    )
+
+
+#: the observation fields :func:`_assemble` reads, in the order of its ``starts``
+_FIELDS = ("pose", "velocity", "teammates", "lookahead_rel", "goal_rel", "lidar", "depth")
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _assemble(obs, idx, c, s, cm, sm, n, starts, n_lidar, n_depth, v_max, w_max, look_d, lidar_max, depth_max):  # pragma: no cover - compiled
+    """The feature rows of :func:`ego_features` from observations ``(B, size)`` float64, robot
+    indices ``(B,)``, ``c, s (B,)`` the cos and sin of the headings and ``cm, sm (B, N - 1)``
+    of the teammates' headings less the robot's."""
+    b = obs.shape[0]
+    pose, vel, mates, look, goal, lid, dep = starts
+    out = np.zeros((b, 2 + 5 * (n - 1) + 2 + 3 + n_lidar + n_depth + n), np.float32)
+    for r in range(b):
+        x, y = obs[r, pose], obs[r, pose + 1]
+        out[r, 0] = obs[r, vel] / v_max
+        out[r, 1] = obs[r, vel + 1] / w_max
+        k = 2
+        for j in range(n - 1):
+            m = mates + 5 * j
+            dx, dy = obs[r, m] - x, obs[r, m + 1] - y
+            out[r, k] = (c[r] * dx + s[r] * dy) / 3.0
+            out[r, k + 1] = (-s[r] * dx + c[r] * dy) / 3.0
+            out[r, k + 2] = cm[r, j]
+            out[r, k + 3] = sm[r, j]
+            out[r, k + 4] = obs[r, m + 3] / v_max
+            k += 5
+        out[r, k] = obs[r, look] / look_d
+        out[r, k + 1] = obs[r, look + 1] / look_d
+        gx, gy = obs[r, goal], obs[r, goal + 1]
+        gd = np.sqrt(gx * gx + gy * gy)
+        # np.maximum(gd, 1e-6) and np.minimum(gd, 5.0), NaN included
+        lo = gd if (gd != gd or gd > 1e-6) else 1e-6
+        out[r, k + 2] = gx / lo
+        out[r, k + 3] = gy / lo
+        out[r, k + 4] = (gd if (gd != gd or gd < 5.0) else 5.0) / 5.0
+        k += 5
+        for q in range(n_lidar):
+            out[r, k + q] = obs[r, lid + q] / lidar_max
+        k += n_lidar
+        for q in range(n_depth):
+            out[r, k + q] = obs[r, dep + q] / depth_max
+        k += n_depth
+        out[r, k + idx[r]] = 1.0
+    return out
 
 
 class FeatureMap:
