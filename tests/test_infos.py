@@ -8,7 +8,7 @@ import pickle
 import numpy as np
 import pytest
 from env_episodes import CASES, _feed, _make_env, expected, run_case
-from pettingzoo.test import parallel_api_test
+from pettingzoo.test import api_test, parallel_api_test
 
 import deform_env
 from deform_env.infos import LazyInfos
@@ -124,6 +124,10 @@ def test_eager_infos_stay_plain_dicts():
 
 def test_lazy_infos_pass_the_pettingzoo_api_test():
     parallel_api_test(deform_env.parallel_env(scenario="corridor", max_cycles=60, lazy_infos=True), num_cycles=60)
+
+
+def test_lazy_infos_pass_the_aec_api_test():
+    api_test(deform_env.env(scenario="corridor", max_cycles=40, lazy_infos=True), num_cycles=40)
 
 
 @pytest.mark.parametrize("bad", ["yes", 1, None])
