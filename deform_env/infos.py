@@ -154,9 +154,6 @@ class LazyInfos(dict):
     def __reduce_ex__(self, protocol: Any):  # pickles, copies and deep copies as a plain dict
         return dict, (dict(self.items()),)
 
-    def __reduce__(self):
-        return self.__reduce_ex__(2)
-
     __getitem__ = _reads("__getitem__")
     __repr__ = _reads("__repr__")
     __or__ = _reads("__or__")
@@ -188,5 +185,3 @@ class LazyInfos(dict):
     def copy(self) -> dict:
         """A plain ``dict`` of the same (built) agents' dicts."""
         return dict(self.items())
-
-    __hash__ = None  # type: ignore[assignment]

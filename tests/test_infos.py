@@ -4,6 +4,7 @@ import copy
 import hashlib
 import json
 import pickle
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -41,22 +42,13 @@ class _ReadsAtOnce:
         return (*out, dict(infos))
 
 
-_RECORDED = None
-
-
-def _recorded():
-    global _RECORDED
-    if _RECORDED is None:
-        from pathlib import Path
-
-        _RECORDED = expected(json.loads((Path(__file__).parent / "data" / "env_episodes.json").read_text()))
-    return _RECORDED
+_RECORDED = expected(json.loads((Path(__file__).parent / "data" / "env_episodes.json").read_text()))
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_lazy_infos_give_the_recorded_episode(case):
     got = run_case(case, make_env=lambda kw: _ReadsAtOnce(_make_env({**kw, "lazy_infos": True})))
-    assert got == _recorded()[case[0]]
+    assert got == _RECORDED[case[0]]
 
 
 _LATE = ("corridor|N4|seed0|random", "random_forest|N12|seed3|fixed", "corridor|N4|seed5|fixed|noise", "random_forest|N4|seed4|fixed|per_robot|stop")
