@@ -15,15 +15,19 @@ from interleave import interleave
 __all__ = ["trig_floor", "vector_section"]
 
 
-def vector_runner(b: int, metrics: bool, threads: int, seed: int = 0, vmas_sensing: bool = False, dynamics: str = "pymunk") -> Callable[[int], float]:
+def vector_runner(b: int, metrics: bool, threads: int, seed: int = 0, vmas_sensing: bool = False, dynamics: str = "pymunk",
+                  ray_directions: str = "exact") -> Callable[[int], float]:
     """``vmas_sensing``: VMAS navigation's sensing instead of ours (a 12-ray lidar, no camera);
-    ``dynamics``: the env's (``"kinematic"``: the compiled stand-in for pymunk)."""
+    ``dynamics``: the env's (``"kinematic"``: the compiled stand-in for pymunk);
+    ``ray_directions``: the env's (``"rotated"``: no trigonometry per ray)."""
     from deform_env.sensors import DepthCameraConfig, LidarConfig
     from deform_env.vector import VectorFormationEnv
 
     kw = {"lidar": LidarConfig(num_rays=12), "depth": DepthCameraConfig(enabled=False)} if vmas_sensing else {}
     if dynamics != "pymunk":
         kw["dynamics"] = dynamics
+    if ray_directions != "exact":
+        kw["ray_directions"] = ray_directions
     venv = VectorFormationEnv(b, scenario="corridor", num_robots=4, metrics=metrics, threads=threads, **kw)
     venv.reset(seed=seed)
     pool = np.random.default_rng(seed).uniform(-1, 1, (8, b, 4, 2)).astype(np.float32)

@@ -159,6 +159,11 @@ class FormationParallelEnv(ParallelEnv):
             values) instead of at once.  At N = 50 building them takes about a tenth of a step,
             which a training loop that never reads them need not pay.  Off by default, so that
             ``infos`` stays a plain ``dict``.
+        ray_directions: ``"exact"`` (the default) or ``"rotated"``: each ray's direction as
+            the heading's cosine and sine turned by the ray offset's, instead of the cosine and
+            sine of their rounded sum (:data:`deform_env.sensors.RAY_DIRECTIONS`).  The ranges
+            differ by rounding only; the C library's trigonometry, 272 calls per robot with both
+            sensors, is most of the ray cast, and most of a many-worlds step.
         start_noise: each robot's start position is perturbed uniformly by up to this much in x
             and y (m), drawn from the reset seed, so seeded runs of a fixed scenario differ as
             repeated runs of a real experiment do (0 = the exact layout).
@@ -183,7 +188,8 @@ class FormationParallelEnv(ParallelEnv):
       ``reset`` refuses options that are not a dict (a dict is ignored: it takes none), ``step``
       before ``reset`` says so, and the AEC view checks each action when it is given;
       ``threads`` (the same values); ``dynamics="kinematic"``; ``lazy_infos`` (the same
-      values, built when first read).
+      values, built when first read); ``ray_directions="rotated"`` (ranges that differ by
+      rounding).
     """
 
     metadata = {
@@ -218,6 +224,7 @@ class FormationParallelEnv(ParallelEnv):
         threads: int = 1,
         dynamics: str = "pymunk",
         lazy_infos: bool = False,
+        ray_directions: str = "exact",
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
@@ -257,7 +264,7 @@ class FormationParallelEnv(ParallelEnv):
             raise ValueError(f"library has {self.library.num_robots} slots per formation, the team has {n} robots")
         self.goal_radius = float(goal_radius) if goal_radius is not None else self.library.widest.circumradius() + 0.3
         self.lidar, self.depth = Lidar(lidar), DepthCamera(depth)
-        self.sensors = SensorSuite(self.lidar if lidar.enabled else None, self.depth if depth.enabled else None)
+        self.sensors = SensorSuite(self.lidar if lidar.enabled else None, self.depth if depth.enabled else None, ray_directions)
         self.layout = ObservationLayout(
             n,
             lidar.num_rays if lidar.enabled else 0,
@@ -431,7 +438,7 @@ class FormationParallelEnv(ParallelEnv):
         p1, h1 = self.world.pose()
         g, sensors, k = self.guidance_config, self.sensors, self.kernel_arrays
         args = (p0, h0, p1, h1, self.physics_config.dt, self._s, k.path_points, k.path_s, g.window_back, g.window_ahead, g.lookahead,
-                sensors.offsets, k.segments, k.discs, self.robot.radius, sensors.range_max, sensors.n_lidar, sensors.limits, sensors.no_return)
+                sensors.offsets, sensors.rotation, k.segments, k.discs, self.robot.radius, sensors.range_max, sensors.n_lidar, sensors.limits, sensors.no_return)
         closest = None
         if self.threads > 1:  # the rays and the closest shape side by side (the same values)
             shapes = self.log.shapes

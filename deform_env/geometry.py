@@ -238,7 +238,7 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
     """Nearest hit of every ray on the static primitives and on the teammates' discs
     (:func:`_cast_shared` without a shared order: each robot's rays sorted on their own)."""
     none = np.empty(0)
-    return _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, none, none)
+    return _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, none, none, np.empty((0, 2)))
 
 
 #: |heading| (rad) up to which a robot's rays are binned in its own frame (see :func:`_cast_shared`)
@@ -264,7 +264,7 @@ def _sort_rays(angles, ray_bin, count, fill, order):  # pragma: no cover
 
 
 @nb.njit(cache=True)
-def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, headings, offsets):  # pragma: no cover
+def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, headings, offsets, rot):  # pragma: no cover
     """Nearest hit of every ray on the static primitives and on the teammates' discs.
 
     ``headings (R,)`` and ``offsets (K,)`` (rad) may say that robot i's rays are
@@ -275,6 +275,14 @@ def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, he
     a robot whose heading exceeds ``_SHARED_FRAME_MAX`` sorts its own rays.  Empty ``offsets``:
     every robot sorts its own.  Either way the same rays are tested, so the distances are the
     same bit for bit.
+
+    ``rot`` ``(K, 2)``, the cosine and sine of each offset, asks for *rotated* directions: ray
+    j of robot i then points along ``(cos h_i, sin h_i)`` turned by ``rot[j]`` (four products)
+    instead of the ``cos`` and ``sin`` of the rounded sum ``h_i + offsets[j]``, 2 x K C-library
+    calls per robot; the two differ by rounding only (see
+    :data:`deform_env.sensors.RAY_DIRECTIONS`).  A robot whose heading exceeds
+    ``_SHARED_FRAME_MAX`` keeps the exact directions.  ``rot`` of no rows (or no shared
+    offsets): the exact directions.
 
     A robot's rays are first sorted into ``_BINS`` bins by direction.  Every primitive within
     the range is given its interval of directions as seen from the ray origin, widened by
@@ -305,6 +313,7 @@ def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, he
     disc_half = np.empty(n_d)
     have = np.empty(n_k, np.bool_)  # the ray's direction is computed
     shared = offsets.shape[0] == n_k and n_k > 0
+    rotate = shared and rot.shape[0] == n_k
     if shared:  # the rays by their offsets, once for every robot
         _sort_rays(offsets, ray_bin, count, fill, order)
     sorted_as = 0  # how the rays are sorted now: 0 by offset, 1 by the last robot's own angles
@@ -370,7 +379,14 @@ def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, he
                 half = rw / np.sqrt(d2 - rw * rw) + _ANG_MARGIN + _ATAN_ERR
                 disc_lo[k], disc_hi[k] = _bins_of(ac - frame - half, ac - frame + half)
                 disc_ac[k], disc_half[k] = ac, half + _ANG_MARGIN
-        have[:] = False
+        if rotate and abs(headings[i]) <= _SHARED_FRAME_MAX:  # every ray's direction: the heading's turned by its offset
+            ch, sh = np.cos(headings[i]), np.sin(headings[i])
+            for j in range(n_k):
+                dxs[j] = ch * rot[j, 0] - sh * rot[j, 1]
+                dys[j] = sh * rot[j, 0] + ch * rot[j, 1]
+            have[:] = True
+        else:
+            have[:] = False
         # every segment against the rays of the bins its interval touches (its hits, as the
         # plain test of every ray finds them; the least over them is the same in any order)
         for q in range(ns):

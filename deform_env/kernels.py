@@ -139,7 +139,7 @@ def _velocities(p0, h0, p1, h1, dt):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True)
-def sense(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, offsets, segs, discs, radius, rmax, n_lidar, limits, no_return):  # pragma: no cover
+def sense(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, offsets, rot, segs, discs, radius, rmax, n_lidar, limits, no_return):  # pragma: no cover
     """Velocities, path arc lengths, look-ahead points and raw ranges after a step.
 
     Args:
@@ -149,6 +149,8 @@ def sense(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, o
         path_pts, path_s: the guidance polyline ``(K, 2)`` and its arc lengths ``(K,)``.
         back, ahead: the projection window, m; lookahead: the look-ahead distance, m.
         offsets: ``(L + D,)`` ray offsets from the heading, rad (empty: no sensor).
+        rot: ``(L + D, 2)`` their cosines and sines for rotated ray directions, or ``(0, 2)``
+            for the exact ones (:attr:`deform_env.sensors.SensorSuite.rotation`).
         segs, discs: the ray-cast primitives of the world (:class:`~deform_env.geometry.ObstacleSet`).
         radius: robot radius, m; rmax: the longest sensor range, m; n_lidar: L.
         limits: ``(4,)`` lidar min/max and depth min/max range, m; no_return: the camera's
@@ -161,14 +163,14 @@ def sense(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, o
     s = _project(p1, path_pts, path_s, s_old, back, ahead)
     look = _point_at(s + lookahead, path_pts, path_s)
     if offsets.shape[0] > 0:
-        ranges = _scan(p1, h1, offsets, segs, discs, radius, rmax, n_lidar, limits[0], limits[1], limits[2], limits[3], no_return)
+        ranges = _scan(p1, h1, offsets, rot, segs, discs, radius, rmax, n_lidar, limits[0], limits[1], limits[2], limits[3], no_return)
     else:
         ranges = np.zeros((p1.shape[0], 0))
     return vel, s, look, ranges
 
 
 @nb.njit(cache=True, parallel=True)
-def sense_closest(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, offsets, segs, discs, radius, rmax, n_lidar, limits,
+def sense_closest(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, offsets, rot, segs, discs, radius, rmax, n_lidar, limits,
                   no_return, slots, sorted_slots, cand, first, duals, cols, tasks, lead):  # pragma: no cover - compiled
     """:func:`sense` and the closest library shape after a step, shared among numba's threads
     (the two need only the new poses; a single env with ``threads`` > 1 uses it).
@@ -211,7 +213,7 @@ def sense_closest(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, look
         else:
             lo, hi = m + (t - 1) * (n - m) // (k - 1), m + t * (n - m) // (k - 1)
         if rays and hi > lo:
-            _scan_rows(p1, h1, offsets, segs, discs, radius, rmax, n_lidar, limits[0], limits[1], limits[2], limits[3], no_return, lo, hi, ranges)
+            _scan_rows(p1, h1, offsets, rot, segs, discs, radius, rmax, n_lidar, limits[0], limits[1], limits[2], limits[3], no_return, lo, hi, ranges)
     return vel, s, look, ranges, int(best[0]), best[1]
 
 
@@ -360,7 +362,7 @@ def record(v, w, p, h, dp, goal_dist, robot_clearance, steps, dt, radius, goal_r
 
 
 @nb.njit(cache=True)
-def _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, segs, seg_off, discs, disc_off,
+def _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off, discs, disc_off,
            caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, cand):  # pragma: no cover
     """World b of :func:`sense_observe_many`, written into ``outs``."""
     vel, s, look, rng, obs, clipped, clear, clear_r, gd, heading, errors = outs
@@ -368,7 +370,7 @@ def _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_
     pts = path_pts[path_off[b] : path_off[b + 1]]
     ps = path_s[path_off[b] : path_off[b + 1]]
     vb, sb, lb, ranges = sense(
-        p0[r0:r1], h0[r0:r1], p1[r0:r1], h1[r0:r1], dt, s_old[r0:r1], pts, ps, back, ahead, lookahead, offsets,
+        p0[r0:r1], h0[r0:r1], p1[r0:r1], h1[r0:r1], dt, s_old[r0:r1], pts, ps, back, ahead, lookahead, offsets, rot,
         segs[seg_off[b] : seg_off[b + 1]], discs[disc_off[b] : disc_off[b + 1]], radius, rmax, n_lidar, limits, no_return,
     )
     lid = ranges[:, :n_lidar] if lidar_on else ranges[:, :0]
@@ -398,7 +400,7 @@ def _outputs(m, b_count, n_rays, size, n_forms):  # pragma: no cover - compiled
 
 @nb.njit(cache=True)
 def sense_observe_many(
-    p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, segs, seg_off, discs, disc_off,
+    p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off, discs, disc_off,
     caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, n_robots,
 ):  # pragma: no cover
     """:func:`sense` and :func:`observe` (every formation a candidate) for B worlds of N robots.
@@ -417,14 +419,14 @@ def sense_observe_many(
     outs = _outputs(m, b_count, offsets.shape[0], lo.shape[0], slots.shape[0])
     cand = np.arange(slots.shape[0])
     for b in range(b_count):
-        _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, segs, seg_off, discs,
-               disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, cand)
+        _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off,
+               discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, cand)
     return outs
 
 
 @nb.njit(cache=True, parallel=True)
 def sense_observe_many_parallel(
-    p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, segs, seg_off, discs, disc_off,
+    p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off, discs, disc_off,
     caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, n_robots,
 ):  # pragma: no cover
     """:func:`sense_observe_many` with the worlds on numba's threads (``prange``)."""
@@ -433,8 +435,8 @@ def sense_observe_many_parallel(
     outs = _outputs(m, b_count, offsets.shape[0], lo.shape[0], slots.shape[0])
     cand = np.arange(slots.shape[0])
     for b in nb.prange(b_count):
-        _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, segs, seg_off, discs,
-               disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, cand)
+        _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off,
+               discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, cand)
     return outs
 
 

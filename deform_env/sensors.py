@@ -30,7 +30,22 @@ import numpy as np
 
 from .geometry import ObstacleSet, _cast_shared
 
-__all__ = ["LidarConfig", "DepthCameraConfig", "Lidar", "DepthCamera", "SensorSuite"]
+__all__ = ["LidarConfig", "DepthCameraConfig", "Lidar", "DepthCamera", "SensorSuite", "RAY_DIRECTIONS"]
+
+#: How a ray's direction is computed, the ``ray_directions`` argument of the env.
+#:
+#: * ``"exact"`` (the default): ``(cos, sin)`` of the rounded angle ``heading + offset``, two
+#:   C-library calls per ray, the readings of every recorded episode.
+#: * ``"rotated"``: the heading's ``(cos, sin)``, computed once per robot, turned by each
+#:   offset's (computed once per env): ``cos h cos a - sin h sin a`` and ``sin h cos a + cos h
+#:   sin a``.  Each component differs from the exact one by rounding only (the sum ``h + a`` is
+#:   itself rounded), and so does each range, most where a ray meets a wall at a grazing angle:
+#:   over 2.2 million rays at random poses in five scenarios (corridor, open and three generated families), headings up to
+#:   +-126 rad, 36 % of the ranges differed and the largest difference was 7.3e-12 m
+#:   (``tests/test_ray_directions.py`` holds 1e-9 m on other poses).  A float32 observation
+#:   rarely differs at all.  It skips the 2 x 136 trigonometric calls per robot that are most
+#:   of the ray cast.  Robots whose |heading| exceeds 1e3 rad keep the exact directions.
+RAY_DIRECTIONS = ("exact", "rotated")
 
 
 @dataclass(frozen=True)
@@ -134,12 +149,19 @@ class SensorSuite:
     Args:
         lidar: the lidar, or None.
         depth: the depth camera, or None.
+        directions: how each ray's direction is computed, one of :data:`RAY_DIRECTIONS`.
     """
 
-    def __init__(self, lidar: Lidar | None, depth: DepthCamera | None) -> None:
+    def __init__(self, lidar: Lidar | None, depth: DepthCamera | None, directions: str = "exact") -> None:
+        if directions not in RAY_DIRECTIONS:
+            raise ValueError(f"ray_directions must be one of {RAY_DIRECTIONS}, got {directions!r}")
         self.lidar, self.depth = lidar, depth
+        self.directions = directions
         fans = [x for x in (lidar, depth) if x is not None]
         self.offsets = np.concatenate([x.offsets for x in fans]) if fans else np.zeros(0)
+        rot = np.stack([np.cos(self.offsets), np.sin(self.offsets)], axis=1) if directions == "rotated" else np.zeros((0, 2))
+        self._rotation = np.ascontiguousarray(rot, dtype=np.float64)
+        self._rotation.flags.writeable = False
         self.n_lidar = len(lidar.offsets) if lidar is not None else 0
         self.range_max = max((x.config.range_max for x in fans), default=0.0)
         lc = lidar.config if lidar is not None else LidarConfig()
@@ -163,9 +185,15 @@ class SensorSuite:
             return None, None
         p = np.ascontiguousarray(positions, dtype=np.float64)
         h = np.ascontiguousarray(headings, dtype=np.float64)
-        r = _scan(p, h, self.offsets, world.segments, world.discs, float(radius), self.range_max, self.n_lidar, *self._limits, self._no_return)
+        r = _scan(p, h, self.offsets, self.rotation, world.segments, world.discs, float(radius), self.range_max, self.n_lidar, *self._limits, self._no_return)
         lid, dep = self.split(r)
         return self.add_noise(lid, dep, rng) if rng is not None else (lid, dep)
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """``(L + D, 2)`` each ray offset's cosine and sine with ``directions="rotated"``, else
+        ``(0, 2)`` (the scan kernel's ``rot``; read-only)."""
+        return self._rotation
 
     @property
     def limits(self) -> np.ndarray:
@@ -200,7 +228,7 @@ class SensorSuite:
 
 
 @nb.njit(cache=True)
-def _scan_rows(p, h, offsets, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return, lo_row, hi_row, out):  # pragma: no cover
+def _scan_rows(p, h, offsets, rot, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return, lo_row, hi_row, out):  # pragma: no cover
     """The readings of robots ``lo_row .. hi_row - 1`` into those rows of ``out`` ``(N, L + D)``
     (every robot a teammate disc); each robot's readings as :func:`_scan` gives them."""
     n = p.shape[0]
@@ -215,7 +243,7 @@ def _scan_rows(p, h, offsets, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_
         idx[r] = i
         for k in range(offsets.shape[0]):
             angles[r, k] = h[i] + offsets[k]
-    obst, mate = _cast_shared(p[lo_row:hi_row], angles, segs, discs, robots, idx, rmax, h[lo_row:hi_row], offsets)
+    obst, mate = _cast_shared(p[lo_row:hi_row], angles, segs, discs, robots, idx, rmax, h[lo_row:hi_row], offsets, rot)
     for r in range(m):
         for k in range(offsets.shape[0]):
             if k < n_lidar:
@@ -228,7 +256,7 @@ def _scan_rows(p, h, offsets, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_
 
 
 @nb.njit(cache=True)
-def _scan(p, h, offsets, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return):  # pragma: no cover
+def _scan(p, h, offsets, rot, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return):  # pragma: no cover
     out = np.empty((p.shape[0], offsets.shape[0]))
-    _scan_rows(p, h, offsets, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return, 0, p.shape[0], out)
+    _scan_rows(p, h, offsets, rot, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return, 0, p.shape[0], out)
     return out

@@ -173,7 +173,7 @@ def test_culling_by_range_changes_no_reading():
     for _ in range(5):
         p = np.column_stack([rng.uniform(x0 + 1, x0 + 9, 30), rng.uniform(y0 + 1, y1 - 1, 30)])
         h = rng.uniform(-np.pi, np.pi, 30)
-        args = (p, h, suite.offsets, env.obstacles.segments, env.obstacles.discs, 0.105)
+        args = (p, h, suite.offsets, suite.rotation, env.obstacles.segments, env.obstacles.discs, 0.105)
         tail = (suite.n_lidar, *suite.limits, suite.no_return)
         assert np.array_equal(_scan(*args, suite.range_max, *tail), _scan(*args, 1e9, *tail))
 
@@ -228,7 +228,7 @@ def test_every_cut_of_the_shared_step_gives_the_plain_one(tasks):
     p1, h1 = p0 + rng.normal(0, 0.01, p0.shape), h0 + rng.normal(0, 0.05, h0.shape)
     g, se, k = env.guidance_config, env.sensors, env.kernel_arrays
     args = (p0, h0, p1, h1, env.physics_config.dt, env.arc_lengths, k.path_points, k.path_s, g.window_back, g.window_ahead, g.lookahead,
-            se.offsets, k.segments, k.discs, env.robot.radius, se.range_max, se.n_lidar, se.limits, se.no_return)
+            se.offsets, se.rotation, k.segments, k.discs, env.robot.radius, se.range_max, se.n_lidar, se.limits, se.no_return)
     want = kernels.sense(*args)
     lib = env.library
     cand = np.arange(len(lib))

@@ -224,7 +224,7 @@ def test_the_cull_s_shared_ray_order_gives_every_pair_s_distances_bit_for_bit():
         idx = np.arange(len(origins))
         for rmax in (3.5, 20.0):
             want = _cast_every_pair(origins, angles, segs, discs, robots, idx, rmax)
-            got = geometry._cast_shared(origins, angles, segs, discs, robots, idx, rmax, heading, offsets)
+            got = geometry._cast_shared(origins, angles, segs, discs, robots, idx, rmax, heading, offsets, np.zeros((0, 2)))
             for w, g in zip(want, got):
                 assert np.array_equal(w, g), f"trial {trial}, range {rmax}: {np.argwhere(w != g)[:5]}"
         assert np.isfinite(want[0]).any() and np.isfinite(want[1]).any()

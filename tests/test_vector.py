@@ -14,10 +14,10 @@ def _steer(layout, obs):
     return np.stack([np.ones(rel.shape[:-1]), np.clip(1.5 * np.arctan2(rel[..., 1], rel[..., 0]), -1, 1)], -1).astype(np.float32)
 
 
-def _compare(b, n, scenario, metrics, steps, max_cycles, actions="random", seed=10, threads=1, events=None, dynamics="pymunk"):
-    venv = VectorFormationEnv(b, scenario=scenario, num_robots=n, max_cycles=max_cycles, metrics=metrics, threads=threads, dynamics=dynamics)
+def _compare(b, n, scenario, metrics, steps, max_cycles, actions="random", seed=10, threads=1, events=None, dynamics="pymunk", **env_kw):
+    venv = VectorFormationEnv(b, scenario=scenario, num_robots=n, max_cycles=max_cycles, metrics=metrics, threads=threads, dynamics=dynamics, **env_kw)
     obs, _ = venv.reset(seed=seed)
-    envs = [deform_env.parallel_env(scenario=scenario, num_robots=n, max_cycles=max_cycles, dynamics=dynamics) for _ in range(b)]
+    envs = [deform_env.parallel_env(scenario=scenario, num_robots=n, max_cycles=max_cycles, dynamics=dynamics, **env_kw) for _ in range(b)]
     for k, e in enumerate(envs):
         o, _ = e.reset(seed=seed + k)
         assert np.array_equal(obs[k], np.stack([o[a] for a in e.possible_agents]))
