@@ -10,7 +10,9 @@ Sections (``--sections single,vector,ppo``, all by default):
   installed MPE2 has is used, and its name is printed.  Random actions from a pool of 256 joint
   actions drawn before timing; episodes reset as they end (reset cost included at each env's
   natural episode length).  At N = 50 the same env is also timed with ``threads=2`` (the ray
-  cast and the closest library shape side by side), with ``dynamics="kinematic"`` and with both.
+  cast and the closest library shape side by side), with ``dynamics="kinematic"`` and with both,
+  with ``lazy_infos=True``, with ``ray_directions="rotated"`` (each ray's direction without
+  trigonometry) and with the kinematic dynamics, lazy infos and rotated rays together.
   ``--single-baseline-commit SHA`` also times that commit's env and this checkout's at each N on
   the defaults, each in a child process, a chunk of theirs right after each of ours
   (``ratios_vs_baseline``: the median over the chunk pairs of their time over ours, a code
@@ -24,7 +26,8 @@ Sections (``--sections single,vector,ppo``, all by default):
   many (the vector env's ``threads``).  Ours is also measured with VMAS's sensing
   (``deform_lidar12_metrics_off``: a 12-ray lidar, no camera), to show what the rays cost, and
   on ``dynamics="kinematic"`` (``deform_kinematic_*``: the robot model in one compiled call
-  instead of pymunk).  ``trig_floor``: what the exact ``cos`` and ``sin`` of one world's ray
+  instead of pymunk), and with ``ray_directions="rotated"`` on either dynamics
+  (``deform_rotated_*``, ``deform_kinematic_rotated_*``).  ``trig_floor``: what the exact ``cos`` and ``sin`` of one world's ray
   directions alone cost, the bound they put on a thread's env-steps/s.  The work per world differs: ours casts 136 rays per robot and steps a pymunk
   space with 5 sub-steps; VMAS casts 12 and integrates its own simple physics in torch.  VMAS runs on torch,
   whose default thread count and single thread give very different figures on a busy machine:

@@ -56,10 +56,12 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
                 for who, pkgs in (("head", _ROOT), ("baseline", baseline)):
                     children[f"{who}_{scen}_N{n}"] = runners[f"{who}_{scen}_N{n}"] = BaselineSingle(pkgs, scen, n)
                     robots[f"{who}_{scen}_N{n}"] = n
-        if 50 in sizes:  # the same env on both cores (threads=2) and on the kinematic dynamics
+        if 50 in sizes:  # the same env on both cores (threads=2), on the kinematic dynamics and with rotated ray directions
             # lazy_infos: the loop reads no infos, so with it on they are never built
             for tag, kw in (("threads2", {"threads": 2}), ("kinematic", {"dynamics": "kinematic"}), ("kinematic_threads2", {"dynamics": "kinematic", "threads": 2}),
-                            ("lazy_infos", {"lazy_infos": True}), ("kinematic_lazy_infos", {"dynamics": "kinematic", "lazy_infos": True})):
+                            ("lazy_infos", {"lazy_infos": True}), ("kinematic_lazy_infos", {"dynamics": "kinematic", "lazy_infos": True}),
+                            ("rotated", {"ray_directions": "rotated"}),
+                            ("kinematic_lazy_infos_rotated", {"dynamics": "kinematic", "lazy_infos": True, "ray_directions": "rotated"})):
                 if kw.get("threads", 1) <= numba_thread_count():
                     runners[f"deform_open_N50_{tag}"] = pz_runner(deform_env.parallel_env(scenario="open", num_robots=50, **kw))
                     robots[f"deform_open_N50_{tag}"] = 50
@@ -72,6 +74,8 @@ def single_section(steps: int, rounds: int, tiny: bool, baseline: str | None = N
         compare = [(k, "deform_open_N50") for k in runners if k.startswith("deform_open_N50_")]
         if "deform_open_N50_kinematic_lazy_infos" in runners:
             compare.append(("deform_open_N50_kinematic_lazy_infos", "deform_open_N50_kinematic"))
+        if "deform_open_N50_kinematic_lazy_infos_rotated" in runners:
+            compare.append(("deform_open_N50_kinematic_lazy_infos_rotated", "deform_open_N50_kinematic_lazy_infos"))
         res = interleave(runners, budget, rounds, chunk, {k: k.replace("baseline_", "head_", 1) for k in children if k.startswith("baseline_")},
                          compare)
         if profile:  # after the timing, so that it cannot disturb it

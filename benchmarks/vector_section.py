@@ -87,7 +87,9 @@ def vector_section(rounds: int, tiny: bool, torch_threads: int) -> dict:
             runners = {"deform_metrics_off": vector_runner(b, False, mine), f"vmas_navigation_torch{th}": vmas_runner(b),
                        "deform_lidar12_metrics_off": vector_runner(b, False, mine, vmas_sensing=True),
                        "deform_kinematic_metrics_off": vector_runner(b, False, mine, dynamics="kinematic"),
-                       "deform_kinematic_lidar12_metrics_off": vector_runner(b, False, mine, vmas_sensing=True, dynamics="kinematic")}
+                       "deform_kinematic_lidar12_metrics_off": vector_runner(b, False, mine, vmas_sensing=True, dynamics="kinematic"),
+                       "deform_rotated_metrics_off": vector_runner(b, False, mine, ray_directions="rotated"),
+                       "deform_kinematic_rotated_metrics_off": vector_runner(b, False, mine, dynamics="kinematic", ray_directions="rotated")}
             if th == 1:
                 runners["deform_metrics_on"] = vector_runner(b, True, 1)
             for r in runners.values():
@@ -99,7 +101,7 @@ def vector_section(rounds: int, tiny: bool, torch_threads: int) -> dict:
                 v["p95_us_per_world_step"] = v["p95_us"] / b
             res[f"ratio_vs_vmas_torch{th}"] = res["deform_metrics_off"]["env_steps_per_s"] / res[f"vmas_navigation_torch{th}"]["env_steps_per_s"]
             res[f"ratio_lidar12_vs_vmas_torch{th}"] = res["deform_lidar12_metrics_off"]["env_steps_per_s"] / res[f"vmas_navigation_torch{th}"]["env_steps_per_s"]
-            for tag in ("kinematic", "kinematic_lidar12"):
+            for tag in ("kinematic", "kinematic_lidar12", "rotated", "kinematic_rotated"):
                 res[f"ratio_{tag}_vs_vmas_torch{th}"] = res[f"deform_{tag}_metrics_off"]["env_steps_per_s"] / res[f"vmas_navigation_torch{th}"]["env_steps_per_s"]
             res_b[f"torch{th}"] = res
             del runners  # this group's worlds, before the next group builds its own

@@ -295,22 +295,30 @@ def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, he
     minimum over the same hits as testing every primitive against every ray, bit for bit.
     """
     n_r, n_k = angles.shape
-    n_d = discs.shape[0] + robots.shape[0]
-    obst = np.full((n_r, n_k), np.inf)
-    mate = np.full((n_r, n_k), np.inf)
-    dxs = np.empty(n_k)
-    dys = np.empty(n_k)
-    count = np.zeros(_BINS + 1, np.int64)
-    fill = np.empty(_BINS, np.int64)
-    order = np.empty(n_k, np.int64)
-    ray_bin = np.empty(n_k, np.int64)
-    rel = np.empty((segs.shape[0], 4))  # kept segments: start relative to the origin, direction
-    seg_lo = np.empty(segs.shape[0], np.int64)  # and their bins
-    seg_hi = np.empty(segs.shape[0], np.int64)
-    disc_lo = np.empty(n_d, np.int64)  # per disc its bins (b_lo > b_hi: out of range)
-    disc_hi = np.empty(n_d, np.int64)
-    disc_ac = np.empty(n_d)  # and its interval: centre direction and half-width, rad (inf: every ray)
-    disc_half = np.empty(n_d)
+    n_s, n_d = segs.shape[0], discs.shape[0] + robots.shape[0]
+    # the work arrays as views of two buffers (three allocations, not sixteen)
+    fb = np.empty(2 * n_r * n_k + 2 * n_k + 4 * n_s + 2 * n_d)
+    ib = np.empty(_BINS + 1 + _BINS + 2 * n_k + 2 * n_s + 2 * n_d, np.int64)
+    obst = fb[: n_r * n_k].reshape(n_r, n_k)
+    obst[:] = np.inf
+    mate = fb[n_r * n_k : 2 * n_r * n_k].reshape(n_r, n_k)
+    mate[:] = np.inf
+    o = 2 * n_r * n_k
+    dxs, dys = fb[o : o + n_k], fb[o + n_k : o + 2 * n_k]
+    o += 2 * n_k
+    rel = fb[o : o + 4 * n_s].reshape(n_s, 4)  # kept segments: start relative to the origin, direction
+    o += 4 * n_s
+    disc_ac, disc_half = fb[o : o + n_d], fb[o + n_d : o + 2 * n_d]  # per disc its interval: centre direction and half-width, rad (inf: every ray)
+    count = ib[: _BINS + 1]
+    count[:] = 0
+    o = _BINS + 1
+    fill = ib[o : o + _BINS]
+    o += _BINS
+    order, ray_bin = ib[o : o + n_k], ib[o + n_k : o + 2 * n_k]
+    o += 2 * n_k
+    seg_lo, seg_hi = ib[o : o + n_s], ib[o + n_s : o + 2 * n_s]  # the kept segments' bins
+    o += 2 * n_s
+    disc_lo, disc_hi = ib[o : o + n_d], ib[o + n_d : o + 2 * n_d]  # per disc its bins (b_lo > b_hi: out of range)
     have = np.empty(n_k, np.bool_)  # the ray's direction is computed
     shared = offsets.shape[0] == n_k and n_k > 0
     rotate = shared and rot.shape[0] == n_k
@@ -391,6 +399,7 @@ def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, he
         # plain test of every ray finds them; the least over them is the same in any order)
         for q in range(ns):
             px, py, ex, ey = rel[q, 0], rel[q, 1], rel[q, 2], rel[q, 3]
+            nt = px * ey - py * ex
             for bu in range(seg_lo[q], seg_hi[q] + 1):
                 b = bu & (_BINS - 1)
                 for r_ in range(count[b], count[b + 1]):
@@ -400,16 +409,16 @@ def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, he
                         have[j] = True
                     dxr, dyr = dxs[j], dys[j]
                     den = dxr * ey - dyr * ex
-                    if den != 0.0:
-                        # t = nt / den and s = nu / den; a quotient has the sign of its numerator
-                        # times the denominator's, so the hit can be ruled out before dividing
-                        nt, nu = px * ey - py * ex, px * dyr - py * dxr
-                        if (den > 0.0 and (nt < 0.0 or nu < 0.0)) or (den < 0.0 and (nt > 0.0 or nu > 0.0)):
-                            continue
-                        t = nt / den
-                        s = nu / den
-                        if t >= 0.0 and s >= 0.0 and s <= 1.0 and t < obst[i, j]:
-                            obst[i, j] = t
+                    nu = px * dyr - py * dxr
+                    # the hit test t = nt / den >= 0, 0 <= s = nu / den <= 1 (den != 0) without
+                    # branches: a quotient has the sign of its numerator times the denominator's,
+                    # and for |nu| > |den| the rounded s exceeds 1 (the least such quotient,
+                    # 1 + ulp(den) / |den|, lies above the midpoint 1 + 2^-53), so s <= 1 is
+                    # |nu| <= |den|; t itself is the one division, as before
+                    ok = ((den > 0.0) & (nt >= 0.0) & (nu >= 0.0) & (nu <= den)) | ((den < 0.0) & (nt <= 0.0) & (nu <= 0.0) & (nu >= den))
+                    t = nt / (den if ok else 1.0)
+                    cur = obst[i, j]
+                    obst[i, j] = t if ok & (t < cur) else cur
         for k in range(n_d):
             if disc_lo[k] > disc_hi[k]:
                 continue

@@ -49,7 +49,7 @@ import numpy as np
 
 from .geometry import _cast, _clearances
 from .guidance import _point_at, _project
-from .label_free import _closest_label_free, _label_free_errors, mean_heading
+from .label_free import _closest_label_free, _label_free_errors_of, mean_heading
 from .observations import _build
 from .sensors import _scan, _scan_rows
 
@@ -258,7 +258,7 @@ def observe(p, h, vel, look, goal, lidar, depth, lo, hi, caps, boxes, bounds, ra
         dx, dy = p[i, 0] - goal[0], p[i, 1] - goal[1]
         gd[i] = np.sqrt(dx * dx + dy * dy)
     heading = mean_heading(h)
-    errors = _label_free_errors(p, slots[cand], heading)
+    errors = _label_free_errors_of(p, slots, cand, heading)
     return obs, clipped, clear, clear_r, gd, heading, errors
 
 
@@ -369,20 +369,23 @@ def _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_
     r0, r1 = b * n_robots, (b + 1) * n_robots
     pts = path_pts[path_off[b] : path_off[b + 1]]
     ps = path_s[path_off[b] : path_off[b + 1]]
-    vb, sb, lb, ranges = sense(
-        p0[r0:r1], h0[r0:r1], p1[r0:r1], h1[r0:r1], dt, s_old[r0:r1], pts, ps, back, ahead, lookahead, offsets, rot,
-        segs[seg_off[b] : seg_off[b + 1]], discs[disc_off[b] : disc_off[b + 1]], radius, rmax, n_lidar, limits, no_return,
-    )
+    # :func:`sense`'s steps, the ranges cast straight into the output rows
+    p1b, h1b = p1[r0:r1], h1[r0:r1]
+    vb = _velocities(p0[r0:r1], h0[r0:r1], p1b, h1b, dt)
+    sb = _project(p1b, pts, ps, s_old[r0:r1], back, ahead)
+    lb = _point_at(sb + lookahead, pts, ps)
+    ranges = rng[r0:r1]
+    if offsets.shape[0] > 0:
+        _scan_rows(p1b, h1b, offsets, rot, segs[seg_off[b] : seg_off[b + 1]], discs[disc_off[b] : disc_off[b + 1]], radius, rmax, n_lidar,
+                   limits[0], limits[1], limits[2], limits[3], no_return, 0, n_robots, ranges)
     lid = ranges[:, :n_lidar] if lidar_on else ranges[:, :0]
     dep = ranges[:, n_lidar:] if depth_on else ranges[:, :0]
     ob, cb, clb, crb, gb, hb, eb = observe(
-        p1[r0:r1], h1[r0:r1], vb, lb, goal[b], np.ascontiguousarray(lid), np.ascontiguousarray(dep), lo, hi,
-        caps[cap_off[b] : cap_off[b + 1]], boxes[box_off[b] : box_off[b + 1]], bounds[b], radius, slots, cand,
+        p1b, h1b, vb, lb, goal[b], lid, dep, lo, hi, caps[cap_off[b] : cap_off[b + 1]], boxes[box_off[b] : box_off[b + 1]], bounds[b], radius, slots, cand,
     )
     vel[r0:r1] = vb
     s[r0:r1] = sb
     look[r0:r1] = lb
-    rng[r0:r1] = ranges
     obs[r0:r1] = ob
     clipped[r0:r1] = cb
     clear[r0:r1] = clb

@@ -483,6 +483,7 @@ class KinematicBatch:
         self._clocks, self._events = clocks, events
         self._shapes = 0
         self.worlds: list[KinematicWorld | None] = [None] * self.num_worlds
+        self._unbound = self.num_worlds  # worlds not bound yet (a step refuses them)
         self._alloc(8)
 
     def _alloc(self, shapes: int) -> None:
@@ -520,6 +521,7 @@ class KinematicBatch:
             a[...] = b
         self.state[6][k * self.num_robots : (k + 1) * self.num_robots, world.num_shapes :] = False
         world._bind(views)
+        self._unbound -= self.worlds[k] is None
         self.worlds[k] = world
 
     def step(self, v: np.ndarray, w: np.ndarray, statics: tuple, parallel: bool = False) -> None:
@@ -533,7 +535,7 @@ class KinematicBatch:
             parallel: share the worlds among numba's threads (each computed as alone).
         """
         m = self.num_worlds * self.num_robots
-        if any(x is None for x in self.worlds):
+        if self._unbound and any(x is None for x in self.worlds):
             raise RuntimeError(f"step: worlds {[k for k, x in enumerate(self.worlds) if x is None]} are not bound (bind each after its reset)")
         if np.shape(v) != (m,) or np.shape(w) != (m,):
             raise ValueError(f"step: v and w must have shape ({m},), got {np.shape(v)} and {np.shape(w)}")

@@ -66,12 +66,19 @@ def _add_row(cost, i, u, v, p, way, minv, used):  # pragma: no cover - compiled
 def _assignment_cost(cost):  # pragma: no cover - compiled
     """Minimum total of a square cost matrix over permutations (Hungarian, O(n^3))."""
     n = cost.shape[0]
-    u = np.zeros(n + 1)
-    v = np.zeros(n + 1)
-    p = np.zeros(n + 1, np.int64)
-    way = np.zeros(n + 1, np.int64)
-    minv = np.empty(n + 1)
-    used = np.empty(n + 1, np.bool_)
+    return _assignment_cost_in(cost, np.empty(n + 1), np.empty(n + 1), np.empty(n + 1, np.int64), np.empty(n + 1, np.int64), np.empty(n + 1),
+                               np.empty(n + 1, np.bool_))
+
+
+@nb.njit(cache=True)
+def _assignment_cost_in(cost, u, v, p, way, minv, used):  # pragma: no cover - compiled
+    """:func:`_assignment_cost` in the given ``(n + 1,)`` work arrays (their contents do not
+    matter), so that a loop over many matrices allocates them once."""
+    n = cost.shape[0]
+    u[:] = 0.0
+    v[:] = 0.0
+    p[:] = 0
+    way[:] = 0
     for i in range(1, n + 1):
         _add_row(cost, i, u, v, p, way, minv, used)
     total = 0.0
@@ -158,15 +165,25 @@ def _centred_cost(px, py, slots, c, s, cost):  # pragma: no cover - compiled
 
 @nb.njit(cache=True)
 def _label_free_errors(positions, slots, heading):  # pragma: no cover - compiled
+    """The label-free error (m) of every formation of ``slots (F, N, 2)`` at ``heading`` (rad)."""
+    return _label_free_errors_of(positions, slots, np.arange(slots.shape[0]), heading)
+
+
+@nb.njit(cache=True)
+def _label_free_errors_of(positions, slots, cand, heading):  # pragma: no cover - compiled
+    """:func:`_label_free_errors` of the formations ``slots[cand]`` (``cand``: indices), the
+    assignment's work arrays allocated once for all of them."""
     n = positions.shape[0]
     c, s = np.cos(heading), np.sin(heading)
     px = positions[:, 0] - positions[:, 0].mean()
     py = positions[:, 1] - positions[:, 1].mean()
-    out = np.empty(slots.shape[0])
+    out = np.empty(cand.shape[0])
     cost = np.empty((n, n))
-    for f in range(slots.shape[0]):
-        _centred_cost(px, py, slots[f], c, s, cost)
-        out[f] = np.sqrt(_assignment_cost(cost) / n)
+    u, v, minv = np.empty(n + 1), np.empty(n + 1), np.empty(n + 1)
+    p, way, used = np.empty(n + 1, np.int64), np.empty(n + 1, np.int64), np.empty(n + 1, np.bool_)
+    for f in range(cand.shape[0]):
+        _centred_cost(px, py, slots[cand[f]], c, s, cost)
+        out[f] = np.sqrt(_assignment_cost_in(cost, u, v, p, way, minv, used) / n)
     return out
 
 

@@ -229,8 +229,8 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
             raise ValueError(f"actions[{k // n}, {k % n}] (world {k // n}, robot_{k % n}) contains NaN or inf: {a[k].tolist()}")
         if not self._ready:
             self._collect()
-        worlds = [e.world for e in self.envs]
         kin = self._kinematic
+        worlds = [e.world for e in self.envs] if kin is None else []
         if kin is not None:
             statics = (self._caps, self._cap_off, self._boxes, self._box_off, self._bounds)
             if self.threads == 1 or b == 1:
@@ -283,7 +283,9 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
                 for k, x in enumerate(worlds):
                     if x.touching:
                         contact[k] = np.logical_or(*x.in_contact())
-            episodes = [self._light_episode(k, terminated[k], truncated[k]) if terminated[k] or truncated[k] else None for k in range(b)]
+            episodes = [None] * b
+            for k in np.flatnonzero(terminated | truncated).tolist():
+                episodes[k] = self._light_episode(k, terminated[k], truncated[k])
         self._p, self._h, self._s = p1, h1, s
         obs = obs.reshape(b, n, -1)
         infos: dict[str, Any] = {

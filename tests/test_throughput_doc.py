@@ -68,7 +68,8 @@ def render() -> str:
                 f"steps/s at the median chunk, step time at p95):", "",
                 f"| single env (both sensors, metrics on) | steps/s | p95 step | MPE2 `{peer.removeprefix('mpe2_')}`, same N | ratio |", "|---|---|---|---|---|"]
         variants = {"threads2": "threads=2", "kinematic": 'dynamics="kinematic"', "kinematic_threads2": 'dynamics="kinematic", threads=2',
-                    "lazy_infos": "lazy_infos=True", "kinematic_lazy_infos": 'dynamics="kinematic", lazy_infos=True'}
+                    "lazy_infos": "lazy_infos=True", "kinematic_lazy_infos": 'dynamics="kinematic", lazy_infos=True',
+                    "rotated": 'ray_directions="rotated"', "kinematic_lazy_infos_rotated": 'dynamics="kinematic", lazy_infos=True, ray_directions="rotated"'}
         for key, v in res.items():
             m = re.fullmatch(r"deform_([a-z]+(?:_[a-z]+)*?)_N(\d+)(?:_(" + "|".join(variants) + "))?", key)
             if not m:
@@ -162,6 +163,19 @@ def render() -> str:
                 r2 = g2.get(f"ratio_kinematic_vs_vmas_torch{t2}")
                 out.append(f"| {b[1:]} | {_n(k1)} | {_x(g1[f'ratio_kinematic_vs_vmas_torch{t1}'])} | {_n(k2) if k2 else '–'} | "
                            f"{f'{_x(r2)}' if r2 else '–'} | {f'{_x(q1)} / {_x(q2)}' if q1 and q2 else '–'} |")
+        if mine and any("deform_rotated_metrics_off" in g.get(f"torch{t1}", {}) for g in v["results"].values()):
+            out += ["", 'The same rounds with `ray_directions="rotated"` (each ray\'s direction without trigonometry; metrics off):', "",
+                    f"| worlds B | pymunk, {m1} thread (env-steps/s) | ratio to VMAS | pymunk, {m2} threads | ratio to VMAS | "
+                    f"kinematic, {m1} thread | ratio to VMAS | kinematic, {m2} threads | ratio to VMAS |", "|---|---|---|---|---|---|---|---|---|"]
+            for b, groups in v["results"].items():
+                g1, g2 = groups[f"torch{t1}"], groups.get(f"torch{t2}", {})
+                cells = [b[1:]]
+                for tag in ("rotated", "kinematic_rotated"):
+                    for g, t in ((g1, t1), (g2, t2)):
+                        x = g.get(f"deform_{tag}_metrics_off", {}).get("env_steps_per_s")
+                        r = g.get(f"ratio_{tag}_vs_vmas_torch{t}")
+                        cells += [_n(x) if x else "–", _x(r) if r else "–"]
+                out.append("| " + " | ".join(cells) + " |")
         if "trig_floor" in v:
             f = v["trig_floor"]
             out += ["", f"The exact `cos` and `sin` of one world's {f['rays_per_world']} ray directions alone took {f['us_per_world_step']:.1f} us in the "
@@ -222,7 +236,9 @@ def _under_load(d: dict) -> str:
                          ("deform_open_N50_kinematic", 'N = 50 with `dynamics="kinematic"`'),
                          ("deform_open_N50_kinematic_threads2", 'N = 50 with `dynamics="kinematic", threads=2`'),
                          ("deform_open_N50_lazy_infos", "N = 50 with `lazy_infos=True`"),
-                         ("deform_open_N50_kinematic_lazy_infos", 'N = 50 with `dynamics="kinematic", lazy_infos=True`')):
+                         ("deform_open_N50_kinematic_lazy_infos", 'N = 50 with `dynamics="kinematic", lazy_infos=True`'),
+                         ("deform_open_N50_rotated", 'N = 50 with `ray_directions="rotated"`'),
+                         ("deform_open_N50_kinematic_lazy_infos_rotated", 'N = 50 with `dynamics="kinematic", lazy_infos=True, ray_directions="rotated"`')):
             if key in res:
                 cells.append(f"{tag} {_n(res[key]['median'])} (p95 step {_us(res[key]['p95_us'])})")
         parts.append("single env " + ", ".join(cells))
