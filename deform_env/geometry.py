@@ -351,15 +351,17 @@ def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, he
                 qx, qy = px + ex, py + ey  # the far end, from the origin
                 cr = px * qy - py * qx
                 dot = px * qx + py * qy
-                sub = np.arctan2(abs(cr), dot)  # the angle the segment subtends, [0, pi]
+                sub = _atan2_approx(abs(cr), dot)  # the angle the segment subtends, [0, pi], within _ATAN_ERR
                 lp2, lq2 = px * px + py * py, qx * qx + qy * qy
                 if min(lp2, lq2) < 1e-12 or sub > np.pi - 0.05 or abs(cr) <= 1e-9 * np.sqrt(lp2 * lq2):
                     # the origin on the segment, next to it, or on (or next to) its line, where the
                     # hit test's terms can be rounding alone: every direction, as the plain test
                     seg_lo[ns - 1], seg_hi[ns - 1] = 0, _BINS - 1
                 else:
-                    a0 = np.arctan2(py, px) if cr >= 0.0 else np.arctan2(qy, qx)
-                    seg_lo[ns - 1], seg_hi[ns - 1] = _bins_of(a0 - frame - _ANG_MARGIN, a0 - frame + sub + _ANG_MARGIN)
+                    # its first end's direction (anticlockwise), within _ATAN_ERR, and the interval
+                    # widened by both approximations' errors
+                    a0 = _atan2_approx(py, px) if cr >= 0.0 else _atan2_approx(qy, qx)
+                    seg_lo[ns - 1], seg_hi[ns - 1] = _bins_of(a0 - frame - _ANG_MARGIN - _ATAN_ERR, a0 - frame + sub + _ANG_MARGIN + 2.0 * _ATAN_ERR)
         # discs (obstacles, then teammates): those within the range, and their directions
         for k in range(n_d):
             disc_lo[k], disc_hi[k] = 1, 0
