@@ -374,7 +374,7 @@ def _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_
     vb = _velocities(p0[r0:r1], h0[r0:r1], p1b, h1b, dt)
     sb = _project(p1b, pts, ps, s_old[r0:r1], back, ahead)
     lb = _point_at(sb + lookahead, pts, ps)
-    ranges = rng[r0:r1]
+    ranges = rng[r0:r1] if rng.shape[0] > 0 else np.empty((n_robots, offsets.shape[0]))  # the ranges kept, or a world's scratch
     if offsets.shape[0] > 0:
         _scan_rows(p1b, h1b, offsets, rot, segs[seg_off[b] : seg_off[b + 1]], discs[disc_off[b] : disc_off[b + 1]], radius, rmax, n_lidar,
                    limits[0], limits[1], limits[2], limits[3], no_return, 0, n_robots, ranges)
@@ -396,8 +396,8 @@ def _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_
 
 
 @nb.njit(cache=True)
-def _outputs(m, b_count, n_rays, size, n_forms):  # pragma: no cover - compiled
-    return (np.empty((m, 2)), np.empty(m), np.empty((m, 2)), np.empty((m, n_rays)), np.empty((m, size), np.float32), np.empty(m, np.int64),
+def _outputs(m, b_count, n_rays, size, n_forms, keep_ranges):  # pragma: no cover - compiled
+    return (np.empty((m, 2)), np.empty(m), np.empty((m, 2)), np.empty((m if keep_ranges else 0, n_rays)), np.empty((m, size), np.float32), np.empty(m, np.int64),
             np.empty(m), np.empty(m), np.empty(m), np.empty(b_count), np.empty((b_count, n_forms)))
 
 
@@ -405,6 +405,7 @@ def _outputs(m, b_count, n_rays, size, n_forms):  # pragma: no cover - compiled
 def sense_observe_many(
     p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off, discs, disc_off,
     caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, n_robots,
+    keep_ranges,
 ):  # pragma: no cover
     """:func:`sense` and :func:`observe` (every formation a candidate) for B worlds of N robots.
 
@@ -413,13 +414,16 @@ def sense_observe_many(
     ``(B, 2, 2)`` and ``goal`` ``(B, 2)``.  :func:`sense_observe_many_parallel` shares the
     worlds among numba's threads.
 
+    ``keep_ranges``: return the raw ranges; else ``ranges`` has no rows and each world's are
+    cast into a scratch array (at B = 4 096 with both sensors they would be 18 MB a step).
+
     Returns:
         ``(vel, s, look, ranges, obs, clipped, clear, clear_r, goal_dist)`` end to end, and
         ``heading (B,)``, ``errors (B, F)``.
     """
     m = p1.shape[0]
     b_count = m // n_robots
-    outs = _outputs(m, b_count, offsets.shape[0], lo.shape[0], slots.shape[0])
+    outs = _outputs(m, b_count, offsets.shape[0], lo.shape[0], slots.shape[0], keep_ranges)
     cand = np.arange(slots.shape[0])
     for b in range(b_count):
         _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off,
@@ -431,11 +435,12 @@ def sense_observe_many(
 def sense_observe_many_parallel(
     p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off, discs, disc_off,
     caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, n_robots,
+    keep_ranges,
 ):  # pragma: no cover
     """:func:`sense_observe_many` with the worlds on numba's threads (``prange``)."""
     m = p1.shape[0]
     b_count = m // n_robots
-    outs = _outputs(m, b_count, offsets.shape[0], lo.shape[0], slots.shape[0])
+    outs = _outputs(m, b_count, offsets.shape[0], lo.shape[0], slots.shape[0], keep_ranges)
     cand = np.arange(slots.shape[0])
     for b in nb.prange(b_count):
         _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off,

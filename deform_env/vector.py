@@ -257,7 +257,7 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
             self._p, self._h, p1, h1, e0.physics_config.dt, self._s, self._pts, self._ps, self._pts_off, g.window_back, g.window_ahead,
             g.lookahead, se.offsets, se.rotation, self._segs, self._seg_off, self._discs, self._disc_off, self._caps, self._cap_off, self._boxes,
             self._box_off, self._bounds, self._goal, e0.robot.radius, se.range_max, se.n_lidar, se.limits, se.no_return, lo, hi,
-            e0.layout.lidar_rays > 0, e0.layout.depth_rays > 0, e0.library.slot_array, n,
+            e0.layout.lidar_rays > 0, e0.layout.depth_rays > 0, e0.library.slot_array, n, self.metrics,  # the ranges: for the episode books only
         )
         if self.threads == 1 or b == 1:
             out = kernels.sense_observe_many(*args)
