@@ -39,12 +39,11 @@ __all__ = ["LidarConfig", "DepthCameraConfig", "Lidar", "DepthCamera", "SensorSu
 #: * ``"rotated"``: the heading's ``(cos, sin)``, computed once per robot, turned by each
 #:   offset's (computed once per env): ``cos h cos a - sin h sin a`` and ``sin h cos a + cos h
 #:   sin a``.  Each component differs from the exact one by rounding only (the sum ``h + a`` is
-#:   itself rounded), and so does each range, most where a ray meets a wall at a grazing angle:
-#:   over 2.2 million rays at random poses in five scenarios (corridor, open and three generated families), headings up to
-#:   +-126 rad, 36 % of the ranges differed and the largest difference was 7.3e-12 m
-#:   (``tests/test_ray_directions.py`` holds 1e-9 m on other poses).  A float32 observation
-#:   rarely differs at all.  It skips the 2 x 136 trigonometric calls per robot that are most
-#:   of the ray cast.  Robots whose |heading| exceeds 1e3 rad keep the exact directions.
+#:   itself rounded), and so does each range, most where a ray meets a wall at a grazing angle
+#:   (``benchmarks/ray_directions_check.py`` measures it at random poses in fixed and generated
+#:   worlds, the README gives its committed figures; ``tests/test_ray_directions.py`` holds
+#:   1e-9 m).  It skips the 2 x 136 trigonometric calls per robot that are most of the ray
+#:   cast.  Robots whose |heading| exceeds 1e3 rad keep the exact directions.
 RAY_DIRECTIONS = ("exact", "rotated")
 
 

@@ -83,7 +83,9 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
 
     * 0.5.0: the first version: same-step autoreset, array infos, no sensor noise.
     * After 0.5.0: ``threads`` > 1 also drives the worlds' pymunk spaces on parallel threads
-      (the same results); ``dynamics="kinematic"`` (the worlds' physics in one batch).
+      (the same results); ``dynamics="kinematic"`` (the worlds' physics in one batch);
+      ``ray_directions="rotated"`` passed through to every world; without the metrics the
+      worlds' raw ranges are no longer kept (nothing read them).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}

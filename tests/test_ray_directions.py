@@ -9,8 +9,9 @@ import deform_env
 from deform_env.geometry import _SHARED_FRAME_MAX
 from deform_env.sensors import RAY_DIRECTIONS, DepthCamera, Lidar, SensorSuite
 
-#: the largest |rotated - exact| range allowed, m (the largest measured, on other seeds than
-#: these: 7.3e-12 m over 2.2 million rays of the five families below, headings to +-126 rad)
+#: the largest |rotated - exact| range allowed, m (``benchmarks/ray_directions_check.py``, on
+#: other seeds than these, measured 5.0e-12 m at most over 2.2 million rays of the five worlds
+#: below, headings up to 20 whole turns)
 TOLERANCE_M = 1e-9
 
 
