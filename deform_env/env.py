@@ -162,8 +162,8 @@ class FormationParallelEnv(ParallelEnv):
         ray_directions: ``"exact"`` (the default) or ``"rotated"``: each ray's direction as
             the heading's cosine and sine turned by the ray offset's, instead of the cosine and
             sine of their rounded sum (:data:`deform_env.sensors.RAY_DIRECTIONS`).  The ranges
-            differ by rounding only; the C library's trigonometry, 272 calls per robot with both
-            sensors, is most of the ray cast, and most of a many-worlds step.
+            differ by rounding only, and the C library's trigonometry, 272 calls per robot with
+            both sensors, is skipped.
         start_noise: each robot's start position is perturbed uniformly by up to this much in x
             and y (m), drawn from the reset seed, so seeded runs of a fixed scenario differ as
             repeated runs of a real experiment do (0 = the exact layout).

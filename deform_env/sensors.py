@@ -42,8 +42,8 @@ __all__ = ["LidarConfig", "DepthCameraConfig", "Lidar", "DepthCamera", "SensorSu
 #:   itself rounded), and so does each range, most where a ray meets a wall at a grazing angle
 #:   (``benchmarks/ray_directions_check.py`` measures it at random poses in fixed and generated
 #:   worlds, the README gives its committed figures; ``tests/test_ray_directions.py`` holds
-#:   1e-9 m).  It skips the 2 x 136 trigonometric calls per robot that are most of the ray
-#:   cast.  Robots whose |heading| exceeds 1e3 rad keep the exact directions.
+#:   1e-9 m).  It skips the 2 x 136 C-library calls per robot of the exact directions.
+#:   Robots whose |heading| exceeds 1e3 rad keep the exact directions.
 RAY_DIRECTIONS = ("exact", "rotated")
 
 

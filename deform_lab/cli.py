@@ -364,7 +364,7 @@ def _cmd_train(a: argparse.Namespace) -> int:
                          tensorboard=a.tensorboard, init_from=a.init_from, checkpoint_every=int(float(a.checkpoint_every)),
                          progress_bar=not a.no_progress, max_cycles=a.max_cycles,
                          rewards=RewardConfig(per_robot=a.per_robot_reward, w_collision=a.collision_penalty), features=a.features,
-                         threads=a.threads, dynamics=a.dynamics)
+                         threads=a.threads, dynamics=a.dynamics, ray_directions=a.ray_directions)
     elif a.algo == "rllib":
         try:
             from deform_train.rllib import train_rllib
@@ -493,6 +493,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--dynamics", choices=["pymunk", "kinematic"], default="pymunk",
                    help="ppo: the worlds' physics: pymunk (the default) or kinematic (the same robot model in one compiled call; "
                         "pymunk's poses while nothing touches, close to them with contacts; faster)")
+    t.add_argument("--ray-directions", choices=["exact", "rotated"], default="exact",
+                   help="ppo: the rays' directions: exact (the default) or rotated (the heading's turned by each ray's offset, "
+                        "ranges within rounding of the exact ones; faster)")
     t.add_argument("--tensorboard", default=None, help="ppo: TensorBoard log directory")
     t.add_argument("--checkpoint-every", default="1e5", help="ppo: robot-steps between checkpoints (0: none)")
     t.add_argument("--init-from", default=None, help="ppo/dagger: start from this model (e.g. a BC model)")

@@ -143,3 +143,28 @@ def test_two_threads_read_the_one_thread_rotated_ranges():
         assert np.array_equal(one.lidar[0], two.lidar[0]) and np.array_equal(one.depth[0], two.depth[0])
         differ += not np.array_equal(one.lidar[0], ex.lidar[0])
     assert differ > 0
+
+
+def test_ppo_trains_on_rotated_rays(tmp_path, monkeypatch):
+    """``deform train ppo --ray-directions rotated``: the worlds are built with it and the
+    sidecar records it; a bad value is named before anything is built."""
+    import json
+
+    import deform_train.ppo as ppo
+
+    seen = []
+    real = ppo.VectorVecEnv
+
+    def spy(kw, **rest):
+        seen.append(dict(kw))
+        return real(kw, **rest)
+
+    monkeypatch.setattr(ppo, "VectorVecEnv", spy)
+    small = ppo.PPOSettings(n_steps=16, batch_size=32, n_epochs=1, net_arch=(8, 8))
+    out = tmp_path / "rot"
+    ppo.train_ppo("corridor", timesteps=64, seed=0, out=out, copies=2, checkpoint_every=0, progress_bar=False, settings=small, max_cycles=20,
+                  ray_directions="rotated")
+    assert seen and seen[0]["ray_directions"] == "rotated"
+    assert json.loads(out.with_suffix(".json").read_text())["ray_directions"] == "rotated"
+    with pytest.raises(ValueError, match="ray_directions must be one of"):
+        ppo.train_ppo("corridor", timesteps=64, out=tmp_path / "bad", ray_directions="fast")

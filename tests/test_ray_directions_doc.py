@@ -22,6 +22,7 @@ def render() -> str:
     p = {k: sum(r["poses"][k] for r in rows) for k in ("rays", "differ")}
     e = {k: sum(r["episodes"][k] for r in rows) for k in ("observations", "observations_differ", "values", "values_differ")}
     worst = max(rows, key=lambda r: r["poses"]["max_abs_m"])
+    rel = max(rows, key=lambda r: r["poses"]["max_rel"])
     worst_obs = max(r["episodes"]["max_abs"] for r in rows)
     names = ", ".join(f"`{r['scenario']}`" for r in rows)
     lo, hi = (int(x) for x in rows[0]["seeds"].split(":"))
@@ -29,8 +30,8 @@ def render() -> str:
     return (f"From [`check.json`](docs/results/ray_directions/check.json) (code version `{prov['code_version']}`; {names}, seeds "
             f"{lo} to {hi - 1}; `python benchmarks/ray_directions_check.py {' '.join(d['argv'])}`): at random poses of 8 robots (headings "
             f"up to 20 whole turns), {_n(p['differ'])} of {_n(p['rays'])} ranges differed from the exact ones, by "
-            f"{worst['poses']['max_abs_m']:.1e} m at most (in `{worst['scenario']}`; relative "
-            f"{max(r['poses']['max_rel'] for r in rows):.1e} at most); over the same seeds' episodes of 4 robots with random actions, "
+            f"{worst['poses']['max_abs_m']:.1e} m at most (in `{worst['scenario']}`; relatively {rel['poses']['max_rel']:.1e} at most, in "
+            f"`{rel['scenario']}`); over the same seeds' episodes of 4 robots with random actions, "
             f"{_n(e['observations_differ'])} of {_n(e['observations'])} steps' float32 observations differed in any value "
             f"({_n(e['values_differ'])} of {_n(e['values'])} values){by}.")
 

@@ -186,6 +186,7 @@ def train_ppo(
     features: str | None = None,
     threads: int = 2,
     dynamics: str = "pymunk",
+    ray_directions: str = "exact",
 ) -> Path:
     """Train PPO with a shared policy; returns the path of the final model (``OUT.zip``).
 
@@ -203,6 +204,8 @@ def train_ppo(
     both).  ``dynamics``: the worlds' physics (the env's
     ``dynamics``: ``"pymunk"``, or ``"kinematic"``, the same robot model in one compiled call,
     pymunk's poses bit for bit until the first contact and close to them after it).
+    ``ray_directions``: the env's (``"exact"``, or ``"rotated"``: ranges within rounding of the
+    exact ones, without trigonometry per ray; :data:`deform_env.sensors.RAY_DIRECTIONS`).
     """
     if engine not in ("vector", "copies"):
         raise ValueError(f"engine must be 'vector' or 'copies', got {engine!r}")
@@ -223,6 +226,12 @@ def train_ppo(
         kw["rewards"] = rewards
     if dynamics != "pymunk":
         kw["dynamics"] = dynamics
+    if ray_directions != "exact":
+        from deform_env.sensors import RAY_DIRECTIONS
+
+        if ray_directions not in RAY_DIRECTIONS:
+            raise ValueError(f"ray_directions must be one of {RAY_DIRECTIONS}, got {ray_directions!r}")
+        kw["ray_directions"] = ray_directions
     features = resolve_features(features, init_from)
     if not isinstance(threads, (int, np.integer)) or int(threads) < 1:
         raise ValueError(f"threads must be a whole number of at least 1, got {threads!r}")
@@ -249,7 +258,7 @@ def train_ppo(
     venv.close()
     write_sidecar(out, {
         "algo": "PPO", "features": features, "scenario": scenario, "num_robots": num_robots, "seed": seed,
-        "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "copies": copies, "engine": engine, "dynamics": dynamics,
+        "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1), "copies": copies, "engine": engine, "dynamics": dynamics, "ray_directions": ray_directions,
         "threads": threads if engine == "vector" else None, "torch_threads": torch_threads, "init_from": init_from,
         "settings": asdict(settings) if not init_from else None, "rewards": asdict(rewards) if rewards else None, "command": " ".join(sys.argv),
     })
