@@ -535,7 +535,7 @@ class KinematicBatch:
             parallel: share the worlds among numba's threads (each computed as alone).
         """
         m = self.num_worlds * self.num_robots
-        if self._unbound and any(x is None for x in self.worlds):
+        if self._unbound:
             raise RuntimeError(f"step: worlds {[k for k, x in enumerate(self.worlds) if x is None]} are not bound (bind each after its reset)")
         if np.shape(v) != (m,) or np.shape(w) != (m,):
             raise ValueError(f"step: v and w must have shape ({m},), got {np.shape(v)} and {np.shape(w)}")

@@ -226,11 +226,7 @@ def train_ppo(
         kw["rewards"] = rewards
     if dynamics != "pymunk":
         kw["dynamics"] = dynamics
-    if ray_directions != "exact":
-        from deform_env.sensors import RAY_DIRECTIONS
-
-        if ray_directions not in RAY_DIRECTIONS:
-            raise ValueError(f"ray_directions must be one of {RAY_DIRECTIONS}, got {ray_directions!r}")
+    if ray_directions != "exact":  # the env checks the value (and names a bad one) when the engine builds it
         kw["ray_directions"] = ray_directions
     features = resolve_features(features, init_from)
     if not isinstance(threads, (int, np.integer)) or int(threads) < 1:
