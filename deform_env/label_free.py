@@ -156,11 +156,13 @@ def _centred_cost(px, py, slots, c, s, cost):  # pragma: no cover - compiled
     n = px.shape[0]
     mx = slots[:, 0].mean()
     my = slots[:, 1].mean()
+    tx, ty = np.empty(n), np.empty(n)
     for j in range(n):
         sx, sy = slots[j, 0] - mx, slots[j, 1] - my
-        tx, ty = c * sx - s * sy, s * sx + c * sy
-        for i in range(n):
-            cost[i, j] = (px[i] - tx) ** 2 + (py[i] - ty) ** 2
+        tx[j], ty[j] = c * sx - s * sy, s * sx + c * sy
+    for i in range(n):  # row by row: each row's entries side by side in memory
+        for j in range(n):
+            cost[i, j] = (px[i] - tx[j]) ** 2 + (py[i] - ty[j]) ** 2
 
 
 @nb.njit(cache=True)

@@ -139,6 +139,7 @@ class World:
         self._clock = np.zeros(1)  # simulated time, s (an array: the compiled drive loop advances it)
         self._last_apart: dict[tuple, float] = {}
         self._touching: set[tuple] = set()
+        self._touch_count = np.zeros(1, np.int64)  # len(_touching), kept by the handlers (bind_touching)
         self.obstacle_events = np.zeros(n, np.int64)
         self.robot_events = np.zeros(n, np.int64)
         self.space.on_collision(_ROBOT, _OBSTACLE, begin=self._begin, separate=self._separate)
@@ -182,6 +183,13 @@ class World:
         loop is used from then on."""
         return not self.space._bodies_to_check
 
+    @property
+    def drives_compiled(self) -> bool:
+        """Whether :meth:`step` (and :func:`step_worlds`) takes the compiled drive loop now: the
+        platform allows it and pymunk has validated the bodies.  Once True it stays True (no
+        bodies are added later)."""
+        return self._compiled and self.validated
+
     # -- construction -------------------------------------------------------------------------
     def _add_static(self, obstacles: list, bounds: np.ndarray) -> None:
         sb = self.space.static_body
@@ -222,6 +230,7 @@ class World:
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
         key, robots, rr = self._key(arbiter)
         self._touching.add(key)
+        self._touch_count[0] = len(self._touching)
         if self.time - self._last_apart.get(key, -np.inf) >= self.config.event_gap:
             counter = self.robot_events if rr else self.obstacle_events
             for i in robots:
@@ -231,6 +240,7 @@ class World:
     def _separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
         key, _, _ = self._key(arbiter)
         self._touching.discard(key)
+        self._touch_count[0] = len(self._touching)
         self._last_apart[key] = self.time
 
     # -- state --------------------------------------------------------------------------------
@@ -281,6 +291,13 @@ class World:
         buffer[0] = self._clock[0]
         self._clock = buffer
 
+    def bind_touching(self, buffer: np.ndarray) -> None:
+        """Keep the number of touching pairs (robot-obstacle and robot-robot) in ``buffer`` (a
+        ``(1,)`` int64 view, e.g. one entry of a batch's array), so a batch finds the worlds with
+        a contact without asking each (:attr:`touching` is ``buffer[0] > 0``)."""
+        buffer[0] = len(self._touching)
+        self._touch_count = buffer
+
     def bind_events(self, obstacle: np.ndarray, robot: np.ndarray) -> None:
         """Count the collision events into ``obstacle`` and ``robot`` (``(N,)`` int64 views,
         e.g. rows of a batch's arrays that :func:`step_worlds` zeroes all at once)."""
@@ -328,7 +345,7 @@ class World:
 
 
 def step_worlds(worlds: list[World], v: np.ndarray, w: np.ndarray, addresses: tuple[np.ndarray, np.ndarray, np.ndarray],
-                clocks: np.ndarray, events: tuple[np.ndarray, np.ndarray], parallel: bool = False) -> None:
+                clocks: np.ndarray, events: tuple[np.ndarray, np.ndarray], parallel: bool = False, compiled: bool = False) -> None:
     """One control period of several worlds of N robots each, world by world, as each world's
     :meth:`World.step` would; one compiled call when every world allows it.
 
@@ -342,11 +359,13 @@ def step_worlds(worlds: list[World], v: np.ndarray, w: np.ndarray, addresses: tu
             bound to (:meth:`World.bind_events`); they hold the period's events afterwards.
         parallel: share the worlds among numba's threads (:func:`deform_env.chipmunk.drive_parallel`;
             each world ends as it would alone).
+        compiled: the caller knows that every world :attr:`~World.drives_compiled` (a batch
+            checks once per reset, not at every step); False: each world is asked.
     """
     n = worlds[0].num_robots
     v = np.ascontiguousarray(v, dtype=np.float64)
     w = np.ascontiguousarray(w, dtype=np.float64)
-    if not all(x._compiled and x.validated for x in worlds):  # world by world, a Python loop each
+    if not (compiled or all(x.drives_compiled for x in worlds)):  # world by world, a Python loop each
         for k, x in enumerate(worlds):
             x.step(v[k * n : (k + 1) * n], w[k * n : (k + 1) * n])
         return

@@ -115,6 +115,9 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         self._fns = chipmunk.functions()
         self._clocks = np.zeros(self.num_envs)
         self._ev = (np.zeros((self.num_envs, n), np.int64), np.zeros((self.num_envs, n), np.int64))  # this step's events
+        self._touch = np.zeros(self.num_envs, np.int64)  # each pymunk world's touching pairs (World.bind_touching)
+        self._worlds: list = []  # the pymunk worlds, and whether all of them take the compiled drive (set by _collect)
+        self._drives_compiled = False
         self.dynamics = e0.dynamics
         self._kinematic = KinematicBatch(self.num_envs, n, self._clocks, self._ev) if self.dynamics == "kinematic" else None
         self._ready = False
@@ -157,6 +160,7 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         else:
             env.world.bind_clock(self._clocks[k : k + 1])
             env.world.bind_events(self._ev[0][k], self._ev[1][k])
+            env.world.bind_touching(self._touch[k : k + 1])
         self._steps[k], self._returns[k], self._events[k] = 0, 0.0, 0
         self._closest[k] = -1 if env.log.shapes.closest is None else env.log.shapes.closest
         self._max_cycles[k] = env.max_cycles
@@ -182,6 +186,8 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         self._bounds = np.ascontiguousarray(np.stack([x.bounds for x in ka]), dtype=np.float64)
         self._goal = np.ascontiguousarray(np.stack([x.goal for x in ka]), dtype=np.float64)
         if self._kinematic is None:
+            self._worlds = [e.world for e in self.envs]
+            self._drives_compiled = all(x.drives_compiled for x in self._worlds)  # stays so until the next reset
             self._addr = (
                 np.array([e.world.addresses[0] for e in self.envs], np.int64),
                 np.concatenate([e.world.addresses[1] for e in self.envs]),
@@ -232,7 +238,7 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         if not self._ready:
             self._collect()
         kin = self._kinematic
-        worlds = [e.world for e in self.envs] if kin is None else []
+        worlds = self._worlds
         if kin is not None:
             statics = (self._caps, self._cap_off, self._boxes, self._box_off, self._bounds)
             if self.threads == 1 or b == 1:
@@ -241,10 +247,12 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
                 with kernels.numba_threads(self.threads):
                     kin.step(v, w, statics, parallel=True)
         elif self.threads == 1 or b == 1:  # one world: no threads to share it among
-            step_worlds(worlds, v, w, self._addr, self._clocks, self._ev)
+            step_worlds(worlds, v, w, self._addr, self._clocks, self._ev, compiled=self._drives_compiled)
         else:
             with kernels.numba_threads(self.threads):
-                step_worlds(worlds, v, w, self._addr, self._clocks, self._ev, parallel=True)
+                step_worlds(worlds, v, w, self._addr, self._clocks, self._ev, parallel=True, compiled=self._drives_compiled)
+        if kin is None and not self._drives_compiled:  # a world stepped in Python validates its bodies
+            self._drives_compiled = all(x.drives_compiled for x in worlds)
         ev_o, ev_r = self._ev[0].copy(), self._ev[1].copy()
         if kin is not None:
             p1, h1 = kin.poses()
@@ -282,9 +290,8 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
                 contact = kin.contact()
             else:
                 contact = np.zeros((b, n), bool)
-                for k, x in enumerate(worlds):
-                    if x.touching:
-                        contact[k] = np.logical_or(*x.in_contact())
+                for k in np.flatnonzero(self._touch).tolist():  # the worlds with a touching pair only
+                    contact[k] = np.logical_or(*worlds[k].in_contact())
             episodes = [None] * b
             for k in np.flatnonzero(terminated | truncated).tolist():
                 episodes[k] = self._light_episode(k, terminated[k], truncated[k])

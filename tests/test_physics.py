@@ -107,3 +107,26 @@ def test_env_reports_collisions_in_infos():
     assert total > 0
     assert ep["robot_obstacle_collisions"] + 2 * ep["robot_robot_collisions"] == total
     assert ep["success"] is False
+
+
+def test_bound_touching_count_follows_the_contacts():
+    """``bind_touching``: the batch's entry holds the number of touching pairs at every step
+    (a robot driven into the wall and back out, a second one pushed into it), as ``touching``
+    and ``in_contact`` see them."""
+    w = _world([WALL], [[0.0, 0.0], [-0.4, 0.05]], [0.0, 0.0])
+    buf = np.full(3, -1, np.int64)
+    w.bind_touching(buf[1:2])
+    assert buf.tolist() == [-1, 0, -1]
+    seen = set()
+    for t in range(160):
+        v = np.array([0.22, 0.22]) if t < 90 else np.array([0.0, 0.0])
+        wr = np.zeros(2) if t < 90 else np.array([1.5, 1.5])  # turn on the spot, then drive away
+        if t >= 110:
+            v = np.array([0.22, 0.22])
+        w.step(v, wr)
+        obst, mate = w.in_contact()
+        pairs = int(obst.sum()) + int(mate.sum()) // 2
+        assert buf[1] == pairs and (buf[1] > 0) == w.touching, t
+        seen.add(pairs)
+    assert buf[0] == buf[2] == -1
+    assert {0, 2} <= seen  # apart, and both the wall pair and the robot pair at once
