@@ -70,11 +70,9 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         threads: threads of the pymunk driving and of the sensing kernel (the worlds are shared
             among them, and pymunk's collision handlers take the GIL in turn; the results are
             those of one thread, bit for bit; None: numba's default, every core).  One is the
-            default, so that a process does not take cores it was not given.  Two were 1.2 to
-            1.9 times faster from B = 64 worlds on in the README's throughput run, one run, whose
-            two groups of rounds differed by 1.5 times at B = 1, which steps on one thread in
-            both, so the gain is of the size of the machine's noise there.  ``deform train ppo``
-            uses two.
+            default, so that a process does not take cores it was not given; the README's
+            many-worlds tables give one and two threads side by side, from the same run.
+            ``deform train ppo`` uses two.
         **env_kwargs: the other arguments of :class:`FormationParallelEnv` (``dynamics``
             included: ``"kinematic"`` steps every world's physics in one compiled call without
             pymunk; see :mod:`deform_env.kinematic`).
