@@ -189,7 +189,8 @@ class FormationParallelEnv(ParallelEnv):
       before ``reset`` says so, and the AEC view checks each action when it is given;
       ``threads`` (the same values); ``dynamics="kinematic"``; ``lazy_infos`` (the same
       values, built when first read); ``ray_directions="rotated"`` (ranges that differ by
-      rounding).
+      rounding); a pickled env's contacts: a copy taken while a robot touches an obstacle
+      clears that contact when the robot leaves (its ``in_contact`` said True for ever before).
     """
 
     metadata = {

@@ -150,13 +150,13 @@ def _assignment_cost_warm(cost, duals, cols):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def _centred_cost(px, py, slots, c, s, cost):  # pragma: no cover - compiled
+def _centred_cost(px, py, slots, c, s, cost, tx, ty):  # pragma: no cover - compiled
     """``cost[i, j]``: squared distance from centred robot i (``px``, ``py``) to slot j of
-    ``slots (N, 2)``, centred and turned by the heading whose cosine and sine are ``c``, ``s``."""
+    ``slots (N, 2)``, centred and turned by the heading whose cosine and sine are ``c``, ``s``;
+    ``tx``, ``ty`` ``(N,)`` work arrays (the turned slots, m)."""
     n = px.shape[0]
     mx = slots[:, 0].mean()
     my = slots[:, 1].mean()
-    tx, ty = np.empty(n), np.empty(n)
     for j in range(n):
         sx, sy = slots[j, 0] - mx, slots[j, 1] - my
         tx[j], ty[j] = c * sx - s * sy, s * sx + c * sy
@@ -181,10 +181,11 @@ def _label_free_errors_of(positions, slots, cand, heading):  # pragma: no cover 
     py = positions[:, 1] - positions[:, 1].mean()
     out = np.empty(cand.shape[0])
     cost = np.empty((n, n))
+    tx, ty = np.empty(n), np.empty(n)
     u, v, minv = np.empty(n + 1), np.empty(n + 1), np.empty(n + 1)
     p, way, used = np.empty(n + 1, np.int64), np.empty(n + 1, np.int64), np.empty(n + 1, np.bool_)
     for f in range(cand.shape[0]):
-        _centred_cost(px, py, slots[cand[f]], c, s, cost)
+        _centred_cost(px, py, slots[cand[f]], c, s, cost, tx, ty)
         out[f] = np.sqrt(_assignment_cost_in(cost, u, v, p, way, minv, used) / n)
     return out
 
@@ -234,6 +235,7 @@ def _closest_label_free(positions, slots, sorted_slots, cand, heading, first, du
     px = positions[:, 0] - positions[:, 0].mean()
     py = positions[:, 1] - positions[:, 1].mean()
     cost = np.empty((n, n))
+    tx, ty = np.empty(n), np.empty(n)
     best_err, best_j = np.inf, -1
     first_j = -1
     for j in range(cand.shape[0]):
@@ -256,7 +258,7 @@ def _closest_label_free(positions, slots, sorted_slots, cand, heading, first, du
                 if t > 0:
                     break
                 continue
-        _centred_cost(px, py, slots[cand[j]], c, s, cost)
+        _centred_cost(px, py, slots[cand[j]], c, s, cost, tx, ty)
         if best_j >= 0:
             # a lower bound of the assignment's total, the dual one of the shape's last potentials
             # v (zero at first): with u_i the least c_ij - v_j, sum u + sum v <= the total of

@@ -116,7 +116,7 @@ class World:
         self.num_robots = n
         self.bodies: list[pymunk.Body] = []
         self.controls: list[pymunk.Body] = []
-        self._shape_index: dict[int, int] = {}
+        self._shape_index: dict[int, int] = {}  # id of a shape -> its robot, or its static shape's index (see _index_shapes)
         moment = pymunk.moment_for_circle(robot.mass, 0.0, robot.radius)
         for i in range(n):
             body = pymunk.Body(robot.mass, moment)
@@ -135,7 +135,7 @@ class World:
             self.space.add(body, shape, control, pivot, gear)
             self.bodies.append(body)
             self.controls.append(control)
-            self._shape_index[id(shape)] = i
+        self._index_shapes()
         self._clock = np.zeros(1)  # simulated time, s (an array: the compiled drive loop advances it)
         self._last_apart: dict[tuple, float] = {}
         self._touching: set[tuple] = set()
@@ -171,6 +171,14 @@ class World:
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._bind_handles()
+        self._index_shapes()  # the shapes are new objects: their ids changed, the books' keys did not
+
+    def _index_shapes(self) -> None:
+        """``_shape_index``: each robot's shape to the robot, each static shape to its place in
+        ``_static_shapes``; the collision books key pairs by these indices, not by the objects'
+        ids, so they hold across a pickle."""
+        self._shape_index = {id(s): i for i, b in enumerate(self.bodies) for s in b.shapes}
+        self._static_index = {id(s): k for k, s in enumerate(self._static_shapes)}
 
     @property
     def time(self) -> float:
@@ -216,6 +224,7 @@ class World:
             s.elasticity = 0.0
             s.collision_type = _OBSTACLE
         self.space.add(*shapes)
+        self._static_shapes = shapes
 
     # -- collision bookkeeping ----------------------------------------------------------------
     def _key(self, arbiter: pymunk.Arbiter) -> tuple[tuple, list[int], bool]:
@@ -225,7 +234,7 @@ class World:
             return ("r", min(ia, ib), max(ia, ib)), [ia, ib], True
         robot = ia if ia is not None else ib
         other = b if ia is not None else a
-        return ("o", robot, id(other)), [robot], False
+        return ("o", robot, self._static_index[id(other)]), [robot], False
 
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
         key, robots, rr = self._key(arbiter)
@@ -297,6 +306,14 @@ class World:
         a contact without asking each (:attr:`touching` is ``buffer[0] > 0``)."""
         buffer[0] = len(self._touching)
         self._touch_count = buffer
+
+    def unbind_touching(self) -> None:
+        """Keep the touching count in a buffer of the world's own again (after
+        :meth:`bind_touching`): a batch calls it before it drops the world, since pymunk calls the
+        ``separate`` handler of every pair still touching when it frees the space, which the
+        garbage collector may do much later, and the count must not land in the entry that the
+        world's successor now holds."""
+        self._touch_count = np.array([len(self._touching)], np.int64)
 
     def bind_events(self, obstacle: np.ndarray, robot: np.ndarray) -> None:
         """Count the collision events into ``obstacle`` and ``robot`` (``(N,)`` int64 views,

@@ -48,7 +48,7 @@ from . import chipmunk, kernels
 from .actions import _commands
 from .env import FormationParallelEnv
 from .kinematic import KinematicBatch
-from .physics import step_worlds
+from .physics import World, step_worlds
 
 __all__ = ["VectorFormationEnv"]
 
@@ -114,7 +114,7 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         self._clocks = np.zeros(self.num_envs)
         self._ev = (np.zeros((self.num_envs, n), np.int64), np.zeros((self.num_envs, n), np.int64))  # this step's events
         self._touch = np.zeros(self.num_envs, np.int64)  # each pymunk world's touching pairs (World.bind_touching)
-        self._worlds: list = []  # the pymunk worlds, and whether all of them take the compiled drive (set by _collect)
+        self._worlds: list[World] = []  # the pymunk worlds, and whether all of them take the compiled drive (set by _collect)
         self._drives_compiled = False
         self.dynamics = e0.dynamics
         self._kinematic = KinematicBatch(self.num_envs, n, self._clocks, self._ev) if self.dynamics == "kinematic" else None
@@ -152,6 +152,9 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
         return obs, {}
 
     def _reset_world(self, k: int, env: FormationParallelEnv, seed: int | None) -> np.ndarray:
+        old = getattr(env, "world", None)
+        if self._kinematic is None and old is not None:  # its handlers may run when it is freed (World.unbind_touching)
+            old.unbind_touching()
         o, _ = env.reset(seed=seed)
         if self._kinematic is not None:  # its state into the batch's rows (clock and events included)
             self._kinematic.bind(k, env.world)

@@ -155,7 +155,7 @@ def test_the_marginal_bound_never_exceeds_the_assignment_total(n):
         bounds = _marginal_bounds(px, py, lib.sorted_slots, cand, c, s)
         norm_p = np.sqrt((px ** 2).sum() + (py ** 2).sum())
         for j in cand:
-            _centred_cost(px, py, lib.slot_array[j], c, s, cost)
+            _centred_cost(px, py, lib.slot_array[j], c, s, cost, np.empty(n), np.empty(n))
             total = _assignment_cost(cost)
             assert bounds[j] <= total, (n, trial, j, bounds[j], total)
             t = lib.slot_array[j] - lib.slot_array[j].mean(0)

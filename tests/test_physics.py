@@ -110,23 +110,76 @@ def test_env_reports_collisions_in_infos():
 
 
 def test_bound_touching_count_follows_the_contacts():
-    """``bind_touching``: the batch's entry holds the number of touching pairs at every step
-    (a robot driven into the wall and back out, a second one pushed into it), as ``touching``
-    and ``in_contact`` see them."""
+    """``bind_touching``: the batch's entry holds the number of touching pairs at every step, as
+    ``touching`` and ``in_contact`` see them: two robots driven into the wall one behind the
+    other (up to three pairs: each robot with the wall, and the two robots), turned about and
+    driven apart again (none)."""
     w = _world([WALL], [[0.0, 0.0], [-0.4, 0.05]], [0.0, 0.0])
     buf = np.full(3, -1, np.int64)
     w.bind_touching(buf[1:2])
     assert buf.tolist() == [-1, 0, -1]
-    seen = set()
-    for t in range(160):
-        v = np.array([0.22, 0.22]) if t < 90 else np.array([0.0, 0.0])
-        wr = np.zeros(2) if t < 90 else np.array([1.5, 1.5])  # turn on the spot, then drive away
-        if t >= 110:
-            v = np.array([0.22, 0.22])
-        w.step(v, wr)
+    counts = []
+    for t in range(150):
+        if t < 60:  # both into the wall
+            v, wr = [0.22, 0.22], [0.0, 0.0]
+        elif t < 81:  # turned about on the spot (3.15 rad)
+            v, wr = [0.0, 0.0], [1.5, 1.5]
+        else:  # away from the wall, the front robot slower: they come apart
+            v, wr = [0.1, 0.22], [0.0, 0.0]
+        w.step(np.array(v), np.array(wr))
         obst, mate = w.in_contact()
-        pairs = int(obst.sum()) + int(mate.sum()) // 2
+        pairs = int(obst.sum()) + int(mate.all())  # each robot with the wall, and the pair of robots
         assert buf[1] == pairs and (buf[1] > 0) == w.touching, t
-        seen.add(pairs)
+        counts.append(int(buf[1]))
     assert buf[0] == buf[2] == -1
-    assert {0, 2} <= seen  # apart, and both the wall pair and the robot pair at once
+    assert max(counts) == 3 and counts[-1] == 0 and counts.index(3) < len(counts) - 1 - counts[::-1].index(3)
+
+
+def test_an_unbound_world_leaves_the_batch_entry_alone():
+    """A batch unbinds a world before it drops it: when the garbage collector frees the world's
+    space later, pymunk calls its ``separate`` handlers for the pairs still touching, and the
+    count they write must not land in the entry the world's successor holds."""
+    import gc
+
+    buf = np.zeros(1, np.int64)
+    old = _world([WALL], [[0.0, 0.0], [-0.4, 0.05]], [0.0, 0.0])
+    old.bind_touching(buf)
+    for _ in range(60):
+        old.step(np.array([0.22, 0.22]), np.zeros(2))
+    assert buf[0] == 3
+    old.unbind_touching()
+    new = _world([WALL], [[0.0, 0.0], [-0.4, 0.05]], [0.0, 0.0])
+    new.bind_touching(buf)
+    for _ in range(60):
+        new.step(np.array([0.22, 0.22]), np.zeros(2))
+    assert buf[0] == 3
+    del old
+    gc.collect()
+    obst, mate = new.in_contact()
+    assert buf[0] == int(obst.sum()) + int(mate.all()) == 3
+
+
+def test_a_pickled_world_keeps_its_collision_books():
+    """A copy pickled while a robot touches the wall clears that contact when the robot drives
+    away, and counts the next one on that robot alone, as the original does (the books key
+    pairs by shape index, not by object id)."""
+    import pickle
+
+    w = _world([WALL], [[0.0, 0.0], [-1.0, -1.5]], [0.0, 0.0])
+    for _ in range(60):
+        w.step(np.array([0.22, 0.0]), np.zeros(2))
+    assert w.in_contact()[0].tolist() == [True, False]
+    twin = pickle.loads(pickle.dumps(w))
+    assert twin.in_contact()[0].tolist() == [True, False]
+    for x in (w, twin):
+        for _ in range(21):  # turned about
+            x.step(np.zeros(2), np.array([1.5, 0.0]))
+        for _ in range(30):  # and away from the wall
+            x.step(np.array([0.22, 0.0]), np.zeros(2))
+        assert not x.touching and not x.in_contact()[0].any()
+        for _ in range(21):
+            x.step(np.zeros(2), np.array([1.5, 0.0]))
+        events = np.zeros(2, np.int64)
+        for _ in range(60):  # back into the wall: one new event, robot 0's
+            events += x.step(np.array([0.22, 0.0]), np.zeros(2))[0]
+        assert events.tolist() == [1, 0] and x.in_contact()[0].tolist() == [True, False]

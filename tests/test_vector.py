@@ -118,3 +118,32 @@ def test_spaces_and_gymnasium_api():
     obs, rew, term, trunc, info = venv.step(venv.action_space.sample())
     assert rew.shape == (4, 3) and term.shape == trunc.shape == (4,) and info["reward_terms"].shape == (4, 5, 3)
     assert venv.observation_space.contains(obs)
+
+
+def test_contacts_stay_right_after_a_world_is_replaced_and_the_old_one_freed():
+    """An ended world's pymunk space, freed by the garbage collector whenever it runs, calls its
+    ``separate`` handlers for the pairs still touching; they must not reset the contact count of
+    the world that replaced it (``World.unbind_touching``), or ``in_contact`` of the metrics-off
+    step says False beside a wall."""
+    import gc
+
+    venv = VectorFormationEnv(1, scenario="corridor", num_robots=4, max_cycles=300, metrics=False)
+    venv.reset(seed=0)
+    act = np.zeros((1, 4, 2), np.float32)
+    act[..., 0] = 1.0  # straight on at full speed: into the corridor's walls in both episodes
+    gc.disable()  # the first world is freed when the test says, after its successor touches
+    try:
+        checked = False
+        for t in range(700):
+            *_, info = venv.step(act)
+            world = venv.envs[0].world
+            if t > 300 and world.touching:
+                gc.collect()
+                *_, info = venv.step(act)
+                truth = np.logical_or(*venv.envs[0].world.in_contact())
+                assert truth.any() and np.array_equal(info["in_contact"][0], truth), t
+                checked = True
+                break
+    finally:
+        gc.enable()
+    assert checked
