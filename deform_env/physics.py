@@ -116,7 +116,6 @@ class World:
         self.num_robots = n
         self.bodies: list[pymunk.Body] = []
         self.controls: list[pymunk.Body] = []
-        self._shape_index: dict[int, int] = {}  # id of a shape -> its robot, or its static shape's index (see _index_shapes)
         moment = pymunk.moment_for_circle(robot.mass, 0.0, robot.radius)
         for i in range(n):
             body = pymunk.Body(robot.mass, moment)
@@ -174,11 +173,11 @@ class World:
         self._index_shapes()  # the shapes are new objects: their ids changed, the books' keys did not
 
     def _index_shapes(self) -> None:
-        """``_shape_index``: each robot's shape to the robot, each static shape to its place in
-        ``_static_shapes``; the collision books key pairs by these indices, not by the objects'
-        ids, so they hold across a pickle."""
-        self._shape_index = {id(s): i for i, b in enumerate(self.bodies) for s in b.shapes}
-        self._static_index = {id(s): k for k, s in enumerate(self._static_shapes)}
+        """``_shape_index``: each robot's shape to its robot; ``_static_index``: each static shape
+        to its place in ``_static_shapes``.  The collision books key pairs by these indices, not
+        by the objects' ids, so they hold across a pickle."""
+        self._shape_index: dict[int, int] = {id(s): i for i, b in enumerate(self.bodies) for s in b.shapes}
+        self._static_index: dict[int, int] = {id(s): k for k, s in enumerate(self._static_shapes)}
 
     @property
     def time(self) -> float:
@@ -345,7 +344,7 @@ class World:
         h = self.config.dt / self.config.substeps
         v = np.ascontiguousarray(v, dtype=np.float64)
         w = np.ascontiguousarray(w, dtype=np.float64)
-        if self._compiled and self.validated:
+        if self.drives_compiled:
             space, bodies, controls = self.addresses
             chipmunk.drive(self._fns, np.array([space], np.int64), bodies, controls, v, w, h, self.config.substeps, self._clock)
             return self.obstacle_events.copy(), self.robot_events.copy()
