@@ -190,7 +190,10 @@ class FormationParallelEnv(ParallelEnv):
       ``threads`` (the same values); ``dynamics="kinematic"``; ``lazy_infos`` (the same
       values, built when first read); ``ray_directions="rotated"`` (ranges that differ by
       rounding); a pickled env's contacts: a copy taken while a robot touches an obstacle
-      clears that contact when the robot leaves (its ``in_contact`` said True for ever before).
+      clears that contact when the robot leaves (its ``in_contact`` said True for ever before);
+      the assignment step in one pass over the columns, a shape's solve stopped once it cannot
+      be the closest, and a metrics sample's geometry in one compiled call (the same values on
+      the recorded episodes).
     """
 
     metadata = {

@@ -36,14 +36,15 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .formations import FormationLibrary, closest_label_free, mean_heading, warm_start
-from .geometry import ObstacleSet, rotate
+from .formations import FormationLibrary, closest_label_free, warm_start
+from .geometry import ObstacleSet
 from .guidance import GuidancePath
 from .kernels import D_SAFE, SETTLE_S
 from .kernels import least_two as _least_two
 from .kernels import oracle_fit as _oracle_fit
 from .kernels import oracle_path as _oracle_path
 from .kernels import record as _record_kernel
+from .kernels import sample_targets as _sample_targets
 from .metrics import EpisodeMetrics
 
 __all__ = ["EpisodeLog", "ShapeObserver", "D_SAFE", "SETTLE_S"]
@@ -144,6 +145,7 @@ class EpisodeLog:
         self.library, self.goal_radius, self.radius, self.dt = library, goal_radius, radius, dt
         self.obstacles, self.path = obstacles, path
         self.nominal_slots = library[start_formation].slots
+        self._nominal = np.ascontiguousarray(self.nominal_slots, dtype=np.float64)
         self._widths = np.array([f.width for f in library.formations], np.float64)
         self.shapes = ShapeObserver(library, start_formation)
         self.metrics = EpisodeMetrics()
@@ -198,14 +200,18 @@ class EpisodeLog:
         t = self.steps * self.dt
         if not self.metrics.due(t):
             return
-        heading = float(mean_heading(np.ascontiguousarray(h, dtype=np.float64)))
-        nominal = rotate(self.nominal_slots, heading)
+        # the mean heading, the nominal target (the starting slots turned to it) and the
+        # oracle's path geometry in one compiled call
+        _, nominal, c, a, b, q = _sample_targets(np.ascontiguousarray(h, dtype=np.float64), self._nominal, p, self.path.points, self.path.s)
         own = own if own is not None and len(own) == len(p) else None
-        self.metrics.record(t, p, own, nominal, self.oracle_target(p))
+        self.metrics.record(t, p, own, nominal, self._oracle_at(p, c, a, b, q))
 
     def oracle_target(self, p: np.ndarray) -> np.ndarray:
         """Target positions ``(N, 2)`` in robot order of the oracle formation at the team's position."""
-        c, a, b, q = _oracle_path(p, self.path.points, self.path.s)
+        return self._oracle_at(p, *_oracle_path(p, self.path.points, self.path.s))
+
+    def _oracle_at(self, p: np.ndarray, c: np.ndarray, a: np.ndarray, b: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """:meth:`oracle_target` given :func:`~deform_env.kernels.oracle_path`'s points."""
         tangent = float(np.arctan2(*(b - a)[::-1])) if np.hypot(*(b - a)) > 1e-9 else 0.0  # numpy's arctan2, as before
         lib = self.library
         k, cent, cost = _oracle_fit(p, c, q, tangent, self.obstacles.segments, self.obstacles.discs, self._widths, 2 * self.radius + 0.04, lib.slot_array)

@@ -251,7 +251,9 @@ def closest_label_free(positions: np.ndarray, library: FormationLibrary, cand: n
     (:func:`.label_free._marginal_bounds`, O(N)), then the dual bound of the formation's last potentials
     (weak duality; the row minima with no potentials yet).  ``first`` (a formation index, e.g.
     the last closest) is evaluated first, for a tight bound early, then the others in
-    increasing marginal bound, so the search stops at the first one that bound rules out.
+    increasing marginal bound, so the search stops at the first one that bound rules out; and a
+    shape that is solved stops solving once its dual objective shows it cannot beat the best
+    error found (:func:`.label_free._assignment_cost_warm`'s ``limit``).
 
     ``warm``: ``(duals (F, N) float64, cols (F, N) int64)`` for the library's ``F`` formations,
     from :func:`warm_start` and kept between calls on the same team: each assignment starts

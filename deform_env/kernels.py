@@ -24,7 +24,8 @@ kernel                     what it does (shapes for N robots, L + D rays, F form
 :func:`finish_many`        the closest shape's error, rewards, returns and episode ends of B
                            worlds without the episode metrics
 :func:`oracle_path`,       the oracle formation target of the episode metrics (the tangent between
-:func:`oracle_fit`         them is numpy's ``arctan2``, which differs from the C library's)
+:func:`oracle_fit`         them is numpy's ``arctan2``, which differs from the C library's);
+:func:`sample_targets`     with the nominal target, the geometry of a sample in one call
 :func:`sense_closest`      :func:`sense` and the closest library shape
                            (:func:`deform_env.formations.closest_label_free`) as one piece of work
                            per numba thread (the search and some robots' rays, the others' rays);
@@ -54,7 +55,7 @@ from .observations import _build
 from .sensors import _scan, _scan_rows
 
 __all__ = ["pairwise_sum", "sense", "sense_closest", "observe", "rewards", "least_two", "record", "sense_observe_many", "sense_observe_many_parallel", "finish_many", "oracle_path", "oracle_fit",
-           "numba_threads", "check_threads", "closest_lead"]
+           "sample_targets", "numba_threads", "check_threads", "closest_lead"]
 
 #: the centre distance below which a pair counts as closer than d_safe, m (Table I)
 D_SAFE = 0.3
@@ -471,6 +472,34 @@ def oracle_path(p, path_pts, path_s):  # pragma: no cover - compiled
     q[0], q[1], q[2] = max(0.0, s - 0.2), min(path_s[-1], s + 0.2), s
     pts = _point_at(q, path_pts, path_s)
     return c[0], pts[0], pts[1], pts[2]
+
+
+@nb.njit(cache=True)
+def sample_targets(h, nominal_slots, p, path_pts, path_s):  # pragma: no cover - compiled
+    """The geometry of an episode-metrics sample (:meth:`deform_env.episode.EpisodeLog.record`)
+    in one call: the team's mean heading, the nominal target and :func:`oracle_path`.
+
+    Args:
+        h: ``(N,)`` headings, rad; nominal_slots: ``(N, 2)`` the starting formation's slots, m;
+            p: ``(N, 2)`` positions, m; path_pts, path_s: the guidance polyline.
+
+    Returns:
+        ``(heading (rad), nominal (N, 2), centroid, a, b, q)``: the slots turned by the mean
+        heading (``cos h x - sin h y``, ``sin h x + cos h y``, the products and differences of
+        :func:`deform_env.geometry.rotate`, whose ``cos`` and ``sin`` are the C library's as
+        numba's are; tests/test_metrics.py checks both against each other), then
+        :func:`oracle_path`'s four points.
+    """
+    heading = mean_heading(h)
+    c, s = np.cos(heading), np.sin(heading)
+    n = nominal_slots.shape[0]
+    nominal = np.empty((n, 2))
+    for i in range(n):
+        x, y = nominal_slots[i, 0], nominal_slots[i, 1]
+        nominal[i, 0] = c * x - s * y
+        nominal[i, 1] = s * x + c * y
+    cen, a, b, q = oracle_path(p, path_pts, path_s)
+    return heading, nominal, cen, a, b, q
 
 
 @nb.njit(cache=True)

@@ -21,36 +21,53 @@ __all__ = ["mean_heading", "sorted_centred", "warm_start"]
 
 
 @nb.njit(cache=True, inline="always")
-def _add_row(cost, i, u, v, p, way, minv, used):  # pragma: no cover - compiled
+def _add_row(cost, i, u, v, p, way, minv, used, tree):  # pragma: no cover - compiled
     """Add row ``i`` (from 1) to the assignment ``p`` (``p[j]``: the row in column j, 0 for
     none; both from 1) by a shortest augmenting path in the reduced costs
     ``cost[r - 1, j - 1] - u[r] - v[j]``, updating the potentials ``u``, ``v``; ``way``,
-    ``minv`` and ``used`` are ``(n + 1,)`` work arrays."""
+    ``minv``, ``used`` and ``tree`` are ``(n + 1,)`` work arrays.
+
+    The textbook step (e-maxx's Hungarian method) ends each pass over the columns with a
+    second pass, the potentials of the path's columns and rows raised by the step ``delta``
+    and every other column's ``minv`` lowered by it.  Here the columns on the path are kept in
+    ``tree``, so that second pass visits those only, and each other column's ``minv`` is
+    lowered at the start of the next pass, just before it is read (by zero in the first):
+    every value read is the one the textbook step reads, so the same potentials and assignment
+    bit for bit, in one pass over the columns instead of two."""
     n = cost.shape[0]
     p[0] = i
     j0 = 0
     minv[:] = np.inf
     used[:] = False
+    k = 0  # columns on the path so far, in tree[:k]
+    delta = 0.0
+    rise = 0.0
     while True:
         used[j0] = True
+        tree[k] = j0
+        k += 1
         i0 = p[j0]
+        ui = u[i0]
+        row = cost[i0 - 1]
+        last = delta  # the previous pass's step, still to be taken off each free column's minv
         delta = np.inf
         j1 = 0
         for j in range(1, n + 1):
             if not used[j]:
-                cur = cost[i0 - 1, j - 1] - u[i0] - v[j]
-                if cur < minv[j]:
-                    minv[j] = cur
+                m = minv[j] - last
+                cur = row[j - 1] - ui - v[j]
+                if cur < m:
+                    m = cur
                     way[j] = j0
-                if minv[j] < delta:
-                    delta = minv[j]
+                minv[j] = m
+                if m < delta:
+                    delta = m
                     j1 = j
-        for j in range(n + 1):
-            if used[j]:
-                u[p[j]] += delta
-                v[j] -= delta
-            else:
-                minv[j] -= delta
+        for t in range(k):
+            jj = tree[t]
+            u[p[jj]] += delta
+            v[jj] -= delta
+        rise += delta
         j0 = j1
         if p[j0] == 0:
             break
@@ -60,6 +77,7 @@ def _add_row(cost, i, u, v, p, way, minv, used):  # pragma: no cover - compiled
         j0 = j1
         if j0 == 0:
             break
+    return rise
 
 
 @nb.njit(cache=True)
@@ -79,8 +97,9 @@ def _assignment_cost_in(cost, u, v, p, way, minv, used):  # pragma: no cover - c
     v[:] = 0.0
     p[:] = 0
     way[:] = 0
+    tree = np.empty(n + 1, np.int64)
     for i in range(1, n + 1):
-        _add_row(cost, i, u, v, p, way, minv, used)
+        _add_row(cost, i, u, v, p, way, minv, used, tree)
     total = 0.0
     for j in range(1, n + 1):
         total += cost[p[j] - 1, j - 1]
@@ -91,7 +110,28 @@ _EPS = float(np.finfo(np.float64).eps)
 
 
 @nb.njit(cache=True)
-def _assignment_cost_warm(cost, duals, cols):  # pragma: no cover - compiled
+def _dual_bound(cost, v, off):  # pragma: no cover - compiled
+    """A lower bound (m^2) of every assignment's total of ``cost (n, n)``, less a bound of its
+    own rounding: the column potentials ``v[off:off + n]``, each row's ``u_i`` the least
+    ``c_ij - v_j`` (so every reduced cost is >= 0), and ``sum u + sum v`` (weak duality).  Each
+    difference and each partial sum rounds by a few ulps of the magnitudes summed, so the bound
+    is lowered by ``8 n eps`` times their sum, and bounds the total as the solvers sum it."""
+    n = cost.shape[0]
+    v_max = 0.0
+    for jj in range(n):
+        v_max = max(v_max, abs(v[off + jj]))
+    lb, scale = 0.0, 0.0
+    for i in range(n):
+        m = np.inf
+        for jj in range(n):
+            m = min(m, cost[i, jj] - v[off + jj])
+        lb += m + v[off + i]
+        scale += abs(m) + abs(v[off + i]) + 2.0 * v_max
+    return lb - 8.0 * n * _EPS * scale
+
+
+@nb.njit(cache=True)
+def _assignment_cost_warm(cost, duals, cols, limit=np.inf):  # pragma: no cover - compiled
     """:func:`_assignment_cost` started from a previous solution: the column potentials
     ``duals (n,)`` and each row's column ``cols (n,)`` (-1: none) of an earlier, similar cost
     matrix, both updated in place to this one's.
@@ -108,6 +148,12 @@ def _assignment_cost_warm(cost, duals, cols):  # pragma: no cover - compiled
     totals differ in the last bits.  Between control periods few rows change column: a 50 x 50
     problem costs a fraction of a cold solve.  The potentials are stored shifted to mean zero
     (a common shift keeps them optimal; the solver only lowers them).
+
+    ``limit`` (m): give up, returning inf and leaving ``duals`` and ``cols`` as they were, once
+    the error ``sqrt(total / n)`` is sure to exceed ``limit (1 + 1e-9)``: after a row is added,
+    when the dual objective (which each step raises, see :func:`_add_row`) passes it, and
+    :func:`_dual_bound` of the potentials then confirms it.  A search for the least error
+    passes the best error found so far: a shape that cannot win stops early.
     """
     n = cost.shape[0]
     u = np.zeros(n + 1)
@@ -136,12 +182,36 @@ def _assignment_cost_warm(cost, duals, cols):  # pragma: no cover - compiled
             matched[i + 1] = True
     minv = np.empty(n + 1)
     used = np.empty(n + 1, np.bool_)
+    tree = np.empty(n + 1, np.int64)
+    cut = limit < np.inf
+    objective = 0.0  # sum u + sum v, kept as the steps raise it (a cheap signal: rounding aside)
+    if cut:
+        for i in range(1, n + 1):
+            objective += u[i] + v[i]
     for i in range(1, n + 1):
         if matched[i]:
             continue
-        _add_row(cost, i, u, v, p, way, minv, used)
-    total = 0.0
+        rise = _add_row(cost, i, u, v, p, way, minv, used, tree)
+        if cut:
+            objective += rise
+            if objective > 0.0 and np.sqrt(objective / n) > limit * (1.0 + 1e-9):
+                cut = False  # one confirmation at most: the rigorous bound, O(n^2)
+                lb = _dual_bound(cost, v, 1)
+                if lb > 0.0 and np.sqrt(lb / n) > limit * (1.0 + 1e-9):
+                    break
+    complete = True
+    for j in range(1, n + 1):
+        if p[j] == 0:
+            complete = False
     shift = v[1:].mean()  # potentials only fall; a common shift keeps them near zero (and optimal)
+    if not complete:  # given up: the potentials so far and the rows matched so far, for the next start
+        cols[:] = -1
+        for j in range(1, n + 1):
+            duals[j - 1] = v[j] - shift
+            if p[j] > 0:
+                cols[p[j] - 1] = j - 1
+        return np.inf
+    total = 0.0
     for j in range(1, n + 1):
         total += cost[p[j] - 1, j - 1]
         duals[j - 1] = v[j] - shift
@@ -260,24 +330,13 @@ def _closest_label_free(positions, slots, sorted_slots, cand, heading, first, du
                 continue
         _centred_cost(px, py, slots[cand[j]], c, s, cost, tx, ty)
         if best_j >= 0:
-            # a lower bound of the assignment's total, the dual one of the shape's last potentials
-            # v (zero at first): with u_i the least c_ij - v_j, sum u + sum v <= the total of
-            # every assignment (weak duality); skipped with a margin for its rounding
-            v = duals[cand[j]]
-            v_max = np.abs(v).max()
-            lb, scale = 0.0, 0.0
-            for i in range(n):
-                m = np.inf
-                for jj in range(n):
-                    m = min(m, cost[i, jj] - v[jj])
-                lb += m + v[i]
-                scale += abs(m) + abs(v[i]) + 2.0 * v_max
-            # less a bound of its rounding (each difference and each partial sum, a few ulps of
-            # the magnitudes summed), so that it bounds the total as the solver sums it
-            lb -= 8.0 * n * _EPS * scale
+            # a lower bound of the assignment's total, the dual one of the shape's last
+            # potentials (zero at first)
+            lb = _dual_bound(cost, duals[cand[j]], 0)
             if lb > 0.0 and np.sqrt(lb / n) > best_err * (1.0 + 1e-9):
                 continue
-        err = np.sqrt(_assignment_cost_warm(cost, duals[cand[j]], cols[cand[j]]) / n)
+        # the solve stops once the shape cannot beat the best one (its error inf then)
+        err = np.sqrt(_assignment_cost_warm(cost, duals[cand[j]], cols[cand[j]], best_err) / n)
         if err < best_err or (err == best_err and j < best_j):
             best_err, best_j = err, j
     return best_j, best_err

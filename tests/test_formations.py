@@ -113,6 +113,92 @@ def test_the_warm_started_assignments_give_the_cold_errors_bit_for_bit(n):
         pos = pos + rng.normal(0, 0.04, (n, 2))
 
 
+def _textbook_add_row(cost, i, u, v, p, way):
+    """e-maxx's Hungarian step as printed, in plain Python: a pass over the free columns, then
+    a second pass raising the path's potentials and lowering every other column's ``minv``."""
+    n = cost.shape[0]
+    p[0] = i
+    j0 = 0
+    minv = [np.inf] * (n + 1)
+    used = [False] * (n + 1)
+    while True:
+        used[j0] = True
+        i0, delta, j1 = p[j0], np.inf, 0
+        for j in range(1, n + 1):
+            if not used[j]:
+                cur = cost[i0 - 1, j - 1] - u[i0] - v[j]
+                if cur < minv[j]:
+                    minv[j], way[j] = cur, j0
+                if minv[j] < delta:
+                    delta, j1 = minv[j], j
+        for j in range(n + 1):
+            if used[j]:
+                u[p[j]] += delta
+                v[j] -= delta
+            else:
+                minv[j] -= delta
+        j0 = j1
+        if p[j0] == 0:
+            break
+    while True:
+        j1 = way[j0]
+        p[j0] = p[j1]
+        j0 = j1
+        if j0 == 0:
+            break
+
+
+def test_the_one_pass_hungarian_step_is_the_textbook_step_bit_for_bit():
+    """``_add_row`` (one pass over the columns, the other column's ``minv`` lowered when next
+    read) leaves the potentials and the assignment of the textbook step exactly, on random
+    costs and on small-integer costs full of ties; and the rise it returns is the dual
+    objective's, up to rounding."""
+    from deform_env.label_free import _add_row
+
+    rng = np.random.default_rng(5)
+    for trial in range(300):
+        n = int(rng.integers(1, 30))
+        cost = rng.integers(0, 4, (n, n)).astype(float) if trial % 2 else rng.random((n, n)) * 10
+        u, v, p, way = np.zeros(n + 1), np.zeros(n + 1), np.zeros(n + 1, np.int64), np.zeros(n + 1, np.int64)
+        ru, rv, rp, rway = [0.0] * (n + 1), [0.0] * (n + 1), [0] * (n + 1), [0] * (n + 1)
+        minv, used, tree = np.empty(n + 1), np.empty(n + 1, np.bool_), np.empty(n + 1, np.int64)
+        for i in range(1, n + 1):
+            before = u[1:].sum() + v[1:].sum()
+            rise = _add_row(cost, i, u, v, p, way, minv, used, tree)
+            _textbook_add_row(cost, i, ru, rv, rp, rway)
+            assert u.tolist() == ru and v.tolist() == rv and p.tolist() == rp, (trial, i)
+            assert u[1:].sum() + v[1:].sum() - before == pytest.approx(rise, abs=1e-9 * (1 + abs(before)))
+
+
+@pytest.mark.parametrize("n", [4, 12, 50])
+def test_a_warm_solve_given_a_limit_stops_only_where_the_error_exceeds_it(n):
+    """``_assignment_cost_warm(..., limit)``: inf only when the true error exceeds the limit
+    (then the warm start it leaves still gives the cold total next time), the cold total bit
+    for bit otherwise; a limit just under the error never stops a solve that wins."""
+    from deform_env.label_free import _assignment_cost, _assignment_cost_warm
+
+    lib = FormationLibrary.generated(n)
+    rng = np.random.default_rng(300 + n)
+    stopped = 0
+    for trial in range(200):
+        f = lib.formations[rng.integers(len(lib))]
+        pos = rotate(f.slots, 0.2) + rng.normal(0, [0.05, 0.5, 2.0][trial % 3], (n, 2))
+        c = ((pos[:, None] - lib.formations[rng.integers(len(lib))].slots[None]) ** 2).sum(-1)
+        total = _assignment_cost(c)
+        err = np.sqrt(total / n)
+        duals, cols = rng.normal(0, 1, n), rng.permutation(n)
+        limit = err * float(rng.choice([0.2, 0.5, 0.9, 0.999, 1.0, 1.5]))
+        got = _assignment_cost_warm(c, duals, cols, limit)
+        if got == np.inf:
+            stopped += 1
+            assert err > limit, (trial, err, limit)
+            assert _assignment_cost_warm(c, duals, cols) == total  # the partial warm start it left
+        else:
+            assert got == total, trial
+        assert _assignment_cost_warm(c, np.zeros(n), np.full(n, -1), err) == total  # its own error: never stopped
+    assert stopped > 20  # the limit did stop solves
+
+
 def test_a_tie_between_equal_shapes_survives_the_bounds_rounding():
     """Two equal shapes, the team in formation to 1e-7 m, the higher index evaluated first and
     the warm potentials left by another step: the lower index must still win the tie, so the

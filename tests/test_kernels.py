@@ -250,3 +250,24 @@ def test_the_search_lead_balances_the_pieces():
     assert kernels.closest_lead(50, 50, 2) == 0
     assert kernels.closest_lead(4, 4, 2) == 1  # a small library's full scan costs almost nothing
     assert kernels.closest_lead(50, 3, 4) == 0
+
+
+@pytest.mark.parametrize("n", [1, 4, 12, 50])
+def test_a_samples_geometry_in_one_call_is_the_numpy_one(n):
+    """``kernels.sample_targets``: the mean heading, the nominal slots turned by it (numba's
+    ``cos`` and ``sin`` against numpy's ``rotate``) and ``oracle_path``'s points, exactly."""
+    from deform_env.formations import FormationLibrary, mean_heading, rotate
+
+    rng = np.random.default_rng(40 + n)
+    slots = FormationLibrary.generated(n).formations[0].slots if n > 1 else np.zeros((1, 2))
+    pts = np.cumsum(rng.normal(0, 1, (30, 2)), axis=0)
+    path = GuidancePath(pts, np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]))
+    for _ in range(200):
+        h = rng.uniform(-np.pi, np.pi, n) * rng.choice([1e-3, 1.0, 30.0])
+        p = pts[rng.integers(30)] + rng.normal(0, 2, (n, 2))
+        heading, nominal, *geometry = kernels.sample_targets(h, np.ascontiguousarray(slots, dtype=np.float64), p, path.points, path.s)
+        want = float(mean_heading(h))
+        assert heading == want
+        assert np.array_equal(nominal, rotate(slots, want))
+        for got, ref in zip(geometry, kernels.oracle_path(p, path.points, path.s)):
+            assert np.array_equal(got, ref)
