@@ -528,9 +528,7 @@ class FormationParallelEnv(ParallelEnv):
         obs_arr, obs_clipped, facts = self._observe(p1, h1, look, lidar, depth, observed, closest)
         log = self.log
         log.record(v, w, p1, h1, p1 - p0, (ev_o, ev_r), clipped, facts, self._intended)
-        ev = ev_o + ev_r
-        reached = bool((facts["goal_dist"] <= self.goal_radius).all())
-        collided = bool(ev.any())  # events are counts
+        ev, reached, collided = kernels.outcome(facts["goal_dist"], self.goal_radius, ev_o, ev_r)  # events are counts
         rew, terms = kernels.rewards(self._reward_w, self._s - s_old, facts["formation_error"], ev, reached, self.reward_config.per_robot)
         log.returns += rew
         terminated = reached or (self.terminate_on_collision and collided)
@@ -548,8 +546,9 @@ class FormationParallelEnv(ParallelEnv):
         self.lookahead_points = look
         shapes = self.log.shapes
         if observed is None:
-            lid = np.ascontiguousarray(lidar, dtype=np.float64) if lidar is not None and self.layout.lidar_rays else self._no_rays
-            dep = np.ascontiguousarray(depth, dtype=np.float64) if depth is not None and self.layout.depth_rays else self._no_rays
+            # the readings as they come (views of the kernel's float64 ranges, or noisy copies)
+            lid = lidar if lidar is not None and self.layout.lidar_rays else self._no_rays
+            dep = depth if depth is not None and self.layout.depth_rays else self._no_rays
             k = self.kernel_arrays
             obs_arr, clipped, clear, clear_r, goal_dist, heading, _ = kernels.observe(
                 p, h, self._velocities, look, k.goal, lid, dep, self._obs_lo, self._obs_hi, k.capsules, k.boxes, k.bounds,

@@ -189,13 +189,12 @@ class EpisodeLog:
         ``(N, 2)``, collision events (obstacle, robot) per robot, clipped action components, the
         env's facts and the policy's own target (or None)."""
         self.steps += 1
-        self.action_clipped += clipped
-        self.events_obstacle += events[0]
-        self.events_robot += events[1]
         self.shape_error_sum += facts["formation_error"]
+        # the arithmetic in one compiled call, the counters (clipped actions, events) included
         self.trajectory.append(_record_kernel(
             v, w, p, h, moved, facts["goal_dist"], facts["robot_clearance"], self.steps, self.dt, self.radius, self.goal_radius,
             self.path_length, self.effort, self._last_cmd, self.steps > 1, self.arrival, self._pairs,
+            clipped, events[0], events[1], self.action_clipped, self.events_obstacle, self.events_robot,
         ))
         t = self.steps * self.dt
         if not self.metrics.due(t):

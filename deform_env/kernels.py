@@ -19,8 +19,9 @@ kernel                     what it does (shapes for N robots, L + D rays, F form
                            ``(N,)`` (m), the team's mean heading (rad) and the label-free errors
                            (m) of the candidate formations
 :func:`rewards`            the five reward terms ``(5, N)`` and their sums ``(N,)``
+:func:`outcome`            a step's events per robot, arrival of the team, any collision
 :func:`record`             the per-step episode bookkeeping (path lengths, effort integrals,
-                           arrivals, closest pair)
+                           arrivals, closest pair, the event and clipping counters)
 :func:`finish_many`        the closest shape's error, rewards, returns and episode ends of B
                            worlds without the episode metrics
 :func:`oracle_path`,       the oracle formation target of the episode metrics (the tangent between
@@ -54,7 +55,7 @@ from .label_free import _closest_label_free, _label_free_errors_of, mean_heading
 from .observations import _build
 from .sensors import _scan, _scan_rows
 
-__all__ = ["pairwise_sum", "sense", "sense_closest", "observe", "rewards", "least_two", "record", "sense_observe_many", "sense_observe_many_parallel", "finish_many", "oracle_path", "oracle_fit",
+__all__ = ["pairwise_sum", "sense", "sense_closest", "observe", "rewards", "least_two", "outcome", "record", "sense_observe_many", "sense_observe_many_parallel", "finish_many", "oracle_path", "oracle_fit",
            "sample_targets", "numba_threads", "check_threads", "closest_lead"]
 
 #: the centre distance below which a pair counts as closer than d_safe, m (Table I)
@@ -309,7 +310,25 @@ def rewards(w, progress, formation_error, events, reached, per_robot):  # pragma
 
 
 @nb.njit(cache=True)
-def record(v, w, p, h, dp, goal_dist, robot_clearance, steps, dt, radius, goal_radius, path_length, effort, last_cmd, has_last, arrival, pair_stats):  # pragma: no cover
+def outcome(goal_dist, goal_radius, ev_o, ev_r):  # pragma: no cover - compiled
+    """``(events (N,), reached, collided)`` of a step: each robot's collision events (obstacle
+    plus robot), whether every robot is within ``goal_radius`` (m) of the goal (``goal_dist``
+    ``(N,)``, m; NaN is not), and whether any robot had an event."""
+    n = goal_dist.shape[0]
+    ev = np.empty(n, np.int64)
+    reached, collided = True, False
+    for i in range(n):
+        ev[i] = ev_o[i] + ev_r[i]
+        if not goal_dist[i] <= goal_radius:
+            reached = False
+        if ev[i] != 0:
+            collided = True
+    return ev, reached, collided
+
+
+@nb.njit(cache=True)
+def record(v, w, p, h, dp, goal_dist, robot_clearance, steps, dt, radius, goal_radius, path_length, effort, last_cmd, has_last, arrival, pair_stats,
+           clipped, ev_o, ev_r, clipped_total, events_obstacle, events_robot):  # pragma: no cover
     """One step of :meth:`deform_env.episode.EpisodeLog.record`'s arithmetic, in place.
 
     Args:
@@ -320,11 +339,18 @@ def record(v, w, p, h, dp, goal_dist, robot_clearance, steps, dt, radius, goal_r
             and dw^2); last_cmd: ``(N, 2)`` the previous commands; has_last: whether there are;
             arrival: ``(N,)`` first arrival times, s (NaN before); pair_stats: ``(3,)``
             steps below d_safe, closest pair, closest pair after the settling time (m).
+        clipped, ev_o, ev_r: ``(N,)`` this step's clipped action components and collision
+            events (obstacle, robot), added to the counters ``clipped_total``,
+            ``events_obstacle`` and ``events_robot`` ``(N,)``.
 
     Returns:
         the pose ``(N, 3)`` (x, y, heading) of the trajectory.
     """
     n = v.shape[0]
+    for i in range(n):
+        clipped_total[i] += clipped[i]
+        events_obstacle[i] += ev_o[i]
+        events_robot[i] += ev_r[i]
     tmp = np.empty(n)
     for i in range(n):
         path_length[i] += np.sqrt(dp[i, 0] * dp[i, 0] + dp[i, 1] * dp[i, 1])

@@ -271,3 +271,18 @@ def test_a_samples_geometry_in_one_call_is_the_numpy_one(n):
         assert np.array_equal(nominal, rotate(slots, want))
         for got, ref in zip(geometry, kernels.oracle_path(p, path.points, path.s)):
             assert np.array_equal(got, ref)
+
+
+def test_a_steps_outcome_is_the_numpy_one():
+    """``kernels.outcome``: the summed events, ``(goal_dist <= goal_radius).all()`` (a robot
+    exactly on the radius has arrived, NaN has not) and ``events.any()``."""
+    rng = np.random.default_rng(9)
+    for trial in range(500):
+        n = int(rng.integers(1, 60))
+        r = 0.5
+        gd = rng.choice([0.1, r, np.nextafter(r, 1.0), 3.0, np.nan], n, p=[0.5, 0.3, 0.05, 0.1, 0.05]) if trial % 3 else np.full(n, r)
+        eo = rng.integers(0, 2, n) * (rng.random(n) < 0.05)
+        er = rng.integers(0, 3, n) * (rng.random(n) < 0.05)
+        ev, reached, collided = kernels.outcome(gd, r, eo, er)
+        assert np.array_equal(ev, eo + er) and ev.dtype == np.int64
+        assert reached == bool((gd <= r).all()) and collided == bool((eo + er).any()), trial
