@@ -55,8 +55,8 @@ from .label_free import _closest_label_free, _label_free_errors_of, mean_heading
 from .observations import _build
 from .sensors import _scan, _scan_rows
 
-__all__ = ["pairwise_sum", "sense", "sense_closest", "observe", "rewards", "least_two", "outcome", "record", "sense_observe_many", "sense_observe_many_parallel", "finish_many", "oracle_path", "oracle_fit",
-           "sample_targets", "numba_threads", "check_threads", "closest_lead"]
+__all__ = ["pairwise_sum", "sense", "sense_closest", "observe", "rewards", "least_two", "outcome", "record", "sense_observe_many", "sense_observe_many_parallel",
+           "finish_many", "oracle_path", "oracle_fit", "sample_targets", "numba_threads", "check_threads", "closest_lead"]
 
 #: the centre distance below which a pair counts as closer than d_safe, m (Table I)
 D_SAFE = 0.3
