@@ -192,8 +192,9 @@ class FormationParallelEnv(ParallelEnv):
       rounding); a pickled env's contacts: a copy taken while a robot touches an obstacle
       clears that contact when the robot leaves (its ``in_contact`` said True for ever before);
       the assignment step in one pass over the columns, a shape's solve stopped once it cannot
-      be the closest, and a metrics sample's geometry in one compiled call (the same values on
-      the recorded episodes).
+      be the closest, a metrics sample's geometry in one compiled call, and the oracle target's
+      labelling by the warm-started solver where its optimum is the only one (SciPy's otherwise;
+      the same values on the recorded episodes).
     """
 
     metadata = {

@@ -45,6 +45,7 @@ from .kernels import oracle_fit as _oracle_fit
 from .kernels import oracle_path as _oracle_path
 from .kernels import record as _record_kernel
 from .kernels import sample_targets as _sample_targets
+from .label_free import _unique_assignment
 from .metrics import EpisodeMetrics
 
 __all__ = ["EpisodeLog", "ShapeObserver", "D_SAFE", "SETTLE_S"]
@@ -164,6 +165,7 @@ class EpisodeLog:
         # steps with the closest pair below d_safe, the closest pair, the same after SETTLE_S
         self._pairs = np.array([0.0, np.inf, np.inf])
         self.oracle_formations: list[str] = []
+        self._oracle_warm = (np.zeros(n), np.full(n, -1, np.int64))  # the oracle assignment's last potentials and columns
         self.trajectory: list[np.ndarray] = [np.column_stack([positions, headings])]
 
     # ------------------------------------------------------------------------------ feeding
@@ -217,7 +219,11 @@ class EpisodeLog:
         name = lib.formations[k].name
         if not self.oracle_formations or self.oracle_formations[-1] != name:
             self.oracle_formations.append(name)
-        _, cols = linear_sum_assignment(cost)
+        # the optimal labelling: the warm-started solver's where it is the only optimum by a
+        # margin (which SciPy's solver then returns too), else SciPy's choice among the tied
+        unique, cols = _unique_assignment(cost, *self._oracle_warm)
+        if not unique:
+            _, cols = linear_sum_assignment(cost)
         return cent[cols]
 
     # ------------------------------------------------------------------------------ reading

@@ -219,6 +219,70 @@ def _assignment_cost_warm(cost, duals, cols, limit=np.inf):  # pragma: no cover 
     return total
 
 
+@nb.njit(cache=True)
+def _unique_assignment(cost, duals, cols):  # pragma: no cover - compiled
+    """``(unique, cols)``: the optimal assignment of ``cost (n, n)`` (``cols[i]``, row i's
+    column), warm-started from ``duals``, ``cols`` (:func:`_assignment_cost_warm`, updated in
+    place; the result is a copy), and whether it is the only optimum by a margin.
+
+    With the row potentials ``u_i`` that make each row's own edge tight, any other assignment
+    totals this one's plus the reduced costs ``c_ij - u_i - v_j`` of its edges off this one,
+    and those edges form cycles of "row i takes the column of row k" steps.  So where no such
+    cycle runs through near-tight edges only (reduced cost at most ``1e-9`` of the magnitudes;
+    a depth-first search of that graph), every other assignment totals at least that margin
+    more, far beyond the rounding of a floating-point solver, and every exact solver returns
+    this one (SciPy's ``linear_sum_assignment`` included).  Not unique: a tie or a near-tie,
+    which solvers may break differently; the caller asks its reference solver then."""
+    _assignment_cost_warm(cost, duals, cols)
+    n = cost.shape[0]
+    scale = 0.0
+    for i in range(n):
+        scale = max(scale, abs(duals[i]))
+        for j in range(n):
+            scale = max(scale, abs(cost[i, j]))
+    tol = 1e-9 * scale
+    row_of = np.empty(n, np.int64)
+    for i in range(n):
+        row_of[cols[i]] = i
+    # step[i, k]: row i may take row k's column at a near-zero reduced cost
+    step = np.zeros((n, n), np.bool_)
+    for i in range(n):
+        ci = cols[i]
+        ui = cost[i, ci] - duals[ci]
+        for j in range(n):
+            if j != ci and cost[i, j] - ui - duals[j] <= tol:
+                step[i, row_of[j]] = True
+    # a cycle in that graph: iterative depth-first search (0 new, 1 on the path, 2 done)
+    state = np.zeros(n, np.int64)
+    stack = np.empty(n, np.int64)
+    nxt = np.zeros(n, np.int64)  # each node's next neighbour to try
+    for root in range(n):
+        if state[root] != 0:
+            continue
+        depth = 0
+        stack[0] = root
+        state[root] = 1
+        nxt[root] = 0
+        while depth >= 0:
+            a = stack[depth]
+            k = nxt[a]
+            while k < n and not step[a, k]:
+                k += 1
+            if k == n:
+                state[a] = 2
+                depth -= 1
+                continue
+            nxt[a] = k + 1
+            if state[k] == 1:
+                return False, cols.copy()
+            if state[k] == 0:
+                state[k] = 1
+                nxt[k] = 0
+                depth += 1
+                stack[depth] = k
+    return True, cols.copy()
+
+
 @nb.njit(cache=True, inline="always")
 def _centred_cost(px, py, slots, c, s, cost, tx, ty):  # pragma: no cover - compiled
     """``cost[i, j]``: squared distance from centred robot i (``px``, ``py``) to slot j of

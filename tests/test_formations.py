@@ -248,3 +248,38 @@ def test_the_marginal_bound_never_exceeds_the_assignment_total(n):
             norm_t = np.sqrt((t ** 2).sum())
             margin = 64.0 * n * np.finfo(float).eps * (norm_p ** 2 + norm_t ** 2)  # the bound's own, and some
             assert bounds[j] >= (norm_p - norm_t) ** 2 - margin, (n, trial, j)
+
+
+def test_an_assignment_called_unique_is_scipys_and_a_tie_is_not_unique():
+    """``_unique_assignment``: where it says its optimum is the only one, it is SciPy's
+    ``linear_sum_assignment``'s (random costs, small-integer costs full of ties, robots and slots
+    lined up on a common coordinate as along a wall, warm starts good and bad); an exact tie is
+    never called unique, and random costs mostly are."""
+    from deform_env.label_free import _unique_assignment
+
+    rng = np.random.default_rng(11)
+    unique_random = 0
+    for trial in range(4000):
+        n = int(rng.integers(1, 30))
+        kind = trial % 4
+        if kind == 0:
+            c = rng.random((n, n))
+        elif kind == 1:
+            c = rng.integers(0, 3, (n, n)).astype(float)
+        else:
+            p, t = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+            if kind == 2:
+                p[: n // 2, 0], t[: n // 2, 1] = 1.0, 0.5
+            else:
+                p, t = np.round(p, 1), np.round(t, 1)
+            c = ((p[:, None] - t[None]) ** 2).sum(-1)
+        duals, cols = (np.zeros(n), np.full(n, -1, np.int64)) if trial % 2 else (rng.normal(size=n), rng.permutation(n))
+        unique, got = _unique_assignment(c, duals, cols)
+        if unique:
+            assert np.array_equal(got, linear_sum_assignment(c)[1]), trial
+            unique_random += kind == 0
+        assert sorted(got) == list(range(n))
+    assert unique_random > 900  # of 1000
+    for n in (2, 3, 7):
+        tie = np.ones((n, n))  # every assignment the same total
+        assert not _unique_assignment(tie, np.zeros(n), np.full(n, -1, np.int64))[0]
