@@ -64,13 +64,14 @@ class KernelArrays(NamedTuple):
     """One world's static arrays as the compiled kernels take them (:mod:`deform_env.kernels`).
 
     Attributes:
-        path_points: ``(K, 2)`` the guidance polyline, m; path_s: ``(K,)`` its arc lengths, m.
+        path_table: ``(K, 6)`` the guidance polyline's table (:attr:`~deform_env.guidance.GuidancePath.table`:
+            each vertex and its segment), m; path_s: ``(K,)`` its arc lengths, m.
         segments, discs: the ray-cast primitives ``(S, 4)``, ``(D, 3)``; capsules, boxes: the
             solids ``(C, 5)``, ``(B, 6)`` (:class:`~deform_env.geometry.ObstacleSet`).
         bounds: ``(2, 2)`` the bounds rectangle, m; goal: ``(2,)`` the team goal, m.
     """
 
-    path_points: np.ndarray
+    path_table: np.ndarray
     path_s: np.ndarray
     segments: np.ndarray
     discs: np.ndarray
@@ -392,7 +393,7 @@ class FormationParallelEnv(ParallelEnv):
         )
         self._pose = (positions.copy(), headings.copy())
         self._kernel_arrays = KernelArrays(
-            self.path.points, self.path.s, self.obstacles.segments, self.obstacles.discs, self.obstacles.capsules, self.obstacles.boxes,
+            self.path.table, self.path.s, self.obstacles.segments, self.obstacles.discs, self.obstacles.capsules, self.obstacles.boxes,
             self.obstacles.bounds, self.goal,
         )
         lidar, depth = self.sensors.scan(self.obstacles, positions, headings, self.robot.radius, self._np_random)
@@ -442,7 +443,7 @@ class FormationParallelEnv(ParallelEnv):
         events = self.world.step(v, w)
         p1, h1 = self.world.pose()
         g, sensors, k = self.guidance_config, self.sensors, self.kernel_arrays
-        args = (p0, h0, p1, h1, self.physics_config.dt, self._s, k.path_points, k.path_s, g.window_back, g.window_ahead, g.lookahead,
+        args = (p0, h0, p1, h1, self.physics_config.dt, self._s, k.path_table, k.path_s, g.window_back, g.window_ahead, g.lookahead,
                 sensors.offsets, sensors.rotation, k.segments, k.discs, self.robot.radius, sensors.range_max, sensors.n_lidar, sensors.limits, sensors.no_return)
         closest = None
         if self.threads > 1:  # the rays and the closest shape side by side (the same values)

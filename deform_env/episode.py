@@ -203,13 +203,13 @@ class EpisodeLog:
             return
         # the mean heading, the nominal target (the starting slots turned to it) and the
         # oracle's path geometry in one compiled call
-        _, nominal, c, a, b, q = _sample_targets(np.ascontiguousarray(h, dtype=np.float64), self._nominal, p, self.path.points, self.path.s)
+        _, nominal, c, a, b, q = _sample_targets(np.ascontiguousarray(h, dtype=np.float64), self._nominal, p, self.path.table, self.path.s)
         own = own if own is not None and len(own) == len(p) else None
         self.metrics.record(t, p, own, nominal, self._oracle_at(p, c, a, b, q))
 
     def oracle_target(self, p: np.ndarray) -> np.ndarray:
         """Target positions ``(N, 2)`` in robot order of the oracle formation at the team's position."""
-        return self._oracle_at(p, *_oracle_path(p, self.path.points, self.path.s))
+        return self._oracle_at(p, *_oracle_path(p, self.path.table, self.path.s))
 
     def _oracle_at(self, p: np.ndarray, c: np.ndarray, a: np.ndarray, b: np.ndarray, q: np.ndarray) -> np.ndarray:
         """:meth:`oracle_target` given :func:`~deform_env.kernels.oracle_path`'s points."""

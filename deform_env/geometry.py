@@ -131,12 +131,21 @@ class ObstacleSet:
 
 @nb.njit(cache=True)
 def _clearances(p, caps, boxes, bounds, radius):  # pragma: no cover - compiled
-    d = _signed_distance(p, caps, boxes)
+    n = p.shape[0]
+    d, rr = np.empty(n), np.empty(n)
+    _clearances_into(p, caps, boxes, bounds, radius, d, rr, np.empty(n))
+    return d, rr
+
+
+@nb.njit(cache=True)
+def _clearances_into(p, caps, boxes, bounds, radius, d, rr, near):  # pragma: no cover - compiled
+    """:func:`_clearances` into ``d`` and ``rr`` ``(N,)``; ``near``: an ``(N,)`` work array."""
+    _signed_distance_into(p, caps, boxes, d)
     n = p.shape[0]
     # each robot's least gap to a teammate, sqrt(d2) - 2 r minimised over them: both steps are
     # monotone in floating point, so it is the gap of the least squared distance, bit for bit;
     # and a pair's squared distance is the same from either end, so each pair is computed once
-    near = np.full(n, np.inf)
+    near[:] = np.inf
     for i in range(n):
         fence = min(p[i, 0] - bounds[0, 0], bounds[1, 0] - p[i, 0], p[i, 1] - bounds[0, 1], bounds[1, 1] - p[i, 1])
         d[i] = min(d[i], fence) - radius
@@ -146,10 +155,8 @@ def _clearances(p, caps, boxes, bounds, radius):  # pragma: no cover - compiled
                 near[i] = d2
             if d2 < near[j]:
                 near[j] = d2
-    rr = np.empty(n)
     for i in range(n):
         rr[i] = np.sqrt(near[i]) - 2 * radius
-    return d, rr
 
 
 def box_corners(center: np.ndarray, half: tuple[float, float], yaw: float) -> np.ndarray:
@@ -163,6 +170,12 @@ def box_corners(center: np.ndarray, half: tuple[float, float], yaw: float) -> np
 @nb.njit(cache=True)
 def _signed_distance(pts, caps, boxes):  # pragma: no cover - compiled
     out = np.empty(pts.shape[0])
+    _signed_distance_into(pts, caps, boxes, out)
+    return out
+
+
+@nb.njit(cache=True)
+def _signed_distance_into(pts, caps, boxes, out):  # pragma: no cover - compiled
     for p in range(pts.shape[0]):
         px, py = pts[p, 0], pts[p, 1]
         best = np.inf
@@ -188,7 +201,6 @@ def _signed_distance(pts, caps, boxes):  # pragma: no cover - compiled
             if d < best:
                 best = d
         out[p] = best
-    return out
 
 
 _BINS = 64  # bins of a robot's rays by direction (a power of two), for the cull in :func:`_cast`

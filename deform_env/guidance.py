@@ -16,7 +16,7 @@ stretch of a winding path.
 from __future__ import annotations
 
 import heapq
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numba as nb
 import numpy as np
@@ -194,56 +194,100 @@ def _astar(blocked, cost, start, goal):  # pragma: no cover - compiled
 @nb.njit(cache=True)
 def _point_at(q, pts, s):  # pragma: no cover - compiled
     out = np.empty((q.shape[0], 2))
+    _point_at_into(q, 0.0, pts, s, out)
+    return out
+
+
+@nb.njit(cache=True)
+def _point_at_into(q, shift, pts, s, out):  # pragma: no cover - compiled
+    """The points ``(R, 2)`` at arc lengths ``q + shift`` (clamped to the path) into ``out``
+    (``shift`` 0: ``q`` itself, not ``q + 0.0``)."""
     for r in range(q.shape[0]):
-        x = min(max(q[r], 0.0), s[-1])
+        x = min(max(q[r] + shift if shift != 0.0 else q[r], 0.0), s[-1])
         k = min(max(np.searchsorted(s, x, side="right") - 1, 0), s.shape[0] - 2)
         seg = s[k + 1] - s[k]
         t = 0.0 if seg <= 0.0 else (x - s[k]) / seg
         out[r, 0] = pts[k, 0] + t * (pts[k + 1, 0] - pts[k, 0])
         out[r, 1] = pts[k, 1] + t * (pts[k + 1, 1] - pts[k, 1])
-    return out
 
 
 @nb.njit(cache=True, inline="always")
-def _closest_on(p, r, pts, s, k):  # pragma: no cover - compiled
-    """Squared distance from ``p[r]`` to segment k of the path and the arc length of its closest point."""
-    ax, ay = pts[k, 0], pts[k, 1]
-    ex, ey = pts[k + 1, 0] - ax, pts[k + 1, 1] - ay
-    ll = max(ex * ex + ey * ey, 1e-18)
-    t = min(1.0, max(0.0, ((p[r, 0] - ax) * ex + (p[r, 1] - ay) * ey) / ll))
-    dx, dy = p[r, 0] - (ax + t * ex), p[r, 1] - (ay + t * ey)
-    return dx * dx + dy * dy, s[k] + t * np.sqrt(ll)
+def _closest_on(x, y, tab, s, k):  # pragma: no cover - compiled
+    """Squared distance from ``(x, y)`` to segment k of the path table ``tab``
+    (:attr:`GuidancePath.table`), and the arc length of its closest point.
+
+    The segment's parameter ``t`` is ``clip(dot / ll, 0, 1)``; where ``dot <= 0`` or
+    ``dot >= ll`` the quotient would be clipped to 0 or 1 (a correctly rounded quotient is
+    monotone), so the division is skipped there and the point and arc length are those of
+    ``t`` = 0 or 1, computed by the same operations."""
+    ax, ay = tab[k, 0], tab[k, 1]
+    ex, ey, ll = tab[k, 2], tab[k, 3], tab[k, 4]
+    dot = (x - ax) * ex + (y - ay) * ey
+    if dot <= 0.0:
+        dx, dy = x - ax, y - ay
+        return dx * dx + dy * dy, s[k]
+    if dot >= ll:
+        dx, dy = x - (ax + ex), y - (ay + ey)
+        return dx * dx + dy * dy, s[k] + tab[k, 5]
+    t = min(1.0, dot / ll)
+    dx, dy = x - (ax + t * ex), y - (ay + t * ey)
+    return dx * dx + dy * dy, s[k] + t * tab[k, 5]
 
 
 @nb.njit(cache=True)
-def _project(p, pts, s, hint, back, ahead):  # pragma: no cover - compiled
+def _path_table(pts):  # pragma: no cover - compiled
+    """``(K, 6)``: each vertex of ``pts (K, 2)``, then its segment's direction ``(ex, ey)``,
+    squared length ``ll`` (at least 1e-18) and length ``sqrt(ll)``, m (zeros on the last row)."""
+    k = pts.shape[0]
+    out = np.zeros((k, 6))
+    for i in range(k):
+        out[i, 0], out[i, 1] = pts[i, 0], pts[i, 1]
+        if i + 1 < k:
+            ex, ey = pts[i + 1, 0] - pts[i, 0], pts[i + 1, 1] - pts[i, 1]
+            ll = max(ex * ex + ey * ey, 1e-18)
+            out[i, 2], out[i, 3], out[i, 4], out[i, 5] = ex, ey, ll, np.sqrt(ll)
+    return out
+
+
+@nb.njit(cache=True)
+def _project(p, tab, s, hint, back, ahead):  # pragma: no cover - compiled
     """Arc length of each point's closest path point within ``[hint - back, hint + ahead]``
-    (the first closest segment in path order), else of its closest point on the whole path.
+    (the first closest segment in path order), else of its closest point on the whole path;
+    ``tab``: the path's :attr:`GuidancePath.table` ``(K, 6)``.
 
     A segment's closest point lies between its end arc lengths, so only the segments whose arc
     lengths meet the window (with 1 um of margin) are measured; the result is the one a scan
     of every segment gives."""
     out = np.empty(p.shape[0])
-    m = pts.shape[0] - 1
+    _project_into(p, tab, s, hint, back, ahead, out)
+    return out
+
+
+@nb.njit(cache=True)
+def _project_into(p, tab, s, hint, back, ahead, out):  # pragma: no cover - compiled
+    """:func:`_project` into ``out`` ``(R,)``."""
+    if tab.shape[1] != 6:
+        raise ValueError("_project takes the path's table (GuidancePath.table, (K, 6)), not its points")
+    m = tab.shape[0] - 1
     for r in range(p.shape[0]):
+        x, y = p[r, 0], p[r, 1]
         lo_s, hi_s = hint[r] - back, hint[r] + ahead
         k0 = min(max(np.searchsorted(s, lo_s - 1e-6, side="left") - 1, 0), m)
         k1 = min(np.searchsorted(s, hi_s + 1e-6, side="right"), m)
         best, best_s = np.inf, 0.0
         for k in range(k0, k1):
-            d2, sk = _closest_on(p, r, pts, s, k)
-            if sk >= lo_s and sk <= hi_s and d2 < best:
+            d2, sk = _closest_on(x, y, tab, s, k)
+            if d2 < best and sk >= lo_s and sk <= hi_s:
                 best, best_s = d2, sk
         if best < np.inf:
             out[r] = best_s
             continue
         any_best, any_s = np.inf, 0.0
         for k in range(m):
-            d2, sk = _closest_on(p, r, pts, s, k)
+            d2, sk = _closest_on(x, y, tab, s, k)
             if d2 < any_best:
                 any_best, any_s = d2, sk
         out[r] = any_s
-    return out
 
 
 @dataclass(frozen=True)
@@ -253,10 +297,16 @@ class GuidancePath:
     Attributes:
         points: ``(K, 2)`` vertices from start to goal, m.
         s: ``(K,)`` cumulative arc length at each vertex, m.
+        table: ``(K, 6)`` (derived) each vertex and its segment's direction, squared length and
+            length, m: the form the compiled projection takes (``_path_table``).
     """
 
     points: np.ndarray
     s: np.ndarray
+    table: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "table", _path_table(np.ascontiguousarray(self.points, dtype=np.float64).reshape(-1, 2)))
 
     @staticmethod
     def from_points(points: np.ndarray) -> GuidancePath:
@@ -289,7 +339,7 @@ class GuidancePath:
             back = ahead = np.inf
         else:
             h = np.ascontiguousarray(s_hint, dtype=np.float64).reshape(-1)
-        return _project(p, self.points, self.s, h, float(back), float(ahead))
+        return _project(p, self.table, self.s, h, float(back), float(ahead))
 
 
 def grid_path(grid: OccupancyGrid, start: tuple[int, int], goal: tuple[int, int], cost: np.ndarray | None = None) -> np.ndarray:

@@ -49,10 +49,10 @@ from contextlib import contextmanager
 import numba as nb
 import numpy as np
 
-from .geometry import _cast, _clearances
-from .guidance import _point_at, _project
-from .label_free import _closest_label_free, _label_free_errors_of, mean_heading
-from .observations import _build
+from .geometry import _cast, _clearances, _clearances_into
+from .guidance import _point_at, _point_at_into, _project, _project_into
+from .label_free import _closest_label_free, _label_free_errors_into, _label_free_errors_of, errors_work, mean_heading
+from .observations import _build, _build_into
 from .sensors import _scan, _scan_rows
 
 __all__ = ["pairwise_sum", "sense", "sense_closest", "observe", "rewards", "least_two", "outcome", "record", "sense_observe_many", "sense_observe_many_parallel",
@@ -129,15 +129,21 @@ def pairwise_sum(a):  # pragma: no cover - compiled
 @nb.njit(cache=True)
 def _velocities(p0, h0, p1, h1, dt):  # pragma: no cover - compiled
     """``(N, 2)`` each robot's forward speed (m/s, along its mean heading) and turn rate (rad/s) over the period."""
+    vel = np.empty((p1.shape[0], 2))
+    _velocities_into(p0, h0, p1, h1, dt, vel)
+    return vel
+
+
+@nb.njit(cache=True)
+def _velocities_into(p0, h0, p1, h1, dt, vel):  # pragma: no cover - compiled
+    """:func:`_velocities` into ``vel (N, 2)``."""
     n = p1.shape[0]
-    vel = np.empty((n, 2))
     for i in range(n):
         dh = (h1[i] - h0[i] + np.pi) % (2 * np.pi) - np.pi
         mid = h0[i] + 0.5 * dh
         dx, dy = p1[i, 0] - p0[i, 0], p1[i, 1] - p0[i, 1]
         vel[i, 0] = (dx * np.cos(mid) + dy * np.sin(mid)) / dt
         vel[i, 1] = dh / dt
-    return vel
 
 
 @nb.njit(cache=True)
@@ -148,7 +154,8 @@ def sense(p0, h0, p1, h1, dt, s_old, path_pts, path_s, back, ahead, lookahead, o
         p0, h0: ``(N, 2)``, ``(N,)`` poses before the step (m, rad); p1, h1: after it.
         dt: control period, s.
         s_old: ``(N,)`` arc lengths before the step (the projection window's centre), m.
-        path_pts, path_s: the guidance polyline ``(K, 2)`` and its arc lengths ``(K,)``.
+        path_pts, path_s: the guidance polyline's table ``(K, 6)``
+            (:attr:`deform_env.guidance.GuidancePath.table`) and its arc lengths ``(K,)``.
         back, ahead: the projection window, m; lookahead: the look-ahead distance, m.
         offsets: ``(L + D,)`` ray offsets from the heading, rad (empty: no sensor).
         rot: ``(L + D, 2)`` their cosines and sines for rotated ray directions, or ``(0, 2)``
@@ -389,37 +396,45 @@ def record(v, w, p, h, dp, goal_dist, robot_clearance, steps, dt, radius, goal_r
 
 
 @nb.njit(cache=True)
-def _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off, discs, disc_off,
-           caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, cand):  # pragma: no cover
-    """World b of :func:`sense_observe_many`, written into ``outs``."""
+def _scratch(n_robots, n_rays, size):  # pragma: no cover - compiled
+    """One thread's work arrays for :func:`_world`: a world's ranges ``(N, L + D)``, the
+    observation row ``(size,)``, the clearance and the label-free work arrays."""
+    wf, wi, used = errors_work(n_robots)
+    return np.empty((n_robots, n_rays)), np.empty(size), np.empty(n_robots), wf, wi, used
+
+
+@nb.njit(cache=True)
+def _world(b, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off,
+           discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots,
+           cand):  # pragma: no cover
+    """World b of :func:`sense_observe_many`, written into ``outs`` (:func:`sense` and
+    :func:`observe`'s steps, each into the output rows, in the work arrays ``scratch`` of
+    :func:`_scratch`)."""
     vel, s, look, rng, obs, clipped, clear, clear_r, gd, heading, errors = outs
+    tmp, row, near, wf, wi, used = scratch
     r0, r1 = b * n_robots, (b + 1) * n_robots
     pts = path_pts[path_off[b] : path_off[b + 1]]
     ps = path_s[path_off[b] : path_off[b + 1]]
-    # :func:`sense`'s steps, the ranges cast straight into the output rows
     p1b, h1b = p1[r0:r1], h1[r0:r1]
-    vb = _velocities(p0[r0:r1], h0[r0:r1], p1b, h1b, dt)
-    sb = _project(p1b, pts, ps, s_old[r0:r1], back, ahead)
-    lb = _point_at(sb + lookahead, pts, ps)
-    ranges = rng[r0:r1] if rng.shape[0] > 0 else np.empty((n_robots, offsets.shape[0]))  # the ranges kept, or a world's scratch
+    vb, sb, lb = vel[r0:r1], s[r0:r1], look[r0:r1]
+    _velocities_into(p0[r0:r1], h0[r0:r1], p1b, h1b, dt, vb)
+    _project_into(p1b, pts, ps, s_old[r0:r1], back, ahead, sb)
+    _point_at_into(sb, lookahead, pts, ps, lb)
+    ranges = rng[r0:r1] if rng.shape[0] > 0 else tmp  # the ranges kept, or a world's scratch
     if offsets.shape[0] > 0:
         _scan_rows(p1b, h1b, offsets, rot, segs[seg_off[b] : seg_off[b + 1]], discs[disc_off[b] : disc_off[b + 1]], radius, rmax, n_lidar,
                    limits[0], limits[1], limits[2], limits[3], no_return, 0, n_robots, ranges)
     lid = ranges[:, :n_lidar] if lidar_on else ranges[:, :0]
     dep = ranges[:, n_lidar:] if depth_on else ranges[:, :0]
-    ob, cb, clb, crb, gb, hb, eb = observe(
-        p1b, h1b, vb, lb, goal[b], lid, dep, lo, hi, caps[cap_off[b] : cap_off[b + 1]], boxes[box_off[b] : box_off[b + 1]], bounds[b], radius, slots, cand,
-    )
-    vel[r0:r1] = vb
-    s[r0:r1] = sb
-    look[r0:r1] = lb
-    obs[r0:r1] = ob
-    clipped[r0:r1] = cb
-    clear[r0:r1] = clb
-    clear_r[r0:r1] = crb
-    gd[r0:r1] = gb
+    # :func:`observe`'s steps
+    _build_into(p1b, h1b, vb, lb, goal[b], lid, dep, lo, hi, obs[r0:r1], clipped[r0:r1], row)
+    _clearances_into(p1b, caps[cap_off[b] : cap_off[b + 1]], boxes[box_off[b] : box_off[b + 1]], bounds[b], radius, clear[r0:r1], clear_r[r0:r1], near)
+    for i in range(n_robots):
+        dx, dy = p1b[i, 0] - goal[b, 0], p1b[i, 1] - goal[b, 1]
+        gd[r0 + i] = np.sqrt(dx * dx + dy * dy)
+    hb = mean_heading(h1b)
     heading[b] = hb
-    errors[b] = eb
+    _label_free_errors_into(p1b, slots, cand, hb, errors[b], wf, wi, used)
 
 
 @nb.njit(cache=True)
@@ -439,7 +454,9 @@ def sense_observe_many(
     The per-robot arrays are the worlds' arrays end to end (``(B * N, ...)``); the per-world
     static arrays likewise, world b's rows being ``off[b]:off[b + 1]`` of each; ``bounds`` is
     ``(B, 2, 2)`` and ``goal`` ``(B, 2)``.  :func:`sense_observe_many_parallel` shares the
-    worlds among numba's threads.
+    worlds among numba's threads.  Each world's values are computed into the output rows
+    directly, in work arrays allocated once per call (per thread), by the same operations as
+    :func:`sense` and :func:`observe`: the same values bit for bit.
 
     ``keep_ranges``: return the raw ranges; else ``ranges`` has no rows and each world's are
     cast into a scratch array (at B = 4 096 with both sensors they would be 18 MB a step).
@@ -452,8 +469,9 @@ def sense_observe_many(
     b_count = m // n_robots
     outs = _outputs(m, b_count, offsets.shape[0], lo.shape[0], slots.shape[0], keep_ranges)
     cand = np.arange(slots.shape[0])
+    scratch = _scratch(n_robots, offsets.shape[0], lo.shape[0])
     for b in range(b_count):
-        _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off,
+        _world(b, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off,
                discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, cand)
     return outs
 
@@ -462,16 +480,21 @@ def sense_observe_many(
 def sense_observe_many_parallel(
     p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off, discs, disc_off,
     caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, n_robots,
-    keep_ranges,
+    keep_ranges, blocks,
 ):  # pragma: no cover
-    """:func:`sense_observe_many` with the worlds on numba's threads (``prange``)."""
+    """:func:`sense_observe_many` with the worlds on numba's threads: ``prange`` over ``blocks``
+    blocks of consecutive worlds (a few per thread), each block's work arrays allocated once."""
     m = p1.shape[0]
     b_count = m // n_robots
     outs = _outputs(m, b_count, offsets.shape[0], lo.shape[0], slots.shape[0], keep_ranges)
     cand = np.arange(slots.shape[0])
-    for b in nb.prange(b_count):
-        _world(b, n_robots, outs, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off,
-               discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, cand)
+    blocks = max(1, min(b_count, blocks))
+    for k in nb.prange(blocks):
+        scratch = _scratch(n_robots, offsets.shape[0], lo.shape[0])
+        for b in range(k * b_count // blocks, (k + 1) * b_count // blocks):
+            _world(b, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs,
+                   seg_off, discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on,
+                   depth_on, slots, cand)
     return outs
 
 
@@ -480,7 +503,8 @@ def oracle_path(p, path_pts, path_s):  # pragma: no cover - compiled
     """The oracle target's path geometry at the team's centroid.
 
     Args:
-        p: ``(N, 2)`` positions, m; path_pts, path_s: the guidance polyline and its arc lengths.
+        p: ``(N, 2)`` positions, m; path_pts, path_s: the guidance polyline's table ``(K, 6)``
+            (:attr:`deform_env.guidance.GuidancePath.table`) and its arc lengths.
 
     Returns:
         ``(centroid (2,), a (2,), b (2,), q (2,))``: the path points 0.2 m behind and ahead of
@@ -507,7 +531,8 @@ def sample_targets(h, nominal_slots, p, path_pts, path_s):  # pragma: no cover -
 
     Args:
         h: ``(N,)`` headings, rad; nominal_slots: ``(N, 2)`` the starting formation's slots, m;
-            p: ``(N, 2)`` positions, m; path_pts, path_s: the guidance polyline.
+            p: ``(N, 2)`` positions, m; path_pts, path_s: the guidance polyline's table and arc
+            lengths (as :func:`oracle_path`).
 
     Returns:
         ``(heading (rad), nominal (N, 2), centroid, a, b, q)``: the slots turned by the mean

@@ -92,12 +92,17 @@ def _assignment_cost(cost):  # pragma: no cover - compiled
 def _assignment_cost_in(cost, u, v, p, way, minv, used):  # pragma: no cover - compiled
     """:func:`_assignment_cost` in the given ``(n + 1,)`` work arrays (their contents do not
     matter), so that a loop over many matrices allocates them once."""
+    return _assignment_cost_tree(cost, u, v, p, way, minv, used, np.empty(cost.shape[0] + 1, np.int64))
+
+
+@nb.njit(cache=True)
+def _assignment_cost_tree(cost, u, v, p, way, minv, used, tree):  # pragma: no cover - compiled
+    """:func:`_assignment_cost_in` with its ``tree`` work array ``(n + 1,)`` int too."""
     n = cost.shape[0]
     u[:] = 0.0
     v[:] = 0.0
     p[:] = 0
     way[:] = 0
-    tree = np.empty(n + 1, np.int64)
     for i in range(1, n + 1):
         _add_row(cost, i, u, v, p, way, minv, used, tree)
     total = 0.0
@@ -299,6 +304,50 @@ def _centred_cost(px, py, slots, c, s, cost, tx, ty):  # pragma: no cover - comp
             cost[i, j] = (px[i] - tx[j]) ** 2 + (py[i] - ty[j]) ** 2
 
 
+#: the margin (relative to the totals' scale) by which the least total must beat every other
+#: order's for :func:`_assignment4`'s to be taken as the Hungarian method's
+_UNIQUE_MARGIN = 1e-9
+
+
+@nb.njit(cache=True)
+def _assignment4(cost):  # pragma: no cover - compiled
+    """The least total of a ``(4, 4)`` cost matrix over its 24 permutations, each summed as
+    :func:`_assignment_cost_in` sums its optimum (column by column from 0.0, the row of column
+    j added j-th), and whether it is the only optimum by far more than rounding.
+
+    Where it is (the second least total exceeds it by ``_UNIQUE_MARGIN`` of the totals'
+    scale), the Hungarian method finds the same order and sums the same terms in the same
+    order: the same total, bit for bit.  Otherwise (a tie, a near tie, a NaN or inf cost) the
+    caller solves the assignment.
+
+    Returns:
+        ``(least (m^2), unique)``.
+    """
+    big = 0.0
+    for i in range(4):
+        for j in range(4):
+            c = cost[i, j]
+            if not (c >= 0.0 and c < np.inf):
+                return np.inf, False
+            big = max(big, c)
+    best, second = np.inf, np.inf
+    for a in range(4):
+        s0 = 0.0 + cost[a, 0]
+        for b in range(4):
+            if b == a:
+                continue
+            s1 = s0 + cost[b, 1]
+            for c in range(4):
+                if c == a or c == b:
+                    continue
+                t = (s1 + cost[c, 2]) + cost[6 - a - b - c, 3]
+                if t < best:
+                    best, second = t, best
+                elif t < second:
+                    second = t
+    return best, second - best > _UNIQUE_MARGIN * (best + 4.0 * big)
+
+
 @nb.njit(cache=True)
 def _label_free_errors(positions, slots, heading):  # pragma: no cover - compiled
     """The label-free error (m) of every formation of ``slots (F, N, 2)`` at ``heading`` (rad)."""
@@ -310,18 +359,42 @@ def _label_free_errors_of(positions, slots, cand, heading):  # pragma: no cover 
     """:func:`_label_free_errors` of the formations ``slots[cand]`` (``cand``: indices), the
     assignment's work arrays allocated once for all of them."""
     n = positions.shape[0]
-    c, s = np.cos(heading), np.sin(heading)
-    px = positions[:, 0] - positions[:, 0].mean()
-    py = positions[:, 1] - positions[:, 1].mean()
     out = np.empty(cand.shape[0])
-    cost = np.empty((n, n))
-    tx, ty = np.empty(n), np.empty(n)
-    u, v, minv = np.empty(n + 1), np.empty(n + 1), np.empty(n + 1)
-    p, way, used = np.empty(n + 1, np.int64), np.empty(n + 1, np.int64), np.empty(n + 1, np.bool_)
+    wf, wi, used = errors_work(n)
+    _label_free_errors_into(positions, slots, cand, heading, out, wf, wi, used)
+    return out
+
+
+@nb.njit(cache=True)
+def errors_work(n):  # pragma: no cover - compiled
+    """The work arrays of :func:`_label_free_errors_into` for a team of ``n``: float, int, bool."""
+    return np.empty(n * n + 7 * n + 3), np.empty(3 * (n + 1), np.int64), np.empty(n + 1, np.bool_)
+
+
+@nb.njit(cache=True)
+def _label_free_errors_into(positions, slots, cand, heading, out, wf, wi, used):  # pragma: no cover - compiled
+    """:func:`_label_free_errors_of` into ``out (len(cand),)``, in the work arrays of
+    :func:`errors_work`."""
+    n = positions.shape[0]
+    c, s = np.cos(heading), np.sin(heading)
+    px, py = wf[:n], wf[n : 2 * n]
+    mx, my = positions[:, 0].mean(), positions[:, 1].mean()
+    for i in range(n):
+        px[i] = positions[i, 0] - mx
+        py[i] = positions[i, 1] - my
+    tx, ty = wf[2 * n : 3 * n], wf[3 * n : 4 * n]
+    o = 4 * n
+    u, v, minv = wf[o : o + n + 1], wf[o + n + 1 : o + 2 * n + 2], wf[o + 2 * n + 2 : o + 3 * n + 3]
+    cost = wf[o + 3 * n + 3 : o + 3 * n + 3 + n * n].reshape(n, n)
+    p, way, tree = wi[: n + 1], wi[n + 1 : 2 * n + 2], wi[2 * n + 2 : 3 * n + 3]
     for f in range(cand.shape[0]):
         _centred_cost(px, py, slots[cand[f]], c, s, cost, tx, ty)
-        out[f] = np.sqrt(_assignment_cost_in(cost, u, v, p, way, minv, used) / n)
-    return out
+        if n == 4:  # a team of four by enumeration, where its optimum is the only one
+            total, unique = _assignment4(cost)
+            if unique:
+                out[f] = np.sqrt(total / n)
+                continue
+        out[f] = np.sqrt(_assignment_cost_tree(cost, u, v, p, way, minv, used, tree) / n)
 
 
 def sorted_centred(slots: np.ndarray) -> np.ndarray:

@@ -188,7 +188,16 @@ def _build(p, h, vel, look, goal, lidar, depth, lo, hi):  # pragma: no cover - c
     size = lo.shape[0]
     obs = np.empty((n, size), np.float32)
     clipped = np.zeros(n, np.int64)
-    row = np.empty(size)
+    _build_into(p, h, vel, look, goal, lidar, depth, lo, hi, obs, clipped, np.empty(size))
+    return obs, clipped
+
+
+@nb.njit(cache=True)
+def _build_into(p, h, vel, look, goal, lidar, depth, lo, hi, obs, clipped, row):  # pragma: no cover - compiled
+    """:func:`_build` into ``obs (N, size)`` float32 and ``clipped (N,)``; ``row``: a
+    ``(size,)`` float64 work array."""
+    n = p.shape[0]
+    size = lo.shape[0]
     for i in range(n):
         row[0], row[1], row[2], row[3], row[4] = p[i, 0], p[i, 1], h[i], vel[i, 0], vel[i, 1]
         k = 5
@@ -218,4 +227,3 @@ def _build(p, h, vel, look, goal, lidar, depth, lo, hi):  # pragma: no cover - c
             count += below | above
             out[m] = lo[m] if below else (hi[m] if above else x)
         clipped[i] = count
-    return obs, clipped

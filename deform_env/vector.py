@@ -40,6 +40,7 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium
+import numba
 import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
@@ -274,7 +275,7 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
             out = kernels.sense_observe_many(*args)
         else:
             with kernels.numba_threads(self.threads):
-                out = kernels.sense_observe_many_parallel(*args)
+                out = kernels.sense_observe_many_parallel(*args, 8 * numba.get_num_threads())
         vel, s, look, ranges, obs, ob_clip, clear, clear_r, gd, heading, errors = out
         self._last_gd = gd.reshape(b, n)
         if self.metrics:

@@ -283,3 +283,36 @@ def test_an_assignment_called_unique_is_scipys_and_a_tie_is_not_unique():
     for n in (2, 3, 7):
         tie = np.ones((n, n))  # every assignment the same total
         assert not _unique_assignment(tie, np.zeros(n), np.full(n, -1, np.int64))[0]
+
+
+def test_a_team_of_fours_enumerated_optimum_is_the_hungarian_total_where_called_unique():
+    """``_assignment4``: where it calls its least total the only optimum, that total is the
+    Hungarian method's bit for bit (random costs, costs of decimal fractions whose equal sums
+    round differently in different orders, robots near a permutation of the slots, and a
+    team's own distances, all ties); a NaN or inf cost is never called unique."""
+    from deform_env.label_free import _assignment4
+
+    rng = np.random.default_rng(44)
+    unique = 0
+    for trial in range(8000):
+        kind = trial % 4
+        if kind == 0:
+            c = rng.uniform(0, 2, (4, 4))
+        elif kind == 1:
+            c = rng.choice([0.1, 0.2, 0.3, 0.6, 0.7, 1.1], (4, 4))
+        elif kind == 2:
+            a = rng.uniform(-1, 1, (4, 2))
+            c = ((a[:, None] - a[rng.permutation(4)][None] - rng.normal(0, 1e-3, (4, 2))) ** 2).sum(-1)
+        else:
+            a = rng.uniform(-1, 1, (4, 2))
+            c = ((a[:, None] - a[None]) ** 2).sum(-1)
+        total, is_unique = _assignment4(c)
+        if is_unique:
+            unique += 1
+            assert total == _assignment_cost(c), (trial, c)
+        assert total <= _assignment_cost(c) * (1 + 1e-12)
+    assert 4000 < unique < 8000
+    for bad in (np.nan, np.inf):
+        c = rng.uniform(0, 2, (4, 4))
+        c[1, 2] = bad
+        assert not _assignment4(c)[1]

@@ -48,12 +48,23 @@ def test_windowed_projection_equals_measuring_every_segment():
         pts = np.cumsum(rng.normal(0, 0.3, (rng.integers(2, 80), 2)), axis=0)
         if trial % 5 == 0:
             pts[3:5] = pts[3]  # a zero-length segment
+        if trial % 5 == 1:  # whole metres: exact ties between segments meeting at a vertex
+            pts = np.cumsum(rng.integers(-1, 2, (len(pts), 2)), axis=0).astype(float)
         path = GuidancePath.from_points(pts)
         p = pts[rng.integers(0, len(pts), 6)] + rng.normal(0, 0.5, (6, 2))
+        if trial % 5 == 1:
+            p = np.round(p * 2) / 2
         hint = rng.uniform(-2, path.length + 2, 6)
         for back, ahead in ((1.0, 3.0), (0.0, 0.0), (np.inf, np.inf), (0.05, 0.1)):
-            got = _project(p, path.points, path.s, hint, back, ahead)
+            got = _project(p, path.table, path.s, hint, back, ahead)
             assert np.array_equal(got, _project_reference(p, path.points, path.s, hint, back, ahead))
+
+
+def test_the_projection_refuses_a_paths_points_for_its_table():
+    path = GuidancePath.from_points(np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 1.0]]))
+    with pytest.raises(ValueError, match="table"):
+        _project(np.zeros((1, 2)), path.points, path.s, np.zeros(1), 1.0, 3.0)
+    assert path.table.shape == (3, 6) and np.array_equal(path.table[:, :2], path.points)
 
 
 def _cast_reference(origins, angles, segs):
@@ -227,7 +238,7 @@ def test_every_cut_of_the_shared_step_gives_the_plain_one(tasks):
     p0, h0 = env.pose
     p1, h1 = p0 + rng.normal(0, 0.01, p0.shape), h0 + rng.normal(0, 0.05, h0.shape)
     g, se, k = env.guidance_config, env.sensors, env.kernel_arrays
-    args = (p0, h0, p1, h1, env.physics_config.dt, env.arc_lengths, k.path_points, k.path_s, g.window_back, g.window_ahead, g.lookahead,
+    args = (p0, h0, p1, h1, env.physics_config.dt, env.arc_lengths, k.path_table, k.path_s, g.window_back, g.window_ahead, g.lookahead,
             se.offsets, se.rotation, k.segments, k.discs, env.robot.radius, se.range_max, se.n_lidar, se.limits, se.no_return)
     want = kernels.sense(*args)
     lib = env.library
@@ -265,11 +276,11 @@ def test_a_samples_geometry_in_one_call_is_the_numpy_one(n):
     for _ in range(200):
         h = rng.uniform(-np.pi, np.pi, n) * rng.choice([1e-3, 1.0, 30.0])
         p = pts[rng.integers(30)] + rng.normal(0, 2, (n, 2))
-        heading, nominal, *geometry = kernels.sample_targets(h, np.ascontiguousarray(slots, dtype=np.float64), p, path.points, path.s)
+        heading, nominal, *geometry = kernels.sample_targets(h, np.ascontiguousarray(slots, dtype=np.float64), p, path.table, path.s)
         want = float(mean_heading(h))
         assert heading == want
         assert np.array_equal(nominal, rotate(slots, want))
-        for got, ref in zip(geometry, kernels.oracle_path(p, path.points, path.s)):
+        for got, ref in zip(geometry, kernels.oracle_path(p, path.table, path.s)):
             assert np.array_equal(got, ref)
 
 
