@@ -598,7 +598,8 @@ def oracle_fit(p, c, q, tangent, segs, discs, widths, clearance, slots):  # prag
 
 
 @nb.njit(cache=True)
-def finish_many(w, per_robot, s_old, s, goal_dist, errors, closest, steps, events, goal_radius, stop_on_collision, max_cycles, returns):  # pragma: no cover
+def finish_many(w, per_robot, s_old, s, goal_dist, errors, closest, steps, ev_o, ev_r, books, goal_radius, stop_on_collision, max_cycles,
+                returns):  # pragma: no cover
     """The rest of a step of B worlds of N robots without the episode metrics: the closest
     library shape's error (as :class:`deform_env.episode.ShapeObserver` picks it), the rewards
     (:func:`rewards`), the returns and the episode ends.
@@ -609,7 +610,9 @@ def finish_many(w, per_robot, s_old, s, goal_dist, errors, closest, steps, event
         errors: ``(B, F)`` every library shape's label-free error, m.
         closest: ``(B,)`` each world's last closest shape (-1: none), updated.
         steps: ``(B,)`` each world's step count before this step, incremented.
-        events: ``(B * N,)`` collision events of the step; goal_radius: m.
+        ev_o, ev_r: ``(B, N)`` the step's collision events with obstacles and with teammates;
+            books: ``(B, 2)`` each world's events so far (obstacle, robot), added to.
+        goal_radius: m.
         stop_on_collision: terminate at the first collision; max_cycles: ``(B,)`` episode lengths.
         returns: ``(B, N)`` the episode returns so far, updated.
 
@@ -623,6 +626,7 @@ def finish_many(w, per_robot, s_old, s, goal_dist, errors, closest, steps, event
     err = np.empty(b_count)
     terminated = np.zeros(b_count, np.bool_)
     truncated = np.zeros(b_count, np.bool_)
+    events = np.empty(n, np.int64)
     for b in range(b_count):
         steps[b] += 1
         last = closest[b]
@@ -641,11 +645,14 @@ def finish_many(w, per_robot, s_old, s, goal_dist, errors, closest, steps, event
         r0, r1 = b * n, (b + 1) * n
         reached = True
         total = 0
-        for i in range(r0, r1):
-            if not goal_dist[i] <= goal_radius:
+        for i in range(n):
+            if not goal_dist[r0 + i] <= goal_radius:
                 reached = False
+            events[i] = ev_o[b, i] + ev_r[b, i]
             total += events[i]
-        rb, tb = rewards(w, s[r0:r1] - s_old[r0:r1], err[b], events[r0:r1], reached, per_robot)
+            books[b, 0] += ev_o[b, i]
+            books[b, 1] += ev_r[b, i]
+        rb, tb = rewards(w, s[r0:r1] - s_old[r0:r1], err[b], events, reached, per_robot)
         for i in range(n):
             rew[b, i] = rb[i]
             returns[b, i] += rb[i]

@@ -178,21 +178,28 @@ _STATE = ("p", "a", "v", "w", "jp", "jg", "touch_o", "last_o", "jn_o", "touch_r"
 
 
 @nb.njit(cache=True, nogil=True)
+def _scratch(n, shapes):  # pragma: no cover - compiled
+    """The work arrays of :func:`_world_period` for worlds of n robots and up to ``shapes``
+    static shapes: the contacts (kind, i, j, nx, ny, dist, bias, normal mass, jn, jbias), the
+    control bodies' velocities, the pairs overlapping in a sub-step, the robots in some contact."""
+    return (np.empty((n * shapes + n * (n - 1) // 2, 10)), np.zeros((n, 2)), np.empty((n, shapes), np.bool_), np.empty((n, n), np.bool_),
+            np.empty(n, np.bool_))
+
+
+@nb.njit(cache=True, nogil=True)
 def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touch_o, last_o, jn_o, touch_r, last_r, jn_r, clock, ev_o,
-                  ev_r, vb, cst, substeps, iterations, event_gap):  # pragma: no cover - compiled
-    """One control period of one world of n robots (its rows of the state arrays)."""
+                  ev_r, vb, cst, substeps, iterations, event_gap, scratch):  # pragma: no cover - compiled
+    """One control period of one world of n robots (its rows of the state arrays), in the work
+    arrays of :func:`_scratch` (their contents do not matter)."""
     h, m_inv, k_a, i_inv, i_sum, jmax_p, jmax_g, slop, bias_coef = cst[0], cst[1], cst[2], cst[3], cst[4], cst[5], cst[6], cst[7], cst[8]
     radius = cst[9]
     ns = caps.shape[0] + boxes.shape[0] + 4
-    # scratch: the contacts (kind, i, j, nx, ny, dist, bias, normal mass, jn, jbias), the control
-    # bodies' velocities, the pairs overlapping in this sub-step.  The bias velocities ``vb``
-    # (the contacts' overlap correction) are state: Chipmunk moves a body by the last sub-step's
-    # bias velocity at the next one, the first of the next period included.
-    con = np.empty((n * ns + n * (n - 1) // 2, 10))
-    body = np.zeros((n, 2))
-    now_o = np.empty((n, ns), np.bool_)
-    now_r = np.empty((n, n), np.bool_)
-    involved = np.empty(n, np.bool_)  # the robots in some contact this sub-step
+    # the bias velocities ``vb`` (the contacts' overlap correction) are state: Chipmunk moves a
+    # body by the last sub-step's bias velocity at the next one, the first of the next period
+    # included
+    con_all, body, now_all, now_r, involved = scratch
+    con = con_all[: n * ns + n * (n - 1) // 2]
+    now_o = now_all[:, :ns]
     for i in range(n):
         ev_o[i] = 0
         ev_r[i] = 0
@@ -323,7 +330,7 @@ def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touc
 
 
 @nb.njit(cache=True, nogil=True)
-def _batch_world(k, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap):  # pragma: no cover
+def _batch_world(k, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap, scratch):  # pragma: no cover
     p, a, v, w, jp, jg, touch_o, last_o, jn_o, touch_r, last_r, jn_r, clock, ev_o, ev_r, vb = st
     r0, r1 = k * n, (k + 1) * n
     cp = caps[cap_off[k] : cap_off[k + 1]]
@@ -331,19 +338,43 @@ def _batch_world(k, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, 
     ns = cp.shape[0] + bx.shape[0] + 4
     _world_period(n, p[r0:r1], a[r0:r1], v[r0:r1], w[r0:r1], jp[r0:r1], jg[r0:r1], cmd_v[r0:r1], cmd_w[r0:r1], cp, bx, bounds[k],
                   touch_o[r0:r1, :ns], last_o[r0:r1, :ns], jn_o[r0:r1, :ns], touch_r[r0:r1], last_r[r0:r1], jn_r[r0:r1], clock[k : k + 1],
-                  ev_o[r0:r1], ev_r[r0:r1], vb[r0:r1], cst, substeps, iterations, event_gap)
+                  ev_o[r0:r1], ev_r[r0:r1], vb[r0:r1], cst, substeps, iterations, event_gap, scratch)
 
 
 @nb.njit(cache=True, nogil=True)
-def _step_serial(n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap):  # pragma: no cover
+def _step_serial(n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap, blocks):  # pragma: no cover
+    scratch = _scratch(n, st[6].shape[1])
     for k in range(cap_off.shape[0] - 1):
-        _batch_world(k, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap)
+        _batch_world(k, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap, scratch)
 
 
 @nb.njit(cache=True, nogil=True, parallel=True)
-def _step_parallel(n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap):  # pragma: no cover
-    for k in nb.prange(cap_off.shape[0] - 1):
-        _batch_world(k, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap)
+def _step_parallel(n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap, blocks):  # pragma: no cover
+    """:func:`_step_serial` on numba's threads: ``prange`` over ``blocks`` blocks of consecutive
+    worlds, each block's work arrays allocated once."""
+    b_count = cap_off.shape[0] - 1
+    blocks = max(1, min(b_count, blocks))
+    for q in nb.prange(blocks):
+        scratch = _scratch(n, st[6].shape[1])
+        for k in range(q * b_count // blocks, (q + 1) * b_count // blocks):
+            _batch_world(k, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap, scratch)
+
+
+@nb.njit(cache=True)
+def _contact(touch_o, touch_r, b_count, n):  # pragma: no cover - compiled
+    """``(B, N)``: robot i of world b touches a static shape (a row of ``touch_o`` ``(B * N, S)``)
+    or a teammate (its row or its column of world b's block of ``touch_r`` ``(B * N, N)``)."""
+    out = np.zeros((b_count, n), np.bool_)
+    for b in range(b_count):
+        r0 = b * n
+        for i in range(n):
+            hit = False
+            for j in range(touch_o.shape[1]):
+                hit = hit or touch_o[r0 + i, j]
+            for j in range(n):
+                hit = hit or touch_r[r0 + i, j] or touch_r[r0 + j, i]
+            out[b, i] = hit
+    return out
 
 
 def _empty_state(worlds: int, n: int, shapes: int) -> list[np.ndarray]:
@@ -385,6 +416,7 @@ class KinematicWorld:
         n = self.num_robots = len(positions)
         self.num_shapes = len(self.obstacles.capsules) + len(self.obstacles.boxes) + 4
         self.constants = constants(robot, config)
+        self._work = _scratch(n, self.num_shapes)  # the kernel's work arrays
         st = _empty_state(1, n, self.num_shapes)
         st[0][:] = np.asarray(positions, np.float64).reshape(n, 2)
         st[1][:] = np.asarray(headings, np.float64).reshape(n)
@@ -455,7 +487,8 @@ class KinematicWorld:
             raise ValueError(f"step: v and w must have shape ({n},), got {np.shape(v)} and {np.shape(w)}")
         st, o = self._st, self.obstacles
         _world_period(self.num_robots, *st[:6], np.ascontiguousarray(v, np.float64), np.ascontiguousarray(w, np.float64), o.capsules, o.boxes,
-                      o.bounds, *st[6:12], st[12], st[13], st[14], st[15], self.constants, self.config.substeps, self.iterations, self.config.event_gap)
+                      o.bounds, *st[6:12], st[12], st[13], st[14], st[15], self.constants, self.config.substeps, self.iterations, self.config.event_gap,
+                      self._work)
         return self.obstacle_events.copy(), self.robot_events.copy()
 
 
@@ -542,7 +575,7 @@ class KinematicBatch:
         x0 = self.worlds[0]
         run = _step_parallel if parallel and self.num_worlds > 1 else _step_serial
         run(self.num_robots, tuple(self.state), np.ascontiguousarray(v, np.float64), np.ascontiguousarray(w, np.float64), *statics,
-            x0.constants, x0.config.substeps, x0.iterations, x0.config.event_gap)
+            x0.constants, x0.config.substeps, x0.iterations, x0.config.event_gap, 8 * nb.get_num_threads())
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """``(positions (B * N, 2) m, headings (B * N,) rad wrapped to [-pi, pi))``."""
@@ -550,6 +583,4 @@ class KinematicBatch:
 
     def contact(self) -> np.ndarray:
         """``(B, N)`` whether each robot touches an obstacle or a teammate now."""
-        b, n = self.num_worlds, self.num_robots
-        tr = self.state[9].reshape(b, n, n)
-        return self.state[6].reshape(b, n, -1).any(axis=2) | tr.any(axis=2) | tr.any(axis=1)
+        return _contact(self.state[6], self.state[9], self.num_worlds, self.num_robots)

@@ -283,11 +283,9 @@ class VectorFormationEnv(gymnasium.vector.VectorEnv):
                 v, w, clipped, (ev_o, ev_r), p1, h1, vel, s, look, ranges, obs, ob_clip, clear, clear_r, gd, heading, errors)
         else:
             rewards, terms, form_err, terminated, truncated = kernels.finish_many(
-                self._reward_w, e0.reward_config.per_robot, self._s, s, gd, errors, self._closest, self._steps, (ev_o + ev_r).ravel(),
+                self._reward_w, e0.reward_config.per_robot, self._s, s, gd, errors, self._closest, self._steps, ev_o, ev_r, self._events,
                 e0.goal_radius, e0.terminate_on_collision, self._max_cycles, self._returns,
             )
-            self._events[:, 0] += ev_o.sum(axis=1)
-            self._events[:, 1] += ev_r.sum(axis=1)
             if kin is not None:
                 contact = kin.contact()
             else:

@@ -164,8 +164,9 @@ def test_batched_shape_choice_is_the_shape_observers(forms):
     for step in range(1, 40):
         errors = rng.uniform(0, 1, (b, len(lib)))
         s0, s1 = np.zeros(b * n), rng.uniform(0, 0.01, b * n)
+        none = np.zeros((b, n), np.int64)
         _, _, err, _, _ = kernels.finish_many(RewardConfig().weights(), False, s0, s1, np.full(b * n, 9.0), errors, closest, steps,
-                                              np.zeros(b * n, np.int64), 1.0, False, np.full(b, 1000), returns)
+                                              none, none, np.zeros((b, 2), np.int64), 1.0, False, np.full(b, 1000), returns)
         for k, ob in enumerate(observers):
             cand = ob.candidates(step)
             _, want = ob.take(errors[k][cand], cand)

@@ -161,3 +161,18 @@ def test_bad_batch_input_is_named():
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         world.step(np.zeros(2), np.zeros(3))
     world.step(np.zeros(3), np.zeros(3))  # still usable
+
+
+def test_the_batchs_contact_query_is_the_numpy_one():
+    """``KinematicBatch.contact``'s compiled query: a robot touches a shape (its row of the
+    obstacle flags) or a teammate (its row or column of its world's robot flags)."""
+    from deform_env.kinematic import _contact
+
+    rng = np.random.default_rng(3)
+    for b, n, shapes in ((1, 1, 4), (3, 4, 6), (5, 7, 9)):
+        for p in (0.02, 0.2):
+            to = rng.random((b * n, shapes)) < p
+            tr = rng.random((b * n, n)) < p
+            t3 = tr.reshape(b, n, n)
+            want = to.reshape(b, n, -1).any(axis=2) | t3.any(axis=2) | t3.any(axis=1)
+            assert np.array_equal(_contact(to, tr, b, n), want)
