@@ -87,6 +87,28 @@ def test_kinematic_worlds_are_kinematic_parallel_envs(metrics, threads):
     assert len(ended) == 6 and sum(events) > 0
 
 
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="numba has one thread here (NUMBA_NUM_THREADS)")
+@pytest.mark.parametrize("dynamics", ["pymunk", "kinematic"])
+def test_many_worlds_per_thread_block_are_the_one_thread_worlds(dynamics):
+    """More worlds than the threaded kernels' blocks (40 worlds, 16 blocks on two threads: the
+    work arrays of a block reused from world to world, in generated worlds of several shape
+    counts, with autoresets): every observation, reward and end is the one-thread batch's."""
+    kw = dict(scenario="random_forest", num_robots=4, metrics=False, max_cycles=30, dynamics=dynamics)
+    one, two = VectorFormationEnv(40, threads=1, **kw), VectorFormationEnv(40, threads=2, **kw)
+    o1, _ = one.reset(seed=3)
+    o2, _ = two.reset(seed=3)
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(70):
+        a = rng.uniform(-1, 1, (40, 4, 2)).astype(np.float32)
+        r1, r2 = one.step(a), two.step(a)
+        for x, y in zip(r1[:4], r2[:4]):
+            assert np.array_equal(x, y)
+        assert np.array_equal(r1[4]["formation_error"], r2[4]["formation_error"])
+        ends += int(r1[2].sum() + r1[3].sum())
+    assert ends >= 40
+
+
 def test_twelve_robots_pick_the_same_formation_candidates():
     assert len(_compare(3, 12, "corridor", False, 50, 25)) == 6
 
