@@ -1,4 +1,4 @@
-"""The README's throughput tables are rendered from the committed runs of
+"""The README's throughput tables and ledger are rendered from the committed runs of
 ``benchmarks/env_throughput.py --out`` (``docs/results/throughput/*.json``): a hand edit of a
 cell, or runs that no longer say what the tables say, fail here."""
 
@@ -262,4 +262,176 @@ def test_the_readme_throughput_tables_match_their_runs():
     text = (ROOT / "README.md").read_text()
     m = re.search(re.escape(BEGIN) + r"\n(.*?)\n" + re.escape(END), text, re.S)
     assert m, "README.md lacks the env-throughput markers"
-    assert m.group(1) == render(), "README's throughput tables differ from docs/results/throughput/*.json: paste render() between the markers"
+    assert m.group(1) == render(), "README's throughput tables differ from docs/results/throughput/*.json: run `python tests/test_throughput_doc.py --write`"
+
+
+LEDGER_BEGIN, LEDGER_END = "<!-- env-throughput-ledger:begin -->", "<!-- env-throughput-ledger:end -->"
+SINGLE_AT_LEAST, N50_AT_LEAST, VECTOR_AT_LEAST, ROLLOUT_AT_LEAST, TRAIN_AT_LEAST = 2.0, 1500.0, 2.0, 5.0, 3.0
+
+
+def _runs() -> list[dict]:
+    """Every committed run but the experiments (code that was tried and not kept), oldest first."""
+    every = sorted((json.loads(p.read_text()) | {"_file": p.name} for p in ROWS.glob("*.json")), key=lambda d: d["provenance"]["date"])
+    return [d for d in every if not d["_file"].endswith("_experiment.json")]
+
+
+def _code(d: dict) -> str:
+    """A run's commit, seven hex digits (``.dirty`` kept: the stamp is taken when the run ends)."""
+    v = d["provenance"]["code_version"].split("+g")[-1]
+    return v[:7] + (".dirty" if v.endswith(".dirty") else "")
+
+
+def _link(d: dict) -> str:
+    return f"[`{d['_file'].removesuffix('.json')}`](docs/results/throughput/{d['_file']})"
+
+
+def _of(hits: list[bool]) -> str:
+    return f"{sum(hits)} of {len(hits)}"
+
+
+def _ppo_variant(d: dict) -> str:
+    """The PPO settings a run changed from the benchmark's defaults ('' for none)."""
+    flags = ("--ppo-epochs", "--ppo-batch", "--ppo-copies", "--ppo-threads", "--ppo-torch-threads", "--tiny")
+    argv, out = d.get("argv", []), []
+    for i, a in enumerate(argv):
+        key = a.split("=")[0]
+        if key in flags:
+            out.append(a if "=" in a else f"{a} {argv[i + 1]}")
+    return " ".join(out)
+
+
+def _all_four(got: dict, key: str) -> bool:
+    """Whether a many-worlds ratio reaches the line at B = 1 024 and 4 096 on one thread and on two."""
+    xs = [x for b in ("B1024", "B4096") for x in got[key, b]]
+    return len(xs) == 4 and min(xs) >= VECTOR_AT_LEAST
+
+
+def render_ledger() -> str:
+    """Every quiet run against each acceptance line of the throughput issue, with the counts.
+
+    One table per section: a row per committed run with nothing started beside it (the runs
+    under load are in the tables block's last sentence), its code, and each figure beside the
+    line the issue asks.  The counts are over the rows that measure a figure, and over the rows
+    of the newest code; a figure the run did not measure is a dash.
+    """
+    quiet = [d for d in _runs() if not d.get("load")]
+    newest = _code(quiet[-1])
+    out: list[str] = []
+
+    single = [d for d in quiet if "single" in d and "deform_open_N50" in d["single"]["results"]]
+    variants = (("kinematic", "kinematic"), ("lazy_infos", "lazy infos"), ("kinematic_lazy_infos", "kinematic, lazy infos"),
+                ("rotated", "rotated rays"), ("kinematic_lazy_infos_rotated", "kinematic, lazy infos, rotated rays"),
+                ("threads2", "threads=2"), ("kinematic_threads2", "kinematic, threads=2"))
+    out += ["Single env (N = 4 on `corridor` against MPE2 `simple_spread` in the same rounds; N = 50 on `open`, steps/s at the "
+            "median chunk; the paired column is a named commit's time per step over ours, each in a child process, chunk by chunk):", "",
+            "| run | code | load at start | MPE2, N = 4 | N = 4 ratio (2 asked) | N = 50, defaults (1 500 asked) | N = 50, fastest setting | "
+            "paired over: N = 4 / 12 / 50 |", "|---|---|---|---|---|---|---|---|"]
+    hits4, hits50, hits50_any, new4, new50 = [], [], [], [], []
+    for d in single:
+        s, res = d["single"], d["single"]["results"]
+        peer = s["peer"]
+        n4, n50 = s["ratios"].get("N4"), res["deform_open_N50"]["median"]
+        best = max(((res[f"deform_open_N50_{k}"]["median"], label) for k, label in variants if f"deform_open_N50_{k}" in res), default=None)
+        paired = s.get("ratios_vs_baseline")
+        cells = [_link(d), f"`{_code(d)}`", f"{d['load_average'][0]:.1f}", _n(res[f"{peer}_N4"]["median"]) if f"{peer}_N4" in res else "–",
+                 _x(n4) if n4 else "–", _n(n50), f"{_n(best[0])} ({best[1]})" if best else "–",
+                 (f"`{s['baseline_commit'][:7]}`: " + " / ".join(f"{paired[k]:.3f}" for k in ("N4", "N12", "N50") if k in paired)) if paired else "–"]
+        out.append("| " + " | ".join(cells) + " |")
+        if n4:
+            hits4.append(n4 >= SINGLE_AT_LEAST)
+        hits50.append(n50 >= N50_AT_LEAST)
+        hits50_any.append(max(n50, best[0] if best else 0.0) >= N50_AT_LEAST)
+        if _code(d) == newest:
+            new4.append(bool(n4) and n4 >= SINGLE_AT_LEAST)
+            new50.append(n50 >= N50_AT_LEAST)
+    out += ["", f"N = 4 at 2x MPE2 or more: {_of(hits4)} runs ({_of(new4)} of code `{newest}`). N = 50 at 1 500 steps/s or more on the "
+            f"defaults (pymunk, exact rays, eager infos, one thread): {_of(hits50)} ({_of(new50)} of code `{newest}`); "
+            f"on the defaults or one of the other settings timed: {_of(hits50_any)}."]
+
+    vector = [d for d in quiet if "vector" in d]
+    out += ["", "Many worlds (VMAS `navigation`, 4 agents with lidar, on CPU, in the same rounds; each ratio is ours, metrics off, over VMAS "
+            "in the same group of rounds, torch and ours on 1 thread / on 2; \"VMAS's sensing\" is ours with a 12-ray lidar and no camera on "
+            "`dynamics=\"kinematic\"`):", "",
+            "| run | code | VMAS env-steps/s, B = 1 024 | B = 4 096 | ours (defaults), B = 1 024 | B = 4 096 | "
+            "VMAS's sensing, kinematic, B = 1 024 | B = 4 096 |", "|---|---|---|---|---|---|---|---|"]
+    hits_def, hits_twelve, new_twelve = [], [], []
+    for d in vector:
+        v = d["vector"]
+        ts = v["torch_threads"]
+        mine = v.get("deform_threads")
+        row = [_link(d), f"`{_code(d)}`"]
+
+
+        for key in ("vmas_navigation_torch{t}",):
+            for b in ("B1024", "B4096"):
+                g = v["results"].get(b, {})
+                xs = [g.get(f"torch{t}", {}).get(key.format(t=t), {}).get("env_steps_per_s") for t in ts]
+                row.append(" / ".join(_n(x) for x in xs if x) or "–")
+        got = {}
+        for key in ("ratio_vs_vmas_torch{t}", "ratio_kinematic_lidar12_vs_vmas_torch{t}"):
+            for b in ("B1024", "B4096"):
+                xs = [x for t in ts if (x := v["results"].get(b, {}).get(f"torch{t}", {}).get(key.format(t=t)))]
+                text = " / ".join(_x(x) for x in xs)
+                row.append((text + ("" if mine else " (ours on 1 thread in both)")) if text else "–")
+                got[key, b] = xs
+        out.append("| " + " | ".join(row) + " |")
+        hits_def.append(_all_four(got, "ratio_vs_vmas_torch{t}"))
+        if got["ratio_kinematic_lidar12_vs_vmas_torch{t}", "B1024"]:
+            hits_twelve.append(_all_four(got, "ratio_kinematic_lidar12_vs_vmas_torch{t}"))
+            if _code(d) == newest:
+                new_twelve.append(hits_twelve[-1])
+    out += ["", f"2x VMAS or more at B = 1 024 and at B = 4 096, on 1 thread and on 2 (all four): ours on the defaults in {_of(hits_def)} runs; "
+            f"VMAS's sensing on the kinematic dynamics in {_of(hits_twelve)} ({_of(new_twelve)} of code `{newest}`)."]
+
+    ppo = [d for d in quiet if "ppo" in d and "baseline_modules" in d["ppo"]]
+    out += ["", "PPO (the benchmark's 32 copies x 4 robots unless the settings say otherwise; each ratio is the vector engine's robot-steps/s "
+            "over the copies of `764964b`, `deform train ppo` when the throughput issue was filed, in the same rounds):", "",
+            "| run | code | settings changed | rollout (5x asked) | end to end (3x asked) | end to end, kinematic | update's share of the vector run |",
+            "|---|---|---|---|---|---|---|"]
+    hits_roll, hits_train, hits_kin, new_train = [], [], [], []
+    for d in ppo:
+        p = d["ppo"]
+        changed = _ppo_variant(d)
+        kin = p.get("kinematic_train_ratio_vs_baseline")
+        share = p["results"].get("vector (VectorVecEnv)", {}).get("update_share")
+        out.append(f"| {_link(d)} | `{_code(d)}` | {f'`{changed}`' if changed else '–'} | {_x(p['rollout_ratio_vs_baseline'])}x | "
+                   f"{_x(p['train_ratio_vs_baseline'])}x | {f'{_x(kin)}x' if kin else '–'} | {f'{100 * share:.0f} %' if share else '–'} |")
+        if not changed:
+            hits_roll.append(p["rollout_ratio_vs_baseline"] >= ROLLOUT_AT_LEAST)
+            hits_train.append(p["train_ratio_vs_baseline"] >= TRAIN_AT_LEAST)
+            if kin:
+                hits_kin.append(kin >= TRAIN_AT_LEAST)
+            if _code(d) == newest:
+                new_train.append(hits_train[-1])
+    out += ["", f"On the benchmark's own settings: rollout at 5x or more in {_of(hits_roll)} runs; end to end at 3x or more in {_of(hits_train)} "
+            f"({_of(new_train)} of code `{newest}`), on the kinematic dynamics in {_of(hits_kin)}. The rows with changed settings are not counted."]
+    return "\n".join(out).strip()
+
+
+def test_the_readme_throughput_ledger_matches_its_runs():
+    text = (ROOT / "README.md").read_text()
+    m = re.search(re.escape(LEDGER_BEGIN) + r"\n(.*?)\n" + re.escape(LEDGER_END), text, re.S)
+    assert m, "README.md lacks the env-throughput-ledger markers"
+    assert m.group(1) == render_ledger(), ("README's throughput ledger differs from docs/results/throughput/*.json: "
+                                           "run `python tests/test_throughput_doc.py --write`")
+
+
+def write() -> None:
+    """Paste both rendered blocks between their markers in README.md."""
+    path = ROOT / "README.md"
+    text = path.read_text()
+    for begin, end, block in ((BEGIN, END, render()), (LEDGER_BEGIN, LEDGER_END, render_ledger())):
+        pattern = re.escape(begin) + r"\n(?:.*?\n)?" + re.escape(end)
+        if not re.search(pattern, text, re.S):
+            raise SystemExit(f"README.md lacks the markers {begin} ... {end}")
+        new = f"{begin}\n{block}\n{end}"
+        text = re.sub(pattern, lambda _, new=new: new, text, flags=re.S)
+    path.write_text(text)
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] != ["--write"]:
+        raise SystemExit("usage: python tests/test_throughput_doc.py --write  (renders the README's throughput blocks from the runs)")
+    write()
