@@ -315,7 +315,6 @@ def render_ledger() -> str:
     of the newest code; a figure the run did not measure is a dash.
     """
     quiet = [d for d in _runs() if not d.get("load")]
-    newest = _code(quiet[-1])
     out: list[str] = []
 
     single = [d for d in quiet if "single" in d and "deform_open_N50" in d["single"]["results"]]
@@ -326,6 +325,7 @@ def render_ledger() -> str:
             "median chunk; the paired column is a named commit's time per step over ours, each in a child process, chunk by chunk):", "",
             "| run | code | load at start | MPE2, N = 4 | N = 4 ratio (2 asked) | N = 50, defaults (1 500 asked) | N = 50, fastest setting | "
             "paired over: N = 4 / 12 / 50 |", "|---|---|---|---|---|---|---|---|"]
+    newest = _code(single[-1])  # the counts "of code ..." are over the newest row's code, section by section
     hits4, hits50, hits50_any, new4, new50 = [], [], [], [], []
     for d in single:
         s, res = d["single"], d["single"]["results"]
@@ -354,6 +354,7 @@ def render_ledger() -> str:
             "`dynamics=\"kinematic\"`):", "",
             "| run | code | VMAS env-steps/s, B = 1 024 | B = 4 096 | ours (defaults), B = 1 024 | B = 4 096 | "
             "VMAS's sensing, kinematic, B = 1 024 | B = 4 096 |", "|---|---|---|---|---|---|---|---|"]
+    newest = _code(vector[-1])
     hits_def, hits_twelve, new_twelve = [], [], []
     for d in vector:
         v = d["vector"]
@@ -388,7 +389,9 @@ def render_ledger() -> str:
             "over the copies of `764964b`, `deform train ppo` when the throughput issue was filed, in the same rounds):", "",
             "| run | code | settings changed | rollout (5x asked) | end to end (3x asked) | end to end, kinematic | update's share of the vector run |",
             "|---|---|---|---|---|---|---|"]
+    newest = _code([d for d in ppo if not _ppo_variant(d)][-1])
     hits_roll, hits_train, hits_kin, new_train = [], [], [], []
+    trained_roll, trained_train = [], []  # as `deform train ppo` runs each engine (torch's default threads)
     for d in ppo:
         p = d["ppo"]
         changed = _ppo_variant(d)
@@ -396,6 +399,9 @@ def render_ledger() -> str:
         share = p["results"].get("vector (VectorVecEnv)", {}).get("update_share")
         out.append(f"| {_link(d)} | `{_code(d)}` | {f'`{changed}`' if changed else '–'} | {_x(p['rollout_ratio_vs_baseline'])}x | "
                    f"{_x(p['train_ratio_vs_baseline'])}x | {f'{_x(kin)}x' if kin else '–'} | {f'{100 * share:.0f} %' if share else '–'} |")
+        if changed == "--ppo-torch-threads 0":
+            trained_roll.append(p["rollout_ratio_vs_baseline"] >= ROLLOUT_AT_LEAST)
+            trained_train.append(p["train_ratio_vs_baseline"] >= TRAIN_AT_LEAST)
         if not changed:
             hits_roll.append(p["rollout_ratio_vs_baseline"] >= ROLLOUT_AT_LEAST)
             hits_train.append(p["train_ratio_vs_baseline"] >= TRAIN_AT_LEAST)
@@ -404,7 +410,10 @@ def render_ledger() -> str:
             if _code(d) == newest:
                 new_train.append(hits_train[-1])
     out += ["", f"On the benchmark's own settings: rollout at 5x or more in {_of(hits_roll)} runs; end to end at 3x or more in {_of(hits_train)} "
-            f"({_of(new_train)} of code `{newest}`), on the kinematic dynamics in {_of(hits_kin)}. The rows with changed settings are not counted."]
+            f"({_of(new_train)} of code `{newest}`), on the kinematic dynamics in {_of(hits_kin)}. As `deform train ppo` runs each engine "
+            f"(`--ppo-torch-threads 0`: torch's default threads for the copies, `764964b`'s copies and the vector engine's updates, one torch "
+            f"thread for the vector engine's rollouts): rollout at 5x or more in {_of(trained_roll)}, end to end at 3x or more in "
+            f"{_of(trained_train)}. The other rows with changed settings are not counted."]
     return "\n".join(out).strip()
 
 
