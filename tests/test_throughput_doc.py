@@ -285,8 +285,22 @@ def _link(d: dict) -> str:
     return f"[`{d['_file'].removesuffix('.json')}`](docs/results/throughput/{d['_file']})"
 
 
-def _of(hits: list[bool]) -> str:
-    return f"{sum(hits)} of {len(hits)}"
+def _machine(d: dict) -> str:
+    """The kind of machine a run was made on: its CPU's name and, where recorded, NumPy's SIMD
+    level (``EPYC, AVX2``); ratios against the torch-based peers move with it."""
+    cpu = d["provenance"].get("cpu", "")
+    name = "Xeon" if "Xeon" in cpu else "EPYC" if "EPYC" in cpu else cpu or "?"
+    numerics = d["provenance"].get("numerics")
+    return f"{name}, {numerics.split('/')[-1]}" if numerics else name
+
+
+def _of(hits: list[tuple[str, bool]]) -> str:
+    """``k of n`` over ``(machine, hit)`` pairs, and by machine where the rows have several."""
+    kinds = sorted({m for m, _ in hits})
+    text = f"{sum(h for _, h in hits)} of {len(hits)}"
+    if len(kinds) > 1:
+        text += " [" + "; ".join(f"{k} {sum(h for m, h in hits if m == k)} of {sum(m == k for m, _ in hits)}" for k in kinds) + "]"
+    return text
 
 
 def _ppo_variant(d: dict) -> str:
@@ -323,8 +337,8 @@ def render_ledger() -> str:
                 ("threads2", "threads=2"), ("kinematic_threads2", "kinematic, threads=2"))
     out += ["Single env (N = 4 on `corridor` against MPE2 `simple_spread` in the same rounds; N = 50 on `open`, steps/s at the "
             "median chunk; the paired column is a named commit's time per step over ours, each in a child process, chunk by chunk):", "",
-            "| run | code | load at start | MPE2, N = 4 | N = 4 ratio (2 asked) | N = 50, defaults (1 500 asked) | N = 50, fastest setting | "
-            "paired over: N = 4 / 12 / 50 |", "|---|---|---|---|---|---|---|---|"]
+            "| run | code | machine | load at start | MPE2, N = 4 | N = 4 ratio (2 asked) | N = 50, defaults (1 500 asked) | N = 50, fastest setting | "
+            "paired over: N = 4 / 12 / 50 |", "|---|---|---|---|---|---|---|---|---|"]
     newest = _code(single[-1])  # the counts "of code ..." are over the newest row's code, section by section
     hits4, hits50, hits50_any, new4, new50 = [], [], [], [], []
     for d in single:
@@ -333,34 +347,36 @@ def render_ledger() -> str:
         n4, n50 = s["ratios"].get("N4"), res["deform_open_N50"]["median"]
         best = max(((res[f"deform_open_N50_{k}"]["median"], label) for k, label in variants if f"deform_open_N50_{k}" in res), default=None)
         paired = s.get("ratios_vs_baseline")
-        cells = [_link(d), f"`{_code(d)}`", f"{d['load_average'][0]:.1f}", _n(res[f"{peer}_N4"]["median"]) if f"{peer}_N4" in res else "–",
+        cells = [_link(d), f"`{_code(d)}`", _machine(d), f"{d['load_average'][0]:.1f}", _n(res[f"{peer}_N4"]["median"]) if f"{peer}_N4" in res else "–",
                  _x(n4) if n4 else "–", _n(n50), f"{_n(best[0])} ({best[1]})" if best else "–",
                  (f"`{s['baseline_commit'][:7]}`: " + " / ".join(f"{paired[k]:.3f}" for k in ("N4", "N12", "N50") if k in paired)) if paired else "–"]
         out.append("| " + " | ".join(cells) + " |")
         if n4:
-            hits4.append(n4 >= SINGLE_AT_LEAST)
-        hits50.append(n50 >= N50_AT_LEAST)
-        hits50_any.append(max(n50, best[0] if best else 0.0) >= N50_AT_LEAST)
+            hits4.append((_machine(d), n4 >= SINGLE_AT_LEAST))
+        hits50.append((_machine(d), n50 >= N50_AT_LEAST))
+        hits50_any.append((_machine(d), max(n50, best[0] if best else 0.0) >= N50_AT_LEAST))
         if _code(d) == newest:
-            new4.append(bool(n4) and n4 >= SINGLE_AT_LEAST)
-            new50.append(n50 >= N50_AT_LEAST)
-    out += ["", f"N = 4 at 2x MPE2 or more: {_of(hits4)} runs ({_of(new4)} of code `{newest}`). N = 50 at 1 500 steps/s or more on the "
-            f"defaults (pymunk, exact rays, eager infos, one thread): {_of(hits50)} ({_of(new50)} of code `{newest}`); "
-            f"on the defaults or one of the other settings timed: {_of(hits50_any)}."]
+            new4.append((_machine(d), bool(n4) and n4 >= SINGLE_AT_LEAST))
+            new50.append((_machine(d), n50 >= N50_AT_LEAST))
+    out += ["", "Counts (the runs at the line or past it, of the runs that measure it; by machine in brackets):", "",
+            f"- N = 4 at 2x MPE2 or more: {_of(hits4)}; of code `{newest}`: {_of(new4)}.",
+            f"- N = 50 at 1 500 steps/s or more on the defaults (pymunk, exact rays, eager infos, one thread): {_of(hits50)}; "
+            f"of code `{newest}`: {_of(new50)}.",
+            f"- N = 50 at 1 500 steps/s or more on the defaults or one of the other settings timed: {_of(hits50_any)}."]
 
     vector = [d for d in quiet if "vector" in d]
     out += ["", "Many worlds (VMAS `navigation`, 4 agents with lidar, on CPU, in the same rounds; each ratio is ours, metrics off, over VMAS "
             "in the same group of rounds, torch and ours on 1 thread / on 2; \"VMAS's sensing\" is ours with a 12-ray lidar and no camera on "
             "`dynamics=\"kinematic\"`):", "",
-            "| run | code | VMAS env-steps/s, B = 1 024 | B = 4 096 | ours (defaults), B = 1 024 | B = 4 096 | "
-            "VMAS's sensing, kinematic, B = 1 024 | B = 4 096 |", "|---|---|---|---|---|---|---|---|"]
+            "| run | code | machine | VMAS env-steps/s, B = 1 024 | B = 4 096 | ours (defaults), B = 1 024 | B = 4 096 | "
+            "VMAS's sensing, kinematic, B = 1 024 | B = 4 096 |", "|---|---|---|---|---|---|---|---|---|"]
     newest = _code(vector[-1])
     hits_def, hits_twelve, new_twelve = [], [], []
     for d in vector:
         v = d["vector"]
         ts = v["torch_threads"]
         mine = v.get("deform_threads")
-        row = [_link(d), f"`{_code(d)}`"]
+        row = [_link(d), f"`{_code(d)}`", _machine(d)]
 
 
         for key in ("vmas_navigation_torch{t}",):
@@ -376,19 +392,20 @@ def render_ledger() -> str:
                 row.append((text + ("" if mine else " (ours on 1 thread in both)")) if text else "–")
                 got[key, b] = xs
         out.append("| " + " | ".join(row) + " |")
-        hits_def.append(_all_four(got, "ratio_vs_vmas_torch{t}"))
+        hits_def.append((_machine(d), _all_four(got, "ratio_vs_vmas_torch{t}")))
         if got["ratio_kinematic_lidar12_vs_vmas_torch{t}", "B1024"]:
-            hits_twelve.append(_all_four(got, "ratio_kinematic_lidar12_vs_vmas_torch{t}"))
+            hits_twelve.append((_machine(d), _all_four(got, "ratio_kinematic_lidar12_vs_vmas_torch{t}")))
             if _code(d) == newest:
                 new_twelve.append(hits_twelve[-1])
-    out += ["", f"2x VMAS or more at B = 1 024 and at B = 4 096, on 1 thread and on 2 (all four): ours on the defaults in {_of(hits_def)} runs; "
-            f"VMAS's sensing on the kinematic dynamics in {_of(hits_twelve)} ({_of(new_twelve)} of code `{newest}`)."]
+    out += ["", "Counts (2x VMAS or more at B = 1 024 and at B = 4 096, on 1 thread and on 2, all four; by machine in brackets):", "",
+            f"- ours on the defaults: {_of(hits_def)};",
+            f"- VMAS's sensing on the kinematic dynamics: {_of(hits_twelve)}; of code `{newest}`: {_of(new_twelve)}."]
 
     ppo = [d for d in quiet if "ppo" in d and "baseline_modules" in d["ppo"]]
     out += ["", "PPO (the benchmark's 32 copies x 4 robots unless the settings say otherwise; each ratio is the vector engine's robot-steps/s "
             "over the copies of `764964b`, `deform train ppo` when the throughput issue was filed, in the same rounds):", "",
-            "| run | code | settings changed | rollout (5x asked) | end to end (3x asked) | end to end, kinematic | update's share of the vector run |",
-            "|---|---|---|---|---|---|---|"]
+            "| run | code | machine | settings changed | rollout (5x asked) | end to end (3x asked) | end to end, kinematic | update's share of the vector run |",
+            "|---|---|---|---|---|---|---|---|"]
     newest = _code([d for d in ppo if not _ppo_variant(d)][-1])
     hits_roll, hits_train, hits_kin, new_train = [], [], [], []
     trained_roll, trained_train = [], []  # as `deform train ppo` runs each engine (torch's default threads)
@@ -397,23 +414,25 @@ def render_ledger() -> str:
         changed = _ppo_variant(d)
         kin = p.get("kinematic_train_ratio_vs_baseline")
         share = p["results"].get("vector (VectorVecEnv)", {}).get("update_share")
-        out.append(f"| {_link(d)} | `{_code(d)}` | {f'`{changed}`' if changed else '–'} | {_x(p['rollout_ratio_vs_baseline'])}x | "
+        out.append(f"| {_link(d)} | `{_code(d)}` | {_machine(d)} | {f'`{changed}`' if changed else '–'} | {_x(p['rollout_ratio_vs_baseline'])}x | "
                    f"{_x(p['train_ratio_vs_baseline'])}x | {f'{_x(kin)}x' if kin else '–'} | {f'{100 * share:.0f} %' if share else '–'} |")
         if changed == "--ppo-torch-threads 0":
-            trained_roll.append(p["rollout_ratio_vs_baseline"] >= ROLLOUT_AT_LEAST)
-            trained_train.append(p["train_ratio_vs_baseline"] >= TRAIN_AT_LEAST)
+            trained_roll.append((_machine(d), p["rollout_ratio_vs_baseline"] >= ROLLOUT_AT_LEAST))
+            trained_train.append((_machine(d), p["train_ratio_vs_baseline"] >= TRAIN_AT_LEAST))
         if not changed:
-            hits_roll.append(p["rollout_ratio_vs_baseline"] >= ROLLOUT_AT_LEAST)
-            hits_train.append(p["train_ratio_vs_baseline"] >= TRAIN_AT_LEAST)
+            hits_roll.append((_machine(d), p["rollout_ratio_vs_baseline"] >= ROLLOUT_AT_LEAST))
+            hits_train.append((_machine(d), p["train_ratio_vs_baseline"] >= TRAIN_AT_LEAST))
             if kin:
-                hits_kin.append(kin >= TRAIN_AT_LEAST)
+                hits_kin.append((_machine(d), kin >= TRAIN_AT_LEAST))
             if _code(d) == newest:
                 new_train.append(hits_train[-1])
-    out += ["", f"On the benchmark's own settings: rollout at 5x or more in {_of(hits_roll)} runs; end to end at 3x or more in {_of(hits_train)} "
-            f"({_of(new_train)} of code `{newest}`), on the kinematic dynamics in {_of(hits_kin)}. As `deform train ppo` runs each engine "
-            f"(`--ppo-torch-threads 0`: torch's default threads for the copies, `764964b`'s copies and the vector engine's updates, one torch "
-            f"thread for the vector engine's rollouts): rollout at 5x or more in {_of(trained_roll)}, end to end at 3x or more in "
-            f"{_of(trained_train)}. The other rows with changed settings are not counted."]
+    out += ["", "Counts (by machine in brackets):", "",
+            f"- on the benchmark's own settings: rollout at 5x or more {_of(hits_roll)}; end to end at 3x or more {_of(hits_train)}, "
+            f"of code `{newest}` {_of(new_train)}, on the kinematic dynamics {_of(hits_kin)};",
+            f"- as `deform train ppo` runs each engine (`--ppo-torch-threads 0`: torch's default threads for the copies, `764964b`'s copies "
+            f"and the vector engine's updates, one torch thread for the vector engine's rollouts): rollout at 5x or more {_of(trained_roll)}, "
+            f"end to end at 3x or more {_of(trained_train)};",
+            "- the other rows with changed settings are not counted."]
     return "\n".join(out).strip()
 
 
