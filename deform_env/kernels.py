@@ -397,44 +397,46 @@ def record(v, w, p, h, dp, goal_dist, robot_clearance, steps, dt, radius, goal_r
 
 @nb.njit(cache=True)
 def _scratch(n_robots, n_rays, size):  # pragma: no cover - compiled
-    """One thread's work arrays for :func:`_world`: a world's ranges ``(N, L + D)``, the
+    """One thread's work arrays for :func:`_worlds`: a world's ranges ``(N, L + D)``, the
     observation row ``(size,)``, the clearance and the label-free work arrays."""
     wf, wi, used = errors_work(n_robots)
     return np.empty((n_robots, n_rays)), np.empty(size), np.empty(n_robots), wf, wi, used
 
 
 @nb.njit(cache=True)
-def _world(b, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off,
-           discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots,
-           cand):  # pragma: no cover
-    """World b of :func:`sense_observe_many`, written into ``outs`` (:func:`sense` and
-    :func:`observe`'s steps, each into the output rows, in the work arrays ``scratch`` of
-    :func:`_scratch`)."""
+def _worlds(b_lo, b_hi, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs,
+            seg_off, discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on,
+            slots, cand):  # pragma: no cover
+    """Worlds ``b_lo .. b_hi - 1`` of :func:`sense_observe_many`, written into ``outs``
+    (:func:`sense` and :func:`observe`'s steps, each into the output rows, in the work arrays
+    ``scratch`` of :func:`_scratch`).  One call per run of worlds, not per world: a call with
+    this many arrays costs about a microsecond, a sixth of a world's work with VMAS's sensing."""
     vel, s, look, rng, obs, clipped, clear, clear_r, gd, heading, errors = outs
     tmp, row, near, wf, wi, used = scratch
-    r0, r1 = b * n_robots, (b + 1) * n_robots
-    pts = path_pts[path_off[b] : path_off[b + 1]]
-    ps = path_s[path_off[b] : path_off[b + 1]]
-    p1b, h1b = p1[r0:r1], h1[r0:r1]
-    vb, sb, lb = vel[r0:r1], s[r0:r1], look[r0:r1]
-    _velocities_into(p0[r0:r1], h0[r0:r1], p1b, h1b, dt, vb)
-    _project_into(p1b, pts, ps, s_old[r0:r1], back, ahead, sb)
-    _point_at_into(sb, lookahead, pts, ps, lb)
-    ranges = rng[r0:r1] if rng.shape[0] > 0 else tmp  # the ranges kept, or a world's scratch
-    if offsets.shape[0] > 0:
-        _scan_rows(p1b, h1b, offsets, rot, segs[seg_off[b] : seg_off[b + 1]], discs[disc_off[b] : disc_off[b + 1]], radius, rmax, n_lidar,
-                   limits[0], limits[1], limits[2], limits[3], no_return, 0, n_robots, ranges)
-    lid = ranges[:, :n_lidar] if lidar_on else ranges[:, :0]
-    dep = ranges[:, n_lidar:] if depth_on else ranges[:, :0]
-    # :func:`observe`'s steps
-    _build_into(p1b, h1b, vb, lb, goal[b], lid, dep, lo, hi, obs[r0:r1], clipped[r0:r1], row)
-    _clearances_into(p1b, caps[cap_off[b] : cap_off[b + 1]], boxes[box_off[b] : box_off[b + 1]], bounds[b], radius, clear[r0:r1], clear_r[r0:r1], near)
-    for i in range(n_robots):
-        dx, dy = p1b[i, 0] - goal[b, 0], p1b[i, 1] - goal[b, 1]
-        gd[r0 + i] = np.sqrt(dx * dx + dy * dy)
-    hb = mean_heading(h1b)
-    heading[b] = hb
-    _label_free_errors_into(p1b, slots, cand, hb, errors[b], wf, wi, used)
+    for b in range(b_lo, b_hi):
+        r0, r1 = b * n_robots, (b + 1) * n_robots
+        pts = path_pts[path_off[b] : path_off[b + 1]]
+        ps = path_s[path_off[b] : path_off[b + 1]]
+        p1b, h1b = p1[r0:r1], h1[r0:r1]
+        vb, sb, lb = vel[r0:r1], s[r0:r1], look[r0:r1]
+        _velocities_into(p0[r0:r1], h0[r0:r1], p1b, h1b, dt, vb)
+        _project_into(p1b, pts, ps, s_old[r0:r1], back, ahead, sb)
+        _point_at_into(sb, lookahead, pts, ps, lb)
+        ranges = rng[r0:r1] if rng.shape[0] > 0 else tmp  # the ranges kept, or a world's scratch
+        if offsets.shape[0] > 0:
+            _scan_rows(p1b, h1b, offsets, rot, segs[seg_off[b] : seg_off[b + 1]], discs[disc_off[b] : disc_off[b + 1]], radius, rmax, n_lidar,
+                       limits[0], limits[1], limits[2], limits[3], no_return, 0, n_robots, ranges)
+        lid = ranges[:, :n_lidar] if lidar_on else ranges[:, :0]
+        dep = ranges[:, n_lidar:] if depth_on else ranges[:, :0]
+        # :func:`observe`'s steps
+        _build_into(p1b, h1b, vb, lb, goal[b], lid, dep, lo, hi, obs[r0:r1], clipped[r0:r1], row)
+        _clearances_into(p1b, caps[cap_off[b] : cap_off[b + 1]], boxes[box_off[b] : box_off[b + 1]], bounds[b], radius, clear[r0:r1], clear_r[r0:r1], near)
+        for i in range(n_robots):
+            dx, dy = p1b[i, 0] - goal[b, 0], p1b[i, 1] - goal[b, 1]
+            gd[r0 + i] = np.sqrt(dx * dx + dy * dy)
+        hb = mean_heading(h1b)
+        heading[b] = hb
+        _label_free_errors_into(p1b, slots, cand, hb, errors[b], wf, wi, used)
 
 
 @nb.njit(cache=True)
@@ -470,9 +472,9 @@ def sense_observe_many(
     outs = _outputs(m, b_count, offsets.shape[0], lo.shape[0], slots.shape[0], keep_ranges)
     cand = np.arange(slots.shape[0])
     scratch = _scratch(n_robots, offsets.shape[0], lo.shape[0])
-    for b in range(b_count):
-        _world(b, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs, seg_off,
-               discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on, slots, cand)
+    _worlds(0, b_count, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs,
+            seg_off, discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on,
+            slots, cand)
     return outs
 
 
@@ -491,10 +493,9 @@ def sense_observe_many_parallel(
     blocks = max(1, min(b_count, blocks))
     for k in nb.prange(blocks):
         scratch = _scratch(n_robots, offsets.shape[0], lo.shape[0])
-        for b in range(k * b_count // blocks, (k + 1) * b_count // blocks):
-            _world(b, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs,
-                   seg_off, discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on,
-                   depth_on, slots, cand)
+        _worlds(k * b_count // blocks, (k + 1) * b_count // blocks, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off,
+                back, ahead, lookahead, offsets, rot, segs, seg_off, discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar,
+                limits, no_return, lo, hi, lidar_on, depth_on, slots, cand)
     return outs
 
 

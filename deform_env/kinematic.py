@@ -330,22 +330,24 @@ def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touc
 
 
 @nb.njit(cache=True, nogil=True)
-def _batch_world(k, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap, scratch):  # pragma: no cover
+def _batch_worlds(k_lo, k_hi, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap, scratch):  # pragma: no cover
+    """Worlds ``k_lo .. k_hi - 1`` of the batch, one period each (the state ``st`` unpacked once
+    per run of worlds, not per world)."""
     p, a, v, w, jp, jg, touch_o, last_o, jn_o, touch_r, last_r, jn_r, clock, ev_o, ev_r, vb = st
-    r0, r1 = k * n, (k + 1) * n
-    cp = caps[cap_off[k] : cap_off[k + 1]]
-    bx = boxes[box_off[k] : box_off[k + 1]]
-    ns = cp.shape[0] + bx.shape[0] + 4
-    _world_period(n, p[r0:r1], a[r0:r1], v[r0:r1], w[r0:r1], jp[r0:r1], jg[r0:r1], cmd_v[r0:r1], cmd_w[r0:r1], cp, bx, bounds[k],
-                  touch_o[r0:r1, :ns], last_o[r0:r1, :ns], jn_o[r0:r1, :ns], touch_r[r0:r1], last_r[r0:r1], jn_r[r0:r1], clock[k : k + 1],
-                  ev_o[r0:r1], ev_r[r0:r1], vb[r0:r1], cst, substeps, iterations, event_gap, scratch)
+    for k in range(k_lo, k_hi):
+        r0, r1 = k * n, (k + 1) * n
+        cp = caps[cap_off[k] : cap_off[k + 1]]
+        bx = boxes[box_off[k] : box_off[k + 1]]
+        ns = cp.shape[0] + bx.shape[0] + 4
+        _world_period(n, p[r0:r1], a[r0:r1], v[r0:r1], w[r0:r1], jp[r0:r1], jg[r0:r1], cmd_v[r0:r1], cmd_w[r0:r1], cp, bx, bounds[k],
+                      touch_o[r0:r1, :ns], last_o[r0:r1, :ns], jn_o[r0:r1, :ns], touch_r[r0:r1], last_r[r0:r1], jn_r[r0:r1], clock[k : k + 1],
+                      ev_o[r0:r1], ev_r[r0:r1], vb[r0:r1], cst, substeps, iterations, event_gap, scratch)
 
 
 @nb.njit(cache=True, nogil=True)
 def _step_serial(n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap, blocks):  # pragma: no cover
     scratch = _scratch(n, st[6].shape[1])
-    for k in range(cap_off.shape[0] - 1):
-        _batch_world(k, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap, scratch)
+    _batch_worlds(0, cap_off.shape[0] - 1, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap, scratch)
 
 
 @nb.njit(cache=True, nogil=True, parallel=True)
@@ -356,8 +358,8 @@ def _step_parallel(n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, c
     blocks = max(1, min(b_count, blocks))
     for q in nb.prange(blocks):
         scratch = _scratch(n, st[6].shape[1])
-        for k in range(q * b_count // blocks, (q + 1) * b_count // blocks):
-            _batch_world(k, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap, scratch)
+        _batch_worlds(q * b_count // blocks, (q + 1) * b_count // blocks, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps,
+                      iterations, event_gap, scratch)
 
 
 @nb.njit(cache=True)
