@@ -38,5 +38,8 @@ def test_actions_on_the_corridor_are_as_recorded(policy):
 @pytest.mark.slow
 @needs_set
 def test_the_table2_mode_of_the_expert_is_as_recorded():
-    name, digest = fingerprint(("deform", "open", "triangle"))
+    case = ("deform", "open", "triangle")
+    if case_name(case) not in STORED:  # e.g. the fatrop-based expert, recorded for Haswell/AVX2 only
+        pytest.skip(f"{case_name(case)} has no fingerprint recorded for numerics {kernel()}")
+    name, digest = fingerprint(case)
     assert digest == STORED[name]
