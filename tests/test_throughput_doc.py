@@ -50,12 +50,28 @@ def _torch(p: dict) -> str:
     return "torch on one thread" if n == 1 else f"torch on {n} threads (for every engine and the baseline)"
 
 
+def _runs() -> list[dict]:
+    """Every committed run but the experiments (code that was tried and not kept), oldest first."""
+    every = sorted((json.loads(p.read_text()) | {"_file": p.name} for p in ROWS.glob("*.json")), key=lambda d: d["provenance"]["date"])
+    return [d for d in every if not d["_file"].endswith("_experiment.json")]
+
+
+def _ppo_variant(d: dict) -> str:
+    """The PPO settings a run changed from the benchmark's defaults ('' for none)."""
+    flags = ("--ppo-epochs", "--ppo-batch", "--ppo-copies", "--ppo-threads", "--ppo-torch-threads", "--tiny")
+    argv, out = d.get("argv", []), []
+    for i, a in enumerate(argv):
+        key = a.split("=")[0]
+        if key in flags:
+            out.append(a if "=" in a or key == "--tiny" else f"{a} {argv[i + 1]}")  # --tiny takes no value
+    return " ".join(out)
+
+
 def render() -> str:
     """The tables block, from the newest committed run that has each section."""
-    every = sorted((json.loads(p.read_text()) | {"_file": p.name} for p in ROWS.glob("*.json")), key=lambda d: d["provenance"]["date"])
     # the tables: runs with nothing started beside them, and not an experiment (a run of code that
     # was tried and not kept: ``*_experiment.json``, cited in the prose only)
-    kept = [d for d in every if not d["_file"].endswith("_experiment.json")]
+    kept = _runs()
     docs = [d for d in kept if not d.get("load")]
     loaded = [d for d in kept if d.get("load")]
     out: list[str] = []
@@ -182,7 +198,7 @@ def render() -> str:
                     f"same run (`trig_floor`): one thread could not pass {_n(f['env_steps_per_s_one_thread_at_most'])} env-steps/s with our sensors "
                     f"were that the whole step."]
     def variant(d: dict) -> bool:  # a run of other settings (the update's own hyper-parameters, copies, threads, a smoke test)
-        return any(a.split("=")[0] in ("--ppo-epochs", "--ppo-batch", "--ppo-copies", "--ppo-threads", "--ppo-torch-threads", "--tiny") for a in d.get("argv", []))
+        return bool(_ppo_variant(d))
 
     ppo = next((d for d in reversed(docs) if "ppo" in d and not variant(d)), None)
     if ppo:
@@ -269,12 +285,6 @@ LEDGER_BEGIN, LEDGER_END = "<!-- env-throughput-ledger:begin -->", "<!-- env-thr
 SINGLE_AT_LEAST, N50_AT_LEAST, VECTOR_AT_LEAST, ROLLOUT_AT_LEAST, TRAIN_AT_LEAST = 2.0, 1500.0, 2.0, 5.0, 3.0
 
 
-def _runs() -> list[dict]:
-    """Every committed run but the experiments (code that was tried and not kept), oldest first."""
-    every = sorted((json.loads(p.read_text()) | {"_file": p.name} for p in ROWS.glob("*.json")), key=lambda d: d["provenance"]["date"])
-    return [d for d in every if not d["_file"].endswith("_experiment.json")]
-
-
 def _code(d: dict) -> str:
     """A run's commit, seven hex digits (``.dirty`` kept: the stamp is taken when the run ends)."""
     v = d["provenance"]["code_version"].split("+g")[-1]
@@ -301,17 +311,6 @@ def _of(hits: list[tuple[str, bool]]) -> str:
     if len(kinds) > 1:
         text += " [" + "; ".join(f"{k} {sum(h for m, h in hits if m == k)} of {sum(m == k for m, _ in hits)}" for k in kinds) + "]"
     return text
-
-
-def _ppo_variant(d: dict) -> str:
-    """The PPO settings a run changed from the benchmark's defaults ('' for none)."""
-    flags = ("--ppo-epochs", "--ppo-batch", "--ppo-copies", "--ppo-threads", "--ppo-torch-threads", "--tiny")
-    argv, out = d.get("argv", []), []
-    for i, a in enumerate(argv):
-        key = a.split("=")[0]
-        if key in flags:
-            out.append(a if "=" in a else f"{a} {argv[i + 1]}")
-    return " ".join(out)
 
 
 def _all_four(got: dict, key: str) -> bool:
