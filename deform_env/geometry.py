@@ -137,7 +137,7 @@ def _clearances(p, caps, boxes, bounds, radius):  # pragma: no cover - compiled
     return d, rr
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _clearances_into(p, caps, boxes, bounds, radius, d, rr, near):  # pragma: no cover - compiled
     """:func:`_clearances` into ``d`` and ``rr`` ``(N,)``; ``near``: an ``(N,)`` work array."""
     _signed_distance_into(p, caps, boxes, d)
@@ -174,7 +174,7 @@ def _signed_distance(pts, caps, boxes):  # pragma: no cover - compiled
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _signed_distance_into(pts, caps, boxes, out):  # pragma: no cover - compiled
     for p in range(pts.shape[0]):
         px, py = pts[p, 0], pts[p, 1]
@@ -257,7 +257,7 @@ def _cast(origins, angles, segs, discs, robots, self_index, max_range):  # pragm
 _SHARED_FRAME_MAX = 1e3
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _sort_rays(angles, ray_bin, count, fill, order):  # pragma: no cover
     """Counting sort of the rays ``angles (K,)`` (rad) into ``_BINS`` bins by direction: bin b's
     rays are ``order[count[b]:count[b + 1]]`` (the bin of angle a is ``floor(a / width)`` modulo
@@ -276,7 +276,27 @@ def _sort_rays(angles, ray_bin, count, fill, order):  # pragma: no cover
 
 
 @nb.njit(cache=True)
+def cast_work(n_r, n_k, n_s, n_d):  # pragma: no cover - compiled
+    """The work arrays of :func:`_cast_shared_into` for up to ``n_r`` robots of ``n_k`` rays,
+    ``n_s`` segments and ``n_d`` discs (teammates included): ``(obst (n_r, n_k), mate (n_r,
+    n_k), floats, ints, flags)``.  The last int says how the rays are sorted now (-1: not yet),
+    so a set reused for the same offsets (the worlds of a batch) sorts them by their offsets
+    once."""
+    ib = np.empty(_BINS + 1 + _BINS + 2 * n_k + 2 * n_s + 2 * n_d + 1, np.int64)
+    ib[ib.shape[0] - 1] = -1
+    return np.empty((n_r, n_k)), np.empty((n_r, n_k)), np.empty(2 * n_k + 4 * n_s + 2 * n_d), ib, np.empty(n_k, np.bool_)
+
+
+@nb.njit(cache=True)
 def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, headings, offsets, rot):  # pragma: no cover
+    """:func:`_cast_shared_into` in work arrays of its own: returns ``(obst, mate)``."""
+    obst, mate, fb, ib, have = cast_work(angles.shape[0], angles.shape[1], segs.shape[0], discs.shape[0] + robots.shape[0])
+    _cast_shared_into(origins, angles, segs, discs, robots, self_index, max_range, headings, offsets, rot, obst, mate, fb, ib, have)
+    return obst, mate
+
+
+@nb.njit(cache=True, _nrt=False)
+def _cast_shared_into(origins, angles, segs, discs, robots, self_index, max_range, headings, offsets, rot, obst, mate, fb, ib, have):  # pragma: no cover
     """Nearest hit of every ray on the static primitives and on the teammates' discs.
 
     ``headings (R,)`` and ``offsets (K,)`` (rad) may say that robot i's rays are
@@ -308,21 +328,17 @@ def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, he
     """
     n_r, n_k = angles.shape
     n_s, n_d = segs.shape[0], discs.shape[0] + robots.shape[0]
-    # the work arrays as views of two buffers (three allocations, not sixteen)
-    fb = np.empty(2 * n_r * n_k + 2 * n_k + 4 * n_s + 2 * n_d)
-    ib = np.empty(_BINS + 1 + _BINS + 2 * n_k + 2 * n_s + 2 * n_d, np.int64)
-    obst = fb[: n_r * n_k].reshape(n_r, n_k)
+    # the hits into ``obst`` and ``mate`` ``(R, K)``; the work arrays as views of the buffers of
+    # :func:`cast_work` (``fb``, ``ib``, ``have``)
     obst[:] = np.inf
-    mate = fb[n_r * n_k : 2 * n_r * n_k].reshape(n_r, n_k)
     mate[:] = np.inf
-    o = 2 * n_r * n_k
+    o = 0
     dxs, dys = fb[o : o + n_k], fb[o + n_k : o + 2 * n_k]
     o += 2 * n_k
     rel = fb[o : o + 4 * n_s].reshape(n_s, 4)  # kept segments: start relative to the origin, direction
     o += 4 * n_s
     disc_ac, disc_half = fb[o : o + n_d], fb[o + n_d : o + 2 * n_d]  # per disc its interval: centre direction and half-width, rad (inf: every ray)
-    count = ib[: _BINS + 1]
-    count[:] = 0
+    count = ib[: _BINS + 1]  # (zeroed by the sort)
     o = _BINS + 1
     fill = ib[o : o + _BINS]
     o += _BINS
@@ -331,12 +347,14 @@ def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, he
     seg_lo, seg_hi = ib[o : o + n_s], ib[o + n_s : o + 2 * n_s]  # the kept segments' bins
     o += 2 * n_s
     disc_lo, disc_hi = ib[o : o + n_d], ib[o + n_d : o + 2 * n_d]  # per disc its bins (b_lo > b_hi: out of range)
-    have = np.empty(n_k, np.bool_)  # the ray's direction is computed
+    have = have[:n_k]  # the ray's direction is computed
     shared = offsets.shape[0] == n_k and n_k > 0
     rotate = shared and rot.shape[0] == n_k
-    if shared:  # the rays by their offsets, once for every robot
+    last = ib.shape[0] - 1
+    sorted_as = ib[last]  # how the rays are sorted now: 0 by offset, 1 by the last robot's own angles, -1 not yet
+    if shared and sorted_as != 0:  # the rays by their offsets, once for every robot
         _sort_rays(offsets, ray_bin, count, fill, order)
-    sorted_as = 0  # how the rays are sorted now: 0 by offset, 1 by the last robot's own angles
+        sorted_as = 0
     for i in range(n_r):
         ox, oy = origins[i, 0], origins[i, 1]
         # the rays, bucketed by direction: in the robot's frame (less its heading) when shared
@@ -458,7 +476,7 @@ def _cast_shared(origins, angles, segs, discs, robots, self_index, max_range, he
                     t = _ray_disc(ox, oy, dxs[j], dys[j], cx, cy, r)
                     if t < out[i, j]:
                         out[i, j] = t
-    return obst, mate
+    ib[last] = sorted_as
 
 
 @nb.njit(cache=True, inline="always")

@@ -198,7 +198,7 @@ def _point_at(q, pts, s):  # pragma: no cover - compiled
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _point_at_into(q, shift, pts, s, out):  # pragma: no cover - compiled
     """The points ``(R, 2)`` at arc lengths ``q + shift`` (clamped to the path) into ``out``
     (``shift`` 0: ``q`` itself, not ``q + 0.0``)."""
@@ -211,7 +211,7 @@ def _point_at_into(q, shift, pts, s, out):  # pragma: no cover - compiled
         out[r, 1] = pts[k, 1] + t * (pts[k + 1, 1] - pts[k, 1])
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", _nrt=False)
 def _closest_on(x, y, tab, s, k):  # pragma: no cover - compiled
     """Squared distance from ``(x, y)`` to segment k of the path table ``tab``
     (:attr:`GuidancePath.table`), and the arc length of its closest point.
@@ -263,7 +263,7 @@ def _project(p, tab, s, hint, back, ahead):  # pragma: no cover - compiled
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _project_into(p, tab, s, hint, back, ahead, out):  # pragma: no cover - compiled
     """:func:`_project` into ``out`` ``(R,)``."""
     if tab.shape[1] != 6:

@@ -39,6 +39,16 @@ kernel                     what it does (shapes for N robots, L + D rays, F form
 Means over robots use :func:`pairwise_sum`, numpy's own summation order, so a mean taken here
 equals ``np.mean`` of the same values exactly (numpy sums 8 interleaved partial sums for 8 or
 more values, which a plain loop does not reproduce).
+
+The per-world pieces of the batched kernels (:func:`_worlds` and what it calls, the ray cast
+:func:`deform_env.geometry._cast_shared_into`, the kinematic period
+:func:`deform_env.kinematic._world_period`) are compiled with ``_nrt=False``, without numba's
+reference counts: they allocate nothing and return no arrays, their callers own every array
+they are given, so the views they take of them need no counts.  The counts' atomic increments
+and decrements, a call each per view, were about a quarter of the compiled time of a batched
+step with VMAS's sensing (a sampling profile at B = 1 024, no committed rows); the values are
+the same bit for bit.  Such a function must keep to that: an allocation in it fails to compile,
+but an array returned to it by a counted function would leak.
 """
 
 from __future__ import annotations
@@ -53,7 +63,7 @@ from .geometry import _cast, _clearances, _clearances_into
 from .guidance import _point_at, _point_at_into, _project, _project_into
 from .label_free import _closest_label_free, _label_free_errors_into, _label_free_errors_of, errors_work, mean_heading
 from .observations import _build, _build_into
-from .sensors import _scan, _scan_rows
+from .sensors import _scan, _scan_rows, _scan_rows_into, scan_work
 
 __all__ = ["pairwise_sum", "sense", "sense_closest", "observe", "rewards", "least_two", "outcome", "record", "sense_observe_many", "sense_observe_many_parallel",
            "finish_many", "oracle_path", "oracle_fit", "sample_targets", "numba_threads", "check_threads", "closest_lead"]
@@ -134,7 +144,7 @@ def _velocities(p0, h0, p1, h1, dt):  # pragma: no cover - compiled
     return vel
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _velocities_into(p0, h0, p1, h1, dt, vel):  # pragma: no cover - compiled
     """:func:`_velocities` into ``vel (N, 2)``."""
     n = p1.shape[0]
@@ -396,14 +406,25 @@ def record(v, w, p, h, dp, goal_dist, robot_clearance, steps, dt, radius, goal_r
 
 
 @nb.njit(cache=True)
-def _scratch(n_robots, n_rays, size):  # pragma: no cover - compiled
-    """One thread's work arrays for :func:`_worlds`: a world's ranges ``(N, L + D)``, the
-    observation row ``(size,)``, the clearance and the label-free work arrays."""
-    wf, wi, used = errors_work(n_robots)
-    return np.empty((n_robots, n_rays)), np.empty(size), np.empty(n_robots), wf, wi, used
+def _most(off):  # pragma: no cover - compiled
+    """The most rows a world has in a packed array whose world b owns ``off[b]:off[b + 1]``."""
+    most = 0
+    for b in range(off.shape[0] - 1):
+        most = max(most, off[b + 1] - off[b])
+    return most
 
 
 @nb.njit(cache=True)
+def _scratch(n_robots, n_rays, size, seg_off, disc_off):  # pragma: no cover - compiled
+    """One thread's work arrays for :func:`_worlds`: a world's ranges ``(N, L + D)``, the
+    observation row ``(size,)``, the clearance, the label-free and the ray cast's work arrays
+    (:func:`deform_env.sensors.scan_work`, for the most segments and discs a world has)."""
+    wf, wi, used = errors_work(n_robots)
+    return (np.empty((n_robots, n_rays)), np.empty(size), np.empty(n_robots), wf, wi, used,
+            scan_work(n_robots, n_rays, _most(seg_off), _most(disc_off)))
+
+
+@nb.njit(cache=True, _nrt=False)
 def _worlds(b_lo, b_hi, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs,
             seg_off, discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on,
             slots, cand):  # pragma: no cover
@@ -412,7 +433,7 @@ def _worlds(b_lo, b_hi, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path
     ``scratch`` of :func:`_scratch`).  One call per run of worlds, not per world: a call with
     this many arrays costs about a microsecond, a sixth of a world's work with VMAS's sensing."""
     vel, s, look, rng, obs, clipped, clear, clear_r, gd, heading, errors = outs
-    tmp, row, near, wf, wi, used = scratch
+    tmp, row, near, wf, wi, used, cast = scratch
     for b in range(b_lo, b_hi):
         r0, r1 = b * n_robots, (b + 1) * n_robots
         pts = path_pts[path_off[b] : path_off[b + 1]]
@@ -424,8 +445,8 @@ def _worlds(b_lo, b_hi, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path
         _point_at_into(sb, lookahead, pts, ps, lb)
         ranges = rng[r0:r1] if rng.shape[0] > 0 else tmp  # the ranges kept, or a world's scratch
         if offsets.shape[0] > 0:
-            _scan_rows(p1b, h1b, offsets, rot, segs[seg_off[b] : seg_off[b + 1]], discs[disc_off[b] : disc_off[b + 1]], radius, rmax, n_lidar,
-                       limits[0], limits[1], limits[2], limits[3], no_return, 0, n_robots, ranges)
+            _scan_rows_into(p1b, h1b, offsets, rot, segs[seg_off[b] : seg_off[b + 1]], discs[disc_off[b] : disc_off[b + 1]], radius, rmax, n_lidar,
+                            limits[0], limits[1], limits[2], limits[3], no_return, 0, n_robots, ranges, cast)
         lid = ranges[:, :n_lidar] if lidar_on else ranges[:, :0]
         dep = ranges[:, n_lidar:] if depth_on else ranges[:, :0]
         # :func:`observe`'s steps
@@ -471,7 +492,7 @@ def sense_observe_many(
     b_count = m // n_robots
     outs = _outputs(m, b_count, offsets.shape[0], lo.shape[0], slots.shape[0], keep_ranges)
     cand = np.arange(slots.shape[0])
-    scratch = _scratch(n_robots, offsets.shape[0], lo.shape[0])
+    scratch = _scratch(n_robots, offsets.shape[0], lo.shape[0], seg_off, disc_off)
     _worlds(0, b_count, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off, back, ahead, lookahead, offsets, rot, segs,
             seg_off, discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar, limits, no_return, lo, hi, lidar_on, depth_on,
             slots, cand)
@@ -492,7 +513,7 @@ def sense_observe_many_parallel(
     cand = np.arange(slots.shape[0])
     blocks = max(1, min(b_count, blocks))
     for k in nb.prange(blocks):
-        scratch = _scratch(n_robots, offsets.shape[0], lo.shape[0])
+        scratch = _scratch(n_robots, offsets.shape[0], lo.shape[0], seg_off, disc_off)
         _worlds(k * b_count // blocks, (k + 1) * b_count // blocks, n_robots, outs, scratch, p0, h0, p1, h1, dt, s_old, path_pts, path_s, path_off,
                 back, ahead, lookahead, offsets, rot, segs, seg_off, discs, disc_off, caps, cap_off, boxes, box_off, bounds, goal, radius, rmax, n_lidar,
                 limits, no_return, lo, hi, lidar_on, depth_on, slots, cand)

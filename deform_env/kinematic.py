@@ -92,7 +92,7 @@ def _disc_contact(out, m, kind, i, j, dx, dy, rr):  # pragma: no cover - compile
     return m + 1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _contacts(n, p, caps, boxes, bounds, radius, out):  # pragma: no cover - compiled
     """The overlapping pairs of one world's robots ``p (N, 2)``: rows of ``out`` ``[kind, i, j,
     nx, ny, dist]`` (kind 0: robot i against static shape j; 1: robots i < j; the normal points
@@ -145,7 +145,7 @@ def _contacts(n, p, caps, boxes, bounds, radius, out):  # pragma: no cover - com
     return m
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _pivot(v, jp, i, cx, cy, k_a, m_inv, jmax):  # pragma: no cover - compiled
     """One round of robot i's pivot joint (Chipmunk's cpPivotJoint applyImpulse, r1 = r2 = 0)."""
     vrx, vry = v[i, 0] - cx, v[i, 1] - cy
@@ -160,7 +160,7 @@ def _pivot(v, jp, i, cx, cy, k_a, m_inv, jmax):  # pragma: no cover - compiled
     v[i, 1] += (ay - oy) * m_inv
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _gear(w, jg, i, cw, i_sum, i_inv, jmax):  # pragma: no cover - compiled
     """One round of robot i's gear joint (Chipmunk's cpGearJoint applyImpulse, ratio 1, phase 0)."""
     wr = w[i] * 1.0 - cw
@@ -186,7 +186,7 @@ def _scratch(n, shapes):  # pragma: no cover - compiled
             np.empty(n, np.bool_))
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, _nrt=False)
 def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touch_o, last_o, jn_o, touch_r, last_r, jn_r, clock, ev_o,
                   ev_r, vb, cst, substeps, iterations, event_gap, scratch):  # pragma: no cover - compiled
     """One control period of one world of n robots (its rows of the state arrays), in the work
@@ -329,7 +329,7 @@ def _world_period(n, p, a, v, w, jp, jg, cmd_v, cmd_w, caps, boxes, bounds, touc
         clock[0] = t + h
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, _nrt=False)
 def _batch_worlds(k_lo, k_hi, n, st, cmd_v, cmd_w, caps, cap_off, boxes, box_off, bounds, cst, substeps, iterations, event_gap, scratch):  # pragma: no cover
     """Worlds ``k_lo .. k_hi - 1`` of the batch, one period each (the state ``st`` unpacked once
     per run of worlds, not per world)."""

@@ -95,7 +95,7 @@ def _assignment_cost_in(cost, u, v, p, way, minv, used):  # pragma: no cover - c
     return _assignment_cost_tree(cost, u, v, p, way, minv, used, np.empty(cost.shape[0] + 1, np.int64))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _assignment_cost_tree(cost, u, v, p, way, minv, used, tree):  # pragma: no cover - compiled
     """:func:`_assignment_cost_in` with its ``tree`` work array ``(n + 1,)`` int too."""
     n = cost.shape[0]
@@ -288,7 +288,7 @@ def _unique_assignment(cost, duals, cols):  # pragma: no cover - compiled
     return True, cols.copy()
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", _nrt=False)
 def _centred_cost(px, py, slots, c, s, cost, tx, ty):  # pragma: no cover - compiled
     """``cost[i, j]``: squared distance from centred robot i (``px``, ``py``) to slot j of
     ``slots (N, 2)``, centred and turned by the heading whose cosine and sine are ``c``, ``s``;
@@ -309,7 +309,7 @@ def _centred_cost(px, py, slots, c, s, cost, tx, ty):  # pragma: no cover - comp
 _UNIQUE_MARGIN = 1e-9
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _assignment4(cost):  # pragma: no cover - compiled
     """The least total of a ``(4, 4)`` cost matrix over its 24 permutations, each summed as
     :func:`_assignment_cost_in` sums its optimum (column by column from 0.0, the row of column
@@ -371,7 +371,7 @@ def errors_work(n):  # pragma: no cover - compiled
     return np.empty(n * n + 7 * n + 3), np.empty(3 * (n + 1), np.int64), np.empty(n + 1, np.bool_)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _label_free_errors_into(positions, slots, cand, heading, out, wf, wi, used):  # pragma: no cover - compiled
     """:func:`_label_free_errors_of` into ``out (len(cand),)``, in the work arrays of
     :func:`errors_work`."""
@@ -485,7 +485,7 @@ def warm_start(formations: int, robots: int) -> tuple[np.ndarray, np.ndarray]:
     return np.zeros((formations, robots)), np.full((formations, robots), -1, np.int64)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def mean_heading(headings):  # pragma: no cover - compiled
     """Circular mean of headings ``(N,)``, rad."""
     sx, sy = 0.0, 0.0

@@ -192,7 +192,7 @@ def _build(p, h, vel, look, goal, lidar, depth, lo, hi):  # pragma: no cover - c
     return obs, clipped
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _build_into(p, h, vel, look, goal, lidar, depth, lo, hi, obs, clipped, row):  # pragma: no cover - compiled
     """:func:`_build` into ``obs (N, size)`` float32 and ``clipped (N,)``; ``row``: a
     ``(size,)`` float64 work array."""

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .geometry import ObstacleSet, _cast_shared
+from .geometry import ObstacleSet, _cast_shared_into, cast_work
 
 __all__ = ["LidarConfig", "DepthCameraConfig", "Lidar", "DepthCamera", "SensorSuite", "RAY_DIRECTIONS"]
 
@@ -227,14 +227,35 @@ class SensorSuite:
 
 
 @nb.njit(cache=True)
+def scan_work(n, n_rays, n_segs, n_discs):  # pragma: no cover - compiled
+    """The work arrays of :func:`_scan_rows_into` for n robots of ``n_rays`` rays among up to
+    ``n_segs`` segments and ``n_discs`` obstacle discs: the ray angles ``(n, n_rays)``, the
+    teammate discs ``(n, 3)``, the robots' indices ``(n,)`` and the ray cast's
+    (:func:`deform_env.geometry.cast_work`)."""
+    obst, mate, fb, ib, have = cast_work(n, n_rays, n_segs, n_discs + n)
+    return np.empty((n, n_rays)), np.empty((n, 3)), np.empty(n, np.int64), obst, mate, fb, ib, have
+
+
+@nb.njit(cache=True)
 def _scan_rows(p, h, offsets, rot, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return, lo_row, hi_row, out):  # pragma: no cover
     """The readings of robots ``lo_row .. hi_row - 1`` into those rows of ``out`` ``(N, L + D)``
     (every robot a teammate disc); each robot's readings as :func:`_scan` gives them."""
+    work = scan_work(p.shape[0], offsets.shape[0], segs.shape[0], discs.shape[0])
+    _scan_rows_into(p, h, offsets, rot, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return, lo_row, hi_row, out, work)
+
+
+@nb.njit(cache=True, _nrt=False)
+def _scan_rows_into(p, h, offsets, rot, segs, discs, radius, rmax, n_lidar, l_lo, l_hi, d_lo, d_hi, no_return, lo_row, hi_row, out,
+                    work):  # pragma: no cover - compiled
+    """:func:`_scan_rows` in the work arrays of :func:`scan_work` (sized for at least these
+    robots, rays, segments and discs; a set serves one ``offsets``)."""
     n = p.shape[0]
     m = hi_row - lo_row
-    angles = np.empty((m, offsets.shape[0]))
-    robots = np.empty((n, 3))
-    idx = np.empty(m, np.int64)
+    angles_buf, robots, idx_buf, obst_buf, mate_buf, fb, ib, have = work
+    angles = angles_buf[:m, : offsets.shape[0]]
+    obst, mate = obst_buf[:m, : offsets.shape[0]], mate_buf[:m, : offsets.shape[0]]
+    idx = idx_buf[:m]
+    robots = robots[:n]
     for i in range(n):
         robots[i, 0], robots[i, 1], robots[i, 2] = p[i, 0], p[i, 1], radius
     for r in range(m):
@@ -242,7 +263,7 @@ def _scan_rows(p, h, offsets, rot, segs, discs, radius, rmax, n_lidar, l_lo, l_h
         idx[r] = i
         for k in range(offsets.shape[0]):
             angles[r, k] = h[i] + offsets[k]
-    obst, mate = _cast_shared(p[lo_row:hi_row], angles, segs, discs, robots, idx, rmax, h[lo_row:hi_row], offsets, rot)
+    _cast_shared_into(p[lo_row:hi_row], angles, segs, discs, robots, idx, rmax, h[lo_row:hi_row], offsets, rot, obst, mate, fb, ib, have)
     for r in range(m):
         for k in range(offsets.shape[0]):
             if k < n_lidar:
