@@ -47,8 +47,9 @@ reference counts: they allocate nothing and return no arrays, their callers own 
 they are given, so the views they take of them need no counts.  The counts' atomic increments
 and decrements, a call each per view, were about a quarter of the compiled time of a batched
 step with VMAS's sensing (a sampling profile at B = 1 024, no committed rows); the values are
-the same bit for bit.  Such a function must keep to that: an allocation in it fails to compile,
-but an array returned to it by a counted function would leak.
+the same bit for bit.  numba holds such a function to that: an allocation in it, or in a
+function it calls (compiled with its flags), fails to compile.  ``tests/test_kernels.py``
+checks that a step leaves numba's count of live allocations as it was.
 """
 
 from __future__ import annotations

@@ -298,3 +298,48 @@ def test_a_steps_outcome_is_the_numpy_one():
         ev, reached, collided = kernels.outcome(gd, r, eo, er)
         assert np.array_equal(ev, eo + er) and ev.dtype == np.int64
         assert reached == bool((gd <= r).all()) and collided == bool((eo + er).any()), trial
+
+
+def _live_meminfos() -> int:
+    """numba's live allocations now (its runtime's counts, switched on by the caller)."""
+    from numba.core.runtime import rtsys
+
+    s = rtsys.get_allocation_stats()
+    return s.mi_alloc - s.mi_free
+
+
+@pytest.mark.parametrize("dynamics", ["pymunk", "kinematic"])
+def test_the_uncounted_kernels_leak_nothing(dynamics):
+    """No step leaks or keeps numba's arrays, with the kernels compiled without numba's
+    reference counts (``_nrt=False``, see the kernels module's docstring) among them: over steps
+    without an episode end the count of numba's live allocations stays put for the vector env
+    without the metrics, and grows by one a step for the single env (its episode's trajectory
+    keeps each step's pose array)."""
+    import gc
+
+    from numba.core.runtime import _nrt_python
+
+    from deform_env.sensors import DepthCameraConfig, LidarConfig
+    from deform_env.vector import VectorFormationEnv
+
+    _nrt_python.memsys_enable_stats()
+    for kw in ({}, {"lidar": LidarConfig(num_rays=12), "depth": DepthCameraConfig(enabled=False)}):
+        venv = VectorFormationEnv(3, scenario="corridor", num_robots=4, metrics=False, dynamics=dynamics, **kw)
+        venv.reset(seed=0)
+        env = deform_env.parallel_env(scenario="corridor", num_robots=4, dynamics=dynamics, **kw)
+        env.reset(seed=0)
+        acts = np.random.default_rng(0).uniform(-1, 1, (40, 3, 4, 2)).astype(np.float32)
+        grew = {"vector": 0, "single": 0}
+        for k in range(40):
+            for what in grew:
+                before = _live_meminfos() if k >= 10 else 0
+                if what == "vector":
+                    venv.step(acts[k])
+                else:
+                    env.step({a: acts[k, 0, i] for i, a in enumerate(env.possible_agents)})
+                if k >= 10:
+                    gc.collect()
+                    grew[what] += _live_meminfos() - before
+        case = f"{dynamics}, {kw or 'our sensors'}"
+        assert grew["vector"] == 0, f"the vector env's live numba allocations grew by {grew['vector']} over 30 steps ({case})"
+        assert grew["single"] == 30, f"the single env's live numba allocations grew by {grew['single']} over 30 steps, not 30 ({case})"
