@@ -211,7 +211,7 @@ def _point_at_into(q, shift, pts, s, out):  # pragma: no cover - compiled
         out[r, 1] = pts[k, 1] + t * (pts[k + 1, 1] - pts[k, 1])
 
 
-@nb.njit(cache=True, inline="always", _nrt=False)
+@nb.njit(cache=True, inline="always")
 def _closest_on(x, y, tab, s, k):  # pragma: no cover - compiled
     """Squared distance from ``(x, y)`` to segment k of the path table ``tab``
     (:attr:`GuidancePath.table`), and the arc length of its closest point.

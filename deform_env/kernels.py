@@ -48,8 +48,9 @@ they are given, so the views they take of them need no counts.  The counts' atom
 and decrements, a call each per view, were about a quarter of the compiled time of a batched
 step with VMAS's sensing (a sampling profile at B = 1 024, no committed rows); the values are
 the same bit for bit.  numba holds such a function to that: an allocation in it, or in a
-function it calls (compiled with its flags), fails to compile.  ``tests/test_kernels.py``
-checks that a step leaves numba's count of live allocations as it was.
+function it calls (compiled with its flags), fails to compile; a function inlined into it
+(``inline="always"``) takes its flags and needs none of its own.  ``tests/test_kernels.py``
+checks that no step leaks or keeps numba's arrays (the count of numba's live allocations).
 """
 
 from __future__ import annotations

@@ -288,7 +288,7 @@ def _unique_assignment(cost, duals, cols):  # pragma: no cover - compiled
     return True, cols.copy()
 
 
-@nb.njit(cache=True, inline="always", _nrt=False)
+@nb.njit(cache=True, inline="always")
 def _centred_cost(px, py, slots, c, s, cost, tx, ty):  # pragma: no cover - compiled
     """``cost[i, j]``: squared distance from centred robot i (``px``, ``py``) to slot j of
     ``slots (N, 2)``, centred and turned by the heading whose cosine and sine are ``c``, ``s``;
